@@ -1,0 +1,116 @@
+"""Entry point: builds the typer app from the verb modules and owns the single error path.
+
+A `UsageError` (bad input) becomes one line on stderr and exit code 2, as do click's own usage
+errors; any other exception exits 1 with a one-line summary. `HRIROBUST_DEBUG=1` shows the
+traceback.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import pkgutil
+import sys
+import traceback
+from typing import Optional
+
+import typer
+
+import hrirobust
+from hrirobust.cli import _click as click
+from hrirobust.core.errors import UsageError
+
+HELP = (
+    "hrirobust: build and stress-test human-AI systems. Preference-based reward learning, "
+    "assisted reward design, simulated humans and PALM, RIGID, and context steering, as "
+    "composable verbs that read and write file artifacts."
+)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"hrirobust {hrirobust.__version__}")
+        raise typer.Exit()
+
+
+def build_app() -> typer.Typer:
+    """The typer app with every verb group under `hrirobust.cli` registered."""
+    app = typer.Typer(
+        name="hrirobust", help=HELP, no_args_is_help=True, add_completion=False,
+        pretty_exceptions_enable=False, rich_markup_mode=None,
+        context_settings={"help_option_names": ["-h", "--help"]},
+    )
+
+    @app.callback()
+    def _root(
+        version: Optional[bool] = typer.Option(
+            None, "--version", callback=_version, is_eager=True, help="Print the version and exit."
+        ),
+    ) -> None:
+        """hrirobust: build and stress-test human-AI systems."""
+
+    modules = []
+    pkg = importlib.import_module("hrirobust.cli")
+    for info in pkgutil.iter_modules(pkg.__path__):
+        if info.name in ("main", "options", "output", "manpages") or info.name.startswith("_"):
+            continue
+        mod = importlib.import_module(f"hrirobust.cli.{info.name}")
+        if hasattr(mod, "register"):
+            modules.append(mod)
+    for mod in sorted(modules, key=lambda m: (getattr(m, "ORDER", 100), m.__name__)):
+        mod.register(app)
+    return app
+
+
+def _fail(message: str, code: int) -> int:
+    sys.stderr.write(f"hrirobust: error: {message}\n")
+    return code
+
+
+def run(argv: list[str] | None = None) -> int:
+    """Run the CLI on `argv` and return the exit code (for tests and `main`)."""
+    debug = os.environ.get("HRIROBUST_DEBUG", "") not in ("", "0")
+    try:
+        command = typer.main.get_command(build_app())
+        rv = command.main(args=argv, prog_name="hrirobust", standalone_mode=False)
+        return rv if isinstance(rv, int) else 0
+    except UsageError as e:
+        if debug:
+            traceback.print_exc()
+        return _fail(str(e), e.exit_code)
+    except click.UsageError as e:
+        if click.NoArgsIsHelpError is not None and isinstance(e, click.NoArgsIsHelpError):
+            e.show()  # `hrirobust` or a group with no verb: help, not an error
+            return 0
+        if debug:
+            traceback.print_exc()
+        cmd = e.ctx.command_path if e.ctx is not None else "hrirobust"
+        return _fail(f"{e.format_message()} (see '{cmd} --help')", 2)
+    except click.Exit as e:
+        return e.exit_code
+    except click.Abort:
+        return _fail("aborted", 1)
+    except click.ClickException as e:
+        return _fail(e.format_message(), e.exit_code)
+    except KeyboardInterrupt:
+        return _fail("interrupted", 130)
+    except BrokenPipeError:
+        return 0
+    except Exception as e:  # an internal error: one line unless debugging
+        if debug:
+            traceback.print_exc()
+        else:
+            first = str(e).splitlines()[0] if str(e) else ""
+            return _fail(
+                f"internal error: {type(e).__name__}: {first} (HRIROBUST_DEBUG=1 shows the traceback)",
+                1,
+            )
+        return 1
+
+
+def main() -> None:
+    sys.exit(run(sys.argv[1:]))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""Stable primitives shared by every system: errors, artifacts, config, recipes, executors."""

@@ -1,0 +1,520 @@
+"""Recipes: YAML pipelines of shell steps that form a DAG, re-run only what changed.
+
+A recipe file::
+
+    vars:
+      out: runs/demo
+      seed: 0
+    steps:
+      - name: expert
+        run: hrirobust policy-train --env hrirobust/Reacher-v0 --seed {seed} --out {out}/expert
+        outs: [{out}/expert]
+      - name: prefs
+        run: hrirobust prefs-generate --policy {out}/expert --out {out}/prefs
+        deps: [{out}/expert]
+        outs: [{out}/prefs]
+
+`{var}` is replaced by the value of `var` (`{{` and `}}` give literal braces; `${VAR}` is left
+for the shell). A dep is a step name, another step's out, or an existing path; edges of the DAG
+come from deps. Steps run in the current working directory.
+
+A lock file beside the outputs records, for each step that succeeded, the hash of its command,
+of each dep and of each out; a step whose command, deps and outs are unchanged is skipped.
+A failed step stops its dependents, removes the outs it created or changed, and leaves its lock
+entry untouched.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import dataclasses
+import hashlib
+import json
+import os
+import re
+import shutil
+import subprocess
+import time
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from hrirobust.core.artifacts import MANIFEST, atomic_file, sha256_file
+from hrirobust.core.errors import UsageError
+
+_VAR = re.compile(r"(?<!\$)\{([A-Za-z_][A-Za-z0-9_]*)\}")
+_NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
+LOCK_VERSION = 1
+
+
+@dataclasses.dataclass(frozen=True)
+class Step:
+    """One recipe step after variable substitution."""
+
+    name: str
+    run: str
+    deps: tuple[str, ...] = ()
+    outs: tuple[str, ...] = ()
+    line: int = 0
+    """Line of the step in its recipe file (1-based; 0 when unknown)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Recipe:
+    path: Path
+    vars: dict[str, Any]
+    steps: tuple[Step, ...]
+    lock_path: Path
+
+    def step(self, name: str) -> Step:
+        for s in self.steps:
+            if s.name == name:
+                return s
+        raise UsageError(
+            f"--only {name!r}: no such step in {self.path}; steps: "
+            + ", ".join(s.name for s in self.steps)
+        )
+
+
+def substitute(text: str, variables: Mapping[str, Any], where: str = "") -> str:
+    """Replace `{name}` by `variables[name]`; `{{`/`}}` are literal braces."""
+
+    def repl(m: re.Match) -> str:
+        key = m.group(1)
+        if key not in variables:
+            raise UsageError(
+                f"{where}unknown variable {{{key}}}; define it under 'vars' or pass --set {key}=..."
+            )
+        return str(variables[key])
+
+    placeholder_l, placeholder_r = "\x00L", "\x00R"
+    text = text.replace("{{", placeholder_l).replace("}}", placeholder_r)
+    text = _VAR.sub(repl, text)
+    return text.replace(placeholder_l, "{").replace(placeholder_r, "}")
+
+
+def _resolve_vars(raw: Mapping[str, Any], where: str) -> dict[str, Any]:
+    """Vars may refer to other vars; resolve them in dependency order."""
+    resolved: dict[str, Any] = {}
+    pending = dict(raw)
+    for _ in range(len(pending) + 1):
+        progress = False
+        for k, v in list(pending.items()):
+            if isinstance(v, str):
+                refs = set(_VAR.findall(v))
+                if refs - set(resolved) & set(pending):
+                    continue
+                resolved[k] = substitute(v, {**raw, **resolved}, f"{where}var '{k}': ")
+            else:
+                resolved[k] = v
+            del pending[k]
+            progress = True
+        if not pending:
+            return resolved
+        if not progress:
+            break
+    raise UsageError(f"{where}vars {', '.join(sorted(pending))} refer to each other in a cycle")
+
+
+def _step_lines(text: str) -> list[int]:
+    """1-based line of each entry of the top-level `steps` list (best effort)."""
+    try:
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.YAMLError:
+        return []
+    if not isinstance(root, yaml.MappingNode):
+        return []
+    for key, value in root.value:
+        if getattr(key, "value", None) == "steps" and isinstance(value, yaml.SequenceNode):
+            return [item.start_mark.line + 1 for item in value.value]
+    return []
+
+
+def _str_list(value: Any, where: str, field: str) -> list[str]:
+    if value is None:
+        return []
+    if isinstance(value, str):
+        return [value]
+    if isinstance(value, list) and all(isinstance(v, (str, int, float)) for v in value):
+        return [str(v) for v in value]
+    raise UsageError(f"{where}'{field}' must be a list of paths, got {value!r}")
+
+
+def parse_recipe(text: str, path: str | os.PathLike = "<recipe>",
+                 overrides: Mapping[str, Any] | None = None) -> Recipe:
+    """Parse recipe YAML text into a validated `Recipe` (DAG checked, vars substituted)."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f" line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+        raise UsageError(f"{path}{where}: invalid YAML: {problem}") from e
+    if not isinstance(data, dict):
+        raise UsageError(f"{path}: a recipe is a mapping with 'vars' and 'steps'")
+    unknown = set(data) - {"vars", "steps", "lock", "description"}
+    if unknown:
+        raise UsageError(
+            f"{path}: unknown top-level key(s) {', '.join(sorted(map(str, unknown)))}; "
+            "expected vars, steps, lock, description"
+        )
+    raw_vars = data.get("vars") or {}
+    if not isinstance(raw_vars, dict):
+        raise UsageError(f"{path}: 'vars' must be a mapping of name: value")
+    for k in overrides or {}:
+        if k not in raw_vars:
+            raise UsageError(
+                f"--set {k}=...: {path} has no var '{k}'; its vars: {', '.join(map(str, raw_vars)) or 'none'}"
+            )
+    variables = _resolve_vars({**raw_vars, **(overrides or {})}, f"{path}: ")
+    raw_steps = data.get("steps")
+    if not isinstance(raw_steps, list) or not raw_steps:
+        raise UsageError(f"{path}: 'steps' must be a non-empty list of steps")
+    lines = _step_lines(text)
+    steps: list[Step] = []
+    seen: set[str] = set()
+    for i, s in enumerate(raw_steps):
+        line = lines[i] if i < len(lines) else 0
+        where = f"{path} line {line}: " if line else f"{path} step {i + 1}: "
+        if not isinstance(s, dict):
+            raise UsageError(f"{where}a step is a mapping with name, run, deps, outs")
+        bad = set(s) - {"name", "run", "deps", "outs", "description"}
+        if bad:
+            raise UsageError(
+                f"{where}unknown step key(s) {', '.join(sorted(map(str, bad)))}; "
+                "expected name, run, deps, outs"
+            )
+        name = s.get("name")
+        if not isinstance(name, str) or not _NAME.match(name):
+            raise UsageError(f"{where}step needs a 'name' of letters, digits, '_', '-', '.'")
+        if name in seen:
+            raise UsageError(f"{where}duplicate step name '{name}'")
+        seen.add(name)
+        run = s.get("run")
+        if not isinstance(run, str) or not run.strip():
+            raise UsageError(f"{where}step '{name}' needs a 'run' command")
+        sw = f"{where}step '{name}': "
+        steps.append(Step(
+            name=name,
+            run=substitute(run.strip(), variables, sw),
+            deps=tuple(substitute(d, variables, sw) for d in _str_list(s.get("deps"), sw, "deps")),
+            outs=tuple(_norm(substitute(o, variables, sw))
+                       for o in _str_list(s.get("outs"), sw, "outs")),
+            line=line,
+        ))
+    lock = data.get("lock")
+    lock_path = Path(substitute(str(lock), variables)) if lock else _default_lock(path, steps)
+    recipe = Recipe(path, variables, tuple(steps), lock_path)
+    topological_order(recipe)
+    return recipe
+
+
+def _norm(p: str) -> str:
+    return os.path.normpath(p)
+
+
+def _default_lock(path: Path, steps: list[Step]) -> Path:
+    outs = [os.path.abspath(o) for s in steps for o in s.outs]
+    base = Path(os.path.commonpath(outs)) if outs else Path.cwd()
+    if any(os.path.abspath(o) == str(base) for o in outs):
+        base = base.parent
+    return base / f".{path.stem}.recipe.lock"
+
+
+def load_recipe(path: str | os.PathLike, overrides: Mapping[str, Any] | None = None) -> Recipe:
+    p = Path(path)
+    if not p.is_file():
+        raise UsageError(f"recipe {p} does not exist; give the path of a recipe YAML file")
+    return parse_recipe(p.read_text(encoding="utf-8"), p, overrides)
+
+
+def step_deps(recipe: Recipe) -> dict[str, list[str]]:
+    """For each step, the names of the steps it depends on (checks that every dep is known)."""
+    producer: dict[str, str] = {}
+    for s in recipe.steps:
+        for o in s.outs:
+            if o in producer:
+                raise UsageError(f"{recipe.path}: '{o}' is an out of both '{producer[o]}' and '{s.name}'")
+            producer[o] = s.name
+    names = {s.name for s in recipe.steps}
+    edges: dict[str, list[str]] = {}
+    for s in recipe.steps:
+        ups: list[str] = []
+        for d in s.deps:
+            nd = _norm(d)
+            if d in names:
+                up = d
+            elif nd in producer:
+                up = producer[nd]
+            else:
+                # a dep inside another step's out (e.g. out/model/weights.safetensors)
+                up = next((producer[o] for o in producer if nd.startswith(o + os.sep)), None)
+                if up is None:
+                    if not os.path.exists(d):
+                        raise UsageError(
+                            f"{recipe.path} line {s.line}: step '{s.name}' depends on '{d}', which "
+                            "is neither a step, another step's out, nor an existing path"
+                        )
+                    continue
+            if up == s.name:
+                raise UsageError(f"{recipe.path}: step '{s.name}' depends on its own out '{d}' (a cycle)")
+            if up not in ups:
+                ups.append(up)
+        edges[s.name] = ups
+    return edges
+
+
+def topological_order(recipe: Recipe) -> list[str]:
+    """Step names in an order that respects deps; a cycle is a UsageError naming it."""
+    edges = step_deps(recipe)
+    order: list[str] = []
+    state: dict[str, int] = {}  # 1 visiting, 2 done
+
+    def visit(n: str, stack: list[str]) -> None:
+        if state.get(n) == 2:
+            return
+        if state.get(n) == 1:
+            cycle = stack[stack.index(n):] + [n]
+            raise UsageError(f"{recipe.path}: steps form a cycle: {' -> '.join(cycle)}")
+        state[n] = 1
+        for up in edges[n]:
+            visit(up, stack + [n])
+        state[n] = 2
+        order.append(n)
+
+    for s in recipe.steps:
+        visit(s.name, [])
+    return order
+
+
+# ---------------------------------------------------------------- hashing and the lock
+
+
+def path_hash(p: str | os.PathLike) -> str | None:
+    """A content hash of a file or directory (None when missing).
+
+    An artifact directory is identified by its manifest (which changes on every write);
+    other directories by the hashes of all their files.
+    """
+    p = Path(p)
+    if p.is_file():
+        return "file:" + sha256_file(p)
+    if p.is_dir():
+        if (p / MANIFEST).is_file():
+            return "artifact:" + sha256_file(p / MANIFEST)
+        h = hashlib.sha256()
+        for f in sorted(x for x in p.rglob("*") if x.is_file()):
+            h.update(str(f.relative_to(p)).encode())
+            h.update(sha256_file(f).encode())
+        return "dir:" + h.hexdigest()
+    return None
+
+
+def command_hash(step: Step) -> str:
+    return hashlib.sha256(step.run.encode()).hexdigest()
+
+
+def read_lock(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        return {}
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError:
+        return {}  # a damaged lock only costs re-running steps
+    if not isinstance(data, dict) or data.get("version") != LOCK_VERSION:
+        return {}
+    return data.get("steps", {})
+
+
+def write_lock(path: Path, steps: Mapping[str, Any]) -> None:
+    with atomic_file(path) as f:
+        json.dump({"version": LOCK_VERSION, "steps": dict(steps)}, f, indent=2, sort_keys=True)
+        f.write("\n")
+
+
+def step_status(step: Step, lock: Mapping[str, Any]) -> tuple[bool, str]:
+    """(up_to_date, reason) of a step against its lock entry and the files now on disk."""
+    entry = lock.get(step.name)
+    if entry is None:
+        return False, "never ran"
+    if entry.get("cmd") != command_hash(step):
+        return False, "command changed"
+    deps = {d: path_hash(d) for d in step.deps if os.path.exists(d)}
+    if deps != entry.get("deps", {}):
+        return False, "deps changed"
+    for o in step.outs:
+        h = path_hash(o)
+        if h is None:
+            return False, f"out {o} missing"
+        if entry.get("outs", {}).get(o) != h:
+            return False, f"out {o} changed"
+    return True, "up to date"
+
+
+def _lock_entry(step: Step) -> dict[str, Any]:
+    return {
+        "cmd": command_hash(step),
+        "deps": {d: path_hash(d) for d in step.deps if os.path.exists(d)},
+        "outs": {o: path_hash(o) for o in step.outs},
+    }
+
+
+# ---------------------------------------------------------------- running
+
+
+def run_command(cmd: str, cwd: str, env: Mapping[str, str] | None, capture: bool) -> tuple[int, str]:
+    """Run a shell command; returns (exit code, captured output or "")."""
+    proc = subprocess.run(
+        cmd, shell=True, cwd=cwd, env=dict(env) if env is not None else None,
+        stdout=subprocess.PIPE if capture else None,
+        stderr=subprocess.STDOUT if capture else None,
+        text=True, executable="/bin/bash",
+    )
+    return proc.returncode, proc.stdout or ""
+
+
+@dataclasses.dataclass
+class StepResult:
+    name: str
+    status: str
+    """'ran', 'up to date', 'failed', 'blocked' (a dep failed), 'would run' (dry run)."""
+    seconds: float = 0.0
+    detail: str = ""
+
+
+def _remove_outs(step: Step, before: Mapping[str, str | None]) -> None:
+    for o in step.outs:
+        if path_hash(o) != before.get(o):
+            p = Path(o)
+            if p.is_dir() and not p.is_symlink():
+                shutil.rmtree(p, ignore_errors=True)
+            elif p.exists() or p.is_symlink():
+                p.unlink()
+
+
+def run_recipe(
+    recipe: Recipe,
+    force: bool = False,
+    dry_run: bool = False,
+    only: str | None = None,
+    jobs: int = 1,
+    executor: str = "local",
+    address: str | None = None,
+    on_event: Callable[[str, Step, StepResult | None], None] | None = None,
+) -> list[StepResult]:
+    """Run the recipe's stale steps in dependency order.
+
+    Args:
+        force: run every selected step even when up to date.
+        dry_run: report what would run, run nothing.
+        only: run just this step.
+        jobs: how many independent steps run at once.
+        executor: "local" (threads launching subprocesses) or "ray" (steps as Ray tasks).
+        on_event: called with ("start" | "done", step, result) for display.
+    """
+    from hrirobust.core.executors import LocalExecutor, RayExecutor
+
+    order = topological_order(recipe)
+    edges = step_deps(recipe)
+    by_name = {s.name: s for s in recipe.steps}
+    selected = [only] if only else order
+    if only:
+        recipe.step(only)
+    lock = read_lock(recipe.lock_path)
+    results: dict[str, StepResult] = {}
+    notify = on_event or (lambda *a: None)
+
+    if dry_run:
+        stale: set[str] = set()
+        for n in selected:
+            s = by_name[n]
+            ok, why = step_status(s, lock)
+            if force or not ok or any(u in stale for u in edges[n]):
+                stale.add(n)
+                reason = "forced" if force else (why if not ok else "a dep will re-run")
+                results[n] = StepResult(n, "would run", detail=reason)
+            else:
+                results[n] = StepResult(n, "up to date")
+        return [results[n] for n in selected]
+
+    capture = jobs > 1 or executor == "ray"
+    ex = (RayExecutor(address, jobs=jobs) if executor == "ray"
+          else LocalExecutor(max(jobs, 1), kind="thread") if jobs > 1 else None)
+    cwd = os.getcwd()
+    env = dict(os.environ)
+    pending = list(selected)
+    running: dict[cf.Future, tuple[str, float, dict]] = {}
+    try:
+        while pending or running:
+            launched = False
+            for n in list(pending):
+                ups = [u for u in edges[n] if u in selected]
+                if any(results.get(u) is not None and results[u].status in ("failed", "blocked") for u in ups):
+                    results[n] = StepResult(n, "blocked", detail="a dependency failed")
+                    notify("done", by_name[n], results[n])
+                    pending.remove(n)
+                    launched = True
+                    continue
+                if any(u not in results for u in ups):
+                    continue
+                if len(running) >= max(jobs, 1):
+                    break
+                s = by_name[n]
+                pending.remove(n)
+                ok, why = step_status(s, lock)
+                if ok and not force:
+                    results[n] = StepResult(n, "up to date")
+                    notify("done", s, results[n])
+                    launched = True
+                    continue
+                before = {o: path_hash(o) for o in s.outs}
+                notify("start", s, StepResult(n, "running", detail=why))
+                t0 = time.perf_counter()
+                if ex is None:
+                    fut: cf.Future = cf.Future()
+                    try:
+                        fut.set_result(run_command(s.run, cwd, None, False))
+                    except BaseException as e:  # KeyboardInterrupt included: clean up below
+                        _remove_outs(s, before)
+                        raise e
+                else:
+                    fut = ex.submit(run_command, s.run, cwd, env, capture)
+                running[fut] = (n, t0, before)
+                launched = True
+                if ex is None:
+                    break
+            if not running:
+                if not launched and pending:  # only blocked-by-unselected remain
+                    for n in pending:
+                        results[n] = StepResult(n, "blocked", detail="dependency not selected")
+                    pending.clear()
+                continue
+            done, _ = cf.wait(list(running), return_when=cf.FIRST_COMPLETED)
+            for fut in done:
+                n, t0, before = running.pop(fut)
+                s = by_name[n]
+                try:
+                    code, output = fut.result()
+                except Exception as e:  # the executor itself failed
+                    code, output = 1, f"{type(e).__name__}: {e}"
+                secs = time.perf_counter() - t0
+                if code == 0:
+                    missing = [o for o in s.outs if not os.path.exists(o)]
+                    if missing:
+                        code = 1
+                        output += f"\nstep '{n}' exited 0 but did not create {', '.join(missing)}"
+                if code == 0:
+                    lock[n] = _lock_entry(s)
+                    write_lock(recipe.lock_path, lock)
+                    results[n] = StepResult(n, "ran", secs, output)
+                else:
+                    _remove_outs(s, before)
+                    results[n] = StepResult(n, "failed", secs, f"exit code {code}\n{output}".rstrip())
+                notify("done", s, results[n])
+    finally:
+        if ex is not None:
+            ex.shutdown()
+    return [results[n] for n in selected if n in results]
