@@ -1,0 +1,1 @@
+"""Environments: gymnasium envs registered as `hrirobust/NAME-vN`, with named feature vectors."""
