@@ -51,7 +51,7 @@ def register(app: typer.Typer) -> None:
             raise UsageError(f"--executor {executor!r} is not one of {', '.join(EXECUTORS)}")
         if jobs < 1:
             raise UsageError(f"--jobs {jobs} must be at least 1")
-        recipe = load_recipe(file, parse_sets(sets or []))
+        recipe = load_recipe(file, parse_sets(sets or [], raw=True))
         err = console(stderr=True)
         human = fmt == "human"
 
@@ -89,13 +89,13 @@ def register(app: typer.Typer) -> None:
         from hrirobust.core.recipes import load_recipe, read_lock, step_deps, step_status, topological_order
 
         fmt = check_format(fmt)
-        recipe = load_recipe(file, parse_sets(sets or []))
+        recipe = load_recipe(file, parse_sets(sets or [], raw=True))
         lock = read_lock(recipe.lock_path)
         edges = step_deps(recipe)
         by_name = {s.name: s for s in recipe.steps}
         rows = []
         for n in topological_order(recipe):
-            ok, why = step_status(by_name[n], lock)
+            ok, why = step_status(recipe, by_name[n], lock)
             rows.append({"step": n, "after": ", ".join(edges[n]) or "-",
                          "status": "up to date" if ok else f"stale ({why})",
                          "outs": ", ".join(by_name[n].outs) or "-"})

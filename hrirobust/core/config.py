@@ -110,20 +110,24 @@ def _coerce(key: str, value: Any, tp: Any) -> Any:
     raise UsageError(f"config key '{key}': {value!r} is not a {_type_name(tp)}")
 
 
-def parse_sets(sets: Iterable[str]) -> dict[str, Any]:
-    """`--set key=value` pairs; values are parsed as YAML scalars (`3`, `1e-3`, `true`, `[1,2]`)."""
+def parse_sets(sets: Iterable[str], raw: bool = False) -> dict[str, Any]:
+    """`--set key=value` pairs; values are parsed as YAML scalars (`3`, `1e-3`, `true`, `[1,2]`),
+    or kept as strings with `raw` (recipe vars, which are substituted into shell text)."""
     out: dict[str, Any] = {}
     for item in sets or ():
         if "=" not in item:
             raise UsageError(f"--set {item!r} is not of the form key=value")
-        key, raw = item.split("=", 1)
+        key, value = item.split("=", 1)
         key = key.strip()
         if not key:
             raise UsageError(f"--set {item!r} has an empty key")
+        if raw:
+            out[key] = value
+            continue
         try:
-            out[key] = yaml.safe_load(raw) if raw.strip() else ""
+            out[key] = yaml.safe_load(value) if value.strip() else ""
         except yaml.YAMLError:
-            out[key] = raw
+            out[key] = value
     return out
 
 

@@ -116,19 +116,22 @@ class RayExecutor(Executor):
             ray.init(**kwargs)
             self._started = True
         self.num_cpus = num_cpus
-        self._remotes: dict[Callable, Any] = {}
+        self._remote: Any = None
 
     def submit(self, fn: Callable, *args: Any, **kwargs: Any) -> cf.Future:
-        remote = self._remotes.get(fn)
-        if remote is None:
-            remote = self._ray.remote(num_cpus=self.num_cpus)(fn)
-            self._remotes[fn] = remote
-        return remote.remote(*args, **kwargs).future()
+        if self._remote is None:
+            self._remote = self._ray.remote(num_cpus=self.num_cpus)(_call)
+        return self._remote.remote(fn, *args, **kwargs).future()
 
     def shutdown(self) -> None:
         if self._started:
             self._ray.shutdown()
             self._started = False
+
+
+def _call(fn: Callable, *args: Any, **kwargs: Any) -> Any:
+    """Ray task body: lets any picklable callable (builtins included) run as a task."""
+    return fn(*args, **kwargs)
 
 
 def make_executor(

@@ -45,6 +45,9 @@ from hrirobust.core.artifacts import MANIFEST, atomic_file, sha256_file
 from hrirobust.core.errors import UsageError
 
 _VAR = re.compile(r"(?<!\$)\{([A-Za-z_][A-Za-z0-9_]*)\}")
+# `{var}` at the start of a YAML value would parse as a flow mapping; protect it before parsing
+_VAR_RAW = re.compile(r"(?<![$\{])\{([A-Za-z_][A-Za-z0-9_]*)\}(?!\})")
+_TOKEN = re.compile(r"HRIVAR\.([A-Za-z_][A-Za-z0-9_]*)\.HRIVAR")
 _NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
 LOCK_VERSION = 1
 
@@ -118,6 +121,16 @@ def _resolve_vars(raw: Mapping[str, Any], where: str) -> dict[str, Any]:
     raise UsageError(f"{where}vars {', '.join(sorted(pending))} refer to each other in a cycle")
 
 
+def _untoken(data: Any) -> Any:
+    if isinstance(data, str):
+        return _TOKEN.sub(lambda m: "{" + m.group(1) + "}", data)
+    if isinstance(data, list):
+        return [_untoken(v) for v in data]
+    if isinstance(data, dict):
+        return {_untoken(k): _untoken(v) for k, v in data.items()}
+    return data
+
+
 def _step_lines(text: str) -> list[int]:
     """1-based line of each entry of the top-level `steps` list (best effort)."""
     try:
@@ -146,8 +159,9 @@ def parse_recipe(text: str, path: str | os.PathLike = "<recipe>",
                  overrides: Mapping[str, Any] | None = None) -> Recipe:
     """Parse recipe YAML text into a validated `Recipe` (DAG checked, vars substituted)."""
     path = Path(path)
+    text = _VAR_RAW.sub(lambda m: f"HRIVAR.{m.group(1)}.HRIVAR", text)
     try:
-        data = yaml.safe_load(text)
+        data = _untoken(yaml.safe_load(text))
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
@@ -335,14 +349,25 @@ def write_lock(path: Path, steps: Mapping[str, Any]) -> None:
         f.write("\n")
 
 
-def step_status(step: Step, lock: Mapping[str, Any]) -> tuple[bool, str]:
+def dep_paths(recipe: Recipe, step: Step) -> list[str]:
+    """The paths a step's deps stand for: a step name stands for that step's outs."""
+    by_name = {s.name: s for s in recipe.steps}
+    out: list[str] = []
+    for d in step.deps:
+        for p in (by_name[d].outs if d in by_name else (d,)):
+            if p not in out:
+                out.append(p)
+    return out
+
+
+def step_status(recipe: Recipe, step: Step, lock: Mapping[str, Any]) -> tuple[bool, str]:
     """(up_to_date, reason) of a step against its lock entry and the files now on disk."""
     entry = lock.get(step.name)
     if entry is None:
         return False, "never ran"
     if entry.get("cmd") != command_hash(step):
         return False, "command changed"
-    deps = {d: path_hash(d) for d in step.deps if os.path.exists(d)}
+    deps = {d: path_hash(d) for d in dep_paths(recipe, step) if os.path.exists(d)}
     if deps != entry.get("deps", {}):
         return False, "deps changed"
     for o in step.outs:
@@ -354,15 +379,26 @@ def step_status(step: Step, lock: Mapping[str, Any]) -> tuple[bool, str]:
     return True, "up to date"
 
 
-def _lock_entry(step: Step) -> dict[str, Any]:
+def _lock_entry(recipe: Recipe, step: Step) -> dict[str, Any]:
     return {
         "cmd": command_hash(step),
-        "deps": {d: path_hash(d) for d in step.deps if os.path.exists(d)},
+        "deps": {d: path_hash(d) for d in dep_paths(recipe, step) if os.path.exists(d)},
         "outs": {o: path_hash(o) for o in step.outs},
     }
 
 
 # ---------------------------------------------------------------- running
+
+
+def step_env() -> dict[str, str]:
+    """The environment steps run in: ours, with this interpreter's bin directory first on PATH
+    so `hrirobust` in a step is the installation running the recipe."""
+    import sys
+
+    env = dict(os.environ)
+    bindir = os.path.dirname(sys.executable)
+    env["PATH"] = bindir + os.pathsep + env.get("PATH", "")
+    return env
 
 
 def run_command(cmd: str, cwd: str, env: Mapping[str, str] | None, capture: bool) -> tuple[int, str]:
@@ -431,7 +467,7 @@ def run_recipe(
         stale: set[str] = set()
         for n in selected:
             s = by_name[n]
-            ok, why = step_status(s, lock)
+            ok, why = step_status(recipe, s, lock)
             if force or not ok or any(u in stale for u in edges[n]):
                 stale.add(n)
                 reason = "forced" if force else (why if not ok else "a dep will re-run")
@@ -444,7 +480,7 @@ def run_recipe(
     ex = (RayExecutor(address, jobs=jobs) if executor == "ray"
           else LocalExecutor(max(jobs, 1), kind="thread") if jobs > 1 else None)
     cwd = os.getcwd()
-    env = dict(os.environ)
+    env = step_env()
     pending = list(selected)
     running: dict[cf.Future, tuple[str, float, dict]] = {}
     try:
@@ -464,7 +500,7 @@ def run_recipe(
                     break
                 s = by_name[n]
                 pending.remove(n)
-                ok, why = step_status(s, lock)
+                ok, why = step_status(recipe, s, lock)
                 if ok and not force:
                     results[n] = StepResult(n, "up to date")
                     notify("done", s, results[n])
@@ -476,7 +512,7 @@ def run_recipe(
                 if ex is None:
                     fut: cf.Future = cf.Future()
                     try:
-                        fut.set_result(run_command(s.run, cwd, None, False))
+                        fut.set_result(run_command(s.run, cwd, env, False))
                     except BaseException as e:  # KeyboardInterrupt included: clean up below
                         _remove_outs(s, before)
                         raise e
@@ -507,7 +543,7 @@ def run_recipe(
                         code = 1
                         output += f"\nstep '{n}' exited 0 but did not create {', '.join(missing)}"
                 if code == 0:
-                    lock[n] = _lock_entry(s)
+                    lock[n] = _lock_entry(recipe, s)
                     write_lock(recipe.lock_path, lock)
                     results[n] = StepResult(n, "ran", secs, output)
                 else:

@@ -1,0 +1,217 @@
+import importlib.util
+import json
+import os
+import textwrap
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hrirobust.core.errors import UsageError
+from hrirobust.core.recipes import (
+    load_recipe,
+    parse_recipe,
+    path_hash,
+    read_lock,
+    run_recipe,
+    substitute,
+    topological_order,
+)
+
+
+@pytest.fixture
+def workdir(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+def _recipe(path, body):
+    path.write_text(textwrap.dedent(body))
+    return path
+
+
+THREE = """
+vars:
+  out: runs
+  fail: "1"
+steps:
+  - name: a
+    run: mkdir -p {out} && echo A > {out}/a.txt
+    outs: [{out}/a.txt]
+  - name: b
+    run: test {fail} = 0 && echo B > {out}/b.txt || (echo partial > {out}/b.txt; exit 3)
+    deps: [{out}/a.txt]
+    outs: [{out}/b.txt]
+  - name: c
+    run: cat {out}/a.txt {out}/b.txt > {out}/c.txt
+    deps: [b, "{out}/a.txt"]
+    outs: [{out}/c.txt]
+  - name: d
+    run: echo D > {out}/d.txt
+    deps: [a]
+    outs: [{out}/d.txt]
+"""
+
+
+def _statuses(results):
+    return {r.name: r.status for r in results}
+
+
+def test_failure_then_fix_runs_only_failed_and_dependents(workdir):
+    f = _recipe(workdir / "r.yaml", THREE)
+    res = run_recipe(load_recipe(f))
+    assert _statuses(res) == {"a": "ran", "b": "failed", "c": "blocked", "d": "ran"}
+    assert not (workdir / "runs/b.txt").exists(), "partial out of the failed step is removed"
+    lock = read_lock(load_recipe(f).lock_path)
+    assert set(lock) == {"a", "d"}, "the failed step leaves the lock untouched"
+    a_mtime = os.path.getmtime(workdir / "runs/a.txt")
+
+    res = run_recipe(load_recipe(f, {"fail": "0"}))
+    assert _statuses(res) == {"a": "up to date", "b": "ran", "c": "ran", "d": "up to date"}
+    assert os.path.getmtime(workdir / "runs/a.txt") == a_mtime
+    assert (workdir / "runs/c.txt").read_text() == "A\nB\n"
+
+    res = run_recipe(load_recipe(f, {"fail": "0"}))
+    assert set(_statuses(res).values()) == {"up to date"}
+
+
+def test_changed_out_or_dep_reruns(workdir):
+    f = _recipe(workdir / "r.yaml", THREE)
+    run_recipe(load_recipe(f, {"fail": "0"}))
+    (workdir / "runs/a.txt").write_text("edited\n")
+    res = run_recipe(load_recipe(f, {"fail": "0"}))
+    # a's out changed by hand: a re-runs and restores the same content, so b, c, d stay
+    assert _statuses(res) == {"a": "ran", "b": "up to date", "c": "up to date", "d": "up to date"}
+    f.write_text(THREE.replace("echo A >", "echo AA >"))
+    res = run_recipe(load_recipe(f, {"fail": "0"}))
+    # a's command and output changed: everything downstream (by path or by name) re-runs
+    assert _statuses(res) == {"a": "ran", "b": "ran", "c": "ran", "d": "ran"}
+    (workdir / "runs/c.txt").unlink()
+    assert _statuses(run_recipe(load_recipe(f, {"fail": "0"})))["c"] == "ran"
+
+
+def test_dry_run_force_only(workdir):
+    f = _recipe(workdir / "r.yaml", THREE)
+    res = run_recipe(load_recipe(f, {"fail": "0"}), dry_run=True)
+    assert set(_statuses(res).values()) == {"would run"}
+    assert not (workdir / "runs").exists()
+    run_recipe(load_recipe(f, {"fail": "0"}))
+    res = run_recipe(load_recipe(f, {"fail": "0"}), dry_run=True)
+    assert set(_statuses(res).values()) == {"up to date"}
+    assert _statuses(run_recipe(load_recipe(f, {"fail": "0"}), force=True)) == dict.fromkeys("abcd", "ran")
+    assert _statuses(run_recipe(load_recipe(f, {"fail": "0"}), only="d", force=True)) == {"d": "ran"}
+    with pytest.raises(UsageError, match="no such step"):
+        run_recipe(load_recipe(f), only="zzz")
+
+
+def test_parallel_jobs(workdir):
+    body = "steps:\n" + "".join(
+        f"  - name: s{i}\n    run: sleep 0.5 && echo {i} > s{i}.txt\n    outs: [s{i}.txt]\n" for i in range(4)
+    )
+    f = _recipe(workdir / "p.yaml", body)
+    import time
+
+    t0 = time.perf_counter()
+    res = run_recipe(load_recipe(f), jobs=4)
+    assert set(_statuses(res).values()) == {"ran"}
+    assert time.perf_counter() - t0 < 1.9, "independent steps ran concurrently"
+
+
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray not installed")
+def test_ray_executor(workdir):
+    f = _recipe(workdir / "r.yaml", THREE)
+    res = run_recipe(load_recipe(f, {"fail": "0"}), executor="ray", jobs=2)
+    assert set(_statuses(res).values()) == {"ran"}
+    assert (workdir / "runs/c.txt").read_text() == "A\nB\n"
+
+
+@pytest.mark.parametrize("body, match", [
+    ("steps:\n  - name: a\n    run: x\n    deps: [b]\n  - name: b\n    run: y\n    deps: [a]\n",
+     "steps form a cycle: a -> b -> a"),
+    ("steps:\n  - name: a\n    run: x\n    deps: [no/such/path]\n", "line 2: step 'a' depends on 'no/such/path'"),
+    ("steps:\n  - name: a\n    run: x\n  - name: a\n    run: y\n", "line 4: duplicate step name 'a'"),
+    ("steps:\n  - name: a\n", "step 'a' needs a 'run' command"),
+    ("steps:\n  - name: a\n    run: echo {nope}\n", "unknown variable {nope}"),
+    ("steps:\n  - name: a\n    run: x\n    out: [y]\n", "unknown step key"),
+    ("steps:\n  - name: a\n    run: [x\n", "line 4, column 1: invalid YAML"),
+    ("vars: {a: 1}\nstps: []\n", "unknown top-level key"),
+    ("steps: []\n", "non-empty list"),
+])
+def test_malformed(body, match, workdir):
+    with pytest.raises(UsageError, match=match):
+        parse_recipe(body, "r.yaml")
+
+
+def test_set_unknown_var(workdir):
+    with pytest.raises(UsageError, match="has no var 'x'"):
+        parse_recipe("vars: {a: 1}\nsteps:\n  - {name: s, run: echo}\n", "r.yaml", {"x": 1})
+
+
+def test_vars_refer_to_vars_and_shell_braces_survive():
+    r = parse_recipe(
+        "vars:\n  root: runs\n  out: '{root}/x'\nsteps:\n  - name: s\n    run: echo ${HOME} {{lit}} {out}\n",
+        "r.yaml",
+    )
+    assert r.steps[0].run == "echo ${HOME} {lit} runs/x"
+
+
+def test_lock_beside_outputs(workdir):
+    r = parse_recipe("steps:\n  - {name: s, run: echo, outs: [runs/q/a, runs/q/b]}\n", "demo.yaml")
+    assert r.lock_path == workdir / "runs/q/.demo.recipe.lock"
+
+
+def test_path_hash_artifact_and_dir(workdir):
+    d = workdir / "d"
+    d.mkdir()
+    (d / "x").write_text("1")
+    h1 = path_hash(d)
+    (d / "x").write_text("2")
+    assert path_hash(d) != h1
+    (d / "manifest.json").write_text(json.dumps({"kind": "k"}))
+    assert path_hash(d).startswith("artifact:")
+    assert path_hash(workdir / "missing") is None
+
+
+# ---------------------------------------------------------------- properties
+
+names = st.from_regex(r"[a-z][a-z0-9_]{0,6}", fullmatch=True)
+values = st.text(alphabet=st.characters(blacklist_characters="{}\x00", blacklist_categories=["Cs"]), max_size=12)
+
+
+@given(st.dictionaries(names, values, min_size=1, max_size=5), st.data())
+def test_substitute_replaces_every_var(variables, data):
+    keys = data.draw(st.lists(st.sampled_from(sorted(variables)), min_size=1, max_size=6))
+    template = " ".join("{" + k + "}" for k in keys)
+    assert substitute(template, variables) == " ".join(str(variables[k]) for k in keys)
+
+
+@given(values)
+def test_substitute_is_identity_without_braces(text):
+    assert substitute(text, {}) == text
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(2, 8), st.data())
+def test_random_dags_order_respects_deps(n, data):
+    edges = {i: data.draw(st.lists(st.integers(0, i - 1), max_size=3, unique=True)) if i else [] for i in range(n)}
+    perm = data.draw(st.permutations(range(n)))
+    lines = ["steps:"]
+    for i in perm:
+        lines += [f"  - name: s{i}", f"    run: echo {i}", f"    outs: [o{i}]",
+                  f"    deps: [{', '.join(f'o{j}' for j in edges[i])}]"]
+    order = topological_order(parse_recipe("\n".join(lines) + "\n", "r.yaml"))
+    pos = {name: k for k, name in enumerate(order)}
+    assert sorted(order) == sorted(f"s{i}" for i in range(n))
+    for i, ups in edges.items():
+        for j in ups:
+            assert pos[f"s{j}"] < pos[f"s{i}"]
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(2, 6))
+def test_any_ring_is_a_cycle(n):
+    lines = ["steps:"]
+    for i in range(n):
+        lines += [f"  - name: s{i}", "    run: echo", f"    outs: [o{i}]", f"    deps: [o{(i + 1) % n}]"]
+    with pytest.raises(UsageError, match="cycle"):
+        parse_recipe("\n".join(lines) + "\n", "r.yaml")
