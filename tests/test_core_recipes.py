@@ -215,3 +215,17 @@ def test_any_ring_is_a_cycle(n):
         lines += [f"  - name: s{i}", "    run: echo", f"    outs: [o{i}]", f"    deps: [o{(i + 1) % n}]"]
     with pytest.raises(UsageError, match="cycle"):
         parse_recipe("\n".join(lines) + "\n", "r.yaml")
+
+
+def test_readme_recipe_example_runs(workdir):
+    """The recipe example in README.md parses and runs as written."""
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    block = readme.split("```yaml\n", 1)[1].split("```", 1)[0]
+    f = workdir / "example.yaml"
+    f.write_text(block)
+    res = run_recipe(load_recipe(f, {"seed": "1"}))
+    assert _statuses(res) == {"info": "ran", "summary": "ran"}
+    assert (workdir / "runs/example/torch.txt").read_text().strip().startswith("2.")
+    assert set(_statuses(run_recipe(load_recipe(f))).values()) == {"up to date"}

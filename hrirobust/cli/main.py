@@ -18,6 +18,8 @@ import typer
 
 import hrirobust
 from hrirobust.cli import _click as click
+from hrirobust.cli.output import install_progress
+from hrirobust.core import progress
 from hrirobust.core.errors import UsageError
 
 HELP = (
@@ -70,6 +72,9 @@ def _fail(message: str, code: int) -> int:
 def run(argv: list[str] | None = None) -> int:
     """Run the CLI on `argv` and return the exit code (for tests and `main`)."""
     debug = os.environ.get("HRIROBUST_DEBUG", "") not in ("", "0")
+    argv = sys.argv[1:] if argv is None else argv
+    fmt = argv[argv.index("--format") + 1] if "--format" in argv[:-1] else "human"
+    install_progress(fmt)  # rich bars on a terminal only, never for --format json
     try:
         command = typer.main.get_command(build_app())
         rv = command.main(args=argv, prog_name="hrirobust", standalone_mode=False)
@@ -106,6 +111,8 @@ def run(argv: list[str] | None = None) -> int:
                 1,
             )
         return 1
+    finally:
+        progress.set_reporter(None)
 
 
 def main() -> None:

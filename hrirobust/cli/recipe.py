@@ -86,7 +86,13 @@ def register(app: typer.Typer) -> None:
     def show(file: RecipeFile, sets: VarSets = None, fmt: Format = "human") -> None:
         """Show the recipe's DAG (each step and what it depends on) and which steps are up to
         date."""
-        from hrirobust.core.recipes import load_recipe, read_lock, step_deps, step_status, topological_order
+        from hrirobust.core.recipes import (
+            load_recipe,
+            read_lock,
+            step_deps,
+            step_status,
+            topological_order,
+        )
 
         fmt = check_format(fmt)
         recipe = load_recipe(file, parse_sets(sets or [], raw=True))
