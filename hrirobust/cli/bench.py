@@ -1,6 +1,5 @@
 """`hrirobust bench NAME`: speed benchmarks, each against its peer in the same run."""
 
-from __future__ import annotations
 
 import json
 import sys

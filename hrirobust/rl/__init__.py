@@ -1,0 +1,1 @@
+"""Reinforcement learning: batched PPO, MLP policies, rollouts and behaviour cloning."""

@@ -1,0 +1,111 @@
+"""`policy-train` as a library call: config with per-env presets, reward selection, training,
+evaluation and the policy artifact. The CLI verb only parses flags and prints.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+import time
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hrirobust.core.config import parse_sets, read_yaml_config, resolve_config
+from hrirobust.core.errors import UsageError
+from hrirobust.rl.ppo import PPOConfig, train_ppo
+
+
+@dataclasses.dataclass(frozen=True)
+class PolicyTrainConfig(PPOConfig):
+    env: str = "hrirobust/Reacher-v0"
+    """Registered env id."""
+    reward: str = "true"
+    """'true' for the env's reward, or the path of a reward artifact (reward-fit)."""
+    seed: int = 0
+    """Seeds initialisation, sampling and env resets."""
+    eval_episodes: int = 100
+    """Episodes of the final deterministic evaluation (0: skip)."""
+
+
+# Hyperparameters per env; a YAML file, --set and flags override them.
+ENV_PRESETS: dict[str, dict[str, Any]] = {
+    "hrirobust/Reacher-v0": dict(total_steps=1_000_000, num_envs=64, n_steps=32, epochs=10, minibatch_size=512,
+                                 gamma=0.9, gae_lambda=0.95, lr=3e-4, ent_coef=0.0),
+    # rl-baselines3-zoo's tuned LunarLander PPO
+    "hrirobust/LunarLander-v0": dict(total_steps=1_000_000, num_envs=16, n_steps=1024, epochs=4, minibatch_size=64,
+                                     gamma=0.999, gae_lambda=0.98, lr=3e-4, ent_coef=0.01, norm_reward=False),
+}
+
+
+def resolve_train_config(config_file=None, sets: Iterable[str] = (), **flags) -> PolicyTrainConfig:
+    """defaults < env preset < YAML file < --set < flags (the env itself may come from any layer)."""
+    first = resolve_config(PolicyTrainConfig, config_file, sets, **flags)
+    preset = ENV_PRESETS.get(first.env, {})
+    layered = [f"{k}={json.dumps(v)}" for k, v in preset.items()]
+    if config_file is not None:
+        layered += [f"{k}={json.dumps(v)}" for k, v in read_yaml_config(config_file).items()]
+    layered += [f"{k}={json.dumps(v)}" for k, v in parse_sets(sets).items()]
+    return resolve_config(PolicyTrainConfig, None, layered, **flags)
+
+
+def load_reward(reward: str, env_id: str):
+    """None for 'true', else the learned reward callable of a reward artifact."""
+    if reward == "true":
+        return None
+    if not Path(reward).exists():
+        raise UsageError(f"--reward {reward}: give 'true' or the directory of a reward artifact (reward-fit --out)")
+    try:
+        from hrirobust.reward.model import load_reward_fn
+    except ImportError as e:
+        raise UsageError(f"--reward {reward}: learned rewards need hrirobust.reward.model, which this "
+                         f"installation lacks ({e}); use --reward true") from e
+    return load_reward_fn(reward, env_id)
+
+
+def checkpoint_path(out: Path) -> Path:
+    return out.parent / f"{out.name}.ckpt"
+
+
+def train_policy(cfg: PolicyTrainConfig, out: Path, fresh: bool = False) -> dict[str, Any]:
+    """Train with PPO, evaluate, write the policy artifact at `out`; returns the summary."""
+    from hrirobust.core.artifacts import is_artifact
+    from hrirobust.rl.policies import save_policy
+    from hrirobust.rl.rollout import evaluate
+    from hrirobust.rl.vec import make_vec_env
+
+    out = Path(out)
+    # fail before training, not after it, when the artifact could not be written
+    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not is_artifact(out))):
+        raise UsageError(f"--out {out} exists and is not an artifact directory; choose another path or remove it")
+    reward_fn = load_reward(cfg.reward, cfg.env)
+    env = make_vec_env(cfg.env, cfg.num_envs)
+    ckpt = checkpoint_path(out)
+    if fresh and ckpt.exists():
+        shutil.rmtree(ckpt)
+    t0 = time.perf_counter()
+    try:
+        res = train_ppo(env, cfg, cfg.seed, reward_fn=reward_fn, checkpoint=ckpt)
+    finally:
+        env.close()
+    train_s = time.perf_counter() - t0
+    last = res.history[-1] if res.history else {}
+    summary: dict[str, Any] = {
+        "env": cfg.env, "reward": cfg.reward, "env_steps": res.global_step, "iterations": len(res.history),
+        "resumed_from_iteration": res.resumed_from, "train_wall_s": round(train_s, 2),
+        "steps_per_s": round((res.global_step - res.resumed_from * cfg.batch_size) / max(train_s, 1e-9), 1),
+        "train_ep_return": last.get("rollout/ep_return"),
+    }
+    if cfg.eval_episodes > 0:
+        pol = res.policies["agent"] if len(res.policies) == 1 else None
+        if pol is not None:
+            ev = evaluate(pol, cfg.env, cfg.eval_episodes, np.random.default_rng(cfg.seed + 1), reward_fn=reward_fn)
+            summary.update({f"eval_{k}": v for k, v in ev.items()})
+    inputs = [cfg.reward] if cfg.reward != "true" else []
+    save_policy(out, res.policies, cfg.env, config=cfg, metrics=summary, inputs=inputs, history=res.history)
+    if ckpt.exists():
+        shutil.rmtree(ckpt, ignore_errors=True)
+    return summary

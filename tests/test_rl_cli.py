@@ -1,0 +1,143 @@
+"""policy-train / policy-eval / policy-rollout end to end through the CLI, on tiny budgets."""
+
+from __future__ import annotations
+
+import json
+import sys
+import types
+
+import numpy as np
+import pytest
+
+from hrirobust.core.trajectories import load_trajectories
+from hrirobust.rl.policies import load_policy
+
+ENV = "hrirobust/Reacher-v0"
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    from hrirobust.cli.main import run
+
+    out = tmp_path_factory.mktemp("rl") / "pol"
+    rc = run(["policy-train", "--env", ENV, "--reward", "true", "--steps", "2048", "--num-envs", "8",
+              "--set", "n_steps=64", "--set", "hidden=[16,16]", "--set", "eval_episodes=4", "--out", str(out),
+              "--format", "json"])
+    assert rc == 0
+    return out
+
+
+def test_policy_train_writes_a_policy_artifact(trained):
+    manifest = json.loads((trained / "manifest.json").read_text())
+    assert manifest["kind"] == "policy"
+    assert manifest["metrics"]["env_steps"] == 2048
+    assert manifest["config"]["gamma"] == 0.9  # Reacher preset
+    assert manifest["config"]["hidden"] == [16, 16]
+    assert (trained / "train.csv").exists()
+    assert not (trained.parent / "pol.ckpt").exists()
+    assert load_policy(trained).env_id == ENV
+
+
+def test_policy_eval_prints_and_writes_table(cli, trained, tmp_path):
+    code, out, err = cli("policy-eval", "--policy", trained, "--episodes", "5", "--out", tmp_path / "e.json",
+                         "--format", "json")
+    assert code == 0, err
+    row = json.loads(out.strip().splitlines()[-1])
+    assert row["episodes"] == 5 and "true_return_std" in row and "success_rate" in row
+    assert json.loads((tmp_path / "e.json").read_text())["true_return_mean"] == row["true_return_mean"]
+
+
+def test_policy_rollout_writes_trajectories(cli, trained, tmp_path):
+    code, _, err = cli("policy-rollout", "--policy", trained, "--episodes", "3", "--epsilon", "0,1",
+                       "--out", tmp_path / "tr", "--seed", "1")
+    assert code == 0, err
+    trajs = load_trajectories(tmp_path / "tr")
+    assert len(trajs) == 6 and sorted(set(trajs.epsilon)) == [0.0, 1.0]
+    assert trajs.features.shape[-1] == 13
+
+
+@pytest.mark.slow
+def test_policy_rollout_renders_a_gif(cli, trained, tmp_path):
+    code, _, err = cli("policy-rollout", "--policy", trained, "--episodes", "1", "--out", tmp_path / "tr",
+                       "--video", tmp_path / "ep.gif")
+    assert code == 0, err
+    assert (tmp_path / "ep.gif").stat().st_size > 1000
+
+
+def test_policy_train_uses_a_learned_reward(cli, tmp_path, monkeypatch):
+    calls = []
+
+    def load_reward_fn(path, env_id):
+        assert env_id == ENV
+
+        def fn(obs, action, next_obs, features):
+            calls.append(features.shape)
+            return -np.abs(features[:, 0])
+
+        return fn
+
+    fake = types.ModuleType("hrirobust.reward.model")
+    fake.load_reward_fn = load_reward_fn
+    monkeypatch.setitem(sys.modules, "hrirobust.reward.model", fake)
+    (tmp_path / "rew").mkdir()
+    (tmp_path / "rew" / "manifest.json").write_text("{}")
+    code, out, err = cli("policy-train", "--env", ENV, "--reward", tmp_path / "rew", "--steps", "1024",
+                         "--num-envs", "8", "--set", "n_steps=64", "--set", "eval_episodes=2",
+                         "--out", tmp_path / "pol", "--format", "json")
+    assert code == 0, err
+    assert calls and calls[0] == (8, 13)
+    row = json.loads(out.strip().splitlines()[-1])
+    assert "eval_learned_return_mean" in row
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["policy-train", "--env", "hrirobust/Nope-v0", "--steps", "64"], "--env"),
+    (["policy-train", "--env", ENV, "--reward", "/no/such/reward", "--steps", "64"], "--reward"),
+    (["policy-train", "--env", ENV, "--set", "lr=-1"], "lr"),
+    (["policy-train", "--env", ENV, "--set", "bogus=1"], "bogus"),
+])
+def test_policy_train_bad_input_exits_2(cli, tmp_path, args, needle):
+    code, _, err = cli(*args, "--out", tmp_path / "p")
+    assert code == 2
+    assert needle in err and len(err.strip().splitlines()) == 1
+
+
+def test_policy_rollout_bad_epsilon_and_video(cli, trained, tmp_path):
+    code, _, err = cli("policy-rollout", "--policy", trained, "--epsilon", "2", "--out", tmp_path / "t")
+    assert code == 2 and "--epsilon" in err
+    code, _, err = cli("policy-rollout", "--policy", trained, "--video", tmp_path / "v.avi", "--out", tmp_path / "t")
+    assert code == 2 and "--video" in err
+    code, _, err = cli("policy-eval", "--policy", tmp_path / "missing")
+    assert code == 2 and "--policy" in err
+
+
+def test_policy_train_refuses_a_foreign_out_dir_before_training(cli, tmp_path):
+    (tmp_path / "busy").mkdir()
+    (tmp_path / "busy" / "notes.txt").write_text("mine")
+    code, _, err = cli("policy-train", "--env", ENV, "--steps", "64", "--out", tmp_path / "busy")
+    assert code == 2 and "--out" in err
+
+
+def test_policy_train_resumes_after_a_kill(cli, tmp_path, monkeypatch):
+    import hrirobust.rl.ppo as ppo
+
+    real = ppo.train_ppo
+    args = ["policy-train", "--env", ENV, "--steps", "2048", "--num-envs", "8", "--set", "n_steps=32",
+            "--set", "checkpoint_every=2", "--set", "eval_episodes=0", "--out", tmp_path / "pol", "--format", "json"]
+
+    def killed(*a, **kw):
+        def cb(it, row):
+            if it == 5:
+                raise KeyboardInterrupt
+        return real(*a, **kw, callback=cb)
+
+    monkeypatch.setattr("hrirobust.rl.train.train_ppo", killed)
+    code, _, _ = cli(*args)
+    assert code != 0 and (tmp_path / "pol.ckpt" / "manifest.json").exists()
+    assert not (tmp_path / "pol").exists()
+    monkeypatch.setattr("hrirobust.rl.train.train_ppo", real)
+    code, out, err = cli(*args)
+    assert code == 0, err
+    row = json.loads(out.strip().splitlines()[-1])
+    assert row["resumed_from_iteration"] == 4 and row["env_steps"] == 2048
+    assert not (tmp_path / "pol.ckpt").exists()
