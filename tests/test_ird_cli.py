@@ -1,0 +1,160 @@
+"""ird-propose, ird-experiment, ird-render end to end on tiny budgets; the history format."""
+
+from __future__ import annotations
+
+import io
+import json
+
+import pytest
+import yaml
+
+from hrirobust.core.artifacts import load_artifact
+from hrirobust.core.errors import UsageError
+from hrirobust.envs.driving import core
+from hrirobust.ird.designer import DesignQuery, TerminalDesigner, parse_weights
+from hrirobust.ird.history import history_to_yaml, load_history, parse_history
+
+ENV = {"car0": [0.0, 0.75], "car1": [-0.13, 1.0], "cone0": [0.13, 0.5], "cone1": [-0.13, 1.5]}
+TINY = ["--particles", "4", "--candidates", "2", "--set", "plan_iterations=3", "--set", "normalizers=3",
+        "--set", "mcmc_steps=2"]
+
+
+@pytest.fixture(autouse=True)
+def _eager(monkeypatch):
+    monkeypatch.setenv("HRIROBUST_NO_COMPILE", "1")  # tiny plans: compiling would dominate
+
+
+def _history(tmp_path, designs, mode="joint"):
+    p = tmp_path / "design.yaml"
+    p.write_text(yaml.safe_dump({"mode": mode, "designs": designs}))
+    return p
+
+
+def test_history_round_trips(tmp_path):
+    p = _history(tmp_path, [{"env": ENV, "weights": dict(core.TRUE_WEIGHTS)}])
+    h = load_history(p)
+    assert len(h.designs) == 1 and h.designs[0].weights == core.TRUE_WEIGHTS
+    again = parse_history(yaml.safe_load(history_to_yaml(h)), "x")
+    assert again.designs[0].env.tolist() == h.designs[0].env.tolist()
+
+
+@pytest.mark.parametrize("bad, needle", [
+    ({"env": ENV}, "designs[1] must have 'env' and 'weights'"),
+    ({"env": {**ENV, "car1": [0.1]}, "weights": {"car": 1.0}}, "designs[1]: env.car1"),
+    ({"env": ENV, "weights": {"car": 1.0, "sped": 2.0}}, "designs[1]: unknown feature 'sped'"),
+    ({"env": ENV, "weights": {"speed": 2.0}}, "designs[1]: weights need 'car'"),
+])
+def test_malformed_history_exits_2_naming_the_entry(tmp_path, cli, bad, needle):
+    p = _history(tmp_path, [{"env": ENV, "weights": {"car": 1.0}}, bad])
+    code, out, err = cli("ird-propose", "--history", p, "--out", tmp_path / "o", *TINY)
+    assert code == 2
+    assert needle in err and err.count("\n") == 1 and "Traceback" not in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_invalid_yaml_names_the_line(tmp_path, cli):
+    p = tmp_path / "design.yaml"
+    p.write_text("mode: joint\ndesigns: [\n")
+    code, _, err = cli("ird-propose", "--history", p, "--out", tmp_path / "o")
+    assert code == 2 and "line" in err
+
+
+def test_propose_writes_the_proposal_picture_and_posterior(tmp_path, cli):
+    p = _history(tmp_path, [{"env": ENV, "weights": dict(core.TRUE_WEIGHTS)}])
+    code, out, err = cli("ird-propose", "--history", p, "--method", "infogain", "--out", tmp_path / "next",
+                         "--format", "json", *TINY)
+    assert code == 0, err
+    res = json.loads(out)
+    assert res["designs"] == 1
+    art = load_artifact(tmp_path / "next", kind="ird-proposal")
+    proposal = yaml.safe_load(art.file("proposal.yaml").read_text())
+    assert set(proposal[0]["env"]) == set(ENV) and set(proposal[0]["weights"]) == set(core.FEATURES)
+    assert art.file("proposal.png").read_bytes()[:4] == b"\x89PNG"
+    assert art.load_json("posterior.json")["n_observations"] == 1
+    assert len(art.load_csv("scores.csv")) == 2
+    # the proposal, once weighted, extends the history
+    h = yaml.safe_load(p.read_text())
+    h["designs"] += proposal
+    p.write_text(yaml.safe_dump(h))
+    code, _, err = cli("ird-propose", "--history", p, "--method", "difficulty", "--out", tmp_path / "next2", *TINY)
+    assert code == 0, err
+    assert load_artifact(tmp_path / "next2").meta["designs"] == 2
+
+
+def test_a_design_adding_a_feature_reinfers_the_belief(tmp_path, cli):
+    w5 = {k: v for k, v in core.TRUE_WEIGHTS.items() if k != "obstacle"}
+    envs = [ENV, {**ENV, "car0": [0.13, 0.25]}]
+    p = _history(tmp_path, [{"env": envs[0], "weights": w5}, {"env": envs[1], "weights": dict(core.TRUE_WEIGHTS)}],
+                 mode="independent")
+    code, _, err = cli("ird-propose", "--history", p, "--method", "random", "--out", tmp_path / "o", *TINY)
+    assert code == 0, err
+    post = load_artifact(tmp_path / "o").load_json("posterior.json")
+    assert post["features"] == list(core.FEATURES) and post["n_observations"] == 2
+
+
+def test_interactive_loop_reads_weights_from_stdin(tmp_path, cli, monkeypatch):
+    p = _history(tmp_path, [])
+    answers = "speed=2 control=1 lane=1 car=1 obstacle=1 fence=2\n\nq\n"
+    monkeypatch.setattr("sys.stdin", io.StringIO(answers))
+    code, out, err = cli("ird-propose", "--history", p, "--interactive", "--out", tmp_path / "s",
+                         "--method", "random", *TINY)
+    assert code == 0, err
+    assert "Weights for speed, control, lane, car, obstacle, fence" in out
+    h = load_history(tmp_path / "s.history.yaml")
+    assert len(h.designs) == 2  # the typed weights, then the accepted estimate; q stops
+    assert h.designs[0].weights["fence"] == 2.0
+
+
+def test_terminal_and_simulated_designers_share_the_interface():
+    import numpy as np
+    import torch
+
+    from hrirobust.ird.belief import WeightSpace
+    from hrirobust.ird.designer import SimulatedDesigner
+    from hrirobust.ird.planner import FeatureSumCache, PlannerConfig
+
+    query = DesignQuery(torch.tensor([list(sum(ENV.values(), []))]), core.FEATURES)
+    out = io.StringIO()
+    w = TerminalDesigner(io.StringIO("oops\n1 2 3 1 5 6\n"), out).respond(query)
+    assert w == {"speed": 1.0, "control": 2.0, "lane": 3.0, "car": 1.0, "obstacle": 5.0, "fence": 6.0}
+    assert "expected 6 numbers" in out.getvalue()  # a bad line is explained and asked again
+    cache = FeatureSumCache(PlannerConfig(iterations=3, compile="off"))
+    sim = SimulatedDesigner(core.TRUE_WEIGHTS, WeightSpace(), cache, np.random.default_rng(0), pool_size=5)
+    w = sim.respond(query)
+    assert set(w) == set(core.FEATURES) and w["car"] == 1.0
+    with pytest.raises(ValueError, match="missing weights"):
+        parse_weights("speed=1", core.FEATURES)
+
+
+def test_render_plans_and_draws(tmp_path, cli):
+    env = tmp_path / "env.yaml"
+    env.write_text(yaml.safe_dump({"env": ENV}))
+    code, out, err = cli("ird-render", "--env", env, "--weights", "true;speed=1,car=1,lane=3",
+                         "--out", tmp_path / "e.png", "--format", "json")
+    assert code == 0, err
+    assert (tmp_path / "e.png").read_bytes()[:4] == b"\x89PNG"
+    assert "true_reward[true w*]" in json.loads(out)
+    code, _, err = cli("ird-render", "--env", env, "--weights", "speed=abc", "--out", tmp_path / "f.png")
+    assert code == 2 and "--weights" in err
+
+
+def test_experiment_end_to_end(tmp_path, cli):
+    code, out, err = cli("ird-experiment", "--methods", "infogain,random", "--mode", "joint", "--iterations", "1",
+                         "--seeds", "2", "--deploy", "3", "--particles", "4", "--candidates", "2",
+                         "--set", "design.plan_iterations=3", "--set", "design.normalizers=3",
+                         "--set", "designer_pool=4", "--set", "ratio_particles=2", "--set", "ratio_deploy=2",
+                         "--out", tmp_path / "exp", "--format", "json")
+    assert code == 0, err
+    art = load_artifact(tmp_path / "exp", kind="ird-experiment")
+    rows = art.load_csv("results.csv")
+    assert len(rows) == 2 * 2 * 2  # methods x seeds x (initial + 1 proposal)
+    assert {r["method"] for r in rows} == {"infogain", "random"}
+    assert art.file("regret.png").exists() and art.load_csv("tests.csv")
+    assert not (tmp_path / ".exp.partial").exists()
+    code, _, err = cli("ird-experiment", "--methods", "oracle", "--out", tmp_path / "x")
+    assert code == 2 and "oracle" in err
+
+
+def test_parse_history_rejects_unknown_keys():
+    with pytest.raises(UsageError, match="unknown key"):
+        parse_history({"mode": "joint", "designz": []}, "h")
