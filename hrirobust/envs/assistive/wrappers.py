@@ -1,0 +1,164 @@
+"""Fix one partner of a two-agent task to get a single-agent env.
+
+* `FixedPartnerVecEnv(env, learner="robot", partner=policy)`: a fixed human policy turns the task
+  into a robot env; `learner="human"` with a robot policy gives a human env.
+* `partner=None` is the static partner: it sends zero actions, so its servos hold its (randomised)
+  start posture. A static human is the robot-only training setting of thesis ch. 3.
+
+The single-agent env keeps the task's contract: `info["features"]`, `info["success"]`,
+`info["reward_terms"]` and `info["final_obs"]` (the learner's rows), and `feature_names` /
+`feature_tags`, so PPO, rollouts, preference generation and reward learning run on it unchanged.
+The registered ids `hrirobust/ItchScratchingStaticHuman-v0` and `hrirobust/FeedingStaticHuman-v0`
+are the static-human robot envs; pass `human=PATH` (a policy artifact with a "human" agent, or
+`POPULATION_DIR#member`) to `gymnasium.make` / `make_vec` for a fixed learned human.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+from hrirobust.envs.assistive.core import AGENTS, TwoAgentVecEnv
+
+
+def _other(agent: str) -> str:
+    if agent not in AGENTS:
+        raise ValueError(f"agent {agent!r} is not one of {AGENTS}")
+    return AGENTS[1 - AGENTS.index(agent)]
+
+
+class FixedPartnerVecEnv(gym.vector.VectorEnv):
+    """A `TwoAgentVecEnv` seen by one agent; the other acts with a fixed policy (or stays still)."""
+
+    metadata = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP, "render_modes": ["rgb_array"]}
+
+    def __init__(self, env: TwoAgentVecEnv, learner: str = "robot", partner=None, deterministic: bool = True,
+                 rng: np.random.Generator | None = None):
+        self.env = env
+        self.learner, self.partner_name = learner, _other(learner)
+        self.partner = partner
+        self.deterministic = deterministic
+        self.rng = rng if rng is not None else np.random.default_rng(0)
+        self.num_envs = env.num_envs
+        self.single_observation_space = env.single_observation_space[learner]
+        self.single_action_space = env.single_action_space[learner]
+        self.observation_space = env.observation_space[learner]
+        self.action_space = env.action_space[learner]
+        self.feature_names, self.feature_tags = env.feature_names, env.feature_tags
+        self.reward_terms = env.reward_terms
+        self.max_episode_steps = env.max_episode_steps
+        self._partner_obs = None
+
+    @property
+    def unwrapped(self):
+        return self
+
+    def _partner_action(self) -> np.ndarray:
+        dim = self.env.act_dims[self.partner_name]
+        if self.partner is None:
+            return np.zeros((self.num_envs, dim), np.float32)
+        return self.partner.act(self._partner_obs, deterministic=self.deterministic, rng=self.rng)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self.rng = np.random.default_rng([seed, 1])
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._partner_obs = obs[self.partner_name]
+        return obs[self.learner], info
+
+    def step(self, actions):
+        act = {self.learner: actions, self.partner_name: self._partner_action()}
+        obs, rew, term, trunc, info = self.env.step(act)
+        self._partner_obs = obs[self.partner_name]
+        info = dict(info)
+        if "final_obs" in info:
+            info["final_obs"] = info["final_obs"][self.learner]
+        return obs[self.learner], rew, term, trunc, info
+
+    def render(self):
+        return self.env.render_frame(0)
+
+    def render_frame(self, row: int = 0, **kw):
+        return self.env.render_frame(row, **kw)
+
+    def close(self, **kwargs):
+        self.env.close()
+
+
+class FixedPartnerEnv(gym.Env):
+    """Single-env version of `FixedPartnerVecEnv` (for `gymnasium.make`)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, vec: FixedPartnerVecEnv, render_mode: str | None = None):
+        self.vec = vec
+        self.render_mode = render_mode
+        self.observation_space = vec.single_observation_space
+        self.action_space = vec.single_action_space
+        self.feature_names, self.feature_tags = vec.feature_names, vec.feature_tags
+        self.reward_terms = vec.reward_terms
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if seed is None and not hasattr(self, "_seeded"):
+            seed = int(self.np_random.integers(2**31))
+        self._seeded = True
+        obs, info = self.vec.reset(seed=seed, options=options)
+        return obs[0], {}
+
+    def step(self, action):
+        from hrirobust.envs.assistive.core import _row
+
+        obs, rew, term, trunc, info = self.vec.step(np.asarray(action)[None])
+        info = _row(info)
+        info.update(info["reward_terms"])
+        return obs[0], float(rew[0]), bool(term[0]), bool(trunc[0]), info
+
+    def render(self):
+        return self.vec.render_frame(0)
+
+    def close(self):
+        self.vec.close()
+
+
+TASKS = {
+    "itch": "hrirobust.envs.assistive.itch:ItchScratchingVecEnv",
+    "feeding": "hrirobust.envs.assistive.feeding:FeedingVecEnv",
+    "reacher": "hrirobust.envs.assistive.reacher2d:AssistiveReacherVecEnv",
+}
+
+
+def _task_cls(task: str):
+    import importlib
+
+    if task not in TASKS:
+        raise ValueError(f"task {task!r} is not one of {', '.join(TASKS)}")
+    mod, name = TASKS[task].split(":")
+    return getattr(importlib.import_module(mod), name)
+
+
+def load_partner(spec: str | None, agent: str):
+    """None or "static" -> None; a policy artifact path, or `POPULATION#member`, -> that agent's Policy."""
+    if spec is None or spec == "static":
+        return None
+    if "#" in str(spec):
+        from hrirobust.humans.population import load_member_policy
+
+        path, member = str(spec).rsplit("#", 1)
+        return load_member_policy(path, member, agent)
+    from hrirobust.rl.policies import load_policy
+
+    return load_policy(spec, agent=agent, what=f"--{agent}")
+
+
+def make_robot_vec(num_envs: int = 1, task: str = "itch", human: str | None = "static", max_episode_steps=None,
+                   **kwargs) -> FixedPartnerVecEnv:
+    """Robot env of `task` with a static (`human="static"`) or fixed learned human (a path)."""
+    env = _task_cls(task)(num_envs, max_episode_steps=max_episode_steps, **kwargs)
+    return FixedPartnerVecEnv(env, "robot", load_partner(human, "human"))
+
+
+def make_robot_env(task: str = "itch", human: str | None = "static", render_mode: str | None = None,
+                   **kwargs) -> FixedPartnerEnv:
+    env = _task_cls(task)(1, autoreset=False, render_mode=render_mode, **kwargs)
+    return FixedPartnerEnv(FixedPartnerVecEnv(env, "robot", load_partner(human, "human")), render_mode)

@@ -1,0 +1,139 @@
+"""human-cooptimize, render and bench envs end to end through the CLI, on tiny budgets."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+
+from hrirobust.humans.population import load_member_policy, load_population, read_spec
+
+POP = """
+env: hrirobust/ItchScratching-v0
+env_kwargs: {max_episode_steps: 20}
+penalties: [3.0]
+seeds: [0]
+itch: {mode: line, per_region: 1, regions: [q3, q4]}
+splits: {train: [q3], test: [q4]}
+"""
+
+
+@pytest.fixture(scope="module")
+def population(tmp_path_factory):
+    from hrirobust.cli.main import run
+
+    d = tmp_path_factory.mktemp("pop")
+    (d / "pop.yaml").write_text(POP)
+    rc = run(["human-cooptimize", "--population", str(d / "pop.yaml"), "--steps", "80", "--num-envs", "2",
+              "--set", "n_steps=20", "--set", "epochs=1", "--set", "hidden=16,16", "--eval-episodes", "2",
+              "--out", str(d / "pop"), "--format", "json"])
+    assert rc == 0
+    return d / "pop"
+
+
+def test_human_cooptimize_writes_population_with_splits(population):
+    members, meta = load_population(population)
+    assert meta["env_id"] == "hrirobust/ItchScratching-v0"
+    assert meta["splits"] == {"train": ["q3-0-cp3-s0"], "test": ["q4-0-cp3-s0"]}
+    m = members[0]
+    assert m["c_p"] == 3.0 and 0.5 <= m["params"]["itch_s"] < 0.75 and m["params"]["itch_theta"] == pytest.approx(-math.pi / 2, abs=1e-3)
+    assert m["metrics"]["train_steps"] == 80 and 0.0 <= m["metrics"]["eval_success"] <= 1.0
+    obs = np.zeros((3, 14))
+    assert m["human"].act(obs).shape == (3, 10) and m["robot"].act(np.zeros((3, 30))).shape == (3, 7)
+    h = load_member_policy(population, "q4-0-cp3-s0", "human")
+    assert h.act(obs).shape == (3, 10)
+
+
+def test_population_member_drives_a_fixed_human_env(population):
+    from hrirobust.envs.assistive.wrappers import make_robot_vec
+
+    env = make_robot_vec(2, task="itch", human=f"{population}#q3-0-cp3-s0", max_episode_steps=5)
+    obs, _ = env.reset(seed=0)
+    obs, rew, term, trunc, info = env.step(np.zeros((2, 7)))
+    assert obs.shape == (2, 30) and np.isfinite(rew).all()
+
+
+def test_reacher_and_feeding_population_specs(tmp_path):
+    p = tmp_path / "r.yaml"
+    p.write_text("env: hrirobust/AssistiveReacher-v0\nreacher: {train: 36, test: 12}\n")
+    spec = read_spec(p)
+    alphas = {s: [m["params"]["alpha_h"] for m in spec["members"] if m["split"] == s] for s in ("train", "test")}
+    assert len(alphas["train"]) == 36 and len(alphas["test"]) == 12
+    assert max(alphas["train"]) <= math.pi / 2 and min(alphas["test"]) >= math.pi / 2
+    p.write_text("env: hrirobust/Feeding-v0\npenalties: [3, 3.5, 4]\nseeds: [0, 1]\n")
+    assert len(read_spec(p)["members"]) == 6
+
+
+def test_bad_population_is_a_usage_error(cli, tmp_path):
+    p = tmp_path / "bad.yaml"
+    p.write_text("env: hrirobust/ItchScratching-v0\nitch: {regions: [q9]}\n")
+    code, _, err = cli("human-cooptimize", "--population", p, "--steps", "10", "--out", tmp_path / "o")
+    assert code == 2 and "q9" in err
+    code, _, err = cli("human-cooptimize", "--population", tmp_path / "missing.yaml", "--out", tmp_path / "o")
+    assert code == 2 and "--population" in err
+    p.write_text("env: hrirobust/Reacher-v0\n")
+    code, _, err = cli("human-cooptimize", "--population", p, "--out", tmp_path / "o")
+    assert code == 2 and "two-agent" in err
+
+
+def _gl_works() -> bool:
+    try:
+        import mujoco
+
+        m = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='1'/></worldbody></mujoco>")
+        r = mujoco.Renderer(m, 16, 16)
+        r.update_scene(mujoco.MjData(m))
+        r.render()
+        r.close()
+        return True
+    except Exception:
+        return False
+
+
+@pytest.mark.parametrize("env_id", ["hrirobust/Feeding-v0", "hrirobust/AssistiveReacher-v0"])
+def test_render_writes_a_gif(cli, tmp_path, env_id):
+    if "Reacher" not in env_id and not _gl_works():
+        code, _, err = cli("render", "--env", env_id, "--steps", "2", "--out", tmp_path / "v.gif")
+        assert code == 2 and "MUJOCO_GL" in err
+        return
+    code, out, err = cli("render", "--env", env_id, "--steps", "3", "--width", "64", "--height", "48",
+                         "--out", tmp_path / "v.gif", "--format", "json")
+    assert code == 0, err
+    assert json.loads(out)["frames"] == 4 and os.path.getsize(tmp_path / "v.gif") > 0
+    from PIL import Image
+
+    im = Image.open(tmp_path / "v.gif")
+    assert im.size == (64, 48)  # identical frames (nobody moves) may be merged by the GIF writer
+
+
+def test_render_rejects_bad_outputs(cli, tmp_path):
+    code, _, err = cli("render", "--env", "hrirobust/Feeding-v0", "--out", tmp_path / "v.avi")
+    assert code == 2 and ".gif" in err
+    code, _, err = cli("render", "--env", "hrirobust/Reacher-v0", "--out", tmp_path / "v.gif")
+    assert code == 2 and "two-agent" in err
+
+
+def test_bench_envs_quick(cli, monkeypatch):
+    import hrirobust.bench.envs as b
+
+    monkeypatch.setattr(b, "TASKS", ("hrirobust/AssistiveReacher-v0",))
+    code, out, _ = cli("bench", "envs", "--quick", "--json")
+    assert code == 0
+    res = json.loads(out.strip().splitlines()[-1])
+    assert res["AssistiveReacher/vector_steps_per_s"] > 0 and res["AssistiveReacher/single_steps_per_s"] > 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("env_id", ["hrirobust/ItchScratchingStaticHuman-v0", "hrirobust/FeedingStaticHuman-v0"])
+def test_reward_learning_verbs_run_on_static_human_envs(cli, tmp_path, env_id):
+    code, _, err = cli("policy-train", "--env", env_id, "--reward", "true", "--steps", "256", "--num-envs", "4",
+                       "--set", "n_steps=32", "--set", "eval_episodes=1", "--out", tmp_path / "pt")
+    assert code == 0, err
+    code, _, err = cli("prefs-generate", "--policy", tmp_path / "pt", "--size", "6", "--val", "4", "--test", "4",
+                       "--max-steps", "20", "--out", tmp_path / "prefs")
+    assert code == 0, err
+    code, _, err = cli("reward-fit", "--prefs", tmp_path / "prefs", "--features", "causal", "--out", tmp_path / "rew")
+    assert code == 0, err
