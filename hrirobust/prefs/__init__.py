@@ -1,0 +1,1 @@
+"""Preference data: simulated teachers, datasets, generation."""

@@ -1,0 +1,1 @@
+"""Learned rewards: Bradley-Terry fit, evaluation (accuracy, EPIC, KL, saliency)."""

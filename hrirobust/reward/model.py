@@ -1,0 +1,163 @@
+"""The learned reward: an MLP on a feature view, saved as a "reward" artifact.
+
+The net maps one step's selected features (standardised with the training set's mean and std)
+to a scalar reward; a trajectory's return is the sum over its real steps. As in the thesis'
+public code: LeakyReLU hidden layers (default 128, 64) and a last layer without bias (a constant
+offset cancels in every preference, so it could only drift).
+
+`load_reward_fn(path, env_id)` is the contract RL uses (`policy-train --reward DIR`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from hrirobust.core.artifacts import load_artifact
+from hrirobust.core.errors import UsageError
+
+KIND = "reward"
+SCHEMA = 1
+WEIGHTS = "reward.safetensors"
+
+
+@contextlib.contextmanager
+def torch_threads(n: int) -> Iterator[None]:
+    """Run the block on `n` torch CPU threads (0: leave torch's setting), restoring it after."""
+    before = torch.get_num_threads()
+    if n:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+class RewardNet(nn.Module):
+    """Per-step reward r(x) of a feature view x, with fixed input standardisation."""
+
+    def __init__(self, n_in: int, hidden: Sequence[int] = (128, 64), mean: torch.Tensor | None = None,
+                 std: torch.Tensor | None = None):
+        super().__init__()
+        layers: list[nn.Module] = []
+        d = n_in
+        for h in hidden:
+            layers += [nn.Linear(d, h), nn.LeakyReLU()]
+            d = h
+        layers.append(nn.Linear(d, 1, bias=False))
+        self.mlp = nn.Sequential(*layers)
+        self.register_buffer("mean", torch.zeros(n_in) if mean is None else mean.float().clone())
+        self.register_buffer("std", torch.ones(n_in) if std is None else std.float().clone())
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(..., n_in) -> (...) per-step rewards."""
+        return self.mlp((x - self.mean) / self.std).squeeze(-1)
+
+    def returns(self, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """(n, T, n_in), (n, T) -> (n,) sum of rewards over real steps."""
+        return (self(x) * mask).sum(dim=1)
+
+
+def standardiser(x: np.ndarray, mask: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+    """Mean and std of the real steps of (n, T, F) features; constant columns get std 1."""
+    rows = x[mask]  # (steps, F)
+    mean = rows.mean(axis=0)
+    std = rows.std(axis=0)
+    std = np.where(std > 1e-8, std, 1.0)
+    return torch.as_tensor(mean, dtype=torch.float32), torch.as_tensor(std, dtype=torch.float32)
+
+
+class LoadedReward:
+    """A reward artifact opened for use: the net, its feature columns and names."""
+
+    def __init__(self, path: str | os.PathLike, what: str = "--reward"):
+        art = load_artifact(path, KIND, SCHEMA, what=what)
+        self.path = art.path
+        self.artifact = art
+        meta = art.meta
+        self.env_id: str = meta["env_id"]
+        self.columns = np.asarray(meta["columns"], dtype=np.int64)
+        self.feature_names: list[str] = list(meta["feature_names"])
+        self.view_names: list[str] = [self.feature_names[c] for c in self.columns]
+        self.net = RewardNet(len(self.columns), tuple(meta["hidden"]))
+        state = art.load_tensors(WEIGHTS)
+        try:
+            self.net.load_state_dict(state)
+        except RuntimeError as e:
+            raise UsageError(f"{what} {path}: weights do not match the recorded net ({e}); re-create it") from e
+        self.net.eval()
+
+    def check_env(self, env_id: str, what: str = "--reward") -> None:
+        if env_id != self.env_id:
+            raise UsageError(
+                f"{what} {self.path} was learned on {self.env_id!r}, not {env_id!r}; "
+                f"fit a reward on preferences from {env_id}"
+            )
+
+    def check_features(self, names: Sequence[str], what: str = "--reward") -> None:
+        if list(names) != self.feature_names:
+            raise UsageError(
+                f"{what} {self.path} was trained on features {self.feature_names}, but the data has "
+                f"{list(names)}; use data from the same env version"
+            )
+
+    def per_step(self, features: np.ndarray) -> np.ndarray:
+        """(..., n_features) full feature rows -> (...) learned rewards."""
+        with torch.no_grad():
+            x = torch.as_tensor(np.asarray(features, dtype=np.float32)[..., self.columns])
+            return self.net(x).numpy()
+
+    def returns(self, trajs: Any) -> np.ndarray:
+        """(n,) learned returns of a Trajectories set."""
+        self.check_features(trajs.feature_names)
+        r = self.per_step(trajs.features)
+        return (r * trajs.mask).sum(axis=1)
+
+
+def load_reward_fn(path: str | os.PathLike, env_id: str) -> Callable[..., np.ndarray]:
+    """A callable fn(obs, action, next_obs, features) -> (batch,) learned per-step rewards.
+
+    The net reads only `features`, the (batch, n_features) full vector from info["features"],
+    through the feature view it was trained on. A reward learned on another env is a UsageError.
+    """
+    rew = LoadedReward(path)
+    rew.check_env(env_id)
+    n_features = len(rew.feature_names)
+
+    def fn(obs: Any, action: Any, next_obs: Any, features: np.ndarray) -> np.ndarray:
+        f = np.asarray(features, dtype=np.float32)
+        if f.ndim == 1:
+            f = f[None]
+        if f.shape[-1] != n_features:
+            raise UsageError(
+                f"--reward {path}: expects {n_features} features ({', '.join(rew.feature_names)}), "
+                f"got {f.shape[-1]}"
+            )
+        return rew.per_step(f).reshape(-1)
+
+    fn.reward = rew  # type: ignore[attr-defined]
+    return fn
+
+
+def save_reward(out: str | os.PathLike, net: RewardNet, columns: np.ndarray, hidden: Sequence[int],
+                trajs: Any, config: Any = None, inputs: Sequence[Any] = (), metrics: dict | None = None,
+                history: list[dict] | None = None) -> None:
+    """Write a "reward" artifact: weights, the feature view and the env it was learned on."""
+    from hrirobust.core.artifacts import write_artifact
+
+    with write_artifact(out, KIND, SCHEMA, config=config, inputs=inputs) as w:
+        w.save_tensors(net.state_dict(), WEIGHTS)
+        if history:
+            w.save_csv(history, "history.csv")
+        w.meta.update({
+            "env_id": trajs.env_id, "feature_names": list(trajs.feature_names),
+            "feature_tags": list(trajs.feature_tags), "columns": [int(c) for c in columns],
+            "view": [trajs.feature_names[c] for c in columns], "hidden": [int(h) for h in hidden],
+        })
+        w.metrics.update(metrics or {})

@@ -1,0 +1,164 @@
+"""End to end through the CLI on tiny budgets: prefs-generate, reward-fit, reward-eval (all modes)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from hrirobust.core.artifacts import load_artifact
+
+ENV = "hrirobust/Reacher-v0"
+
+
+def save_random_policy(path, obs_dim=10, env_id=ENV):
+    import gymnasium as gym
+
+    from hrirobust.rl.policies import Policy, save_policy, space_spec
+
+    obs = gym.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float64)
+    act = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+    save_policy(path, Policy(space_spec(obs), space_spec(act), (16, 16)), env_id)
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory):
+    """A policy, a preference set and two rewards, made once through the CLI."""
+    from hrirobust.cli.main import run
+
+    d = tmp_path_factory.mktemp("prefs")
+    save_random_policy(d / "pol")
+    assert run(["prefs-generate", "--env", ENV, "--policy", str(d / "pol"), "--size", "12", "--val", "6",
+                "--test", "6", "--epsilons", "0,0.5,1", "--teacher", "mistakes", "--mistake-eps", "0.2",
+                "--seed", "3", "--out", str(d / "prefs")]) == 0
+    for view in ("causal", "full"):
+        assert run(["reward-fit", "--prefs", str(d / "prefs"), "--features", view, "--hidden", "16,8",
+                    "--max-epochs", "3", "--out", str(d / f"rew-{view}")]) == 0
+    return d
+
+
+def test_prefs_generate_artifact(work, cli):
+    art = load_artifact(work / "prefs", "preferences")
+    m = art.metrics
+    assert (m["train/trajectories"], m["val/trajectories"], m["test/trajectories"]) == (12, 6, 6)
+    assert (m["train/pairs"], m["test/pairs"]) == (66, 15)
+    assert 0.0 <= m["train/disagree_oracle"] <= 0.5
+    assert art.meta["env_id"] == ENV and art.meta["teacher"]["mistake_eps"] == 0.2
+    eps = art.load_npz("trajectories.npz")["epsilon"]
+    assert sorted(set(eps.tolist())) == [0.0, 0.5, 1.0]
+    # deterministic under the seed
+    code, out, _ = cli("prefs-generate", "--policy", work / "pol", "--size", "12", "--val", "6", "--test", "6",
+                       "--epsilons", "0,0.5,1", "--teacher", "mistakes", "--mistake-eps", "0.2", "--seed", "3",
+                       "--out", work / "prefs2", "--format", "json")
+    assert code == 0 and json.loads(out)["train pairs"] == 66
+    a = load_artifact(work / "prefs").load_npz("pairs.npz")
+    b = load_artifact(work / "prefs2").load_npz("pairs.npz")
+    assert all(np.array_equal(a[k], b[k]) for k in a)
+
+
+def test_prefs_generate_checkpoints(work, cli):
+    save_random_policy(work / "pol-b")
+    code, _, err = cli("prefs-generate", "--source", "checkpoints", "--policy", work / "pol", "--policy",
+                       work / "pol-b", "--size", "6", "--val", "2", "--test", "2", "--out", work / "ck")
+    assert code == 0, err
+    assert load_artifact(work / "ck").metrics["train/pairs"] == 15
+
+
+def test_reward_fit_metrics(work):
+    for view, n in (("causal", 5), ("full", 13)):
+        art = load_artifact(work / f"rew-{view}", "reward")
+        assert len(art.meta["columns"]) == n
+        for k in ("train/accuracy", "val/accuracy", "test/accuracy", "train/loss", "val/loss", "test/loss"):
+            assert k in art.metrics
+
+
+def test_reward_eval_modes(work, cli):
+    code, out, err = cli("reward-eval", "accuracy", "--reward", work / "rew-causal", "--prefs", work / "prefs",
+                         "--split", "all", "--format", "json")
+    assert code == 0, err
+    assert 0 <= json.loads(out)["test/accuracy"] <= 1
+    code, out, err = cli("reward-eval", "epic", "--reward", work / "rew-full", "--reward", "true",
+                         "--coverage", work / "prefs", "--coverage", work / "pol", "--episodes", "4",
+                         "--out", work / "ev" / "epic", "--format", "json")
+    assert code == 0, err
+    res = json.loads(out)
+    dists = [v for k, v in res.items() if k.startswith("epic/")]
+    assert len(dists) == 2 and all(0 <= v <= 1 for v in dists)
+    code, out, err = cli("reward-eval", "kl", "--reward", work / "rew-full", "--trajectories", work / "prefs", "--trajectories", work / "pol",
+                         "--episodes", "6", "--set", "kl_hidden=16,16", "--set", "kl_max_epochs=3",
+                         "--out", work / "ev" / "kl", "--format", "json")
+    assert code == 0, err
+    assert "kl/kl" in json.loads(out)
+    code, _, err = cli("reward-eval", "saliency", "--reward", work / "rew-full", "--trajectories", work / "pol",
+                       "--episodes", "1", "--out", work / "sal")
+    assert code == 0, err
+    art = load_artifact(work / "sal", "reward-eval")
+    assert {"saliency.png", "spread.png", "saliency.npz"} <= set(art.manifest["files"])
+    assert art.load_npz("saliency.npz")["saliency"].shape == (50, 13)
+    code, out, err = cli("reward-eval", "returns", "--reward", work / "rew-full", "--trajectories", work / "pol",
+                         "--trajectories", work / "prefs", "--episodes", "3", "--out", work / "ev" / "ret",
+                         "--format", "json")
+    assert code == 0, err
+    res = json.loads(out)
+    assert res["pol/episodes"] == 3 and "prefers pol over prefs" in res
+    code, out, err = cli("reward-eval", "table", "--eval", work / "ev", "--out", work / "table.md")
+    assert code == 0, err
+    table = (work / "table.md").read_text()
+    assert "| rew-full | full | mistakes (mistake_eps 0.2) |" in table and "thesis Table 3.1" in table
+    assert "| rew-full |" in table.split("EPIC")[1]
+
+
+def test_bad_inputs_exit_2(work, cli, tmp_path):
+    from hrirobust.prefs.dataset import load_dataset, save_dataset
+
+    # a preference set from another env
+    ds = load_dataset(work / "prefs")
+    other = dataclasses.replace(ds, trajectories=dataclasses.replace(ds.trajectories, env_id="hrirobust/LunarLander-v0"))
+    save_dataset(tmp_path / "lunar", other)
+    code, _, err = cli("reward-fit", "--prefs", tmp_path / "lunar", "--env", ENV, "--out", tmp_path / "r")
+    assert code == 2 and "LunarLander" in err and "\n" not in err.strip()
+    code, _, err = cli("reward-eval", "accuracy", "--reward", work / "rew-full", "--prefs", tmp_path / "lunar")
+    assert code == 2 and "LunarLander" in err
+    # a feature name that does not exist
+    code, _, err = cli("reward-fit", "--prefs", work / "prefs", "--features", "diff_x,elbow", "--out", tmp_path / "r")
+    assert code == 2 and "'elbow'" in err and "--features" in err
+    # a policy of the wrong observation size
+    save_random_policy(tmp_path / "bad-pol", obs_dim=8)
+    code, _, err = cli("prefs-generate", "--policy", tmp_path / "bad-pol", "--size", "4", "--val", "2",
+                       "--test", "2", "--out", tmp_path / "p")
+    assert code == 2 and "size 8" in err
+    code, _, err = cli("prefs-generate", "--policy", work / "pol", "--teacher", "lazy", "--out", tmp_path / "p")
+    assert code == 2 and "--teacher" in err
+    code, _, err = cli("reward-eval", "nope")
+    assert code == 2 and "choose one of" in err
+
+
+def test_help_has_examples(cli):
+    for verb in ("prefs-generate", "reward-fit", "reward-eval"):
+        code, out, _ = cli(verb, "--help")
+        assert code == 0 and "Example: hrirobust" in out
+
+
+def test_learned_reward_plugs_into_policy_train(work, cli):
+    code, out, err = cli("policy-train", "--env", ENV, "--reward", work / "rew-causal", "--steps", "256",
+                         "--num-envs", "4", "--set", "minibatch_size=64", "--set", "eval_episodes=2",
+                         "--fresh", "--out", work / "pref", "--format", "json")
+    assert code == 0, err
+    res = json.loads(out)
+    assert res["reward"] == str(work / "rew-causal") and "eval_learned_return_mean" in res
+
+
+def test_prefs_from_trajectories(cli, tmp_path):
+    from hrirobust.core.trajectories import save_trajectories
+    from hrirobust.prefs.synthetic import synthetic_trajectories
+
+    save_trajectories(tmp_path / "t", synthetic_trajectories(30, 6, np.random.default_rng(0)))
+    code, _, err = cli("prefs-generate", "--source", "trajectories", "--trajectories", tmp_path / "t",
+                       "--size", "10", "--val", "4", "--test", "4", "--teacher", "equal", "--out", tmp_path / "p")
+    assert code == 0, err
+    assert load_artifact(tmp_path / "p").metrics["train/pairs"] == 45
+    code, _, err = cli("prefs-generate", "--source", "trajectories", "--trajectories", tmp_path / "t",
+                       "--size", "L", "--out", tmp_path / "p2")
+    assert code == 2 and "needs 444" in err
