@@ -49,7 +49,8 @@ def test_same_seed_same_trajectory(env_id):
 
 @pytest.mark.parametrize("env_id", ENVS)
 def test_observations_finite_and_in_space(env_id):
-    obs, _, env = _run(env_id, 0, 120)
+    # LunarLander: long enough that random flights touch the ground with both legs
+    obs, _, env = _run(env_id, 0, 120 if "Reacher" in env_id else 300)
     assert np.isfinite(obs).all()
     assert all(env.observation_space.contains(o.astype(env.observation_space.dtype)) for o in obs)
     assert (obs.std(axis=0) > 0).all(), "an observation element is constant"
@@ -146,3 +147,28 @@ def test_lunar_shaping_matches_gymnasium():
             assert info["reward_terms"]["terminal"] == r2
             break
         assert r1 == pytest.approx(r2, abs=1e-4)
+
+
+@pytest.mark.skipif(not box2d_available(), reason="needs Box2D")
+def test_lunar_features_and_reward_terms_match_the_thesis():
+    from hrirobust.envs.lunar import FEATURE_NAMES as LN
+    from hrirobust.envs.lunar import FEATURE_TAGS as LT
+    from hrirobust.envs.lunar import shaping_potential
+
+    causal = [n for n, t in zip(LN, LT) if t == "causal"]
+    assert causal == ["x", "y", "vx", "vy", "angle", "leg_left", "leg_right", "action"]
+    assert [n for n, t in zip(LN, LT) if t == "distractor"] == ["angular_velocity"]
+    env = make("hrirobust/LunarLander-v0")
+    prev, _ = env.reset(seed=5)
+    for a in (0, 1, 2, 3, 2, 2):
+        obs, r, term, _, info = env.step(a)
+        f = dict(zip(LN, info["features"]))
+        np.testing.assert_allclose([f[k] for k in ("x", "y", "vx", "vy", "angle")], obs[:5], rtol=1e-6)
+        assert (f["angular_velocity"], f["leg_left"], f["leg_right"], f["action"]) == (obs[5], obs[6], obs[7], a)
+        t = info["reward_terms"]
+        # thesis §3.6: R = S(x) - S_prev(x) - 0.3 (main engine); side engines cost 0.03 as in gymnasium
+        assert t["shaping"] == pytest.approx(float(shaping_potential(obs) - shaping_potential(prev)), abs=1e-9)
+        assert t["fuel_main"] == (-0.3 if a == 2 else 0.0)
+        assert t["fuel_side"] == (-0.03 if a in (1, 3) else 0.0)
+        assert t["terminal"] == 0.0 and not term
+        prev = obs

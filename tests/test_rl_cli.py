@@ -141,3 +141,62 @@ def test_policy_train_resumes_after_a_kill(cli, tmp_path, monkeypatch):
     row = json.loads(out.strip().splitlines()[-1])
     assert row["resumed_from_iteration"] == 4 and row["env_steps"] == 2048
     assert not (tmp_path / "pol.ckpt").exists()
+
+
+def test_write_video_mp4_round_trips_odd_sized_frames(tmp_path):
+    import imageio.v2 as imageio
+
+    from hrirobust.rl.rollout import write_video
+
+    frames = [np.full((33, 47, 3), 20 * i, dtype=np.uint8) for i in range(10)]  # odd sizes: padded to even
+    assert write_video(tmp_path / "v.mp4", frames, fps=10) == 10
+    back = [f for f in imageio.get_reader(tmp_path / "v.mp4")]  # list() trips on len() == inf
+    assert len(back) == 10 and back[0].shape == (34, 48, 3)
+    assert abs(float(back[5].mean()) - 100) < 6 and abs(float(back[9].mean()) - 180) < 6
+    assert [p.name for p in tmp_path.iterdir()] == ["v.mp4"]  # no temporary file left behind
+
+
+def test_policy_rollout_renders_a_mujoco_mp4(cli, trained, tmp_path):
+    import imageio.v2 as imageio
+
+    code, out, err = cli("policy-rollout", "--policy", trained, "--episodes", "1", "--out", tmp_path / "tr",
+                         "--video", tmp_path / "ep.mp4", "--format", "json")
+    assert code == 0, err
+    row = json.loads(out.strip().splitlines()[-1])
+    reader = imageio.get_reader(tmp_path / "ep.mp4")
+    frames = [f for f in reader]
+    assert reader.get_meta_data()["codec"] == "h264"
+    assert len(frames) == row["video_frames"] == 51  # reset frame + 50 steps
+    assert frames[0].std() > 5  # a rendered scene, not a blank frame
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # gymnasium viewer __del__ after a failed GL init
+def test_video_render_failure_is_one_line_usage_error(cli, trained, tmp_path, monkeypatch):
+    monkeypatch.setenv("MUJOCO_GL", "no-such-backend")
+    code, _, err = cli("policy-rollout", "--policy", trained, "--episodes", "1", "--out", tmp_path / "tr",
+                       "--video", tmp_path / "ep.mp4")
+    assert code == 2
+    assert "MUJOCO_GL" in err and "--video" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "ep.mp4").exists()
+
+
+@pytest.mark.skipif(not __import__("hrirobust.envs.lunar", fromlist=["x"]).box2d_available(), reason="needs Box2D")
+def test_lunar_lander_trains_rolls_out_and_renders(cli, tmp_path):
+    import imageio.v2 as imageio
+
+    pol = tmp_path / "lunar"
+    code, out, err = cli("policy-train", "--env", "hrirobust/LunarLander-v0", "--reward", "true", "--steps", "512",
+                         "--num-envs", "4", "--set", "n_steps=128", "--set", "eval_episodes=2", "--out", pol,
+                         "--format", "json")
+    assert code == 0, err
+    row = json.loads(out.strip().splitlines()[-1])
+    assert row["env_steps"] == 512 and "eval_true_return_mean" in row
+    p = load_policy(pol)
+    assert p.discrete and p.env_id == "hrirobust/LunarLander-v0"
+    code, out, err = cli("policy-rollout", "--policy", pol, "--episodes", "2", "--out", tmp_path / "tr",
+                         "--video", tmp_path / "ep.mp4", "--max-steps", "60", "--format", "json")
+    assert code == 0, err
+    trajs = load_trajectories(tmp_path / "tr")
+    assert trajs.features.shape[-1] == 9 and trajs.actions.dtype.kind == "i"
+    frames = [f for f in imageio.get_reader(tmp_path / "ep.mp4")]
+    assert frames[0].shape == (400, 600, 3) and len(frames) >= 2

@@ -140,3 +140,61 @@ def test_config_rejects_bad_values():
         PPOConfig(num_envs=0)
     with pytest.raises(UsageError, match="gamma"):
         PPOConfig(gamma=1.5)
+
+
+@pytest.mark.parametrize("discrete,activation", [(False, "tanh"), (True, "tanh"), (False, "relu"), (True, "relu")])
+def test_closed_form_gradients_equal_autograd(discrete, activation):
+    from hrirobust.rl.policies import Policy
+    from hrirobust.rl.ppo import _autograd_grads, _manual_grads
+
+    torch.manual_seed(0)
+    obs = {"type": "box", "shape": [5], "low": [-9.0] * 5, "high": [9.0] * 5}
+    act = {"type": "discrete", "n": 4} if discrete else {"type": "box", "shape": [2], "low": [-1.0] * 2,
+                                                         "high": [1.0] * 2}
+    p = Policy(obs, act, (16, 8), activation, log_std_init=-0.3)
+    with torch.no_grad():
+        for q in p.parameters():
+            q += 0.3 * torch.randn_like(q)
+        x = torch.randn(64, 5)
+        a, logp, v = p.sample(x, torch.Generator().manual_seed(1))
+    # old log-probs shifted so that some ratios fall outside the clip range on both sides
+    batch = {"obs": x, "actions": a, "logp": logp + 0.4 * torch.randn(64), "values": v, "returns": torch.randn(64)}
+    adv = torch.randn(64)
+    cfg = dataclasses.replace(TINY, ent_coef=0.01, vf_coef=0.5, clip_coef=0.2)
+    stats_auto = _autograd_grads(p, torch.optim.Adam(p.parameters()), batch, adv, cfg, None)
+    g_auto = [q.grad.clone() for q in p.parameters()]
+    for q in p.parameters():
+        q.grad = None
+    with torch.no_grad():
+        stats_manual = _manual_grads(p, batch, adv, cfg).mean(-1)
+    for ga, q in zip(g_auto, p.parameters()):
+        torch.testing.assert_close(q.grad, ga, rtol=1e-5, atol=1e-7)
+    torch.testing.assert_close(stats_manual, stats_auto, rtol=1e-5, atol=1e-7)
+    assert 0 < float(stats_auto[4]) < 1  # the clipped branch was exercised
+
+
+def test_fast_adam_step_equals_torch_adam():
+    import copy
+
+    from hrirobust.rl.policies import Policy
+    from hrirobust.rl.ppo import _adam_stepper
+
+    torch.manual_seed(0)
+    spec = {"type": "box", "shape": [3], "low": [-1.0] * 3, "high": [1.0] * 3}
+    p1 = Policy(spec, spec, (8,))
+    p2 = copy.deepcopy(p1)
+    o1, o2 = (torch.optim.Adam(p.parameters(), lr=1e-2, eps=1e-5, fused=True) for p in (p1, p2))
+    for it in range(3):
+        for o in (o1, o2):
+            o.param_groups[0]["lr"] = 1e-2 * (1 - it / 3)
+        step = _adam_stepper(o1, list(p1.parameters()))
+        assert (step == o1.step) == (it == 0)  # the fast path needs the state the first step creates
+        for k in range(4):
+            for p in (p1, p2):
+                for q in p.parameters():
+                    q.grad = torch.sin(q.detach() * (k + 1))
+            step()
+            o2.step()
+    for a, b in zip(p1.parameters(), p2.parameters()):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    assert float(o1.state_dict()["state"][0]["step"]) == 12

@@ -106,7 +106,7 @@ def register(app: typer.Typer) -> None:
         out: Out,
         episodes: Episodes = 10,
         epsilon: Annotated[str, typer.Option("--epsilon", help="Probability of a uniformly random action per step; a comma list (0,0.2,0.4) gives --episodes episodes per value.")] = "0",
-        video: Annotated[Optional[Path], typer.Option("--video", help="Also render one episode to FILE.mp4 (needs imageio-ffmpeg) or FILE.gif.")] = None,
+        video: Annotated[Optional[Path], typer.Option("--video", help="Also render one episode to FILE.mp4 (H.264 via imageio-ffmpeg) or FILE.gif; MuJoCo envs render offscreen with MUJOCO_GL=egl (default) or osmesa.")] = None,
         agent: Annotated[Optional[str], typer.Option("--agent", help="Agent of a multi-agent policy.")] = None,
         stochastic: Stochastic = False,
         max_steps: MaxSteps = None,

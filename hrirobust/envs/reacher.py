@@ -103,6 +103,11 @@ class ReacherVecEnv(gym.vector.VectorEnv):
         self.max_episode_steps = int(max_episode_steps or EPISODE_STEPS)
         self.model = mujoco.MjModel.from_xml_path(_XML)
         self.datas = [mujoco.MjData(self.model) for _ in range(self.num_envs)]
+        # MjData's arrays are views of its own memory: take them once, not per step and env
+        self._ctrl = [d.ctrl for d in self.datas]
+        self._qpos = [d.qpos for d in self.datas]
+        self._qvel = [d.qvel for d in self.datas]
+        self._xpos = [d.xpos for d in self.datas]
         self._tip = self.model.body("fingertip").id
         self._target = self.model.body("target").id
         self.init_qpos = self.datas[0].qpos.copy()
@@ -159,11 +164,15 @@ class ReacherVecEnv(gym.vector.VectorEnv):
 
     def step(self, actions):
         actions = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, -1)
-        m = self.model
-        for i, d in enumerate(self.datas):
-            d.ctrl[:] = actions[i]
-            mujoco.mj_step(m, d, nstep=FRAME_SKIP)
-            self._read(i)
+        m, step = self.model, mujoco.mj_step
+        for d, ctrl, a in zip(self.datas, self._ctrl, actions):
+            ctrl[:] = a
+            step(m, d, nstep=FRAME_SKIP)
+        # what _read does for one env, for all of them
+        np.concatenate(self._qpos, out=self.qpos.reshape(-1))  # qpos is C-contiguous: a view
+        np.concatenate(self._qvel, out=self.qvel.reshape(-1))
+        xpos = np.concatenate(self._xpos).reshape(self.num_envs, -1, 3)
+        self.diff = xpos[:, self._tip] - xpos[:, self._target]
         self._elapsed += 1
         terms = reacher_reward_terms(self.diff, actions)
         reward = terms["reward_dist"] + terms["reward_ctrl"]
@@ -185,7 +194,7 @@ class ReacherVecEnv(gym.vector.VectorEnv):
         return obs, reward, terminated, truncated, info
 
     def close(self, **kwargs):
-        self.datas = []
+        self.datas, self._ctrl, self._qpos, self._qvel, self._xpos = [], [], [], [], []
 
 
 def make_vec(num_envs: int = 1, max_episode_steps: int | None = None, **kwargs) -> ReacherVecEnv:

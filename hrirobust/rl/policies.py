@@ -133,12 +133,17 @@ class Policy(nn.Module):
     def heads(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(actor output (batch, act_dim): mean or logits, value (batch,))."""
         h = x.unsqueeze(0).expand(2, *x.shape)
-        n = len(self.weights)
+        ws, bs = self.layers()
+        n = len(ws)
         for i in range(n):
-            h = torch.baddbmm(self.biases[i], h, self.weights[i])
+            h = torch.baddbmm(bs[i], h, ws[i])
             if i < n - 1:
                 h = self._act_fn(h)
         return h[0], h[1, :, 0]
+
+    def layers(self) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+        """(weights, biases) as plain lists; indexing a ParameterList is slow (string keys)."""
+        return list(self.weights._parameters.values()), list(self.biases._parameters.values())
 
     def actor(self, x: torch.Tensor) -> torch.Tensor:
         return self.heads(x)[0]

@@ -39,7 +39,7 @@ import torch
 from hrirobust.core import progress
 from hrirobust.core.artifacts import is_artifact, load_artifact, write_artifact
 from hrirobust.core.errors import UsageError
-from hrirobust.rl.policies import Policy, space_spec
+from hrirobust.rl.policies import _LOG_2PI, Policy, space_spec
 from hrirobust.rl.vec import real_next_obs
 
 RewardFn = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
@@ -248,7 +248,8 @@ def _train(env, cfg, seed, reward_fn, aux_loss, policies, frozen, checkpoint, ca
     trained = [n for n in names if n not in frozen]
     reward_fns = _per_agent(reward_fn, names, "reward_fn")
     aux = _per_agent(aux_loss, names, "aux_loss")
-    opts = {n: torch.optim.Adam(pols[n].parameters(), lr=cfg.lr, eps=1e-5, foreach=True) for n in trained}
+    # fused Adam: one kernel per step for all parameters (the per-tensor ops dominate at MLP sizes)
+    opts = {n: torch.optim.Adam(pols[n].parameters(), lr=cfg.lr, eps=1e-5, fused=True) for n in trained}
     scalers = {n: _ReturnScaler(n_env, cfg.gamma) for n in names}
     gen = torch.Generator().manual_seed(int(seed))
     n_iter = math.ceil(cfg.total_steps / cfg.batch_size)
@@ -387,61 +388,172 @@ def _train(env, cfg, seed, reward_fn, aux_loss, policies, frozen, checkpoint, ca
 
 
 def _update(p: Policy, opt, flat: dict, cfg: PPOConfig, gen: torch.Generator, aux: AuxLoss | None) -> dict:
-    """`cfg.epochs` passes of clipped-objective minibatch updates over one batch."""
+    """`cfg.epochs` passes of clipped-objective minibatch updates over one batch.
+
+    Without an auxiliary loss, value clipping or a leaky activation the gradients are computed in
+    closed form (`_manual_grads`: a forward and a backward pass of a few batched matmuls, no
+    autograd graph); otherwise by autograd. Both give the same gradients (tests check this).
+    """
+    manual = aux is None and not cfg.clip_vloss and p.activation in ("tanh", "relu")
     p.train()
     n = flat["adv"].shape[0]
     mb = min(cfg.minibatch_size, n)
     keys = ["pg_loss", "v_loss", "entropy", "approx_kl", "clipfrac"] + (["aux_loss"] if aux is not None else [])
-    sums = torch.zeros(len(keys))
-    count = 0
+    rows: list[torch.Tensor] = []  # per minibatch: its stats (autograd) or per-sample stats (manual)
     params = list(p.parameters())
+    n_mb = (n - mb) // mb + 1
+    used = n_mb * mb
+    step = _adam_stepper(opt, params)
     for _epoch in range(cfg.epochs):
-        perm = torch.randperm(n, generator=gen)
+        perm = torch.randperm(n, generator=gen)[:used]
         shuffled = {k: v[perm] for k, v in flat.items()}  # one gather per epoch; minibatches are views
+        adv_all = shuffled["adv"]
+        if cfg.norm_adv and mb > 1:  # per-minibatch normalisation, all minibatches of the epoch at once
+            a2 = adv_all.view(n_mb, mb)
+            adv_all = ((a2 - a2.mean(1, keepdim=True)) / (a2.std(1, keepdim=True) + 1e-8)).view(-1)
         kl_stop = False
-        for s in range(0, n - mb + 1, mb):
+        for j in range(n_mb):
+            s = j * mb
             batch = {k: v[s:s + mb] for k, v in shuffled.items()}
-            logp, ent, v = p.evaluate(batch["obs"], batch["actions"])
-            log_ratio = logp - batch["logp"]
-            ratio = log_ratio.exp()
-            adv = batch["adv"]
-            if cfg.norm_adv and mb > 1:
-                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-            pg_loss = torch.max(-adv * ratio, -adv * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef)).mean()
-            if cfg.clip_vloss:
-                v_clip = batch["values"] + (v - batch["values"]).clamp(-cfg.clip_coef, cfg.clip_coef)
-                v_loss = torch.max((v - batch["returns"]).square(), (v_clip - batch["returns"]).square()).mean()
+            adv = adv_all[s:s + mb]
+            if manual:
+                with torch.no_grad():
+                    terms = _manual_grads(p, batch, adv, cfg)
             else:
-                v_loss = (v - batch["returns"]).square().mean()
-            ent_mean = ent.mean()
-            loss = pg_loss + cfg.vf_coef * v_loss - cfg.ent_coef * ent_mean
-            terms = [pg_loss, v_loss, ent_mean]
-            if aux is not None:
-                a_loss = aux(p, batch)
-                loss = loss + a_loss
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
+                terms = _autograd_grads(p, opt, batch, adv, cfg, aux)
             grads = [q.grad for q in params if q.grad is not None]
             norm = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
             torch._foreach_mul_(grads, torch.clamp(cfg.max_grad_norm / (norm + 1e-6), max=1.0))
-            opt.step()
-            with torch.no_grad():
-                approx_kl = ((ratio - 1) - log_ratio).mean()
-                terms += [approx_kl, ((ratio - 1).abs() > cfg.clip_coef).float().mean()]
-                if aux is not None:
-                    terms.append(a_loss)
-                sums += torch.stack([t.detach() for t in terms])
-            count += 1
-            if cfg.target_kl is not None and float(approx_kl) > 1.5 * cfg.target_kl:
-                kl_stop = True
-                break
+            step()
+            rows.append(terms)
+            if cfg.target_kl is not None:
+                kl = float(terms[3].mean())  # mean of the per-sample KL terms = the minibatch's approx KL
+                if kl > 1.5 * cfg.target_kl:
+                    kl_stop = True
+                    break
         if kl_stop:
             break
     p.eval()
-    out = {k: float(v) / max(count, 1) for k, v in zip(keys, sums)}
+    # minibatches are equally large, so the mean over per-sample rows = the mean of minibatch means
+    means = torch.cat(rows, dim=-1).mean(-1) if manual else torch.stack(rows).mean(0)
+    out = {k: float(v) for k, v in zip(keys, means)}
     y, yhat = flat["returns"], flat["values"]
     out["explained_variance"] = float(1 - (y - yhat).var() / (y.var() + 1e-8))
     return out
+
+
+def _adam_stepper(opt, params: list) -> Callable[[], None]:
+    """`opt.step` for a fused single-group torch Adam, minus its per-call Python bookkeeping
+    (grouping tensors by device and dtype, state checks): the same two kernels Adam's fused path
+    runs (step count + 1, `torch._fused_adam_`) on the optimiser's own state, so state_dict and
+    checkpoints are unchanged. Falls back to `opt.step` until the state exists (first step) or
+    when the optimiser is not a plain fused Adam."""
+    g = opt.param_groups[0] if len(opt.param_groups) == 1 else None
+    fast = (isinstance(opt, torch.optim.Adam) and g is not None and g.get("fused") and not g["amsgrad"]
+            and not g["maximize"] and g["weight_decay"] == 0 and hasattr(torch, "_fused_adam_")
+            and all(q in opt.state and "exp_avg" in opt.state[q] for q in params))
+    if not fast:
+        return opt.step
+    st = [opt.state[q] for q in params]
+    exp_avgs, exp_avg_sqs, steps = [x["exp_avg"] for x in st], [x["exp_avg_sq"] for x in st], [x["step"] for x in st]
+    beta1, beta2 = g["betas"]
+
+    def step() -> None:
+        grads = [q.grad for q in params]
+        with torch.no_grad():
+            torch._foreach_add_(steps, 1)
+            torch._fused_adam_(params, grads, exp_avgs, exp_avg_sqs, [], steps, amsgrad=False, lr=g["lr"],
+                               beta1=beta1, beta2=beta2, weight_decay=0.0, eps=g["eps"], maximize=False,
+                               grad_scale=None, found_inf=None)
+
+    return step
+
+
+def _autograd_grads(p: Policy, opt, batch: dict, adv: torch.Tensor, cfg: PPOConfig, aux) -> torch.Tensor:
+    """Loss of one minibatch, backpropagated by autograd into the parameters' .grad; returns the
+    stats (pg_loss, v_loss, entropy, approx_kl, clipfrac[, aux_loss])."""
+    logp, ent, v = p.evaluate(batch["obs"], batch["actions"])
+    log_ratio = logp - batch["logp"]
+    ratio = log_ratio.exp()
+    pg_loss = torch.max(-adv * ratio, -adv * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef)).mean()
+    if cfg.clip_vloss:
+        v_clip = batch["values"] + (v - batch["values"]).clamp(-cfg.clip_coef, cfg.clip_coef)
+        v_loss = torch.max((v - batch["returns"]).square(), (v_clip - batch["returns"]).square()).mean()
+    else:
+        v_loss = (v - batch["returns"]).square().mean()
+    ent_mean = ent.mean()
+    loss = pg_loss + cfg.vf_coef * v_loss - cfg.ent_coef * ent_mean
+    terms = [pg_loss, v_loss, ent_mean]
+    if aux is not None:
+        a_loss = aux(p, batch)
+        loss = loss + a_loss
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    with torch.no_grad():
+        terms += [((ratio - 1) - log_ratio).mean(), ((ratio - 1).abs() > cfg.clip_coef).float().mean()]
+        if aux is not None:
+            terms.append(a_loss)
+        return torch.stack([t.detach() for t in terms])
+
+
+def _manual_grads(p: Policy, batch: dict, adv: torch.Tensor, cfg: PPOConfig) -> torch.Tensor:
+    """The gradient of the PPO loss (clipped surrogate + vf_coef * MSE - ent_coef * entropy) of one
+    minibatch in closed form, written into the parameters' .grad; returns the same stats as
+    `_autograd_grads`. Forward: the stacked actor/critic MLP (`Policy.heads`), keeping activations;
+    backward: two batched matmuls per layer."""
+    x = batch["obs"]
+    B = x.shape[0]
+    W, b = p.layers()
+    L = len(W)
+    tanh = p.activation == "tanh"
+    hs = [x.unsqueeze(0).expand(2, *x.shape)]
+    for i in range(L):
+        z = torch.baddbmm(b[i], hs[-1], W[i])
+        hs.append((torch.tanh(z) if tanh else torch.relu(z)) if i < L - 1 else z)
+    out, v = hs[-1][0], hs[-1][1, :, 0]
+    acts = batch["actions"]
+    if p.discrete:
+        logp_all = torch.log_softmax(out, -1)
+        probs = logp_all.exp()
+        idx = acts.long().reshape(-1, 1)
+        logp = logp_all.gather(-1, idx).squeeze(-1)
+        ent = -(probs * logp_all).sum(-1)
+    else:
+        inv_std = torch.exp(-p.log_std)
+        zq = (acts - out) * inv_std
+        logp = (-0.5 * zq.square() - p.log_std - 0.5 * _LOG_2PI).sum(-1)
+        ent = (0.5 + 0.5 * _LOG_2PI + p.log_std).sum().expand(B)
+    log_ratio = logp - batch["logp"]
+    ratio = log_ratio.exp()
+    lo, hi = 1 - cfg.clip_coef, 1 + cfg.clip_coef
+    surr1, surr2 = -adv * ratio, -adv * ratio.clamp(lo, hi)
+    err = v - batch["returns"]
+    # d loss / d logp: the unclipped branch's gradient, except where the clipped branch is larger
+    # (then the ratio lies outside [lo, hi] and the clamp has zero gradient)
+    g_logp = torch.where(surr2 > surr1, 0.0, -adv) * ratio / B
+    d_out = torch.zeros_like(hs[-1])
+    if p.discrete:
+        # d logp / d logits = onehot - p; d H / d logits = -p (log p + H)
+        g = -g_logp[:, None] * probs
+        g.scatter_add_(1, idx, g_logp[:, None])
+        g += (cfg.ent_coef / B) * probs * (logp_all + ent[:, None])
+        d_out[0] = g
+    else:
+        d_out[0] = g_logp[:, None] * zq * inv_std  # d logp / d mean = z / std
+        # d logp / d log_std = z^2 - 1; the entropy's is 1
+        p.log_std.grad = (g_logp[:, None] * (zq.square() - 1)).sum(0) - cfg.ent_coef
+    d_out[1, :, 0] = (2 * cfg.vf_coef / B) * err
+    d = d_out
+    for i in reversed(range(L)):
+        W[i].grad = torch.bmm(hs[i].transpose(1, 2), d)
+        b[i].grad = d.sum(1, keepdim=True)
+        if i > 0:
+            da = torch.bmm(d, W[i].transpose(1, 2))
+            # fused activation backward: da * (1 - h^2) for tanh, da * (h > 0) for relu
+            d = torch.ops.aten.tanh_backward(da, hs[i]) if tanh else torch.ops.aten.threshold_backward(da, hs[i], 0.0)
+    # per-sample stats (pg_loss, v_loss, entropy, approx_kl, clipfrac), averaged by `_update`
+    return torch.stack([torch.maximum(surr1, surr2), err.square(), ent, (ratio - 1) - log_ratio,
+                        ((ratio - 1).abs() > cfg.clip_coef).float()])
 
 
 # ---------------------------------------------------------------- checkpoints (no pickle)

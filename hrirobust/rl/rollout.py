@@ -7,6 +7,7 @@ runs episodes i, i + N, ...), so which episodes are kept does not depend on how 
 
 from __future__ import annotations
 
+import contextlib
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -52,9 +53,24 @@ def rollout(policy: Policy, env_id: str, n_episodes: int, rng: np.random.Generat
     n_env = max(1, min(int(num_envs), n_episodes))
     env = make_vec_env(env_id, n_env, max_steps)
     try:
-        return _collect(policy, env, env_id, n_episodes, rng, epsilon, deterministic)
+        with one_thread():
+            return _collect(policy, env, env_id, n_episodes, rng, epsilon, deterministic)
     finally:
         env.close()
+
+
+@contextlib.contextmanager
+def one_thread():
+    """Run torch on one CPU thread (process-wide, restored after): a small MLP on a batch of a few
+    observations is fastest on one, and on a loaded machine extra threads wait on each other."""
+    import torch
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(n)
 
 
 def _collect(policy, env, env_id, n_episodes, rng, epsilon, deterministic) -> Trajectories:
@@ -141,43 +157,101 @@ def evaluate(policy: Policy, env_id: str, n_episodes: int, rng: np.random.Genera
     return out
 
 
-def render_episode(policy: Policy, env_id: str, path: str | os.PathLike, rng: np.random.Generator,
-                   deterministic: bool = True, fps: int = 25) -> int:
-    """Render one episode to `path` (.mp4 needs imageio-ffmpeg; .gif uses Pillow); returns frames."""
+def _even(frame: np.ndarray) -> np.ndarray:
+    """Pad a (H, W, 3) frame to even height and width (H.264 with yuv420p needs both even)."""
+    f = np.asarray(frame, dtype=np.uint8)
+    if f.ndim == 2:
+        f = np.repeat(f[..., None], 3, axis=2)
+    f = f[..., :3]
+    h, w = f.shape[:2]
+    if h % 2 or w % 2:
+        f = np.pad(f, ((0, h % 2), (0, w % 2), (0, 0)), mode="edge")
+    return f
+
+
+def write_video(path: str | os.PathLike, frames, fps: int = 25) -> int:
+    """Write RGB frames (H, W, 3) uint8 to `path` atomically: .mp4 (H.264 through imageio-ffmpeg's
+    bundled ffmpeg) or .gif (Pillow). Returns the number of frames written."""
     from hrirobust.core.artifacts import atomic_path
-    from hrirobust.envs import make
 
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in (".mp4", ".gif"):
         raise UsageError(f"--video {path}: give a .mp4 or .gif file name")
+    frames = [_even(f) for f in frames]
+    if not frames:
+        raise ValueError("write_video: no frames")
+    if len({f.shape for f in frames}) != 1:
+        raise ValueError("write_video: frames differ in size")
     if suffix == ".mp4":
         try:
-            import imageio.v2 as imageio
-            import imageio_ffmpeg  # noqa: F401
+            import imageio_ffmpeg
         except ImportError as e:
             raise UsageError(f"--video {path}: writing .mp4 needs the imageio-ffmpeg package, which is not "
                              "installed; install it or give a .gif file name") from e
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    env = make(env_id, render_mode="rgb_array")
-    frames = []
-    try:
-        obs, _ = env.reset(seed=int(rng.integers(2**31)))
-        frames.append(env.render())
-        while True:
-            a = policy.act(np.asarray(obs)[None], deterministic=deterministic, rng=rng)[0]
-            obs, _, term, trunc, _ = env.step(a)
-            frames.append(env.render())
-            if term or trunc:
-                break
-    finally:
-        env.close()
     with atomic_path(path) as tmp:
         if suffix == ".mp4":
-            imageio.mimwrite(tmp, frames, fps=fps)
+            h, w = frames[0].shape[:2]
+            # macro_block_size=1: frames are already even-sized, so ffmpeg must not rescale them
+            writer = imageio_ffmpeg.write_frames(str(tmp), (w, h), fps=fps, codec="libx264",
+                                                 pix_fmt_out="yuv420p", quality=7, macro_block_size=1,
+                                                 ffmpeg_log_level="error")
+            writer.send(None)  # start ffmpeg
+            try:
+                for f in frames:
+                    writer.send(np.ascontiguousarray(f))
+            finally:
+                writer.close()
         else:
             from PIL import Image
 
             imgs = [Image.fromarray(f) for f in frames]
             imgs[0].save(tmp, save_all=True, append_images=imgs[1:], duration=int(1000 / fps), loop=0)
     return len(frames)
+
+
+def render_episode(policy: Policy, env_id: str, path: str | os.PathLike, rng: np.random.Generator,
+                   deterministic: bool = True, fps: int = 25) -> int:
+    """Render one episode to `path` (.mp4 or .gif, see `write_video`); returns the frame count.
+
+    MuJoCo envs render offscreen through EGL (`MUJOCO_GL=egl` unless the variable is set);
+    a failing GL backend is a one-line UsageError naming MUJOCO_GL.
+    """
+    from hrirobust.envs import make
+
+    path = Path(path)
+    if path.suffix.lower() not in (".mp4", ".gif"):
+        raise UsageError(f"--video {path}: give a .mp4 or .gif file name")
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    env = make(env_id, render_mode="rgb_array")
+    frames = []
+    try:
+        with one_thread():
+            obs, _ = env.reset(seed=int(rng.integers(2**31)))
+            frames.append(_render(env, path))
+            while True:
+                a = policy.act(np.asarray(obs)[None], deterministic=deterministic, rng=rng)[0]
+                obs, _, term, trunc, _ = env.step(a)
+                frames.append(_render(env, path))
+                if term or trunc:
+                    break
+    finally:
+        with contextlib.suppress(Exception):
+            env.close()
+    return write_video(path, frames, fps=fps)
+
+
+def _render(env, path) -> np.ndarray:
+    try:
+        frame = env.render()
+    except UsageError:
+        raise
+    except Exception as e:  # GL context creation fails inside mujoco / PyOpenGL with assorted types
+        gl = os.environ.get("MUJOCO_GL", "")
+        msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise UsageError(f"--video {path}: offscreen rendering failed with MUJOCO_GL={gl} ({msg[:160]}); "
+                         "set MUJOCO_GL=egl or MUJOCO_GL=osmesa to a backend this machine has, "
+                         "or leave out --video") from e
+    if frame is None:
+        raise UsageError(f"--video {path}: the env returned no frame; it cannot render rgb_array")
+    return frame

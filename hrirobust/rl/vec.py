@@ -44,13 +44,14 @@ def make_vec_env(env_id: str, num_envs: int, max_episode_steps: int | None = Non
             [lambda: make(env_id, **kw) for _ in range(num_envs)],
             autoreset_mode=gym.vector.AutoresetMode.SAME_STEP))
     base = env.unwrapped if hasattr(env, "unwrapped") else env
-    env.feature_names = getattr(base, "feature_names", None) or _single_attr(env, "feature_names")
-    env.feature_tags = getattr(base, "feature_tags", None) or _single_attr(env, "feature_tags")
+    env.feature_names = getattr(base, "feature_names", None) or _single_attr(base, "feature_names")
+    env.feature_tags = getattr(base, "feature_tags", None) or _single_attr(base, "feature_tags")
     env.env_id = env_id
     return env
 
 
 def _single_attr(env, name):
+    """`name` of the first sub-env (a VectorWrapper does not forward `get_attr`: pass the unwrapped env)."""
     try:
         return tuple(env.get_attr(name)[0])
     except Exception:
