@@ -378,22 +378,9 @@ def atomic_file(path: str | os.PathLike, mode: str = "w") -> Iterator[Any]:
 
     For verbs whose output is a single file (a PNG, a JSONL table) rather than an artifact.
     """
-    path = Path(path)
-    if path.is_dir():
-        raise UsageError(f"--out {path} is a directory; give a file path")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f"{_TMP_PREFIX}{path.name}-", dir=path.parent)
-    os.close(fd)
-    try:
-        enc = None if "b" in mode else "utf-8"
-        with open(tmp, mode, encoding=enc) as f:
+    with atomic_path(path) as tmp:
+        with open(tmp, mode, encoding=None if "b" in mode else "utf-8") as f:
             yield f
-        os.chmod(tmp, _umask_mode())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
 
 
 @contextlib.contextmanager
