@@ -51,3 +51,11 @@ steps:
   - name: bench-envs
     run: hrirobust bench envs --quick --json > {out}/bench-envs.json
     outs: ["{out}/bench-envs.json"]
+
+  # Context steering (ch. 7): the same prompt at four lambdas on the default LLM (SmolLM2-135M)
+  - name: cos-generate
+    run: >-
+      hrirobust cos-generate --context "I am a toddler." --prompt "Explain Newton's second law."
+      --lambda=-1,0,1,3 --max-new-tokens 48 --greedy
+      --out {out}/cos/toddler.jsonl --markdown {out}/cos/toddler.md
+    outs: ["{out}/cos/toddler.jsonl", "{out}/cos/toddler.md"]

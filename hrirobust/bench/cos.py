@@ -1,0 +1,128 @@
+"""CoS on the default model against its peers, greedy, in one process.
+
+(a) cos-generate at one lambda against plain `model.generate` on the prompt with context
+    (goal: >= 0.8x its tokens per second; the thesis reports CoS at about twice the compute);
+(b) one batched call with 8 lambdas against 8 separate calls (goal: >= 4x faster);
+(c) the lambda posterior of the text from (a) on a 61-point grid against a 1-point grid (goal:
+    <= 1.3x the time) and against re-scoring the text once per lambda, as the published code
+    does (goal: >= 20x faster).
+
+Each pair is timed alternately and the best of a few rounds is kept (2 for (a) and (b), 3 for
+the grids; (b) once with --quick), so a burst of load from other processes hits both sides.
+"""
+
+from __future__ import annotations
+
+import time
+
+NAME = "cos"
+DESCRIPTION = ("CoS generation vs model.generate, 8 lambdas batched vs 8 calls, a 61-point "
+               "lambda grid vs 1 point and vs re-scoring per lambda (default model)")
+
+CONTEXT = "I enjoy comedy movies."
+PROMPT = "Tell me about the movie Blade Runner 2049."
+LAMBDAS8 = [-1.0, -0.5, 0.0, 0.5, 1.0, 1.5, 2.0, 3.0]
+
+
+def _timed(fn):
+    t0 = time.perf_counter()
+    out = fn()
+    return time.perf_counter() - t0, out
+
+
+def run(quick: bool = False) -> dict:
+    import torch
+
+    from hrirobust.cos.generate import SteerJob, generate_steered
+    from hrirobust.cos.infer import lambda_posterior, score_rows
+    from hrirobust.cos.models import ModelOptions, branch_ids, load_model, prompt_style
+    from hrirobust.cos.steer import Sampling, cos_text_logprob
+    from hrirobust.cos.tasks import parse_lambdas
+
+    n_new = 16 if quick else 64
+    load_s, lm = _timed(lambda: load_model(ModelOptions(device="cpu")))
+    style = prompt_style(lm, ModelOptions())
+    base = tuple(branch_ids(lm, style, PROMPT, None))
+    ctx = tuple(branch_ids(lm, style, PROMPT, CONTEXT))
+    job = SteerJob(base=base, contexts=(ctx,), key="bench")
+    greedy = Sampling(greedy=True)
+    model = lm.model
+
+    def cos(lams):
+        return generate_steered(model, [job], lams, greedy, n_new, eos_ids=lm.eos_ids,
+                                pad_id=lm.pad_id, stop_at_eos=False)[0]
+
+    def vanilla():
+        ids = torch.tensor([ctx])
+        with torch.inference_mode():
+            return model.generate(ids, attention_mask=torch.ones_like(ids), do_sample=False,
+                                  max_new_tokens=n_new, min_new_tokens=n_new,
+                                  pad_token_id=lm.pad_id)
+
+    with torch.inference_mode():  # warm-up: first-call allocations and kernel choice
+        cos([1.0])[0]
+        vanilla()
+
+    # (a) one lambda against model.generate, alternating, best of two
+    t_van, t_cos, text_tokens = [], [], None
+    for _ in range(2):
+        dt, _ = _timed(vanilla)
+        t_van.append(dt)
+        dt, g = _timed(lambda: cos([1.0]))
+        t_cos.append(dt)
+        text_tokens = g[0].tokens
+    tok_s_van, tok_s_cos = n_new / min(t_van), n_new / min(t_cos)
+
+    # (b) 8 lambdas in one call against 8 calls, alternating, best of `rounds`
+    rounds = 1 if quick else 2
+    t_batch8, t_calls8 = float("inf"), float("inf")
+    for _ in range(rounds):
+        t_batch8 = min(t_batch8, _timed(lambda: cos(LAMBDAS8))[0])
+        t_calls8 = min(t_calls8, _timed(lambda: [cos([lam]) for lam in LAMBDAS8])[0])
+
+    # (c) posterior of the (a) text: grid of 61 vs 1 vs re-scoring per lambda
+    grid = parse_lambdas("-3:3:0.1")
+    rows = [(ctx, text_tokens), (base, text_tokens)]
+
+    def infer(g):
+        lp_c, lp_b = score_rows(model, rows, lm.pad_id)
+        return lambda_posterior(lp_c, lp_b, text_tokens, g)
+
+    infer([1.0])  # warm-up of the teacher-forced shapes
+    t_grid1, t_grid61 = float("inf"), float("inf")
+    for _ in range(3):  # alternating, best of 3
+        t_grid1 = min(t_grid1, _timed(lambda: infer([1.0]))[0])
+        t_grid61 = min(t_grid61, _timed(lambda: infer(grid))[0])
+    tgt = torch.as_tensor(text_tokens)
+    n_rescore = 8 if quick else len(grid)
+
+    def rescore():
+        for lam in grid[:n_rescore]:
+            lp_c, lp_b = score_rows(model, rows, lm.pad_id)
+            cos_text_logprob(lp_c, lp_b, tgt, [lam])
+
+    t_rescore, _ = _timed(rescore)
+    t_rescore_61 = t_rescore * len(grid) / n_rescore
+
+    res = {
+        "model": lm.name,
+        "new_tokens": n_new,
+        "torch_threads": torch.get_num_threads(),
+        "load_s": round(load_s, 2),
+        "tok_per_s_vanilla": round(tok_s_van, 2),
+        "tok_per_s_cos": round(tok_s_cos, 2),
+        "ratio_vs_vanilla": round(tok_s_cos / tok_s_van, 3),
+        "batch8_s": round(t_batch8, 3),
+        "calls8_s": round(t_calls8, 3),
+        "batch8_speedup": round(t_calls8 / t_batch8, 2),
+        "text_tokens": len(text_tokens),
+        "grid1_s": round(t_grid1, 3),
+        "grid61_s": round(t_grid61, 3),
+        "grid61_ratio": round(t_grid61 / t_grid1, 3),
+        "rescoring61_s": round(t_rescore_61, 3),
+        "rescoring_measured_lambdas": n_rescore,
+        "grid_speedup_vs_rescoring": round(t_rescore_61 / t_grid61, 1),
+    }
+    res["goals_met"] = (res["ratio_vs_vanilla"] >= 0.8 and res["batch8_speedup"] >= 4
+                        and res["grid61_ratio"] <= 1.3 and res["grid_speedup_vs_rescoring"] >= 20)
+    return res
