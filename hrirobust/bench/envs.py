@@ -3,11 +3,14 @@
 For each task: the single env through `gymnasium.make` (gymnasium's wrapper stack, one env) and
 the batched vector env (`vector_entry_point`, N envs in one process), both with uniformly random
 actions for both agents, measured in the same process one after the other. Each env step is 0.1 s
-of simulated time (10 MuJoCo steps of 0.01 s for the MuJoCo tasks).
+of simulated time (10 MuJoCo steps of 0.01 s for the MuJoCo tasks). The MuJoCo tasks' vector env
+is measured twice: physics on one thread, and on one thread per CPU core
+(`hrirobust.envs.physics`; `physics_threads` in the JSON).
 """
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -34,10 +37,10 @@ def _single(env_id: str, steps: int, rng: np.random.Generator) -> float:
     return steps / dt
 
 
-def _vector(env_id: str, num_envs: int, steps: int, rng: np.random.Generator) -> float:
+def _vector(env_id: str, num_envs: int, steps: int, rng: np.random.Generator, threads: int | None = None) -> float:
     from hrirobust.envs.assistive import make_vec
 
-    env = make_vec(env_id, num_envs)
+    env = make_vec(env_id, num_envs, **({} if threads is None else {"physics_threads": threads}))
     env.reset(seed=0)
     acts = [{k: rng.uniform(-1, 1, (num_envs, *s.shape)) for k, s in env.single_action_space.spaces.items()}
             for _ in range(steps)]
@@ -52,14 +55,19 @@ def _vector(env_id: str, num_envs: int, steps: int, rng: np.random.Generator) ->
 def run(quick: bool = False) -> dict:
     rng = np.random.default_rng(0)
     num_envs = 8 if quick else 16
-    out: dict = {"num_envs": num_envs}
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    out: dict = {"num_envs": num_envs, "physics_threads": cores}
     for env_id in TASKS:
         name = env_id.split("/")[1].removesuffix("-v0")
         fast = name == "AssistiveReacher"
         n_single = (100 if quick else 400) * (10 if fast else 1)
         n_vec = (20 if quick else 60) * (10 if fast else 1)
         single = _single(env_id, n_single, rng)
-        vec = _vector(env_id, num_envs, n_vec, rng)
+        vec = _vector(env_id, num_envs, n_vec, rng, None if fast else 1)
+        if not fast:
+            threaded = _vector(env_id, num_envs, n_vec, rng, cores)
+            out[f"{name}/vector_threaded_steps_per_s"] = round(threaded, 1)
+            out[f"{name}/threads_speedup"] = round(threaded / vec, 2)
         out[f"{name}/single_steps_per_s"] = round(single, 1)
         out[f"{name}/vector_steps_per_s"] = round(vec, 1)
         out[f"{name}/vector_speedup"] = round(vec / single, 2)

@@ -76,6 +76,7 @@ def _train_ours(cfg, seed: int):
     env = make_vec_env(ENV_ID, cfg.num_envs)
     t0, c0 = time.perf_counter(), time.process_time()
     res = train_ppo(env, cfg, seed)
+    env.close()
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     return res.policies["agent"], wall, cpu, res.global_step
 
@@ -83,13 +84,15 @@ def _train_ours(cfg, seed: int):
 def run(quick: bool = False) -> dict:
     import torch
 
+    from hrirobust.envs.physics import physics_threads
     from hrirobust.rl.rollout import rollout
 
     torch.set_num_threads(1)
     cfg = bench_config(quick)
     n_eval = 20 if quick else 100
     out: dict = {"env": ENV_ID, "steps": cfg.total_steps, "num_envs": cfg.num_envs, "n_steps": cfg.n_steps,
-                 "epochs": cfg.epochs, "minibatch_size": cfg.minibatch_size, "eval_episodes": n_eval}
+                 "epochs": cfg.epochs, "minibatch_size": cfg.minibatch_size, "eval_episodes": n_eval,
+                 "ours_physics_threads": physics_threads(None, cfg.num_envs), "torch_threads": 1}
     results = {}
     for name, trainer in (("sb3", _train_sb3), ("ours", _train_ours)):
         pol, wall, cpu, steps = trainer(cfg, 0)

@@ -27,6 +27,8 @@ import mujoco
 import numpy as np
 from gymnasium.envs.mujoco import reacher_v5
 
+from hrirobust.envs.physics import BatchStepper
+
 ENV_ID = "hrirobust/Reacher-v0"
 EPISODE_STEPS = 50
 SUCCESS_DISTANCE = 0.05
@@ -98,13 +100,14 @@ class ReacherVecEnv(gym.vector.VectorEnv):
     feature_names = FEATURE_NAMES
     feature_tags = FEATURE_TAGS
 
-    def __init__(self, num_envs: int, max_episode_steps: int | None = None, **_ignored):
+    def __init__(self, num_envs: int, max_episode_steps: int | None = None, physics_threads: int | None = None,
+                 **_ignored):
         self.num_envs = int(num_envs)
         self.max_episode_steps = int(max_episode_steps or EPISODE_STEPS)
         self.model = mujoco.MjModel.from_xml_path(_XML)
         self.datas = [mujoco.MjData(self.model) for _ in range(self.num_envs)]
+        self._stepper = BatchStepper(self.model, self.datas, physics_threads)
         # MjData's arrays are views of its own memory: take them once, not per step and env
-        self._ctrl = [d.ctrl for d in self.datas]
         self._qpos = [d.qpos for d in self.datas]
         self._qvel = [d.qvel for d in self.datas]
         self._xpos = [d.xpos for d in self.datas]
@@ -164,10 +167,7 @@ class ReacherVecEnv(gym.vector.VectorEnv):
 
     def step(self, actions):
         actions = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, -1)
-        m, step = self.model, mujoco.mj_step
-        for d, ctrl, a in zip(self.datas, self._ctrl, actions):
-            ctrl[:] = a
-            step(m, d, nstep=FRAME_SKIP)
+        self._stepper.step(actions, FRAME_SKIP)
         # what _read does for one env, for all of them
         np.concatenate(self._qpos, out=self.qpos.reshape(-1))  # qpos is C-contiguous: a view
         np.concatenate(self._qvel, out=self.qvel.reshape(-1))
@@ -194,7 +194,8 @@ class ReacherVecEnv(gym.vector.VectorEnv):
         return obs, reward, terminated, truncated, info
 
     def close(self, **kwargs):
-        self.datas, self._ctrl, self._qpos, self._qvel, self._xpos = [], [], [], [], []
+        self._stepper.close()
+        self.datas, self._qpos, self._qvel, self._xpos = [], [], [], []
 
 
 def make_vec(num_envs: int = 1, max_episode_steps: int | None = None, **kwargs) -> ReacherVecEnv:

@@ -37,6 +37,11 @@ ENV_PRESETS: dict[str, dict[str, Any]] = {
                                  gamma=0.9, gae_lambda=0.95, lr=3e-4, ent_coef=0.0),
     # rl-baselines3-zoo's tuned LunarLander PPO, exactly: constant lr, no observation or reward
     # normalisation (with our lr decay and observation normalisation 1M steps gave 190-235 instead)
+    # robot-only assistive tasks with a static person: one 200-step episode per env per batch
+    "hrirobust/ItchScratchingStaticHuman-v0": dict(total_steps=3_000_000, num_envs=16, n_steps=200, epochs=10,
+                                                   minibatch_size=512),
+    "hrirobust/FeedingStaticHuman-v0": dict(total_steps=1_000_000, num_envs=16, n_steps=200, epochs=10,
+                                            minibatch_size=512),
     "hrirobust/LunarLander-v0": dict(total_steps=1_000_000, num_envs=16, n_steps=1024, epochs=4, minibatch_size=64,
                                      gamma=0.999, gae_lambda=0.98, lr=3e-4, ent_coef=0.01, anneal_lr=False,
                                      norm_obs=False, norm_reward=False),

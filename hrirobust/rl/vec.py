@@ -25,8 +25,12 @@ from hrirobust.core.errors import UsageError
 _STEP_KEYS = ("features", "success", "reward_terms", "distance")
 
 
-def make_vec_env(env_id: str, num_envs: int, max_episode_steps: int | None = None) -> gym.vector.VectorEnv:
-    """A same-step-autoreset vector env of `num_envs` copies of `env_id`."""
+def make_vec_env(env_id: str, num_envs: int, max_episode_steps: int | None = None,
+                 physics_threads: int | None = None) -> gym.vector.VectorEnv:
+    """A same-step-autoreset vector env of `num_envs` copies of `env_id`.
+
+    `physics_threads` (batched MuJoCo envs only; default $HRIROBUST_PHYSICS_THREADS or 1) steps
+    the envs' physics on that many threads (`hrirobust.envs.physics`)."""
     from hrirobust.envs import make, register_envs
 
     if num_envs < 1:
@@ -37,6 +41,8 @@ def make_vec_env(env_id: str, num_envs: int, max_episode_steps: int | None = Non
     spec = gym.spec(env_id)
     if spec.vector_entry_point is not None:
         kw = {} if max_episode_steps is None else {"max_episode_steps": max_episode_steps}
+        if physics_threads is not None:
+            kw["physics_threads"] = physics_threads
         env = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", **kw)
     else:
         kw = {} if max_episode_steps is None else {"max_episode_steps": max_episode_steps}

@@ -23,6 +23,8 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from hrirobust.envs.physics import BatchStepper
+
 ASSETS = Path(__file__).parent / "assets"
 AGENTS = ("robot", "human")
 ACTION_SCALE = 0.05
@@ -187,11 +189,12 @@ class MujocoTask(TwoAgentVecEnv):
     substeps = 10
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, autoreset: bool = True,
-                 render_mode: str | None = None):
+                 render_mode: str | None = None, physics_threads: int | None = None):
         self.model = mujoco.MjModel.from_xml_path(str(ASSETS / self.scene))
         m = self.model
         self.substeps = int(round(CONTROL_DT / m.opt.timestep))
         self.datas = [mujoco.MjData(m) for _ in range(int(num_envs))]
+        self._stepper = BatchStepper(m, self.datas, physics_threads)
         self.home = m.key("home").id
         joint_act = {m.jnt_qposadr[m.actuator_trnid[i, 0]]: i for i in range(m.nu)}
         self.r_qadr = np.array([m.joint(n).qposadr[0] for n in self.robot_joints])
@@ -231,10 +234,7 @@ class MujocoTask(TwoAgentVecEnv):
         if len(self.h_act):
             c[:, self.h_act] += ACTION_SCALE * a_human
         np.clip(c, self.ctrl_lo, self.ctrl_hi, out=c)
-        m = self.model
-        for i, d in enumerate(self.datas):
-            d.ctrl[:] = c[i]
-            mujoco.mj_step(m, d, nstep=self.substeps)
+        self._stepper.step(c, self.substeps)
 
     def contact_forces(self, d: mujoco.MjData, group_a: np.ndarray, group_b: np.ndarray):
         """Normal forces (k,), positions (k, 3) and geom pairs (k, 2) of contacts between two geom groups."""
@@ -264,6 +264,7 @@ class MujocoTask(TwoAgentVecEnv):
         return self._renderer.render().copy()
 
     def close(self, **kwargs):
+        self._stepper.close()
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None

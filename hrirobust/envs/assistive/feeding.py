@@ -74,13 +74,14 @@ class FeedingVecEnv(MujocoTask):
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, autoreset: bool = True,
                  render_mode: str | None = None, human_action_penalty: float = 0.0, robot_noise: float = 0.03,
-                 human_noise: float = 0.1, success_fraction: float = 0.75):
+                 human_noise: float = 0.1, success_fraction: float = 0.75,
+                 physics_threads: int | None = None):
         self.c_p = float(human_action_penalty)
         self.robot_noise, self.human_noise = float(robot_noise), float(human_noise)
         self.success_fraction = float(success_fraction)
         self.obs_dims = {"robot": 25, "human": 10}
         self.act_dims = {"robot": 7, "human": 3}
-        super().__init__(num_envs, max_episode_steps, autoreset, render_mode)
+        super().__init__(num_envs, max_episode_steps, autoreset, render_mode, physics_threads)
         m, n = self.model, self.num_envs
         self.food_bodies = np.array([m.body(f"food{k}").id for k in range(N_FOOD)])
         self.food_qadr = np.array([m.joint(f"food{k}").qposadr[0] for k in range(N_FOOD)])

@@ -98,7 +98,8 @@ class ItchScratchingVecEnv(MujocoTask):
                  render_mode: str | None = None, itch_region: str | list | tuple = "all",
                  itch_mode: str = "around", itch_s: float | None = None, itch_theta: float | None = None,
                  human_action_penalty: float = 0.0, robot_observes_target: bool = True,
-                 success_scratches: int = 25, robot_noise: float = 0.05, human_noise: float = 0.05):
+                 success_scratches: int = 25, robot_noise: float = 0.05, human_noise: float = 0.05,
+                 physics_threads: int | None = None):
         regions = [itch_region] if isinstance(itch_region, str) else list(itch_region)
         bad = [r for r in regions if r not in REGIONS]
         if bad or not regions:
@@ -118,7 +119,7 @@ class ItchScratchingVecEnv(MujocoTask):
         self.robot_noise, self.human_noise = float(robot_noise), float(human_noise)
         self.obs_dims = {"robot": 30 if robot_observes_target else 24, "human": 14}
         self.act_dims = {"robot": 7, "human": len(HUMAN_JOINTS)}
-        super().__init__(num_envs, max_episode_steps, autoreset, render_mode)
+        super().__init__(num_envs, max_episode_steps, autoreset, render_mode, physics_threads)
         m, n = self.model, self.num_envs
         self.limb_bodies = np.array([m.body("right_upper_arm").id, m.body("right_forearm").id])
         self.geom_is_arm = np.isin(m.geom_bodyid, self.limb_bodies) & (m.geom_contype > 0)
