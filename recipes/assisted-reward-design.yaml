@@ -4,9 +4,9 @@ description: >
   relative regret of the posterior mean and of the proxy on M_deploy, violations, edge-case
   ratio), then its summary table (final regret per method and mode, and one-sided paired tests
   of information gain against each baseline over seeds). Full settings: 9 iterations, 5 seeds,
-  500 deployment environments, 500 particles x 64 candidates per proposal. On a quiet 2-core
-  machine this is a long run (hours); `--set particles=100 --set candidates=16 --set deploy=100`
-  gives a smaller version (docs/ird.md records both).
+  500 deployment environments, 500 particles x 64 candidates per proposal: about 8 minutes on a
+  quiet 2-core machine with jobs 2 (docs/ird.md records the figures for designer_beta 0.1 and 2;
+  `--set designer_beta=2` gives the informative designer).
 vars:
   out: runs/assisted-reward-design
   iterations: 9

@@ -200,3 +200,30 @@ def test_lunar_lander_trains_rolls_out_and_renders(cli, tmp_path):
     assert trajs.features.shape[-1] == 9 and trajs.actions.dtype.kind == "i"
     frames = [f for f in imageio.get_reader(tmp_path / "ep.mp4")]
     assert frames[0].shape == (400, 600, 3) and len(frames) >= 2
+
+
+def test_policy_train_warm_starts_from_init(cli, trained, tmp_path):
+    """--init starts from the artifact's weights and observation statistics: with a vanishing lr they stay."""
+    code, _, err = cli("policy-train", "--env", ENV, "--init", trained, "--steps", "512", "--num-envs", "8",
+                       "--set", "n_steps=64", "--set", "hidden=[16,16]", "--set", "lr=1e-12",
+                       "--set", "eval_episodes=0", "--out", tmp_path / "ft")
+    assert code == 0, err
+    a, b = load_policy(trained), load_policy(tmp_path / "ft")
+    sa, sb = a.state_dict(), b.state_dict()
+    for k in sa:
+        if not k.startswith("obs_"):
+            assert np.allclose(sa[k].numpy(), sb[k].numpy(), atol=1e-8), k
+    assert float(sb["obs_count"]) > float(sa["obs_count"])  # statistics carried on, then updated
+    manifest = json.loads((tmp_path / "ft" / "manifest.json").read_text())
+    assert manifest["config"]["init"] == str(trained)
+
+
+@pytest.mark.parametrize("extra, needle", [
+    (["--set", "hidden=[16,16]", "--env", "hrirobust/LunarLander-v0"], "not hrirobust/LunarLander-v0"),
+    (["--set", "hidden=[32,32]"], "hidden"),
+])
+def test_policy_train_init_mismatch_exits_2(cli, trained, tmp_path, extra, needle):
+    args = ["policy-train", "--env", ENV, "--init", trained, "--steps", "64", "--out", tmp_path / "x", *extra]
+    code, _, err = cli(*args)
+    assert code == 2 and needle in err, err
+    assert not (tmp_path / "x").exists()

@@ -40,6 +40,7 @@ def register(app: typer.Typer) -> None:
         steps: Annotated[Optional[int], typer.Option("--steps", help="Environment steps to train for.")] = None,
         num_envs: Annotated[Optional[int], typer.Option("--num-envs", help="Parallel envs.")] = None,
         fresh: Annotated[bool, typer.Option("--fresh", help="Ignore and delete an existing checkpoint (OUT.ckpt) instead of resuming from it.")] = False,
+        init: Annotated[Optional[str], typer.Option("--init", help="Warm start from this policy artifact of the same env (weights and observation statistics; fresh optimiser).")] = None,
         seed: Seed = None,
         config: ConfigFile = None,
         sets: Sets = None,
@@ -58,7 +59,7 @@ def register(app: typer.Typer) -> None:
 
         fmt = check_format(fmt)
         cfg = resolve_train_config(config, sets or [], env=env, reward=reward, total_steps=steps,
-                                   num_envs=num_envs, seed=seed)
+                                   num_envs=num_envs, seed=seed, init=init)
         install_progress(fmt)
         summary = train_policy(cfg, out, fresh=fresh)
         emit({"out": str(out), **summary}, fmt, title="policy-train")

@@ -29,6 +29,10 @@ class PolicyTrainConfig(PPOConfig):
     """Seeds initialisation, sampling and env resets."""
     eval_episodes: int = 100
     """Episodes of the final deterministic evaluation (0: skip)."""
+    init: str | None = None
+    """Warm start: a policy artifact (policy-train --out) of the same env whose weights and
+    observation statistics this run starts from (fine-tuning, curricula, continuing a run past
+    its step budget); the optimiser and the learning-rate schedule start afresh."""
 
 
 # Hyperparameters per env; a YAML file, --set and flags override them.
@@ -73,6 +77,23 @@ def load_reward(reward: str, env_id: str):
     return load_reward_fn(reward, env_id)
 
 
+def load_init(path: str, env_id: str, hidden, activation: str):
+    """The policies of the warm-start artifact `path`, checked against the env and network config."""
+    from hrirobust.rl.policies import load_policies
+
+    if not Path(path).is_dir():
+        raise UsageError(f"--init {path}: no such policy artifact; give a policy-train --out directory")
+    policies, meta = load_policies(path, what="--init")
+    if meta.get("env_id") != env_id:
+        raise UsageError(f"--init {path} was trained on {meta.get('env_id')}, not {env_id}; "
+                         f"warm-start from a policy of the same env")
+    for p in policies.values():
+        if tuple(p.hidden) != tuple(hidden) or p.activation != activation:
+            raise UsageError(f"--init {path} has hidden={list(p.hidden)} activation={p.activation}; "
+                             f"set the same hidden/activation for this run")
+    return policies
+
+
 def checkpoint_path(out: Path) -> Path:
     return out.parent / f"{out.name}.ckpt"
 
@@ -89,13 +110,14 @@ def train_policy(cfg: PolicyTrainConfig, out: Path, fresh: bool = False) -> dict
     if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not is_artifact(out))):
         raise UsageError(f"--out {out} exists and is not an artifact directory; choose another path or remove it")
     reward_fn = load_reward(cfg.reward, cfg.env)
+    init = load_init(cfg.init, cfg.env, cfg.hidden, cfg.activation) if cfg.init else None
     env = make_vec_env(cfg.env, cfg.num_envs)
     ckpt = checkpoint_path(out)
     if fresh and ckpt.exists():
         shutil.rmtree(ckpt)
     t0 = time.perf_counter()
     try:
-        res = train_ppo(env, cfg, cfg.seed, reward_fn=reward_fn, checkpoint=ckpt)
+        res = train_ppo(env, cfg, cfg.seed, reward_fn=reward_fn, policies=init, checkpoint=ckpt)
     finally:
         env.close()
     train_s = time.perf_counter() - t0
@@ -111,7 +133,7 @@ def train_policy(cfg: PolicyTrainConfig, out: Path, fresh: bool = False) -> dict
         if pol is not None:
             ev = evaluate(pol, cfg.env, cfg.eval_episodes, np.random.default_rng(cfg.seed + 1), reward_fn=reward_fn)
             summary.update({f"eval_{k}": v for k, v in ev.items()})
-    inputs = [cfg.reward] if cfg.reward != "true" else []
+    inputs = ([cfg.reward] if cfg.reward != "true" else []) + ([cfg.init] if cfg.init else [])
     save_policy(out, res.policies, cfg.env, config=cfg, metrics=summary, inputs=inputs, history=res.history)
     if ckpt.exists():
         shutil.rmtree(ckpt, ignore_errors=True)
