@@ -7,12 +7,19 @@ description: >
   distributions, discriminator KL, saliency maps -> a Table 3.1-shaped markdown table.
   Budget: {steps} PPO steps per policy (thesis: 1M SAC steps); 4 policies (expert + 3 PREF).
   On the 2-core dev machine one 1M-step Reacher run takes about 4-8 minutes.
+  The thesis' Feeding row: --set env=hrirobust/FeedingStaticHuman-v0 --set reward_lr=1e-3
+  --set reward_wd=1e-5 (Itch Scratching: env=hrirobust/ItchScratchingStaticHuman-v0, reward_wd=1e-3,
+  whose true reward has no closed form on the features, so its EPIC-to-true step fails; the
+  other steps run).
 vars:
   out: runs/causal-confusion
   env: hrirobust/Reacher-v0
   steps: 1000000
   seed: 0
   episodes: 100
+  # Bradley-Terry fit (REFERENCE.md: Reacher lr 1e-2 / wd 1e-4; Feeding 1e-3 / 1e-5; Itch 1e-3 / 1e-3)
+  reward_lr: 1e-2
+  reward_wd: 1e-4
 steps:
   - name: expert
     run: hrirobust policy-train --env {env} --reward true --steps {steps} --seed {seed} --fresh --out {out}/expert
@@ -29,15 +36,15 @@ steps:
     outs: ["{out}/prefs-stochastic"]
 
   - name: reward-full
-    run: hrirobust reward-fit --prefs {out}/prefs-oracle --features full --hidden 128,64 --lr 1e-2 --weight-decay 1e-4 --patience 10 --max-epochs 100 --seed {seed} --out {out}/reward-full
+    run: hrirobust reward-fit --prefs {out}/prefs-oracle --features full --hidden 128,64 --lr {reward_lr} --weight-decay {reward_wd} --patience 10 --max-epochs 100 --seed {seed} --out {out}/reward-full
     deps: [prefs-oracle]
     outs: ["{out}/reward-full"]
   - name: reward-causal
-    run: hrirobust reward-fit --prefs {out}/prefs-oracle --features causal --hidden 128,64 --lr 1e-2 --weight-decay 1e-4 --patience 10 --max-epochs 100 --seed {seed} --out {out}/reward-causal
+    run: hrirobust reward-fit --prefs {out}/prefs-oracle --features causal --hidden 128,64 --lr {reward_lr} --weight-decay {reward_wd} --patience 10 --max-epochs 100 --seed {seed} --out {out}/reward-causal
     deps: [prefs-oracle]
     outs: ["{out}/reward-causal"]
   - name: reward-stochastic
-    run: hrirobust reward-fit --prefs {out}/prefs-stochastic --features full --hidden 128,64 --lr 1e-2 --weight-decay 1e-4 --patience 10 --max-epochs 100 --seed {seed} --out {out}/reward-stochastic
+    run: hrirobust reward-fit --prefs {out}/prefs-stochastic --features full --hidden 128,64 --lr {reward_lr} --weight-decay {reward_wd} --patience 10 --max-epochs 100 --seed {seed} --out {out}/reward-stochastic
     deps: [prefs-stochastic]
     outs: ["{out}/reward-stochastic"]
 

@@ -105,3 +105,17 @@ def test_heatmap_png(tmp_path):
     p = tmp_path / "s.png"
     plot_heatmap(p, np.random.default_rng(0).normal(size=(3, 10)), ["a", "b", "c"], "step", "t")
     assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_feeding_true_reward_on_features_matches_the_env():
+    """FeedingStaticHuman's reward recomputed from each step's feature row equals the env's."""
+    from hrirobust.rl.vec import make_vec_env
+
+    env = make_vec_env("hrirobust/FeedingStaticHuman-v0", 4)
+    fn = true_reward_on_features("hrirobust/FeedingStaticHuman-v0", env.feature_names)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        _, rew, _, _, info = env.step(rng.uniform(-1, 1, (4, 7)))
+        np.testing.assert_allclose(fn(info["features"]), rew, rtol=1e-5, atol=1e-4)
+    env.close()

@@ -152,10 +152,36 @@ def true_reward_on_features(env_id: str, feature_names: Sequence[str]) -> Callab
             return sum(terms.values())
 
         return reacher
+    if env_id == "hrirobust/FeedingStaticHuman-v0":
+        return _feeding_true_reward(names)
     raise UsageError(
         f"--reward true: {env_id} has no closed-form true reward on its features (its reward "
         "depends on the previous state); compare two learned rewards instead"
     )
+
+
+def _feeding_true_reward(names: list[str]) -> Callable[[np.ndarray], np.ndarray]:
+    """Feeding's reward terms (`hrirobust.envs.assistive.feeding`) recomputed from one feature
+    row: every term is a function of that row (the row carries the previous spoon position). The
+    human's action term is zero for the static person of FeedingStaticHuman-v0."""
+    from hrirobust.envs.assistive.core import CONTROL_DT
+    from hrirobust.envs.assistive.feeding import FORCE_LIMIT
+
+    col = {n: i for i, n in enumerate(names)}
+    diff = [col[f"spoon_minus_target_{c}"] for c in "xyz"]
+    act = [col[f"action_{i}"] for i in range(7)]
+    spoon, prev = [col[f"spoon_pos_{c}"] for c in "xyz"], [col[f"prev_spoon_pos_{c}"] for c in "xyz"]
+
+    def feeding(x: np.ndarray) -> np.ndarray:
+        x = x.astype(np.float64)
+        f_s, f_rh = x[:, col["spoon_force_on_human"]], x[:, col["robot_force_on_human"]]
+        return (-np.linalg.norm(x[:, diff], axis=1) - 0.01 * np.linalg.norm(x[:, act], axis=1)
+                + 20.0 * x[:, col["foods_in_mouth"]] - 5.0 * x[:, col["foods_on_floor"]]
+                - 0.25 * np.linalg.norm(x[:, spoon] - x[:, prev], axis=1) / CONTROL_DT
+                - 0.01 * np.maximum(f_rh - f_s, 0.0) - 0.05 * f_s * (f_s >= FORCE_LIMIT)
+                - x[:, col["foods_hit_human"]] - x[:, col["sum_food_mouth_vel"]])
+
+    return feeding
 
 
 # ----------------------------------------------------------------------------- KL
