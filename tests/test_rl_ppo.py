@@ -198,3 +198,23 @@ def test_fast_adam_step_equals_torch_adam():
     for a, b in zip(p1.parameters(), p2.parameters()):
         torch.testing.assert_close(a, b, rtol=0, atol=0)
     assert float(o1.state_dict()["state"][0]["step"]) == 12
+
+
+def test_update_threads_apply_to_updates_only_and_are_restored():
+    seen = {}
+
+    def aux(policy, batch):
+        seen["update"] = torch.get_num_threads()
+        return torch.zeros(())
+
+    def cb(it, row):
+        seen["after"] = torch.get_num_threads()
+
+    before = torch.get_num_threads()
+    cfg = PPOConfig(total_steps=256, num_envs=4, n_steps=32, epochs=1, minibatch_size=64, threads=1,
+                    update_threads=2, checkpoint_every=0)
+    train_ppo(PointGoalVec(4), cfg, 0, aux_loss=aux, callback=cb)
+    assert seen == {"update": 2, "after": 1}
+    assert torch.get_num_threads() == before
+    with pytest.raises(UsageError, match="update_threads"):
+        PPOConfig(update_threads=0)

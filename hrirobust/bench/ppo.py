@@ -3,8 +3,12 @@
 Both train on `hrirobust/Reacher-v0` with the same hyperparameters (`BENCH_CONFIG`: envs, rollout
 length, epochs, minibatch, gamma, GAE lambda, clip range, learning rate with linear decay, value
 and entropy weights, gradient clipping, network sizes, observation and reward normalisation,
-one torch thread) and the same number of env steps. SB3 runs on a `DummyVecEnv` of the single
-gymnasium env under `VecNormalize`; ours on the batched `ReacherVecEnv`. Each final policy is
+one torch thread for acting) and the same number of env steps. SB3 runs on a `DummyVecEnv` of
+the single gymnasium env under `VecNormalize`, with one torch thread (its fastest here: its
+default of one per core is slower); ours on the batched `ReacherVecEnv`, whose physics is
+MuJoCo's batch API on one C thread per core, and its minibatch updates on one torch thread per
+core (`update_threads`), both idle while the other runs. $HRIROBUST_PHYSICS_THREADS and
+$HRIROBUST_BENCH_THREADS override the thread counts (1 gives the single-threaded comparison). Each final policy is
 evaluated deterministically on the same 100 seeded episodes. Wall and CPU (process) seconds of
 each training are reported; `speedup` is the ratio of env steps per wall second. stable-baselines3
 is a dev/bench dependency only: the library never imports it.
@@ -13,6 +17,7 @@ is a dev/bench dependency only: the library never imports it.
 from __future__ import annotations
 
 import dataclasses
+import os
 import time
 
 import numpy as np
@@ -69,11 +74,22 @@ def _train_sb3(cfg, seed: int):
     return _SB3Policy(model, venv), wall, cpu, int(model.num_timesteps)
 
 
+def bench_threads() -> tuple[int, int]:
+    """(physics threads, update threads) of our run: the CPU cores this process may use, unless
+    $HRIROBUST_PHYSICS_THREADS / $HRIROBUST_BENCH_THREADS say otherwise."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    physics = int(os.environ.get("HRIROBUST_PHYSICS_THREADS") or cores)
+    update = int(os.environ.get("HRIROBUST_BENCH_THREADS") or cores)
+    return physics, update
+
+
 def _train_ours(cfg, seed: int):
     from hrirobust.rl.ppo import train_ppo
     from hrirobust.rl.vec import make_vec_env
 
-    env = make_vec_env(ENV_ID, cfg.num_envs)
+    physics, update = bench_threads()
+    cfg = dataclasses.replace(cfg, update_threads=update)
+    env = make_vec_env(ENV_ID, cfg.num_envs, physics_threads=physics)
     t0, c0 = time.perf_counter(), time.process_time()
     res = train_ppo(env, cfg, seed)
     env.close()
@@ -84,7 +100,6 @@ def _train_ours(cfg, seed: int):
 def run(quick: bool = False) -> dict:
     import torch
 
-    from hrirobust.envs.physics import physics_threads
     from hrirobust.rl.rollout import rollout
 
     torch.set_num_threads(1)
@@ -92,7 +107,8 @@ def run(quick: bool = False) -> dict:
     n_eval = 20 if quick else 100
     out: dict = {"env": ENV_ID, "steps": cfg.total_steps, "num_envs": cfg.num_envs, "n_steps": cfg.n_steps,
                  "epochs": cfg.epochs, "minibatch_size": cfg.minibatch_size, "eval_episodes": n_eval,
-                 "ours_physics_threads": physics_threads(None, cfg.num_envs), "torch_threads": 1}
+                 "ours_physics_threads": bench_threads()[0], "ours_update_threads": bench_threads()[1],
+                 "torch_threads": 1}
     results = {}
     for name, trainer in (("sb3", _train_sb3), ("ours", _train_ours)):
         pol, wall, cpu, steps = trainer(cfg, 0)

@@ -8,8 +8,12 @@ Two registrations of the same physics share one id:
   "vector_entry_point")` or `hrirobust.rl.vec.make_vec_env`): N `MjData` stepped in one
   process without gymnasium's wrapper stack, same-step autoreset. It reproduces the single env
   step for step, bit for bit (a test checks it), including gymnasium's habit of reading body
-  positions after `mj_step`, i.e. from the kinematics before the last sub-step. (Stepping with
-  `mujoco.rollout` was tried: not faster here, and it drops MuJoCo's warm start.)
+  positions after `mj_step`, i.e. from the kinematics before the last sub-step. The physics is
+  MuJoCo's batch API (`mujoco.batch.Batch`, MuJoCo >= 4): every env is a state row, and one call
+  steps them all on a C thread pool (`physics_threads`, default $HRIROBUST_PHYSICS_THREADS or 1),
+  bit-identical to a loop of `mj_step` at any thread count. (`mujoco.rollout` was tried: slower
+  here, and it drops MuJoCo's warm start; Python threads over per-env `mj_step` calls gain little,
+  since a Reacher step is ~14 us and the threads trade the GIL 64 times per vector step.)
 
 True reward = reward_dist + reward_ctrl = -|fingertip - target| - |action|^2 (thesis eq. for
 Reacher, Reacher-v5's weights 1 and 1). Episodes last 50 steps. Success: the fingertip is within
@@ -26,8 +30,9 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 from gymnasium.envs.mujoco import reacher_v5
+from mujoco.batch import Batch
 
-from hrirobust.envs.physics import BatchStepper
+from hrirobust.envs.physics import physics_threads as physics_threads_for
 
 ENV_ID = "hrirobust/Reacher-v0"
 EPISODE_STEPS = 50
@@ -105,16 +110,18 @@ class ReacherVecEnv(gym.vector.VectorEnv):
         self.num_envs = int(num_envs)
         self.max_episode_steps = int(max_episode_steps or EPISODE_STEPS)
         self.model = mujoco.MjModel.from_xml_path(_XML)
-        self.datas = [mujoco.MjData(self.model) for _ in range(self.num_envs)]
-        self._stepper = BatchStepper(self.model, self.datas, physics_threads)
-        # MjData's arrays are views of its own memory: take them once, not per step and env
-        self._qpos = [d.qpos for d in self.datas]
-        self._qvel = [d.qvel for d in self.datas]
-        self._xpos = [d.xpos for d in self.datas]
+        self.physics_threads = physics_threads_for(physics_threads, self.num_envs)
+        # MuJoCo's batch API: every env's state is a row, stepped on a C thread pool in one call
+        # (bit-identical to a loop of mj_step over one MjData per env)
+        self.batch = Batch(self.model, self.num_envs, nthread=self.physics_threads)
+        self.batch.reset()
+        self._ctrl, self._qpos_rows, self._qvel_rows = (self.batch.bind(k) for k in ("ctrl", "qpos", "qvel"))
+        self._xpos = self.batch.bind("xpos")
         self._tip = self.model.body("fingertip").id
         self._target = self.model.body("target").id
-        self.init_qpos = self.datas[0].qpos.copy()
-        self.init_qvel = self.datas[0].qvel.copy()
+        d0 = mujoco.MjData(self.model)
+        self.init_qpos = d0.qpos.copy()
+        self.init_qvel = d0.qvel.copy()
         low, high = self.model.actuator_ctrlrange.T.astype(np.float32)
         self.single_action_space = gym.spaces.Box(low, high, dtype=np.float32)
         self.single_observation_space = gym.spaces.Box(-np.inf, np.inf, (10,), np.float64)
@@ -127,30 +134,30 @@ class ReacherVecEnv(gym.vector.VectorEnv):
         self.diff = np.zeros((self.num_envs, 3))
 
     # Reset draws exactly what reacher_v5.reset_model draws, in the same order, and like
-    # gymnasium's set_state it keeps the rest of MjData (time, warm start) as it was.
-    def _reset_one(self, i: int) -> None:
-        rng, d = self._np_random, self.datas[i]
-        qpos = rng.uniform(-0.1, 0.1, self.model.nq) + self.init_qpos
-        while True:
-            goal = rng.uniform(-0.2, 0.2, 2)
-            if np.linalg.norm(goal) < 0.2:
-                break
-        qpos[-2:] = goal
-        qvel = self.init_qvel + rng.uniform(-0.005, 0.005, self.model.nv)
-        qvel[-2:] = 0
-        d.qpos[:] = qpos
-        d.qvel[:] = qvel
-        mujoco.mj_forward(self.model, d)
-        self._elapsed[i] = 0
-        self._read(i)
+    # gymnasium's set_state it keeps the rest of the state (time, warm start) as it was.
+    def _reset_rows(self, rows: np.ndarray) -> None:
+        rng = self._np_random
+        for i in rows:
+            qpos = rng.uniform(-0.1, 0.1, self.model.nq) + self.init_qpos
+            while True:
+                goal = rng.uniform(-0.2, 0.2, 2)
+                if np.linalg.norm(goal) < 0.2:
+                    break
+            qpos[-2:] = goal
+            qvel = self.init_qvel + rng.uniform(-0.005, 0.005, self.model.nv)
+            qvel[-2:] = 0
+            self._qpos_rows[i] = qpos
+            self._qvel_rows[i] = qvel
+        self.batch.forward(rows)  # mj_forward, as set_state does
+        self._elapsed[rows] = 0
+        self._read(rows)
 
-    def _read(self, i: int) -> None:
-        d = self.datas[i]
-        self.qpos[i] = d.qpos
-        self.qvel[i] = d.qvel
+    def _read(self, rows) -> None:
+        self.qpos[rows] = self._qpos_rows[rows]
+        self.qvel[rows] = self._qvel_rows[rows]
         # like gymnasium, read body positions after mj_step: MuJoCo computed them before the
         # last sub-step's integration
-        self.diff[i] = d.xpos[self._tip] - d.xpos[self._target]
+        self.diff[rows] = self._xpos[rows, self._tip] - self._xpos[rows, self._target]
 
     def _obs(self) -> np.ndarray:
         q = self.qpos
@@ -161,18 +168,14 @@ class ReacherVecEnv(gym.vector.VectorEnv):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         if seed is not None:
             self._np_random = np.random.default_rng(seed)
-        for i in range(self.num_envs):
-            self._reset_one(i)
+        self._reset_rows(np.arange(self.num_envs))
         return self._obs(), {}
 
     def step(self, actions):
         actions = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, -1)
-        self._stepper.step(actions, FRAME_SKIP)
-        # what _read does for one env, for all of them
-        np.concatenate(self._qpos, out=self.qpos.reshape(-1))  # qpos is C-contiguous: a view
-        np.concatenate(self._qvel, out=self.qvel.reshape(-1))
-        xpos = np.concatenate(self._xpos).reshape(self.num_envs, -1, 3)
-        self.diff = xpos[:, self._tip] - xpos[:, self._target]
+        self._ctrl[:] = actions
+        self.batch.step(nstep=FRAME_SKIP)
+        self._read(slice(None))
         self._elapsed += 1
         terms = reacher_reward_terms(self.diff, actions)
         reward = terms["reward_dist"] + terms["reward_ctrl"]
@@ -188,14 +191,12 @@ class ReacherVecEnv(gym.vector.VectorEnv):
         truncated = self._elapsed >= self.max_episode_steps
         if truncated.any():
             info["final_obs"] = obs.copy()
-            for i in np.flatnonzero(truncated):
-                self._reset_one(i)
+            self._reset_rows(np.flatnonzero(truncated))
             obs = self._obs()
         return obs, reward, terminated, truncated, info
 
     def close(self, **kwargs):
-        self._stepper.close()
-        self.datas, self._qpos, self._qvel, self._xpos = [], [], [], []
+        self.batch = None
 
 
 def make_vec(num_envs: int = 1, max_episode_steps: int | None = None, **kwargs) -> ReacherVecEnv:

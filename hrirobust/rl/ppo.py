@@ -96,12 +96,17 @@ class PPOConfig:
     checkpoint_every: int = 20
     """Write a resumable checkpoint every this many iterations (0: never)."""
     threads: int = 1
-    """Torch CPU threads (small MLPs run fastest on one)."""
+    """Torch CPU threads for acting during rollouts (small batches run fastest on one)."""
+    update_threads: int | None = None
+    """Torch CPU threads for the minibatch updates (None: `threads`). A minibatch of a few hundred
+    rows gains from a second core while the env's physics threads are idle."""
 
     def __post_init__(self):
         for k in ("total_steps", "num_envs", "n_steps", "epochs", "minibatch_size", "threads"):
             if getattr(self, k) < 1:
                 raise UsageError(f"config key '{k}' = {getattr(self, k)} must be at least 1")
+        if self.update_threads is not None and self.update_threads < 1:
+            raise UsageError(f"config key 'update_threads' = {self.update_threads} must be at least 1")
         if not 0 < self.gamma <= 1 or not 0 <= self.gae_lambda <= 1:
             raise UsageError("config keys 'gamma' must be in (0, 1] and 'gae_lambda' in [0, 1]")
         if self.lr <= 0:
@@ -344,6 +349,8 @@ def _train(env, cfg, seed, reward_fn, aux_loss, policies, frozen, checkpoint, ca
                 norms[n].store(pols[n])
         row: dict[str, float] = {"iteration": it + 1, "global_step": global_step, "train/lr": lr}
         # ---- GAE and updates, per trained agent ----
+        if cfg.update_threads is not None:
+            torch.set_num_threads(cfg.update_threads)
         for n in trained:
             p, b = pols[n], buf[n]
             with torch.no_grad():
@@ -366,6 +373,8 @@ def _train(env, cfg, seed, reward_fn, aux_loss, policies, frozen, checkpoint, ca
             stats = _update(p, opts[n], flat, cfg, gen, aux[n])
             prefix = f"train/{n}/" if multi else "train/"
             row.update({prefix + k: v for k, v in stats.items()})
+        if cfg.update_threads is not None:
+            torch.set_num_threads(cfg.threads)
         if recent["return"]:
             row["rollout/ep_return"] = float(np.mean(recent["return"]))
             row["rollout/ep_length"] = float(np.mean(recent["length"]))
@@ -558,9 +567,12 @@ def _manual_grads(p: Policy, batch: dict, adv: torch.Tensor, cfg: PPOConfig) -> 
 
 # ---------------------------------------------------------------- checkpoints (no pickle)
 
+_NOT_IN_KEY = ("checkpoint_every", "update_threads")
+"""Config keys a resumed run may change: how often it saves, how many threads it updates on."""
+
+
 def _config_key(cfg: PPOConfig) -> dict:
-    d = dataclasses.asdict(cfg)
-    d.pop("checkpoint_every")
+    d = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in _NOT_IN_KEY}
     return json.loads(json.dumps(d))
 
 
@@ -585,9 +597,9 @@ def _save_checkpoint(path, cfg, iteration, history, pols, opts, scalers, gen) ->
 
 def _load_checkpoint(path, cfg, pols, opts, scalers, gen) -> tuple[int, list]:
     art = load_artifact(path, CHECKPOINT_KIND, 1, what="checkpoint")
-    saved = {k: v for k, v in art.config.items() if k != "checkpoint_every"}
-    if saved != _config_key(cfg):
-        diff = sorted(k for k in saved if saved.get(k) != _config_key(cfg).get(k))
+    saved, now = {k: v for k, v in art.config.items() if k not in _NOT_IN_KEY}, _config_key(cfg)
+    if saved != now:
+        diff = sorted(k for k in set(saved) | set(now) if saved.get(k) != now.get(k))
         raise UsageError(f"checkpoint {path} was written with a different config ({', '.join(diff)} differ); "
                          "remove it to start afresh or rerun with the same config")
     for n, p in pols.items():
