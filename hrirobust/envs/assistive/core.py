@@ -143,11 +143,7 @@ class TwoAgentEnv(gym.Env):
         self.reward_terms = self.vec.reward_terms
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
-        if seed is None and not hasattr(self, "_seeded"):
-            seed = int(self.np_random.integers(2**31))
-        self._seeded = True
-        obs, info = self.vec.reset(seed=seed, options=options)
+        obs, info = reset_vec_of_one(self, seed, options)
         return {k: v[0] for k, v in obs.items()}, _row(info)
 
     def step(self, action):
@@ -163,6 +159,17 @@ class TwoAgentEnv(gym.Env):
 
     def close(self):
         self.vec.close()
+
+
+def reset_vec_of_one(env: gym.Env, seed: int | None, options: dict | None):
+    """Reset a single env's one-row vector env `env.vec`: with the caller's seed, else (first
+    reset only) a seed drawn from the env's own `np_random`, so unseeded envs differ and later
+    resets continue the vector env's stream."""
+    gym.Env.reset(env, seed=seed)
+    if seed is None and not getattr(env, "_seeded", False):
+        seed = int(env.np_random.integers(2**31))
+    env._seeded = True
+    return env.vec.reset(seed=seed, options=options)
 
 
 def _row(info: dict) -> dict:

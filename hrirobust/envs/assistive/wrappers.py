@@ -18,7 +18,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from hrirobust.envs.assistive.core import AGENTS, TwoAgentVecEnv
+from hrirobust.envs.assistive.core import AGENTS, TwoAgentVecEnv, _row, reset_vec_of_one
 
 
 def _other(agent: str) -> str:
@@ -99,16 +99,10 @@ class FixedPartnerEnv(gym.Env):
         self.reward_terms = vec.reward_terms
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
-        if seed is None and not hasattr(self, "_seeded"):
-            seed = int(self.np_random.integers(2**31))
-        self._seeded = True
-        obs, info = self.vec.reset(seed=seed, options=options)
+        obs, _ = reset_vec_of_one(self, seed, options)
         return obs[0], {}
 
     def step(self, action):
-        from hrirobust.envs.assistive.core import _row
-
         obs, rew, term, trunc, info = self.vec.step(np.asarray(action)[None])
         info = _row(info)
         info.update(info["reward_terms"])
