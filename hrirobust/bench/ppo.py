@@ -77,10 +77,16 @@ def _train_sb3(cfg, seed: int):
 def bench_threads() -> tuple[int, int]:
     """(physics threads, update threads) of our run: the CPU cores this process may use, unless
     $HRIROBUST_PHYSICS_THREADS / $HRIROBUST_BENCH_THREADS say otherwise."""
+    from hrirobust.core.errors import UsageError
+
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-    physics = int(os.environ.get("HRIROBUST_PHYSICS_THREADS") or cores)
-    update = int(os.environ.get("HRIROBUST_BENCH_THREADS") or cores)
-    return physics, update
+    out = []
+    for var in ("HRIROBUST_PHYSICS_THREADS", "HRIROBUST_BENCH_THREADS"):
+        raw = os.environ.get(var) or str(cores)
+        if not raw.isdigit() or int(raw) < 1:
+            raise UsageError(f"{var}={raw!r}: give a whole number of threads >= 1")
+        out.append(int(raw))
+    return out[0], out[1]
 
 
 def _train_ours(cfg, seed: int):
