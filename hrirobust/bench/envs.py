@@ -10,7 +10,6 @@ is measured twice: physics on one thread, and on one thread per CPU core
 
 from __future__ import annotations
 
-import os
 import time
 
 import numpy as np
@@ -55,7 +54,9 @@ def _vector(env_id: str, num_envs: int, steps: int, rng: np.random.Generator, th
 def run(quick: bool = False) -> dict:
     rng = np.random.default_rng(0)
     num_envs = 8 if quick else 16
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    from hrirobust.envs.physics import cpu_cores
+
+    cores = cpu_cores()
     out: dict = {"num_envs": num_envs, "physics_threads": cores}
     for env_id in TASKS:
         name = env_id.split("/")[1].removesuffix("-v0")

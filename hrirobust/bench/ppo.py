@@ -78,8 +78,9 @@ def bench_threads() -> tuple[int, int]:
     """(physics threads, update threads) of our run: the CPU cores this process may use, unless
     $HRIROBUST_PHYSICS_THREADS / $HRIROBUST_BENCH_THREADS say otherwise."""
     from hrirobust.core.errors import UsageError
+    from hrirobust.envs.physics import cpu_cores
 
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    cores = cpu_cores()
     out = []
     for var in ("HRIROBUST_PHYSICS_THREADS", "HRIROBUST_BENCH_THREADS"):
         raw = os.environ.get(var) or str(cores)

@@ -24,6 +24,11 @@ from hrirobust.core.errors import UsageError
 ENV_VAR = "HRIROBUST_PHYSICS_THREADS"
 
 
+def cpu_cores() -> int:
+    """The CPU cores this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
 def physics_threads(threads: int | None, num_envs: int) -> int:
     """The thread count to use for `num_envs` envs (argument, else $HRIROBUST_PHYSICS_THREADS, else 1)."""
     if threads is None:
