@@ -87,6 +87,6 @@ steps:
     outs: ["{out}/eval/stochastic-returns", "{out}/eval/stochastic-epic", "{out}/eval/stochastic-kl"]
 
   - name: table
-    run: hrirobust reward-eval table --eval {out}/eval --out {out}/table.md
+    run: hrirobust reward-table --eval {out}/eval --out {out}/table.md
     deps: [eval-full, eval-causal, eval-stochastic]
     outs: ["{out}/table.md"]

@@ -42,7 +42,7 @@ steps:
 
   # Simulated humans (ch. 5): a co-optimised population on the assistive reacher, and a video
   - name: assistive-population
-    run: 'mkdir -p {out} && printf "env: hrirobust/AssistiveReacher-v0\nreacher: {{train: 1, test: 1}}\n" > {out}/reacher-pop.yaml && hrirobust human-cooptimize --population {out}/reacher-pop.yaml --steps 1600 --num-envs 8 --set n_steps=40 --eval-episodes 8 --out {out}/reacher-pop'
+    run: 'mkdir -p {out} && printf "env: hrirobust/AssistiveReacher-v0\nreacher: {{train: 1, test: 1}}\n" > {out}/reacher-pop.yaml && hrirobust human-cooptimize --population {out}/reacher-pop.yaml --steps 1600 --num-envs 8 --set ppo.n_steps=40 --eval-episodes 8 --out {out}/reacher-pop'
     outs: ["{out}/reacher-pop"]
   - name: assistive-render
     run: 'hrirobust render --env hrirobust/AssistiveReacher-v0 --robot "{out}/reacher-pop#train0-cp0-s0" --human "{out}/reacher-pop#train0-cp0-s0" --out {out}/reacher.gif'

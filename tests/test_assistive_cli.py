@@ -28,7 +28,7 @@ def population(tmp_path_factory):
     d = tmp_path_factory.mktemp("pop")
     (d / "pop.yaml").write_text(POP)
     rc = run(["human-cooptimize", "--population", str(d / "pop.yaml"), "--steps", "80", "--num-envs", "2",
-              "--set", "n_steps=20", "--set", "epochs=1", "--set", "hidden=16,16", "--eval-episodes", "2",
+              "--set", "ppo.n_steps=20", "--set", "ppo.epochs=1", "--set", "ppo.hidden=16,16", "--eval-episodes", "2",
               "--out", str(d / "pop"), "--format", "json"])
     assert rc == 0
     return d / "pop"
@@ -41,19 +41,99 @@ def test_human_cooptimize_writes_population_with_splits(population):
     m = members[0]
     assert m["c_p"] == 3.0 and 0.5 <= m["params"]["itch_s"] < 0.75 and m["params"]["itch_theta"] == pytest.approx(-math.pi / 2, abs=1e-3)
     assert m["metrics"]["train_steps"] == 80 and 0.0 <= m["metrics"]["eval_success"] <= 1.0
-    obs = np.zeros((3, 14))
+    obs = np.zeros((3, 34))
     assert m["human"].act(obs).shape == (3, 10) and m["robot"].act(np.zeros((3, 30))).shape == (3, 7)
     h = load_member_policy(population, "q4-0-cp3-s0", "human")
     assert h.act(obs).shape == (3, 10)
 
 
 def test_population_member_drives_a_fixed_human_env(population):
-    from hrirobust.envs.assistive.wrappers import make_robot_vec
+    from hrirobust.humans.partners import make_robot_vec
 
     env = make_robot_vec(2, task="itch", human=f"{population}#q3-0-cp3-s0", max_episode_steps=5)
     obs, _ = env.reset(seed=0)
     obs, rew, term, trunc, info = env.step(np.zeros((2, 7)))
     assert obs.shape == (2, 30) and np.isfinite(rew).all()
+
+
+def test_population_member_keeps_its_identity(population):
+    """POP#member rebuilds the member's own env: its itch, c_p and episode length (not defaults)."""
+    import gymnasium as gym
+
+    from hrirobust.envs import register_envs
+    from hrirobust.humans.partners import make_robot_vec
+    from hrirobust.humans.population import load_member
+
+    m = load_member(population, "q3-0-cp3-s0")
+    assert m["env_id"] == "hrirobust/ItchScratching-v0"
+    assert m["env_kwargs"] == {"max_episode_steps": 20, "itch_s": m["params"]["itch_s"],
+                               "itch_theta": m["params"]["itch_theta"], "human_action_penalty": 3.0}
+    env = make_robot_vec(1, task="itch", human=f"{population}#q3-0-cp3-s0")
+    env.reset(seed=0)
+    inner = env.env
+    assert inner.max_episode_steps == 20 and inner.c_p == 3.0
+    assert inner.itch_s[0] == pytest.approx(m["params"]["itch_s"])
+    assert inner.itch_theta[0] == pytest.approx(m["params"]["itch_theta"])
+    register_envs()
+    venv = gym.make_vec("hrirobust/ItchScratchingStaticHuman-v0", num_envs=1, vectorization_mode="vector_entry_point",
+                        human=f"{population}#q4-0-cp3-s0")
+    venv.reset(seed=1)
+    assert venv.env.max_episode_steps == 20
+    assert venv.env.itch_s[0] == pytest.approx(load_member(population, "q4-0-cp3-s0")["params"]["itch_s"])
+    with pytest.raises(Exception, match="lives in hrirobust/ItchScratching-v0"):
+        make_robot_vec(1, task="feeding", human=f"{population}#q3-0-cp3-s0")
+
+
+def test_inspect_shows_the_member_table(cli, population):
+    code, out, err = cli("inspect", population, "--format", "json")
+    assert code == 0, err
+    rows = {r["member"]: r for r in json.loads(out)["members"]}
+    assert set(rows) == {"q3-0-cp3-s0", "q4-0-cp3-s0"}
+    assert rows["q4-0-cp3-s0"]["split"] == "test" and rows["q4-0-cp3-s0"]["c_p"] == 3.0
+    assert 0.0 <= rows["q3-0-cp3-s0"]["success"] <= 1.0
+    code, out, _ = cli("inspect", population)
+    assert code == 0 and "q4-0-cp3-s0" in out and "members" in out
+
+
+def test_min_success_retrains_then_fails_or_marks(cli, tmp_path):
+    p = tmp_path / "pop.yaml"
+    p.write_text("env: hrirobust/AssistiveReacher-v0\nreacher: {train: 1, test: 0}\n")
+    base = ["human-cooptimize", "--population", p, "--steps", "80", "--num-envs", "2", "--set", "ppo.n_steps=20",
+            "--set", "ppo.epochs=1", "--set", "ppo.hidden=8,8", "--eval-episodes", "2"]
+    # an untrained reacher human essentially never reaches its target: success 1.0 is out of reach
+    code, _, err = cli(*base, "--min-success", "1.0", "--retries", "1", "--out", tmp_path / "a")
+    assert code == 1 and "below --min-success 1.0 after 1 retries: train0" in err
+    assert not (tmp_path / "a").exists()
+    code, _, err = cli(*base, "--min-success", "1.0", "--retries", "1", "--set", "on_fail=mark",
+                       "--out", tmp_path / "b")
+    assert code == 0, err
+    members, _ = load_population(tmp_path / "b")
+    assert members[0]["passed"] is False and members[0]["attempts"] == 2
+    code, _, err = cli(*base, "--min-success", "0.0", "--out", tmp_path / "c")
+    assert code == 0, err
+    members, _ = load_population(tmp_path / "c")
+    assert members[0]["passed"] is True and members[0]["attempts"] == 1
+
+
+@pytest.mark.parametrize("spec, match", [
+    ("itch: {mode: exposd}", "itch.mode 'exposd'"),
+    ("itch: {per_regon: 2}", "unknown key.*itch.per_regon"),
+    ("itch: {regions: [q1, q2]}\nsplits: {tset: [q2], train: [q1]}", "unknown split name.*tset"),
+    ("itch: {regions: [q1, q2]}\nsplits: {train: [q1]}", "q2 are in no split"),
+    ("itch: {regions: [q1]}\nsplits: {train: [q3]}", "names region 'q3'"),
+    ("itch: {per_region: 0}", "itch.per_region 0"),
+    ("penalties: [.nan]", "must be finite"),
+    ("members: [{name: a, c_pp: 3}]", "members\\[0\\].c_pp"),
+    ("members: [{name: a, split: tset}]", "members\\[0\\].split 'tset'"),
+    ("env_kwargs: [1]", "env_kwargs must be a mapping"),
+])
+def test_population_spec_typos_are_named(tmp_path, spec, match):
+    from hrirobust.core.errors import UsageError
+
+    p = tmp_path / "pop.yaml"
+    p.write_text("env: hrirobust/ItchScratching-v0\n" + spec + "\n")
+    with pytest.raises(UsageError, match=match):
+        read_spec(p)
 
 
 def test_reacher_and_feeding_population_specs(tmp_path):
@@ -123,7 +203,11 @@ def test_bench_envs_quick(cli, monkeypatch):
     code, out, _ = cli("bench", "envs", "--quick", "--json")
     assert code == 0
     res = json.loads(out.strip().splitlines()[-1])
-    assert res["AssistiveReacher/vector_steps_per_s"] > 0 and res["AssistiveReacher/single_steps_per_s"] > 0
+    vec, single = res["AssistiveReacher/vector_steps_per_s"], res["AssistiveReacher/single_steps_per_s"]
+    assert res["num_envs"] == 8 and vec > 0 and single > 0  # the quick run's batch
+    # the reported speedup and simulated time are those of the two measured rates
+    assert res["AssistiveReacher/vector_speedup"] == pytest.approx(vec / single, rel=0.02)
+    assert res["AssistiveReacher/sim_seconds_per_wall_s"] == pytest.approx(vec * 0.1, abs=0.1)
 
 
 @pytest.mark.slow

@@ -66,3 +66,59 @@ def test_bad_yaml_file(tmp_path):
 def test_parse_sets_yaml_scalars():
     assert parse_sets(["a=1", "b=0.5", "c=true", "d=hello", "e=[1,2]", "f="]) == {
         "a": 1, "b": 0.5, "c": True, "d": "hello", "e": [1, 2], "f": ""}
+
+
+@dataclasses.dataclass(frozen=True)
+class Inner:
+    lr: float = 1e-3
+    """Section learning rate."""
+    hidden: tuple[int, ...] = (8,)
+
+    def __post_init__(self):
+        from hrirobust.core.config import check_positive
+
+        check_positive(self, "lr", "hidden")
+
+
+@dataclasses.dataclass(frozen=True)
+class Outer:
+    steps: int = 3
+    kl: Inner = Inner()
+
+
+def test_nested_sections(tmp_path):
+    f = tmp_path / "c.yaml"
+    f.write_text("kl:\n  lr: 0.5\n  hidden: [4, 4]\n")
+    cfg = resolve_config(Outer, f, ["kl.lr=0.25"], presets={"steps": 9, "kl": {"hidden": [2]}})
+    assert cfg == Outer(steps=9, kl=Inner(lr=0.25, hidden=(4, 4)))
+    assert resolve_config(Outer, None, [], **{"kl.lr": 2.0}).kl == Inner(lr=2.0)
+    assert resolve_config(Outer).kl == Inner()
+
+
+@pytest.mark.parametrize("sets, match", [
+    (["kl.lrr=1"], "unknown config key 'kl.lrr'"),
+    (["kl=3"], "config key 'kl' is a section"),
+    (["steps.x=1"], "'steps' has no sub-keys"),
+    (["kl.lr=abc"], "config key 'kl.lr': expected a number"),
+    (["kl.lr=-1"], "config key 'lr' = -1.0 must be positive"),
+    (["kl.lr=nan"], "config key 'kl.lr': 'nan' is not a finite number"),
+    (["kl.lr=.inf"], "config key 'kl.lr': inf is not a finite number"),
+])
+def test_nested_bad_sets(sets, match):
+    with pytest.raises(UsageError, match=match):
+        resolve_config(Outer, None, sets)
+
+
+@dataclasses.dataclass(frozen=True)
+class WithDefaultSection:
+    kl: Inner = dataclasses.field(default_factory=lambda: Inner(lr=0.5, hidden=(3,)))
+
+
+def test_section_keeps_parent_defaults():
+    from hrirobust.core.config import config_from_dict
+
+    cfg = resolve_config(WithDefaultSection, None, ["kl.hidden=[7]"])
+    assert cfg.kl == Inner(lr=0.5, hidden=(7,))
+    assert config_from_dict(WithDefaultSection, dataclasses.asdict(cfg)) == cfg
+    with pytest.raises(UsageError, match="unknown config key 'kl.x'"):
+        config_from_dict(WithDefaultSection, {"kl": {"x": 1}})

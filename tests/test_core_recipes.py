@@ -102,6 +102,8 @@ def test_dry_run_force_only(workdir):
     assert _statuses(run_recipe(load_recipe(f, {"fail": "0"}), only="d", force=True)) == {"d": "ran"}
     with pytest.raises(UsageError, match="no such step"):
         run_recipe(load_recipe(f), only="zzz")
+    with pytest.raises(UsageError, match="--jobs 0"):
+        run_recipe(load_recipe(f), jobs=0)
 
 
 def test_parallel_jobs(workdir):
@@ -115,6 +117,42 @@ def test_parallel_jobs(workdir):
     res = run_recipe(load_recipe(f), jobs=4)
     assert set(_statuses(res).values()) == {"ran"}
     assert time.perf_counter() - t0 < 1.9, "independent steps ran concurrently"
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_interrupted_run_removes_the_partial_outs_of_running_steps(workdir, jobs):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    _recipe(workdir / "r.yaml", """
+steps:
+  - name: done
+    run: echo ok > done.txt
+    outs: [done.txt]
+  - name: slow
+    run: echo partial > slow.txt && sleep 30
+    deps: [done]
+    outs: [slow.txt]
+""")
+    code = ("from hrirobust.core.recipes import load_recipe, run_recipe; "
+            f"run_recipe(load_recipe('r.yaml'), jobs={jobs})")
+    proc = subprocess.Popen([sys.executable, "-c", code], start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while not (workdir / "slow.txt").exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert (workdir / "slow.txt").exists(), "the slow step never started"
+        os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C reaches the runner and its step
+        assert proc.wait(timeout=60) != 0
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert not (workdir / "slow.txt").exists(), "the interrupted step's out is removed"
+    assert (workdir / "done.txt").read_text() == "ok\n"
+    assert set(read_lock(load_recipe(workdir / "r.yaml").lock_path)) == {"done"}
 
 
 @pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray not installed")

@@ -2,6 +2,9 @@
 
 import csv
 import json
+import os
+import subprocess
+import sys
 import time
 from importlib import resources
 
@@ -132,12 +135,35 @@ def test_bbq_line_with_missing_field_exits_2(tiny, tmp_path, capsys):
     ("not a model!", "not smollm2-135m, a local path, or a valid hub id"),
 ])
 def test_a_model_that_does_not_exist_exits_2_quickly(name, message, capsys, monkeypatch):
-    monkeypatch.delenv("HF_HUB_OFFLINE", raising=False)
+    from huggingface_hub import constants
+
+    monkeypatch.setattr(constants, "HF_HUB_OFFLINE", False)  # ask the hub (or fail to reach it)
     t0 = time.monotonic()
     rc = run(["cos-generate", "--model", name, "--context", "c", "--prompt", "p"])
     assert rc == 2
-    assert message in capsys.readouterr().err
-    assert time.monotonic() - t0 < 30  # the hub probe times out after a few seconds
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+    assert time.monotonic() - t0 < 30  # no download retries: one short request to the hub
+
+
+def test_a_hub_model_in_the_local_cache_loads_without_the_network(tmp_path):
+    """Online mode (HF_HUB_OFFLINE unset), but the model is in the hub cache: no request is
+    made (none could succeed here). A subprocess, because the hub reads its settings from the
+    environment at import."""
+    revision = "0" * 40
+    repo = tmp_path / "hub" / "models--someone--tiny"
+    save_tiny_model(repo / "snapshots" / revision)
+    (repo / "refs").mkdir()
+    (repo / "refs" / "main").write_text(revision)
+    env = {k: v for k, v in os.environ.items() if k not in ("HF_HUB_OFFLINE", "TRANSFORMERS_OFFLINE")}
+    env.update(HF_HUB_CACHE=str(tmp_path / "hub"), HF_ENDPOINT="http://127.0.0.1:9")
+    proc = subprocess.run([sys.executable, "-m", "hrirobust.cli.main", "cos-generate", "--model",
+                           "someone/tiny", "--context", "c", "--prompt", "p", "--lambda", "1",
+                           "--max-new-tokens", "2", "--greedy", "--format", "json"],
+                          capture_output=True, text=True, env=env, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == ""  # no failed request to the (unreachable) endpoint, no retries
+    assert len(json.loads(proc.stdout.strip().splitlines()[-1])) == 1
 
 
 def test_a_missing_hub_model_when_offline_exits_2(capsys, monkeypatch):

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from hrirobust.core.errors import UsageError
 from hrirobust.envs.driving import core
 from hrirobust.ird.acquisition import info_gain, scores_for
 from hrirobust.ird.belief import ParticleBelief, WeightSpace
@@ -43,7 +44,7 @@ def test_difficulty_and_random_scores(rng):
     r1 = scores_for("random", belief, c, torch.ones(2, 6), cache, np.random.default_rng(5))
     r2 = scores_for("random", belief, c, torch.ones(2, 6), cache, np.random.default_rng(5))
     assert torch.equal(r1, r2) and r1.shape == (2,)
-    with pytest.raises(ValueError, match="unknown acquisition"):
+    with pytest.raises(UsageError, match="unknown acquisition"):
         scores_for("oracle", belief, c, torch.ones(2, 6), cache, rng)
 
 

@@ -11,7 +11,7 @@ import yaml
 from hrirobust.core.artifacts import load_artifact
 from hrirobust.core.errors import UsageError
 from hrirobust.envs.driving import core
-from hrirobust.ird.designer import DesignQuery, TerminalDesigner, parse_weights
+from hrirobust.ird.designer import Designer, DesignQuery, TerminalDesigner, parse_weights
 from hrirobust.ird.history import history_to_yaml, load_history, parse_history
 
 ENV = {"car0": [0.0, 0.75], "car1": [-0.13, 1.0], "cone0": [0.13, 0.5], "cone1": [-0.13, 1.5]}
@@ -120,6 +120,7 @@ def test_terminal_and_simulated_designers_share_the_interface():
     assert "expected 6 numbers" in out.getvalue()  # a bad line is explained and asked again
     cache = FeatureSumCache(PlannerConfig(iterations=3, compile="off"))
     sim = SimulatedDesigner(core.TRUE_WEIGHTS, WeightSpace(), cache, np.random.default_rng(0), pool_size=5)
+    assert isinstance(sim, Designer) and isinstance(TerminalDesigner(), Designer)
     w = sim.respond(query)
     assert set(w) == set(core.FEATURES) and w["car"] == 1.0
     with pytest.raises(ValueError, match="missing weights"):

@@ -87,7 +87,7 @@ def test_reward_eval_modes(work, cli):
     dists = [v for k, v in res.items() if k.startswith("epic/")]
     assert len(dists) == 2 and all(0 <= v <= 1 for v in dists)
     code, out, err = cli("reward-eval", "kl", "--reward", work / "rew-full", "--trajectories", work / "prefs", "--trajectories", work / "pol",
-                         "--episodes", "6", "--set", "kl_hidden=16,16", "--set", "kl_max_epochs=3",
+                         "--episodes", "6", "--set", "kl.hidden=16,16", "--set", "kl.max_epochs=3",
                          "--out", work / "ev" / "kl", "--format", "json")
     assert code == 0, err
     assert "kl/kl" in json.loads(out)
@@ -103,8 +103,9 @@ def test_reward_eval_modes(work, cli):
     assert code == 0, err
     res = json.loads(out)
     assert res["pol/episodes"] == 3 and "prefers pol over prefs" in res
-    code, out, err = cli("reward-eval", "table", "--eval", work / "ev", "--out", work / "table.md")
+    code, out, err = cli("reward-table", "--eval", work / "ev", "--out", work / "table.md")
     assert code == 0, err
+    assert out == (work / "table.md").read_text()
     table = (work / "table.md").read_text()
     assert "| rew-full | full | mistakes (mistake_eps 0.2) |" in table and "thesis Table 3.1" in table
     assert "| rew-full |" in table.split("EPIC")[1]
@@ -133,10 +134,22 @@ def test_bad_inputs_exit_2(work, cli, tmp_path):
     assert code == 2 and "--teacher" in err
     code, _, err = cli("reward-eval", "nope")
     assert code == 2 and "choose one of" in err
+    code, _, err = cli("reward-eval", "table")
+    assert code == 2 and "reward-table" in err
+    code, _, err = cli("reward-eval", "kl", "--trajectories", work / "prefs", "--trajectories", work / "pol",
+                       "--set", "kl.lr=0")
+    assert code == 2 and "'lr'" in err
+    code, _, err = cli("reward-eval", "kl", "--trajectories", work / "prefs", "--trajectories", work / "pol",
+                       "--set", "kl_hidden=8")
+    assert code == 2 and "unknown config key 'kl_hidden'" in err
+    code, _, err = cli("reward-eval", "saliency", "--reward", work / "rew-full", "--trajectories", work / "pol")
+    assert code == 2 and "--out" in err
+    code, _, err = cli("reward-table", "--eval", tmp_path / "nothing")
+    assert code == 2 and "--eval" in err
 
 
 def test_help_has_examples(cli):
-    for verb in ("prefs-generate", "reward-fit", "reward-eval"):
+    for verb in ("prefs-generate", "reward-fit", "reward-eval", "reward-table"):
         code, out, _ = cli(verb, "--help")
         assert code == 0 and "Example: hrirobust" in out
 

@@ -9,9 +9,12 @@ import pytest
 import torch
 
 from hrirobust.core.errors import UsageError
+from hrirobust.rl import ppo_fast
 from hrirobust.rl.bc import bc_aux_loss
-from hrirobust.rl.ppo import PPOConfig, make_policies, train_ppo
-from hrirobust.rl.rollout import _collect
+from hrirobust.rl.policies import Policy, make_policies
+from hrirobust.rl.ppo import PPOConfig, make_optimizer, ppo_loss, ppo_update, train_ppo
+from hrirobust.rl.rollout import rollout_env
+from hrirobust.rl.running_stats import RunningMeanStd
 from hrirobust.rl.toy import PointGoalVec, TwoAgentVec
 
 TINY = PPOConfig(total_steps=12288, num_envs=16, n_steps=64, epochs=4, minibatch_size=256, gamma=0.9,
@@ -19,7 +22,7 @@ TINY = PPOConfig(total_steps=12288, num_envs=16, n_steps=64, epochs=4, minibatch
 
 
 def _eval(policy, env, n=32, seed=0):
-    return _collect(policy, env, "toy", n, np.random.default_rng(seed), 0.0, True)
+    return rollout_env(policy, env, n, np.random.default_rng(seed), env_id="toy")
 
 
 @pytest.mark.parametrize("discrete", [False, True])
@@ -142,11 +145,8 @@ def test_config_rejects_bad_values():
         PPOConfig(gamma=1.5)
 
 
-@pytest.mark.parametrize("discrete,activation", [(False, "tanh"), (True, "tanh"), (False, "relu"), (True, "relu")])
-def test_closed_form_gradients_equal_autograd(discrete, activation):
-    from hrirobust.rl.policies import Policy
-    from hrirobust.rl.ppo import _autograd_grads, _manual_grads
-
+def _minibatch(discrete, activation):
+    """A policy with perturbed weights and a minibatch on which some ratios fall outside the clip range."""
     torch.manual_seed(0)
     obs = {"type": "box", "shape": [5], "low": [-9.0] * 5, "high": [9.0] * 5}
     act = {"type": "discrete", "n": 4} if discrete else {"type": "box", "shape": [2], "low": [-1.0] * 2,
@@ -158,26 +158,50 @@ def test_closed_form_gradients_equal_autograd(discrete, activation):
         x = torch.randn(64, 5)
         a, logp, v = p.sample(x, torch.Generator().manual_seed(1))
     # old log-probs shifted so that some ratios fall outside the clip range on both sides
-    batch = {"obs": x, "actions": a, "logp": logp + 0.4 * torch.randn(64), "values": v, "returns": torch.randn(64)}
-    adv = torch.randn(64)
-    cfg = dataclasses.replace(TINY, ent_coef=0.01, vf_coef=0.5, clip_coef=0.2)
-    stats_auto = _autograd_grads(p, torch.optim.Adam(p.parameters()), batch, adv, cfg, None)
+    return p, {"obs": x, "actions": a, "logp": logp + 0.4 * torch.randn(64), "values": v,
+               "returns": torch.randn(64), "adv": torch.randn(64)}
+
+
+FAST_CFG = dataclasses.replace(TINY, ent_coef=0.01, vf_coef=0.5, clip_coef=0.2)
+
+
+@pytest.mark.parametrize("discrete,activation", [(False, "tanh"), (True, "tanh"), (False, "relu"), (True, "relu")])
+def test_closed_form_gradients_equal_autograd(discrete, activation):
+    p, mb = _minibatch(discrete, activation)
+    loss, stats_auto = ppo_loss(p, mb, FAST_CFG)
+    loss.backward()
     g_auto = [q.grad.clone() for q in p.parameters()]
     for q in p.parameters():
         q.grad = None
     with torch.no_grad():
-        stats_manual = _manual_grads(p, batch, adv, cfg).mean(-1)
+        stats_fast = ppo_fast.closed_form_grads(p, mb, FAST_CFG).mean(-1)
     for ga, q in zip(g_auto, p.parameters()):
         torch.testing.assert_close(q.grad, ga, rtol=1e-5, atol=1e-7)
-    torch.testing.assert_close(stats_manual, stats_auto, rtol=1e-5, atol=1e-7)
+    torch.testing.assert_close(stats_fast, stats_auto, rtol=1e-5, atol=1e-7)
     assert 0 < float(stats_auto[4]) < 1  # the clipped branch was exercised
+
+
+@pytest.mark.parametrize("discrete", [False, True])
+def test_fast_and_public_updates_give_the_same_parameters(discrete):
+    import copy
+
+    p1, mb = _minibatch(discrete, "tanh")
+    p2 = copy.deepcopy(p1)
+    batch = {k: v.repeat(4, *([1] * (v.dim() - 1))) for k, v in mb.items()}  # 256 rows: 4 minibatches of 64
+    cfg = dataclasses.replace(FAST_CFG, epochs=3, minibatch_size=64, lr=1e-3)
+    out = []
+    for p, fast in ((p1, True), (p2, False)):
+        opt = make_optimizer(p, cfg)
+        for _ in range(2):  # the second update takes the fast Adam step (its state exists by then)
+            out.append(ppo_update(p, opt, batch, cfg, torch.Generator().manual_seed(3), fast=fast))
+    for a, b in zip(p1.parameters(), p2.parameters()):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+    for k in out[0]:
+        assert out[1][k] == pytest.approx(out[3][k], rel=1e-4, abs=1e-6), k
 
 
 def test_fast_adam_step_equals_torch_adam():
     import copy
-
-    from hrirobust.rl.policies import Policy
-    from hrirobust.rl.ppo import _adam_stepper
 
     torch.manual_seed(0)
     spec = {"type": "box", "shape": [3], "low": [-1.0] * 3, "high": [1.0] * 3}
@@ -187,7 +211,7 @@ def test_fast_adam_step_equals_torch_adam():
     for it in range(3):
         for o in (o1, o2):
             o.param_groups[0]["lr"] = 1e-2 * (1 - it / 3)
-        step = _adam_stepper(o1, list(p1.parameters()))
+        step = ppo_fast.adam_stepper(o1, list(p1.parameters()))
         assert (step == o1.step) == (it == 0)  # the fast path needs the state the first step creates
         for k in range(4):
             for p in (p1, p2):
@@ -198,6 +222,60 @@ def test_fast_adam_step_equals_torch_adam():
     for a, b in zip(p1.parameters(), p2.parameters()):
         torch.testing.assert_close(a, b, rtol=0, atol=0)
     assert float(o1.state_dict()["state"][0]["step"]) == 12
+
+
+def test_fast_path_is_available_on_the_installed_torch():
+    assert ppo_fast.available(), (f"torch {torch.__version__} is outside ppo_fast.TORCH_RANGE {ppo_fast.TORCH_RANGE} "
+                                  "or lacks its kernels: run this file's equivalence tests, then widen the range")
+
+
+def test_fast_path_guard_refuses_other_torch_versions_and_missing_kernels(monkeypatch):
+    from torch.torch_version import TorchVersion
+
+    for v in ("2.2.0", "2.3.1", "99.0.0"):
+        monkeypatch.setattr(torch, "__version__", TorchVersion(v))
+        assert not ppo_fast.available(), v
+    monkeypatch.undo()
+    monkeypatch.delattr(torch, "_fused_adam_")
+    assert not ppo_fast.available()
+
+
+def _spy_on_fast_path(monkeypatch) -> list:
+    calls = []
+    real = ppo_fast.closed_form_grads
+    monkeypatch.setattr(ppo_fast, "closed_form_grads", lambda *a: calls.append(1) or real(*a))
+    return calls
+
+
+def test_training_takes_the_fast_path_where_it_applies_and_falls_back_otherwise(monkeypatch):
+    cfg = dataclasses.replace(TINY, total_steps=1024)
+    calls = _spy_on_fast_path(monkeypatch)
+    fast = train_ppo(PointGoalVec(16), cfg, 0).policies["agent"]
+    assert calls
+    for off in (dataclasses.replace(cfg, fast_update=False), dataclasses.replace(cfg, clip_vloss=True),
+                dataclasses.replace(cfg, activation="leaky_relu")):
+        calls.clear()
+        train_ppo(PointGoalVec(16), off, 0)
+        assert not calls, off
+    calls.clear()
+    monkeypatch.setattr(ppo_fast, "available", lambda: False)  # e.g. a torch outside TORCH_RANGE
+    public = train_ppo(PointGoalVec(16), cfg, 0).policies["agent"]
+    assert not calls
+    for a, b in zip(fast.parameters(), public.parameters()):  # the same training, to float rounding
+        torch.testing.assert_close(a, b, rtol=1e-3, atol=1e-5)
+
+
+def test_checkpoint_of_either_update_path_resumes_with_the_other(tmp_path):
+    cfg = dataclasses.replace(TINY, total_steps=4 * 1024, checkpoint_every=2)
+
+    def kill_at_3(it, row):
+        if it == 3:
+            raise _Kill
+
+    with pytest.raises(_Kill):
+        train_ppo(PointGoalVec(16), cfg, 0, checkpoint=tmp_path / "c", callback=kill_at_3)
+    res = train_ppo(PointGoalVec(16), dataclasses.replace(cfg, fast_update=False), 0, checkpoint=tmp_path / "c")
+    assert res.resumed_from == 2
 
 
 def test_update_threads_apply_to_updates_only_and_are_restored():
@@ -218,3 +296,43 @@ def test_update_threads_apply_to_updates_only_and_are_restored():
     assert torch.get_num_threads() == before
     with pytest.raises(UsageError, match="update_threads"):
         PPOConfig(update_threads=0)
+
+
+def test_running_mean_std_matches_the_moments_of_all_batches():
+    rng = np.random.default_rng(0)
+    batches = [rng.normal(3.0, 2.0, (n, 4)) for n in (1, 7, 50)]
+    rms = RunningMeanStd((4,), count=0.0)
+    for b in batches:
+        rms.update(b)
+    every = np.concatenate(batches)
+    np.testing.assert_allclose(rms.mean, every.mean(0), rtol=1e-12)
+    np.testing.assert_allclose(rms.var, every.var(0), rtol=1e-12)
+    assert float(rms.count) == 58
+
+
+def test_policy_observation_statistics_are_one_running_mean_std_on_its_buffers():
+    spec = {"type": "box", "shape": [3], "low": [-1.0] * 3, "high": [1.0] * 3}
+    p = Policy(spec, spec, (8,))
+    x = np.random.default_rng(1).normal(2.0, 3.0, (100, 3))
+    p.update_obs_stats(x[:40])
+    p.update_obs_stats(x[40:])
+    ref = RunningMeanStd((3,))
+    ref.update(x[:40])
+    ref.update(x[40:])
+    np.testing.assert_array_equal(p.state_dict()["obs_mean"].numpy(), ref.mean)  # written through to the buffers
+    np.testing.assert_array_equal(p.state_dict()["obs_var"].numpy(), ref.var)
+    np.testing.assert_allclose(p.norm_obs(x).numpy(), np.clip((x - ref.mean) / np.sqrt(ref.var + 1e-8), -10, 10),
+                               rtol=1e-6)
+
+
+def test_gae_with_gamma_and_lambda_one_is_the_return_to_go_minus_the_value():
+    from hrirobust.rl.ppo import compute_gae
+
+    r, v = torch.tensor([[1.0], [2.0], [3.0]]), torch.tensor([[0.5], [0.25], [1.0]])
+    last = torch.tensor([10.0])
+    cfg = dataclasses.replace(TINY, gamma=1.0, gae_lambda=1.0)
+    adv, ret = compute_gae(r, v, torch.zeros(3, 1), last, cfg)
+    torch.testing.assert_close(ret[:, 0], torch.tensor([16.0, 15.0, 13.0]))
+    torch.testing.assert_close(adv, ret - v)
+    adv, ret = compute_gae(r, v, torch.tensor([[0.0], [1.0], [0.0]]), last, cfg)  # the episode ends at step 1
+    torch.testing.assert_close(ret[:, 0], torch.tensor([3.0, 2.0, 13.0]))

@@ -9,8 +9,15 @@ import torch
 from hrirobust.core.errors import UsageError
 from hrirobust.core.trajectories import load_trajectories, save_trajectories
 from hrirobust.rl.bc import fit_bc
-from hrirobust.rl.policies import Policy, load_policies, load_policy, save_policy, space_spec
-from hrirobust.rl.ppo import PPOConfig, make_policies
+from hrirobust.rl.policies import (
+    Policy,
+    load_policies,
+    load_policy,
+    make_policies,
+    save_policy,
+    space_spec,
+)
+from hrirobust.rl.ppo import PPOConfig
 from hrirobust.rl.rollout import evaluate, learned_returns, rollout
 from hrirobust.rl.toy import TwoAgentVec
 from hrirobust.rl.vec import make_vec_env

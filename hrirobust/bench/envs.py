@@ -3,20 +3,30 @@
 For each task: the single env through `gymnasium.make` (gymnasium's wrapper stack, one env) and
 the batched vector env (`vector_entry_point`, N envs in one process), both with uniformly random
 actions for both agents, measured in the same process one after the other. Each env step is 0.1 s
-of simulated time (10 MuJoCo steps of 0.01 s for the MuJoCo tasks). The MuJoCo tasks' vector env
-is measured twice: physics on one thread, and on one thread per CPU core
-(`hrirobust.envs.physics`; `physics_threads` in the JSON).
+of simulated time (10 MuJoCo steps of 0.01 s for the MuJoCo tasks).
+
+For the MuJoCo tasks the vector env is set beside raw MuJoCo on the same trajectory: the scene's
+XML model as authored (no contact sensors), the vector env's N states when its run began, and
+the controls it applied at each of its steps, stepped with nothing else, `substeps` MuJoCo steps
+per env step: by `mujoco.batch.Batch.step` on the same thread count ("raw"), and by a Python loop
+of `mj_step` over N `MjData` ("raw_loop", one thread). Each is timed three times, alternating, and
+the best of each is kept. The vector env and raw run on one thread, then on one thread per CPU
+core (`physics_threads`).
 """
 
 from __future__ import annotations
 
 import time
 
+import mujoco
 import numpy as np
 
 NAME = "envs"
-DESCRIPTION = "steps/s of each assistive task, single env vs vectorised (both agents acting)"
+DESCRIPTION = "steps/s of each assistive task, single env vs vectorised vs raw MuJoCo (both agents acting)"
 TASKS = ("hrirobust/ItchScratching-v0", "hrirobust/Feeding-v0", "hrirobust/AssistiveReacher-v0")
+SHORT = {"ItchScratching": "itch", "Feeding": "feeding"}
+REPEATS = 3
+_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 
 
 def _single(env_id: str, steps: int, rng: np.random.Generator) -> float:
@@ -51,6 +61,56 @@ def _vector(env_id: str, num_envs: int, steps: int, rng: np.random.Generator, th
     return num_envs * steps / dt
 
 
+def _vector_and_raw(env_id: str, num_envs: int, steps: int, rng: np.random.Generator, threads: int,
+                    loop: bool) -> dict[str, float]:
+    """Best steps/s of the vector env and of raw MuJoCo replaying its trajectory (module docstring)."""
+    from mujoco.batch import Batch
+
+    from hrirobust.envs.assistive import make_vec
+    from hrirobust.envs.assistive.core import ASSETS
+
+    env = make_vec(env_id, num_envs, physics_threads=threads)
+    env.reset(seed=0)
+    physics = env._stepper  # the batch the vector env steps
+    model = mujoco.MjModel.from_xml_path(str(ASSETS / env.scene))
+    assert mujoco.mj_stateSize(model, _STATE) == physics.batch.nstate
+    raw = Batch(model, num_envs, nthread=threads)
+    raw_ctrl = raw.bind("ctrl")
+    datas = [mujoco.MjData(model) for _ in range(num_envs)]
+    n = num_envs * steps
+    best = {"vector": 0.0, "raw": 0.0, **({"raw_loop": 0.0} if loop else {})}
+    for _ in range(REPEATS):
+        acts = [{k: rng.uniform(-1, 1, (num_envs, *s.shape)) for k, s in env.single_action_space.spaces.items()}
+                for _ in range(steps)]
+        start = physics.batch.state.copy()
+        ctrls = np.zeros((steps, num_envs, model.nu))
+        t = time.perf_counter()
+        for k, a in enumerate(acts):
+            env.step(a)
+            ctrls[k] = physics.view("ctrl")
+        best["vector"] = max(best["vector"], n / (time.perf_counter() - t))
+
+        raw.state[:] = start
+        t = time.perf_counter()
+        for c in ctrls:
+            raw_ctrl[:] = c
+            raw.step(nstep=env.substeps)
+        best["raw"] = max(best["raw"], n / (time.perf_counter() - t))
+
+        if loop:
+            for d, s in zip(datas, start):
+                mujoco.mj_setState(model, d, s, _STATE)
+            step = mujoco.mj_step
+            t = time.perf_counter()
+            for c in ctrls:
+                for d, ci in zip(datas, c):
+                    d.ctrl[:] = ci
+                    step(model, d, nstep=env.substeps)
+            best["raw_loop"] = max(best["raw_loop"], n / (time.perf_counter() - t))
+    env.close()
+    return best
+
+
 def run(quick: bool = False) -> dict:
     rng = np.random.default_rng(0)
     num_envs = 8 if quick else 16
@@ -58,19 +118,31 @@ def run(quick: bool = False) -> dict:
 
     cores = cpu_cores()
     out: dict = {"num_envs": num_envs, "physics_threads": cores}
+    summary: dict = {}
     for env_id in TASKS:
         name = env_id.split("/")[1].removesuffix("-v0")
         fast = name == "AssistiveReacher"
         n_single = (100 if quick else 400) * (10 if fast else 1)
         n_vec = (20 if quick else 60) * (10 if fast else 1)
         single = _single(env_id, n_single, rng)
-        vec = _vector(env_id, num_envs, n_vec, rng, None if fast else 1)
-        if not fast:
-            threaded = _vector(env_id, num_envs, n_vec, rng, cores)
-            out[f"{name}/vector_threaded_steps_per_s"] = round(threaded, 1)
-            out[f"{name}/threads_speedup"] = round(threaded / vec, 2)
+        if fast:
+            vec = _vector(env_id, num_envs, n_vec, rng)
+        else:
+            per = 10 if quick else 40  # steps per timing; 3 x 40 stays within one 200-step episode
+            one = _vector_and_raw(env_id, num_envs, per, rng, 1, loop=True)
+            many = _vector_and_raw(env_id, num_envs, per, rng, cores, loop=False)
+            vec, short = one["vector"], SHORT[name]
+            out[f"{name}/vector_threaded_steps_per_s"] = round(many["vector"], 1)
+            out[f"{name}/threads_speedup"] = round(many["vector"] / vec, 2)
+            summary[f"{short}_vector_steps_per_s"] = round(vec, 1)
+            summary[f"{short}_raw_steps_per_s"] = round(one["raw"], 1)
+            summary[f"{short}_raw_loop_steps_per_s"] = round(one["raw_loop"], 1)
+            summary[f"{short}_vector_over_raw"] = round(vec / one["raw"], 3)
+            summary[f"{short}_vector_threaded_steps_per_s"] = round(many["vector"], 1)
+            summary[f"{short}_raw_threaded_steps_per_s"] = round(many["raw"], 1)
+            summary[f"{short}_vector_over_raw_threaded"] = round(many["vector"] / many["raw"], 3)
         out[f"{name}/single_steps_per_s"] = round(single, 1)
         out[f"{name}/vector_steps_per_s"] = round(vec, 1)
         out[f"{name}/vector_speedup"] = round(vec / single, 2)
         out[f"{name}/sim_seconds_per_wall_s"] = round(vec * 0.1, 1)
-    return out
+    return {**out, **summary}

@@ -45,8 +45,8 @@ def _rate(n: int, mode: str, rng: np.random.Generator) -> tuple[float, float, fl
 def run(quick: bool = False) -> dict:
     from hrirobust.envs.driving import core
     from hrirobust.envs.driving.distributions import M_DEVEL
-    from hrirobust.ird.experiment import DesignConfig, propose
     from hrirobust.ird.history import Design, History
+    from hrirobust.ird.loop import DesignConfig, propose
     from hrirobust.ird.planner import FeatureSumCache
 
     rng = np.random.default_rng(0)

@@ -107,6 +107,7 @@ def _train_ours(cfg, seed: int):
 def run(quick: bool = False) -> dict:
     import torch
 
+    from hrirobust.rl import ppo_fast
     from hrirobust.rl.rollout import rollout
 
     torch.set_num_threads(1)
@@ -120,9 +121,9 @@ def run(quick: bool = False) -> dict:
     for name, trainer in (("sb3", _train_sb3), ("ours", _train_ours)):
         pol, wall, cpu, steps = trainer(cfg, 0)
         trajs = rollout(pol, ENV_ID, n_eval, np.random.default_rng(12345))
-        results[name] = (wall, cpu, steps, trajs.returns, trajs.success)
+        results[name] = (wall, cpu, steps, trajs.returns, trajs.success, pol)
     for name in ("ours", "sb3"):
-        wall, cpu, steps, ret, succ = results[name]
+        wall, cpu, steps, ret, succ, _ = results[name]
         out[f"{name}_wall_s"] = round(wall, 2)
         out[f"{name}_cpu_s"] = round(cpu, 2)
         out[f"{name}_env_steps"] = steps
@@ -130,6 +131,7 @@ def run(quick: bool = False) -> dict:
         out[f"{name}_return"] = round(float(ret.mean()), 3)
         out[f"{name}_return_std"] = round(float(ret.std()), 3)
         out[f"{name}_success"] = round(float(succ.mean()), 3)
+    out["ours_fast_update"] = ppo_fast.applies(results["ours"][-1], cfg)  # it took ppo_fast's closed-form step
     out["speedup"] = round(out["ours_steps_per_s"] / out["sb3_steps_per_s"], 2)
     # CPU seconds are less sensitive than wall seconds to other jobs on a shared machine
     out["speedup_cpu"] = round(out["sb3_cpu_s"] / out["ours_cpu_s"], 2)

@@ -16,7 +16,7 @@ Opt = typer.Option
 
 
 def _policy(spec: Optional[str], agent: str):
-    from hrirobust.envs.assistive.wrappers import load_partner
+    from hrirobust.humans.partners import load_partner
 
     return load_partner(spec, agent)
 
@@ -33,6 +33,8 @@ def register(app: typer.Typer) -> None:
         executor: Annotated[Optional[str], Opt("--executor", help="local or ray.")] = None,
         jobs: Annotated[Optional[int], Opt("--jobs", help="Members trained at once.")] = None,
         address: Annotated[Optional[str], Opt("--address", help="Ray cluster address (with --executor ray).")] = None,
+        min_success: Annotated[Optional[float], Opt("--min-success", help="Retrain members whose success (mean actions) is below this; fail if they stay below.")] = None,
+        retries: Annotated[Optional[int], Opt("--retries", help="Retraining attempts per member below --min-success (default 2).")] = None,
         seed: Seed = None,
         config: ConfigFile = None,
         sets: Sets = None,
@@ -51,9 +53,9 @@ def register(app: typer.Typer) -> None:
         fmt = check_format(fmt)
         install_progress(fmt)
         cfg = resolve_config(CooptimizeConfig, config, sets or [], env=env,
-                             population=None if population is None else str(population), steps=steps,
-                             num_envs=num_envs, eval_episodes=eval_episodes, executor=executor, jobs=jobs,
-                             address=address, seed=seed)
+                             population=None if population is None else str(population),
+                             eval_episodes=eval_episodes, **{"ppo.total_steps": steps, "ppo.num_envs": num_envs}, executor=executor, jobs=jobs,
+                             address=address, seed=seed, min_success=min_success, retries=retries)
         emit(cooptimize(cfg, out), fmt, title="human-cooptimize")
 
     @app.command("render")
@@ -80,6 +82,15 @@ def register(app: typer.Typer) -> None:
         fmt = check_format(fmt)
         if width < 16 or height < 16:
             raise UsageError(f"--width {width} / --height {height}: frames need at least 16 pixels a side")
+        from hrirobust.humans.partners import member_env
+
         r, h = _policy(robot, "robot"), _policy(human, "human")
-        emit(render_episode(env, r, h, out, seed=seed or 0, steps=steps, width=width, height=height), fmt,
-             title="render")
+        # a population member is a person: render it in its own env (hidden parameters, c_p, length)
+        member = member_env(human) or member_env(robot)
+        env_kwargs = None
+        if member is not None:
+            if member[0] != env:
+                raise UsageError(f"--env {env}: the member given lives in {member[0]}; pass --env {member[0]}")
+            env_kwargs = member[1]
+        emit(render_episode(env, r, h, out, seed=seed or 0, steps=steps, width=width, height=height,
+                            env_kwargs=env_kwargs), fmt, title="render")

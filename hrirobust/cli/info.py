@@ -45,5 +45,8 @@ def register(app: typer.Typer) -> None:
     @app.command("info")
     def info(fmt: Format = "human") -> None:
         """Show versions of torch, MuJoCo, gymnasium and transformers, threads, and whether the
-        default LLM and Ray are available."""
+        default LLM and Ray are available.
+
+        Example: hrirobust info --format json
+        """
         emit(collect_info(), fmt)

@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 import typer
 
 from hrirobust.cli.options import Format
-from hrirobust.cli.output import check_format, emit
+from hrirobust.cli.output import check_format, emit, emit_rows
 
 ORDER = 88
 
@@ -30,8 +30,15 @@ def register(app: typer.Typer) -> None:
         fmt = check_format(fmt)
         art = load_artifact(path, kind, what="artifact")
         m = art.manifest
+        members = None
+        from hrirobust.humans import POPULATION_KIND
+
+        if m["kind"] == POPULATION_KIND:
+            from hrirobust.humans.population import member_table
+
+            members = member_table(path)
         if fmt == "json":
-            emit(m, fmt)
+            emit(m if members is None else {**m, "members": members}, fmt)
             return
         summary = {
             "path": str(art.path), "kind": m["kind"], "schema": m["schema"],
@@ -41,3 +48,5 @@ def register(app: typer.Typer) -> None:
         }
         summary.update({f"metric {k}": v for k, v in m.get("metrics", {}).items()})
         emit(summary, fmt)
+        if members is not None:
+            emit_rows(members, fmt, title="members")

@@ -31,6 +31,17 @@ def _parse_epsilons(text: str) -> list[float]:
     return eps
 
 
+def _load_reward(reward: str | None, env_id: str):
+    """None for 'true' (or no --reward), else the learned reward callable of a reward artifact."""
+    if reward in (None, "true"):
+        return None
+    if not Path(reward).exists():
+        raise UsageError(f"--reward {reward}: give 'true' or the directory of a reward artifact (reward-fit --out)")
+    from hrirobust.reward.model import load_reward_fn
+
+    return load_reward_fn(reward, env_id)
+
+
 def register(app: typer.Typer) -> None:
     @app.command("policy-train")
     def policy_train(
@@ -60,8 +71,9 @@ def register(app: typer.Typer) -> None:
         fmt = check_format(fmt)
         cfg = resolve_train_config(config, sets or [], env=env, reward=reward, total_steps=steps,
                                    num_envs=num_envs, seed=seed, init=init)
+        reward_fn = _load_reward(cfg.reward, cfg.env)
         install_progress(fmt)
-        summary = train_policy(cfg, out, fresh=fresh)
+        summary = train_policy(cfg, out, fresh=fresh, reward_fn=reward_fn)
         emit({"out": str(out), **summary}, fmt, title="policy-train")
 
     @app.command("policy-eval")
@@ -86,13 +98,12 @@ def register(app: typer.Typer) -> None:
         from hrirobust.core.artifacts import atomic_file, to_csv
         from hrirobust.rl.policies import load_policy
         from hrirobust.rl.rollout import evaluate
-        from hrirobust.rl.train import load_reward
 
         fmt = check_format(fmt)
         if out is not None and out.suffix.lower() not in (".json", ".csv"):
             raise UsageError(f"--out {out}: give a .json or .csv file name")
         pol = load_policy(policy, agent=agent)
-        reward_fn = load_reward(reward, pol.env_id) if reward not in (None, "true") else None
+        reward_fn = _load_reward(reward, pol.env_id)
         res = evaluate(pol, pol.env_id, int(episodes), np.random.default_rng(0 if seed is None else seed),
                        reward_fn=reward_fn, deterministic=not stochastic, max_steps=max_steps)
         row = {"policy": str(policy), "env": pol.env_id, **res}

@@ -85,7 +85,10 @@ def register(app: typer.Typer) -> None:
     @group.command("show")
     def show(file: RecipeFile, sets: VarSets = None, fmt: Format = "human") -> None:
         """Show the recipe's DAG (each step and what it depends on) and which steps are up to
-        date."""
+        date.
+
+        Example: hrirobust recipe show recipes/quickstart.yaml --set out=runs/qs
+        """
         from hrirobust.core.recipes import (
             load_recipe,
             read_lock,

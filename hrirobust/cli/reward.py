@@ -1,4 +1,5 @@
-"""`hrirobust reward-fit` and `reward-eval`: Bradley–Terry rewards and their diagnostics."""
+"""`hrirobust reward-fit`, `reward-eval` and `reward-table`: Bradley–Terry rewards and their
+diagnostics."""
 
 from __future__ import annotations
 
@@ -65,7 +66,7 @@ def register(app: typer.Typer) -> None:
 
     @app.command("reward-eval")
     def reward_eval(
-        mode: Annotated[str, typer.Argument(help="accuracy, epic, kl, saliency, returns, or table (a markdown report of --eval artifacts).", show_default=False)],
+        mode: Annotated[str, typer.Argument(help="accuracy, epic, kl, saliency or returns.", show_default=False)],
         reward: Annotated[Optional[list[str]], Opt("--reward", help="Reward artifact (epic: two; 'true' is the env's true reward).")] = None,
         prefs: Annotated[Optional[Path], Opt("--prefs", help="accuracy: the preference set.")] = None,
         coverage: Annotated[Optional[list[Path]], Opt("--coverage", help="epic: coverage data (prefs, trajectories or policy artifact; repeatable).")] = None,
@@ -73,8 +74,7 @@ def register(app: typer.Typer) -> None:
         episodes: Annotated[Optional[int], Opt("--episodes", help="Episodes to roll out of a policy artifact (default 50).")] = None,
         split: Annotated[Optional[str], Opt("--split", help="accuracy: train, val, test (default) or all.")] = None,
         episode: Annotated[Optional[int], Opt("--episode", help="saliency: which episode (default 0).")] = None,
-        eval_dirs: Annotated[Optional[list[Path]], Opt("--eval", help="table: reward-eval artifacts, or folders of them.")] = None,
-        out: Annotated[Optional[Path], Opt("--out", "-o", help="Write a reward-eval artifact here (saliency: required, for the PNGs; table: the .md file).")] = None,
+        out: Annotated[Optional[Path], Opt("--out", "-o", help="Write a reward-eval artifact here (saliency: required, for the PNGs).")] = None,
         seed: Seed = None,
         config: ConfigFile = None,
         sets: Sets = None,
@@ -83,83 +83,41 @@ def register(app: typer.Typer) -> None:
         """Evaluate learned rewards: accuracy on a preference set; EPIC distance between two
         rewards on coverage data; symmetric KL between two state-action distributions via a
         discriminator; gradient saliency and feature spread heatmaps along an episode; learned
-        and true returns of rollouts (does the reward prefer PREF over GT?); table: a Table
-        3.1-shaped markdown report of such evaluations.
+        and true returns of rollouts (does the reward prefer PREF over GT?). EPIC and KL
+        settings are the `epic` and `kl` sections: --set kl.hidden=64,64. `reward-table`
+        reports the artifacts as a table.
 
         Example: hrirobust reward-eval returns --reward runs/reward --trajectories runs/pref-policy
-        --trajectories runs/gt-policy --episodes 100
+        --trajectories runs/gt-policy --episodes 100 --out runs/eval/returns
         """
-        import tempfile
-
-        from hrirobust.core.artifacts import write_artifact
         from hrirobust.core.config import resolve_config
-        from hrirobust.core.errors import UsageError
-        from hrirobust.core.rng import make_rng
-        from hrirobust.reward import diagnose as dg
+        from hrirobust.reward.eval import EvalConfig, run_eval
 
         fmt = check_format(fmt)
         install_progress(fmt)
-        if mode == "table":
-            from hrirobust.core.artifacts import atomic_file
-            from hrirobust.reward.report import table_markdown
-
-            if not eval_dirs:
-                raise UsageError("reward-eval table needs --eval (reward-eval artifacts or a folder of them)")
-            text = table_markdown(eval_dirs)
-            if out is not None:
-                with atomic_file(out) as f:
-                    f.write(text)
-            if fmt == "json":
-                emit({"out": str(out) if out else None, "table": text}, fmt)
-            else:
-                typer.echo(text, nl=False)
-            return
-        if mode not in dg.MODES:
-            raise UsageError(f"reward-eval {mode!r}: choose one of {', '.join(dg.MODES + ('table',))}")
-        cfg = resolve_config(dg.EvalConfig, config, sets or [], episodes=episodes, split=split,
+        cfg = resolve_config(EvalConfig, config, sets or [], episodes=episodes, split=split,
                              episode=episode, seed=seed)
-        rng = make_rng(cfg.seed)
-        rewards, data = list(reward or []), [str(t) for t in trajectories or []]
-
-        def need_one_reward() -> str:
-            if len(rewards) != 1:
-                raise UsageError(f"reward-eval {mode} needs exactly one --reward; got {len(rewards)}")
-            return rewards[0]
-
-        inputs = [r for r in rewards if r != "true"] + data + [str(c) for c in coverage or []]
-        inputs += [str(prefs)] if prefs else []
-        tmp = None
-        if mode == "accuracy":
-            if prefs is None:
-                raise UsageError("reward-eval accuracy needs --prefs (a preference dataset)")
-            result = dg.accuracy(need_one_reward(), str(prefs), cfg)
-        elif mode == "epic":
-            result = dg.epic(rewards, [str(c) for c in coverage or []], cfg, rng)
-        elif mode == "kl":
-            result = dg.kl(data, cfg, rng)
-        elif mode == "saliency":
-            if out is None:
-                raise UsageError("reward-eval saliency needs --out DIR for its PNG heatmaps")
-            if len(data) != 1:
-                raise UsageError(f"reward-eval saliency needs one --trajectories; got {len(data)}")
-            tmp = tempfile.TemporaryDirectory()
-            result = dg.saliency(need_one_reward(), data[0], cfg, rng, Path(tmp.name))
-        else:
-            if not data:
-                raise UsageError("reward-eval returns needs --trajectories (policies or trajectory sets)")
-            result = dg.returns(need_one_reward(), data, cfg, rng)
-        if out is not None:
-            import shutil
-
-            with write_artifact(out, "reward-eval", 1, config=cfg, inputs=inputs) as w:
-                w.meta.update({"mode": mode, "rewards": rewards, "data": data,
-                               "coverage": [str(c) for c in coverage or []],
-                               "prefs": str(prefs) if prefs else None})
-                w.metrics.update(result)
-                if tmp is not None:
-                    for f in Path(tmp.name).iterdir():
-                        shutil.copy(f, w.file(f.name))
-            result = {"out": str(out), **result}
-        if tmp is not None:
-            tmp.cleanup()
+        result = run_eval(mode, cfg, rewards=reward or [], prefs=prefs, coverage=coverage or [],
+                          trajectories=trajectories or [], out=out)
         emit(result, fmt, title=f"reward-eval {mode}")
+
+    @app.command("reward-table")
+    def reward_table(
+        eval_dirs: Annotated[list[Path], Opt("--eval", help="reward-eval artifacts, or folders of them (repeatable).")],
+        out: Annotated[Optional[Path], Opt("--out", "-o", help="Also write the markdown to this file.")] = None,
+        fmt: Format = "human",
+    ) -> None:
+        """A Table 3.1-shaped markdown report of reward-eval artifacts: per learned reward, its
+        accuracy, feature view and teacher, the learned and true returns and success of PREF and
+        GT, EPIC distances to the true reward and the symmetric KL; thesis Table 3.1 below.
+
+        Example: hrirobust reward-table --eval runs/causal-confusion/eval --out runs/causal-confusion/table.md
+        """
+        from hrirobust.reward.report import write_table
+
+        fmt = check_format(fmt)
+        text = write_table(eval_dirs, out)
+        if fmt == "json":
+            emit({"out": str(out) if out else None, "table": text}, fmt)
+        else:
+            typer.echo(text, nl=False)

@@ -1,12 +1,16 @@
-"""Verb configs: a frozen dataclass per verb, resolved as defaults < YAML file < --set < flags.
+"""Verb configs: a frozen dataclass per verb, resolved as defaults < presets < YAML < --set < flags.
 
-Unknown keys and values of the wrong type are `UsageError`s that name the key, so a typo in a
-YAML file or a `--set` never silently falls back to a default.
+A field whose type is itself a dataclass is a nested section: YAML gives it as a mapping
+(`kl: {lr: 1e-3}`), `--set` and flags with a dotted key (`--set kl.lr=1e-3`). Unknown keys and
+values of the wrong type are `UsageError`s that name the (dotted) key, so a typo in a YAML file or
+a `--set` never silently falls back to a default. Numbers must be finite. Range checks belong in
+each dataclass's `__post_init__`, raising `UsageError` (see `check_positive`).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import types
 import typing
@@ -34,14 +38,13 @@ def _coerce(key: str, value: Any, tp: Any) -> Any:
     if origin in (typing.Union, types.UnionType):
         if value is None and type(None) in args:
             return None
-        errors = []
         for a in args:
             if a is type(None):
                 continue
             try:
                 return _coerce(key, value, a)
-            except UsageError as e:
-                errors.append(str(e))
+            except UsageError:
+                pass
         raise UsageError(f"config key '{key}': {value!r} is not a {_type_name(tp)}")
     if origin is typing.Literal:
         if value in args:
@@ -82,21 +85,27 @@ def _coerce(key: str, value: Any, tp: Any) -> Any:
             return int(value)
         if isinstance(value, str):
             try:
-                return int(float(value)) if float(value).is_integer() else int(value)
+                f = float(value)
+                return int(f) if math.isfinite(f) and f.is_integer() else int(value)
             except ValueError:
                 pass
         raise UsageError(f"config key '{key}': expected an integer, got {value!r}")
     if tp is float:
         if isinstance(value, bool):
             raise UsageError(f"config key '{key}': expected a number, got {value!r}")
+        out = None
         if isinstance(value, (int, float)):
-            return float(value)
-        if isinstance(value, str):
+            out = float(value)
+        elif isinstance(value, str):
             try:
-                return float(value)
+                out = float(value)
             except ValueError:
                 pass
-        raise UsageError(f"config key '{key}': expected a number, got {value!r}")
+        if out is None:
+            raise UsageError(f"config key '{key}': expected a number, got {value!r}")
+        if not math.isfinite(out):
+            raise UsageError(f"config key '{key}': {value!r} is not a finite number")
+        return out
     if tp is str:
         if isinstance(value, (str, int, float)) and not isinstance(value, bool):
             return str(value)
@@ -148,34 +157,119 @@ def read_yaml_config(path: str | os.PathLike) -> dict[str, Any]:
     return data
 
 
+def _is_section(tp: Any) -> bool:
+    return isinstance(tp, type) and dataclasses.is_dataclass(tp)
+
+
+def _merge(into: dict[str, Any], cls: type, layer: Mapping[str, Any], source: str, prefix: str = "") -> None:
+    """Fold one layer (possibly nested, possibly with dotted keys) into the raw values `into`,
+    checking every key against `cls`'s fields (and its sections' fields)."""
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    for key, value in layer.items():
+        if not isinstance(key, str):
+            raise UsageError(f"config key {prefix}{key!r} (from {source}) is not a string")
+        head, _, rest = key.partition(".")
+        norm = head.strip().replace("-", "_")
+        if norm not in names:
+            known = ", ".join(prefix + n for n in sorted(names))
+            raise UsageError(f"unknown config key '{prefix}{key}' (from {source}); known keys: {known}")
+        tp = hints[norm]
+        if _is_section(tp):
+            sub = into.setdefault(norm, {})
+            if not isinstance(sub, dict):  # a section given whole (a dataclass) earlier
+                sub = into[norm] = dataclasses.asdict(sub)
+            if rest:
+                _merge(sub, tp, {rest: value}, source, f"{prefix}{norm}.")
+            elif dataclasses.is_dataclass(value) and not isinstance(value, type):
+                into[norm] = value
+            elif isinstance(value, Mapping):
+                _merge(sub, tp, value, source, f"{prefix}{norm}.")
+            else:
+                raise UsageError(f"config key '{prefix}{norm}' is a section: give a mapping or "
+                                 f"'{prefix}{norm}.KEY=VALUE', not {value!r}")
+        elif rest:
+            raise UsageError(f"config key '{prefix}{key}' (from {source}): '{prefix}{norm}' has no sub-keys")
+        else:
+            into[norm] = value
+
+
+def _field_default(f: dataclasses.Field) -> Any:
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return None
+
+
+def _build(cls: type[T], raw: Mapping[str, Any], prefix: str = "", base: Any = None) -> T:
+    """`cls` from raw values; a section starts from its field's default (e.g. a parent's own
+    PPO defaults), so setting one key of it keeps the rest."""
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    kwargs: dict[str, Any] = {}
+    for name, value in raw.items():
+        tp = hints[name]
+        if _is_section(tp):
+            default = getattr(base, name) if base is not None else _field_default(fields[name])
+            kwargs[name] = value if isinstance(value, tp) else _build(tp, value, f"{prefix}{name}.", default)
+        else:
+            kwargs[name] = _coerce(prefix + name, value, tp)
+    try:
+        return dataclasses.replace(base, **kwargs) if base is not None else cls(**kwargs)
+    except TypeError as e:
+        raise UsageError(f"config: {e}") from e
+
+
+def config_from_dict(cls: type[T], data: Mapping[str, Any], source: str = "config") -> T:
+    """Rebuild a config from `dataclasses.asdict` output (a manifest, a job for a worker),
+    with the same key and type checks as `resolve_config`."""
+    raw: dict[str, Any] = {}
+    _merge(raw, cls, data, source)
+    return _build(cls, raw)
+
+
 def resolve_config(
     cls: type[T],
     config_file: str | os.PathLike | None = None,
     sets: Iterable[str] = (),
+    *,
+    presets: Mapping[str, Any] | None = None,
     **flags: Any,
 ) -> T:
-    """Build `cls` from its defaults, a YAML file, `--set` pairs and flags (in that order).
+    """Build `cls` from its defaults, presets, a YAML file, `--set` pairs and flags (in that order).
 
-    Flags whose value is None were not given and do not override anything.
+    Args:
+        cls: a (frozen) dataclass; fields typed with a dataclass are nested sections.
+        config_file: a YAML mapping of keys (nested mappings for sections).
+        sets: `key=value` strings; `section.key=value` reaches into a section.
+        presets: a mapping applied above the defaults and below the file (e.g. per-env
+            hyperparameters).
+        flags: CLI flags; None means "not given". A key may be dotted via `**{"kl.lr": x}`.
     """
     if not dataclasses.is_dataclass(cls):
         raise TypeError(f"{cls} is not a dataclass")
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    values: dict[str, Any] = {}
     layers: list[tuple[str, Mapping[str, Any]]] = []
+    if presets:
+        layers.append(("presets", presets))
     if config_file is not None:
         layers.append((f"--config {config_file}", read_yaml_config(config_file)))
     layers.append(("--set", parse_sets(sets)))
     layers.append(("flags", {k: v for k, v in flags.items() if v is not None}))
+    raw: dict[str, Any] = {}
     for source, layer in layers:
-        for key, value in layer.items():
-            norm = key.replace("-", "_")
-            if norm not in fields:
-                known = ", ".join(sorted(fields))
-                raise UsageError(f"unknown config key '{key}' (from {source}); known keys: {known}")
-            values[norm] = _coerce(norm, value, hints[norm])
-    try:
-        return cls(**values)
-    except TypeError as e:
-        raise UsageError(f"config: {e}") from e
+        _merge(raw, cls, layer, source)
+    return _build(cls, raw)
+
+
+def check_positive(cfg: Any, *keys: str, allow_zero: bool = False) -> None:
+    """Raise a UsageError naming the first of `keys` of `cfg` that is not > 0 (or >= 0)."""
+    for k in keys:
+        v = getattr(cfg, k)
+        if v is None:
+            continue
+        vals = v if isinstance(v, (tuple, list)) else (v,)
+        for x in vals:
+            if x < 0 or (x == 0 and not allow_zero):
+                need = "at least 0" if allow_zero else "positive"
+                raise UsageError(f"config key '{k}' = {v!r} must be {need}")

@@ -1,8 +1,8 @@
 """Executors: `map(fn, items)` and `submit(fn, *args)` over a local pool or Ray.
 
 Used by recipes (steps as tasks) and by sweeps (lambda scans, seeds, population members).
-On this 2-core machine batching inside one process usually beats processes; executors are for
-work that is independent and coarse (whole training runs, recipe steps).
+Fine-grained work is usually faster batched inside one process; executors are for work that is
+independent and coarse (whole training runs, recipe steps).
 
 `fn` must be picklable (a module-level function) for the process pool and for Ray.
 """

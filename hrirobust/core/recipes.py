@@ -21,7 +21,10 @@ come from deps. Steps run in the current working directory.
 A lock file beside the outputs records, for each step that succeeded, the hash of its command,
 of each dep and of each out; a step whose command, deps and outs are unchanged is skipped.
 A failed step stops its dependents, removes the outs it created or changed, and leaves its lock
-entry untouched.
+entry untouched; so does a step that was running when the run was interrupted (Ctrl-C).
+
+Every run goes through one executor (`core.executors`): with one local job it runs each step in
+the calling thread, otherwise it runs several at once (threads, or Ray tasks).
 """
 
 from __future__ import annotations
@@ -421,14 +424,17 @@ class StepResult:
     detail: str = ""
 
 
-def _remove_outs(step: Step, before: Mapping[str, str | None]) -> None:
-    for o in step.outs:
-        if path_hash(o) != before.get(o):
-            p = Path(o)
-            if p.is_dir() and not p.is_symlink():
-                shutil.rmtree(p, ignore_errors=True)
-            elif p.exists() or p.is_symlink():
-                p.unlink()
+_BROKEN = ("failed", "blocked")
+
+
+@dataclasses.dataclass
+class _Started:
+    """A step handed to the executor."""
+
+    step: Step
+    t0: float
+    before: dict[str, str | None]
+    """Hash of each out before the step ran (None: missing), to tell which outs it wrote."""
 
 
 def run_recipe(
@@ -447,110 +453,146 @@ def run_recipe(
         force: run every selected step even when up to date.
         dry_run: report what would run, run nothing.
         only: run just this step.
-        jobs: how many independent steps run at once.
+        jobs: how many independent steps run at once (1: one after another, in this thread).
         executor: "local" (threads launching subprocesses) or "ray" (steps as Ray tasks).
+        address: the Ray cluster's address (None: start a local Ray).
         on_event: called with ("start" | "done", step, result) for display.
-    """
-    from hrirobust.core.executors import LocalExecutor, RayExecutor
 
-    order = topological_order(recipe)
+    Returns:
+        One result per selected step, in dependency order.
+    """
+    from hrirobust.core.executors import make_executor
+
+    if jobs < 1:
+        raise UsageError(f"--jobs {jobs} must be at least 1")
+    selected = _plan(recipe, only)
+    lock = read_lock(recipe.lock_path)
+    if dry_run:
+        return _would_run(recipe, selected, lock, force)
+    # Concurrent steps would interleave their output on the terminal, and Ray's is remote.
+    capture = jobs > 1 or executor == "ray"
+    running: dict[cf.Future, _Started] = {}
+    try:
+        with make_executor(executor, jobs, address, kind="thread") as ex:
+            results = _schedule(recipe, selected, lock, force, ex, jobs, capture,
+                                on_event or (lambda *a: None), running)
+    except BaseException:
+        # Interrupted (Ctrl-C): the executor has waited for its steps on the way out; the
+        # steps still marked running did not finish, so what they wrote is partial.
+        for started in running.values():
+            _remove_outs(started.step, started.before)
+        raise
+    return [results[n] for n in selected]
+
+
+def _plan(recipe: Recipe, only: str | None) -> list[str]:
+    """The names of the steps a run covers, in dependency order: all, or just `only`."""
+    if only is None:
+        return topological_order(recipe)
+    recipe.step(only)  # a UsageError listing the steps when there is no such step
+    return [only]
+
+
+def _would_run(recipe: Recipe, selected: list[str], lock: Mapping[str, Any],
+               force: bool) -> list[StepResult]:
+    """The dry run: which selected steps are stale, or downstream of a stale one, and why."""
     edges = step_deps(recipe)
     by_name = {s.name: s for s in recipe.steps}
-    selected = [only] if only else order
-    if only:
-        recipe.step(only)
-    lock = read_lock(recipe.lock_path)
+    stale: set[str] = set()
+    results = []
+    for n in selected:
+        ok, why = step_status(recipe, by_name[n], lock)
+        if force or not ok or any(u in stale for u in edges[n]):
+            stale.add(n)
+            reason = "forced" if force else (why if not ok else "a dep will re-run")
+            results.append(StepResult(n, "would run", detail=reason))
+        else:
+            results.append(StepResult(n, "up to date"))
+    return results
+
+
+def _schedule(recipe: Recipe, selected: list[str], lock: dict[str, Any], force: bool, ex: Any,
+              slots: int, capture: bool, notify: Callable, running: dict[cf.Future, _Started],
+              ) -> dict[str, StepResult]:
+    """Start each selected step once the selected steps it depends on are done, at most
+    `slots` at a time, until every one has a result. `running` is kept up to date for the
+    caller (what to clean up if this is interrupted)."""
+    edges = step_deps(recipe)
+    by_name = {s.name: s for s in recipe.steps}
     results: dict[str, StepResult] = {}
-    notify = on_event or (lambda *a: None)
+    cwd, env = os.getcwd(), step_env()
 
-    if dry_run:
-        stale: set[str] = set()
-        for n in selected:
-            s = by_name[n]
-            ok, why = step_status(recipe, s, lock)
-            if force or not ok or any(u in stale for u in edges[n]):
-                stale.add(n)
-                reason = "forced" if force else (why if not ok else "a dep will re-run")
-                results[n] = StepResult(n, "would run", detail=reason)
-            else:
-                results[n] = StepResult(n, "up to date")
-        return [results[n] for n in selected]
+    def settle(name: str, result: StepResult) -> None:
+        results[name] = result
+        notify("done", by_name[name], result)
 
-    capture = jobs > 1 or executor == "ray"
-    ex = (RayExecutor(address, jobs=jobs) if executor == "ray"
-          else LocalExecutor(max(jobs, 1), kind="thread") if jobs > 1 else None)
-    cwd = os.getcwd()
-    env = step_env()
+    # `selected` is in dependency order and a step waits only for earlier selected steps, so
+    # whenever nothing is running the first pending step can be settled or started.
     pending = list(selected)
-    running: dict[cf.Future, tuple[str, float, dict]] = {}
-    try:
-        while pending or running:
-            launched = False
-            for n in list(pending):
-                ups = [u for u in edges[n] if u in selected]
-                if any(results.get(u) is not None and results[u].status in ("failed", "blocked") for u in ups):
-                    results[n] = StepResult(n, "blocked", detail="a dependency failed")
-                    notify("done", by_name[n], results[n])
-                    pending.remove(n)
-                    launched = True
-                    continue
-                if any(u not in results for u in ups):
-                    continue
-                if len(running) >= max(jobs, 1):
-                    break
-                s = by_name[n]
+    while pending or running:
+        for n in list(pending):
+            ups = [results.get(u) for u in edges[n] if u in selected]
+            if any(r is not None and r.status in _BROKEN for r in ups):
                 pending.remove(n)
-                ok, why = step_status(recipe, s, lock)
-                if ok and not force:
-                    results[n] = StepResult(n, "up to date")
-                    notify("done", s, results[n])
-                    launched = True
-                    continue
-                before = {o: path_hash(o) for o in s.outs}
-                notify("start", s, StepResult(n, "running", detail=why))
-                t0 = time.perf_counter()
-                if ex is None:
-                    fut: cf.Future = cf.Future()
-                    try:
-                        fut.set_result(run_command(s.run, cwd, env, False))
-                    except BaseException as e:  # KeyboardInterrupt included: clean up below
-                        _remove_outs(s, before)
-                        raise e
-                else:
-                    fut = ex.submit(run_command, s.run, cwd, env, capture)
-                running[fut] = (n, t0, before)
-                launched = True
-                if ex is None:
-                    break
-            if not running:
-                if not launched and pending:  # only blocked-by-unselected remain
-                    for n in pending:
-                        results[n] = StepResult(n, "blocked", detail="dependency not selected")
-                    pending.clear()
+                settle(n, StepResult(n, "blocked", detail="a dependency failed"))
                 continue
-            done, _ = cf.wait(list(running), return_when=cf.FIRST_COMPLETED)
-            for fut in done:
-                n, t0, before = running.pop(fut)
-                s = by_name[n]
-                try:
-                    code, output = fut.result()
-                except Exception as e:  # the executor itself failed
-                    code, output = 1, f"{type(e).__name__}: {e}"
-                secs = time.perf_counter() - t0
-                if code == 0:
-                    missing = [o for o in s.outs if not os.path.exists(o)]
-                    if missing:
-                        code = 1
-                        output += f"\nstep '{n}' exited 0 but did not create {', '.join(missing)}"
-                if code == 0:
-                    lock[n] = _lock_entry(recipe, s)
-                    write_lock(recipe.lock_path, lock)
-                    results[n] = StepResult(n, "ran", secs, output)
-                else:
-                    _remove_outs(s, before)
-                    results[n] = StepResult(n, "failed", secs, f"exit code {code}\n{output}".rstrip())
-                notify("done", s, results[n])
-    finally:
-        if ex is not None:
-            ex.shutdown()
-    return [results[n] for n in selected if n in results]
+            if None in ups:
+                continue
+            if len(running) >= slots:
+                break
+            pending.remove(n)
+            step = by_name[n]
+            ok, why = step_status(recipe, step, lock)
+            if ok and not force:
+                settle(n, StepResult(n, "up to date"))
+                continue
+            started = _Started(step, time.perf_counter(), {o: path_hash(o) for o in step.outs})
+            notify("start", step, StepResult(n, "running", detail=why))
+            # With one local job, `submit` runs the step here and returns a finished future.
+            running[ex.submit(run_command, step.run, cwd, env, capture)] = started
+        if not running:
+            continue
+        done, _ = cf.wait(list(running), return_when=cf.FIRST_COMPLETED)
+        for fut in done:
+            started = running[fut]
+            settle(started.step.name, _finish(recipe, started, fut, lock))
+            del running[fut]
+    return results
+
+
+def _finish(recipe: Recipe, started: _Started, fut: cf.Future, lock: dict[str, Any]) -> StepResult:
+    """The result of a finished step: on success its lock entry is written, on failure the
+    outs it created or changed are removed (its lock entry stays as it was)."""
+    step = started.step
+    try:
+        code, output = fut.result()
+    except Exception as e:  # the executor itself failed (e.g. a Ray worker died)
+        code, output = 1, f"{type(e).__name__}: {e}"
+    secs = time.perf_counter() - started.t0
+    if code == 0:
+        missing = [o for o in step.outs if not os.path.exists(o)]
+        if missing:
+            code = 1
+            output += f"\nstep '{step.name}' exited 0 but did not create {', '.join(missing)}"
+    if code != 0:
+        _remove_outs(step, started.before)
+        return StepResult(step.name, "failed", secs, f"exit code {code}\n{output}".rstrip())
+    _record(recipe, step, lock)
+    return StepResult(step.name, "ran", secs, output)
+
+
+def _record(recipe: Recipe, step: Step, lock: dict[str, Any]) -> None:
+    """Write `step`'s lock entry now, so that a later failure or interruption keeps it."""
+    lock[step.name] = _lock_entry(recipe, step)
+    write_lock(recipe.lock_path, lock)
+
+
+def _remove_outs(step: Step, before: Mapping[str, str | None]) -> None:
+    """Remove the outs of `step` whose hash differs from `before` (those it created or changed)."""
+    for o in step.outs:
+        if path_hash(o) != before.get(o):
+            p = Path(o)
+            if p.is_dir() and not p.is_symlink():
+                shutil.rmtree(p, ignore_errors=True)
+            elif p.exists() or p.is_symlink():
+                p.unlink()

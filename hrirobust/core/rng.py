@@ -13,15 +13,6 @@ def make_rng(seed: int | None) -> np.random.Generator:
     return np.random.default_rng(seed)
 
 
-def torch_generator(seed: int, device: str = "cpu"):
-    """A `torch.Generator` on `device` seeded with `seed`."""
-    import torch
-
-    g = torch.Generator(device=device)
-    g.manual_seed(int(seed))
-    return g
-
-
 def spawn_seeds(seed: int, n: int) -> list[int]:
     """`n` independent child seeds derived from `seed` (for seeds of parallel runs)."""
     ss = np.random.SeedSequence(seed)

@@ -2,7 +2,7 @@
 
     models.py    load a causal LM (the default SmolLM2-135M from its GGUF wheel, a hub id, a path)
                  and turn (context, prompt) into the token ids of each branch
-    batch.py     forward passes on left-padded batches; a KV cache that grows in place
+    batch.py     forward passes on left-padded batches, with transformers' KV cache
     steer.py     pure functions of the branches' logits: CoS log-probabilities, decoding choices,
                  the log-probability of a text on a whole lambda grid
     generate.py  batched, KV-cached CoS generation (cos-generate)

@@ -150,10 +150,9 @@ def generate_steered(model, jobs: Sequence[SteerJob], lambdas, sampling: Samplin
 
 
 def _padded_rows(n: int) -> int:
-    """Rows to run when `n` are needed. Measured with this machine's MKL (float32, AVX-512):
-    a decoding step's matrix products cost about as much for 4-8 rows as for 8, and more for
-    10-15 rows than for 16 (14 rows: 1.4x the time of 16), so those batches are filled up with
-    copies of a row whose outputs are ignored."""
+    """Rows to run when `n` are needed. On the CPU, float32 matrix products (MKL) cost about
+    as much for 4-7 rows as for 8, and more for 10-15 rows than for 16, so those batches are
+    filled up with copies of a row whose outputs are ignored (measured in docs/BENCHMARKS.md)."""
     if 4 <= n < 8:
         return 8
     if 10 <= n < 16:

@@ -1,6 +1,6 @@
 """CoS log-probabilities as pure functions of the branches' logits, and the decoding choice.
 
-Thesis eq. 7.3, on log-probabilities (REFERENCE: renormalise with log-softmax):
+Thesis eq. 7.3, on log-probabilities, renormalised with log-softmax:
 
     CoS_lambda(x) = (1 + lambda) * log P(x | C, P) - lambda * log P(x | base, P)
 

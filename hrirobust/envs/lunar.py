@@ -58,6 +58,7 @@ if _LunarLander is not None:
 
         feature_names = FEATURE_NAMES
         feature_tags = FEATURE_TAGS
+        reward_terms = REWARD_TERMS
 
         def __init__(self, **kwargs):
             kwargs["continuous"] = False

@@ -70,6 +70,7 @@ class ReacherEnv(reacher_v5.ReacherEnv):
 
     feature_names = FEATURE_NAMES
     feature_tags = FEATURE_TAGS
+    reward_terms = REWARD_TERMS
 
     def __init__(self, **kwargs):
         kwargs.setdefault("frame_skip", FRAME_SKIP)
@@ -104,6 +105,7 @@ class ReacherVecEnv(gym.vector.VectorEnv):
     metadata = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP, "render_modes": []}
     feature_names = FEATURE_NAMES
     feature_tags = FEATURE_TAGS
+    reward_terms = REWARD_TERMS
 
     def __init__(self, num_envs: int, max_episode_steps: int | None = None, physics_threads: int | None = None,
                  **_ignored):

@@ -1,8 +1,8 @@
 """Synthetic human populations by co-optimisation (thesis §5.4, eq. 5.3; §6.6).
 
 For every member of a population spec, a human and a robot PPO policy are trained together on the
-task's shared reward plus the human action penalty R_p = -c_p |0.05 a_H|^2 (the env's
-`reward_human_action` term, on the applied joint-angle delta). The member's hidden parameters
+task's shared reward plus the human action penalty R_p = -c_p |a_H|^2 (the env's
+`reward_human_action` term, on the human's action as the policy outputs it). The member's hidden parameters
 (itch position, or alpha_H / k_H on the reacher) are fixed env parameters, so each pair learns
 one person; the robot policy is that person's co-optimised expert (PALM's behaviour-cloning
 target) and the human policy is the synthetic human.
@@ -39,16 +39,25 @@ import math
 import re
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import yaml
 
+from hrirobust.core.config import check_positive, config_from_dict
 from hrirobust.core.errors import UsageError
+from hrirobust.humans import POPULATION_KIND
+from hrirobust.rl.ppo import PPOConfig
 
-KIND = "human-population"
+KIND = POPULATION_KIND
 SCHEMA = 1
 ENVS = ("hrirobust/ItchScratching-v0", "hrirobust/Feeding-v0", "hrirobust/AssistiveReacher-v0")
+
+
+def _member_ppo() -> PPOConfig:
+    """PPO defaults for one member: 100 x 100 networks as in the PALM paper's co-optimisation."""
+    return PPOConfig(total_steps=200_000, num_envs=8, n_steps=200, epochs=10, minibatch_size=256,
+                     hidden=(100, 100), checkpoint_every=0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -57,27 +66,14 @@ class CooptimizeConfig:
     """Two-agent env id (default: the population spec's `env`)."""
     population: str = ""
     """Population spec YAML file."""
-    steps: int = 200_000
-    """PPO environment steps per member (summed over its parallel envs)."""
-    num_envs: int = 8
-    """Parallel envs per member."""
-    n_steps: int = 200
-    """Steps per env per PPO iteration."""
-    epochs: int = 10
-    """PPO epochs per batch (the original used 50 epochs of minibatch 128)."""
-    minibatch_size: int = 256
-    """PPO minibatch size."""
-    lr: float = 3e-4
-    """Adam learning rate."""
-    hidden: tuple[int, ...] = (100, 100)
-    """Hidden sizes of both agents' actor and critic (REFERENCE.md: 100 x 100)."""
-    ent_coef: float = 0.0
-    """Entropy bonus."""
+    ppo: PPOConfig = dataclasses.field(default_factory=_member_ppo)
+    """PPO settings of every member (`--set ppo.n_steps=40`); `--steps` is `ppo.total_steps` and
+    `--num-envs` is `ppo.num_envs`."""
     eval_episodes: int = 16
     """Evaluation episodes per member after training, run twice: with the policies' mean actions
     (`eval_*`) and with sampled actions (`eval_*_stochastic`, the policies as PPO trained them;
     scratching needs the tool to keep moving, which the mean action of a young policy may not do)."""
-    executor: str = "local"
+    executor: Literal["local", "ray"] = "local"
     """local or ray: how members train in parallel."""
     jobs: int = 1
     """Members trained at once (processes, or Ray tasks)."""
@@ -85,16 +81,39 @@ class CooptimizeConfig:
     """Ray cluster address (executor ray); default: start a local Ray."""
     seed: int = 0
     """Base seed; each member adds its own `seed`."""
+    min_success: float | None = None
+    """Success (mean actions, `eval_success`) a member must reach; a member below it is retrained
+    with a new seed up to `retries` times. Every member is marked `passed` against it."""
+    retries: int = 2
+    """Retraining attempts for a member below `min_success`."""
+    on_fail: Literal["error", "mark"] = "error"
+    """A member still below `min_success` after its retries: `error` fails the verb (nothing is
+    written), `mark` writes the population with that member's `passed` false."""
 
     def __post_init__(self):
-        for k in ("steps", "num_envs", "n_steps", "epochs", "minibatch_size", "jobs"):
-            if getattr(self, k) < 1:
-                raise UsageError(f"--{k.replace('_', '-')} {getattr(self, k)} must be at least 1")
-        if self.eval_episodes < 0:
-            raise UsageError(f"--eval-episodes {self.eval_episodes} must be at least 0")
+        check_positive(self, "jobs")
+        check_positive(self, "eval_episodes", "retries", allow_zero=True)
+        if self.min_success is not None:
+            if not 0.0 <= self.min_success <= 1.0:
+                raise UsageError(f"--min-success {self.min_success} must be in [0, 1]")
+            if self.eval_episodes == 0:
+                raise UsageError("--min-success needs evaluation episodes; give --eval-episodes >= 1")
 
 
 # ------------------------------------------------------------------ population spec
+
+SPEC_KEYS = ("env", "env_kwargs", "members", "penalties", "seeds", "itch", "splits", "reacher")
+MEMBER_KEYS = ("name", "params", "c_p", "seed", "split", "region")
+ITCH_KEYS = ("mode", "per_region", "regions")
+SPLITS = ("train", "val", "test")
+
+
+def _check_keys(d: dict, known: tuple[str, ...], path, prefix: str) -> None:
+    unknown = sorted(str(k) for k in set(d) - set(known))
+    if unknown:
+        raise UsageError(f"--population {path}: unknown key(s) {', '.join(prefix + k for k in unknown)}; "
+                         f"known: {', '.join(prefix + k for k in known)}")
+
 
 def _region_of(s: float) -> str:
     return f"q{min(int(s * 4), 3) + 1}"
@@ -111,29 +130,47 @@ def read_spec(path: str | Path, env: str | None = None, seed: int = 0) -> dict[s
         raise UsageError(f"--population {path}: not valid YAML ({e})") from e
     if not isinstance(spec, dict):
         raise UsageError(f"--population {path}: expected a mapping with env / members / penalties keys")
-    known = {"env", "env_kwargs", "members", "penalties", "seeds", "itch", "splits", "reacher"}
-    unknown = sorted(set(spec) - known)
-    if unknown:
-        raise UsageError(f"--population {path}: unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+    _check_keys(spec, SPEC_KEYS, path, "")
     env_id = env or spec.get("env")
     if env_id not in ENVS:
         raise UsageError(f"--env {env_id!r}: co-optimisation needs a two-agent env, one of {', '.join(ENVS)}")
     if env and spec.get("env") and spec["env"] != env:
         raise UsageError(f"--env {env} differs from the population's env {spec['env']}; drop one of them")
-    env_kwargs = dict(spec.get("env_kwargs") or {})
+    env_kwargs = spec.get("env_kwargs") or {}
+    if not isinstance(env_kwargs, dict):
+        raise UsageError(f"--population {path}: env_kwargs must be a mapping of env parameters")
+    env_kwargs = dict(env_kwargs)
+    splits_spec = spec.get("splits")
+    if splits_spec is not None:
+        if not isinstance(splits_spec, dict) or not all(isinstance(v, list) for v in splits_spec.values()):
+            raise UsageError(f"--population {path}: splits must map a split name to a list of regions")
+        bad = sorted(set(splits_spec) - set(SPLITS))
+        if bad:
+            raise UsageError(f"--population {path}: unknown split name(s) {', '.join(map(str, bad))}; "
+                             f"use {', '.join(SPLITS)}")
     rng = np.random.default_rng(seed)
     members: list[dict] = []
     if "members" in spec:
         for i, m in enumerate(spec["members"]):
             if not isinstance(m, dict):
                 raise UsageError(f"--population {path}: members[{i}] must be a mapping")
+            _check_keys(m, MEMBER_KEYS, path, f"members[{i}].")
+            if str(m.get("split", "train")) not in SPLITS:
+                raise UsageError(f"--population {path}: members[{i}].split {m['split']!r} is not one of "
+                                 f"{', '.join(SPLITS)}")
             params = dict(m.get("params") or {})
             region = m.get("region") or (_region_of(params["itch_s"]) if "itch_s" in params else None)
             members.append({"name": str(m.get("name", f"m{i}")), "params": params, "c_p": float(m.get("c_p", 0.0)),
                             "seed": int(m.get("seed", i)), "split": str(m.get("split", "train")), "region": region})
     else:
-        penalties = [float(c) for c in spec.get("penalties", [0.0])]
-        seeds = [int(s) for s in spec.get("seeds", [0])]
+        try:
+            penalties = [float(c) for c in spec.get("penalties", [0.0])]
+            seeds = [int(s) for s in spec.get("seeds", [0])]
+        except (TypeError, ValueError) as e:
+            raise UsageError(f"--population {path}: penalties must be a list of numbers and seeds a list of "
+                             f"whole numbers ({e})") from e
+        if not all(math.isfinite(c) and c >= 0 for c in penalties):
+            raise UsageError(f"--population {path}: penalties {penalties} must be finite and >= 0")
         people = _people(env_id, spec, rng, path)
         for who in people:
             for c_p in penalties:
@@ -158,14 +195,28 @@ def _people(env_id: str, spec: dict, rng: np.random.Generator, path) -> list[dic
     if env_id == "hrirobust/ItchScratching-v0":
         from hrirobust.envs.assistive.itch import LATERAL, REGIONS
 
-        itch = dict(spec.get("itch") or {})
+        itch = spec.get("itch") or {}
+        if not isinstance(itch, dict):
+            raise UsageError(f"--population {path}: itch must be a mapping with mode, per_region, regions")
+        _check_keys(itch, ITCH_KEYS, path, "itch.")
         mode = itch.get("mode", "line")
+        if mode not in ("line", "around"):
+            raise UsageError(f"--population {path}: itch.mode {mode!r} is not one of line, around")
         regions = list(itch.get("regions", ["q1", "q2", "q3", "q4"]))
-        per = int(itch.get("per_region", 1))
+        per = itch.get("per_region", 1)
+        if isinstance(per, bool) or not isinstance(per, int) or per < 1:
+            raise UsageError(f"--population {path}: itch.per_region {per!r} must be a whole number >= 1")
         split_of = {}
         for split, regs in (spec.get("splits") or {"train": regions}).items():
             for r in regs:
+                if r not in regions:
+                    raise UsageError(f"--population {path}: splits.{split} names region {r!r}, which is not "
+                                     f"in itch.regions {regions}")
                 split_of[r] = split
+        missing = [r for r in regions if r not in split_of]
+        if missing:
+            raise UsageError(f"--population {path}: region(s) {', '.join(missing)} are in no split; "
+                             "add them to splits")
         out = []
         for r in regions:
             if r not in REGIONS or r == "all":
@@ -178,13 +229,17 @@ def _people(env_id: str, spec: dict, rng: np.random.Generator, path) -> list[dic
                             "split": split_of.get(r, "train"), "region": r})
         return out
     if env_id == "hrirobust/AssistiveReacher-v0":
-        counts = dict(spec.get("reacher") or {"train": 36, "test": 12})
+        counts = spec.get("reacher") or {"train": 36, "test": 12}
+        if not isinstance(counts, dict):
+            raise UsageError(f"--population {path}: reacher must map train/test to member counts")
         ranges = {"train": (-math.pi, math.pi / 2), "test": (math.pi / 2, math.pi)}
         out = []
         for split, n in counts.items():
             if split not in ranges:
                 raise UsageError(f"--population {path}: reacher splits are train and test, not {split!r}")
-            for j in range(int(n)):
+            if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+                raise UsageError(f"--population {path}: reacher.{split} {n!r} must be a whole number >= 0")
+            for j in range(n):
                 out.append({"name": f"{split}{j}", "split": split, "region": split,
                             "params": {"alpha_h": round(float(rng.uniform(*ranges[split])), 4),
                                        "k_h": round(float(rng.uniform(0.5, 1.5)), 4)}})
@@ -199,17 +254,14 @@ def train_member(job: dict) -> dict:
     import torch
 
     from hrirobust.envs.assistive import make_vec
-    from hrirobust.rl.ppo import PPOConfig, train_ppo
+    from hrirobust.rl.ppo import train_ppo
 
-    cfg = CooptimizeConfig(**job["config"])
-    env_kwargs = {**job["env_kwargs"], **job["params"], "human_action_penalty": job["c_p"]}
-    ppo = PPOConfig(total_steps=cfg.steps, num_envs=cfg.num_envs, n_steps=cfg.n_steps, epochs=cfg.epochs,
-                    minibatch_size=cfg.minibatch_size, lr=cfg.lr, hidden=tuple(cfg.hidden), ent_coef=cfg.ent_coef,
-                    checkpoint_every=0)
-    seed = cfg.seed + job["seed"]
+    cfg = config_from_dict(CooptimizeConfig, job["config"])
+    env_kwargs = member_env_kwargs(job["env_kwargs"], job)
+    seed = cfg.seed + job["seed"] + RETRY_SEED_STRIDE * job.get("attempt", 0)
     t0 = time.perf_counter()
-    env = make_vec(job["env"], cfg.num_envs, **env_kwargs)
-    result = train_ppo(env, ppo, seed=seed)
+    env = make_vec(job["env"], cfg.ppo.num_envs, **env_kwargs)
+    result = train_ppo(env, cfg.ppo, seed=seed)
     env.close()
     wall = time.perf_counter() - t0
     metrics = {"train_steps": result.global_step, "train_wall_s": round(wall, 1)}
@@ -257,8 +309,28 @@ def evaluate_pair(env_id: str, env_kwargs: dict, robot, human, episodes: int, se
             "eval_episodes": episodes}
 
 
+RETRY_SEED_STRIDE = 100_003
+"""Seed offset of a member's retraining attempt k (k * stride), far from other members' seeds."""
+
+
+def member_env_kwargs(env_kwargs: dict, member: dict) -> dict:
+    """The env parameters that make `member` this person: the population's env kwargs, the
+    member's hidden parameters and its action penalty c_p (thesis eq. 5.3)."""
+    return {**env_kwargs, **member["params"], "human_action_penalty": member["c_p"]}
+
+
+def _passed(metrics: dict, min_success: float | None) -> bool | None:
+    if min_success is None or "eval_success" not in metrics:
+        return None
+    return bool(metrics["eval_success"] >= min_success)
+
+
 def cooptimize(cfg: CooptimizeConfig, out: str | Path) -> dict:
-    """Train every member of the population (through the executor) and write the population artifact."""
+    """Train every member of the population (through the executor) and write the population artifact.
+
+    With `min_success`, members below it are retrained with a new seed (up to `retries` times);
+    every member row records its `attempts` and whether it `passed`.
+    """
     from hrirobust.core import progress
     from hrirobust.core.artifacts import write_artifact
     from hrirobust.core.executors import make_executor
@@ -269,23 +341,40 @@ def cooptimize(cfg: CooptimizeConfig, out: str | Path) -> dict:
     jobs = [{"config": conf, "env": spec["env"], "env_kwargs": spec["env_kwargs"], **m} for m in spec["members"]]
     t0 = time.perf_counter()
     task = progress.task("human-cooptimize", total=len(jobs))
+    results: list[dict | None] = [None] * len(jobs)
+    attempts = [0] * len(jobs)
     with make_executor(cfg.executor, cfg.jobs, cfg.address) as ex:
-        futures = [ex.submit(train_member, j) for j in jobs]
-        results = []
-        for f in futures:
-            results.append(f.result())
-            task.advance(1)
+        todo = list(range(len(jobs)))
+        while todo:
+            futures = [(i, ex.submit(train_member, {**jobs[i], "attempt": attempts[i]})) for i in todo]
+            retry = []
+            for i, f in futures:
+                results[i] = f.result()
+                attempts[i] += 1
+                if _passed(results[i]["metrics"], cfg.min_success) is False and attempts[i] <= cfg.retries:
+                    retry.append(i)
+                else:
+                    task.advance(1)
+            todo = retry
     task.close()
     wall = time.perf_counter() - t0
+    failed = [m["name"] for m, r in zip(spec["members"], results) if _passed(r["metrics"], cfg.min_success) is False]
+    if failed and cfg.on_fail == "error":
+        raise RuntimeError(f"{len(failed)} member(s) stayed below --min-success {cfg.min_success} after "
+                           f"{cfg.retries} retries: {', '.join(failed)}; raise the training budget, or keep "
+                           "them marked with --set on_fail=mark")
     rows = []
     with write_artifact(out, KIND, SCHEMA, config=cfg) as w:
-        for m, r in zip(spec["members"], results):
+        for m, r, k in zip(spec["members"], results, attempts):
             for agent in ("human", "robot"):
                 w.save_tensors(r["states"][agent], f"{m['name']}-{agent}.safetensors")
-            rows.append({**m, "metrics": r["metrics"], "specs": r["specs"]})
+            rows.append({**m, "metrics": r["metrics"], "specs": r["specs"], "attempts": k,
+                         "passed": _passed(r["metrics"], cfg.min_success)})
         w.save_jsonl(rows, "members.jsonl")
         w.meta.update({"env_id": spec["env"], "env_kwargs": spec["env_kwargs"], "splits": spec["splits"]})
         summary = _summary(rows, spec["splits"])
+        if cfg.min_success is not None:
+            summary["members_below_min_success"] = len(failed)
         w.metrics.update({**summary, "wall_s": round(wall, 1), "members": len(rows)})
     return {"out": str(out), "members": len(rows), "wall_s": round(wall, 1), **summary}
 
@@ -320,9 +409,33 @@ def load_population(path: str | Path, what: str = "--population") -> tuple[list[
     return members, dict(art.meta)
 
 
-def load_member_policy(path: str | Path, member: str, agent: str):
-    members, _ = load_population(path)
+def load_member(path: str | Path, member: str, what: str = "--population") -> dict:
+    """One member: its row (name, split, region, params, c_p, metrics...), its "human" and "robot"
+    policies, and the env that makes it this person: `env_id` and `env_kwargs` (the population's
+    env kwargs, the member's hidden parameters and c_p, its episode length)."""
+    members, meta = load_population(path, what)
     for m in members:
         if m["name"] == member:
-            return m[agent]
+            return {**m, "env_id": meta["env_id"], "env_kwargs": member_env_kwargs(meta.get("env_kwargs", {}), m)}
     raise UsageError(f"population {path} has no member {member!r}; it has {', '.join(m['name'] for m in members)}")
+
+
+def load_member_policy(path: str | Path, member: str, agent: str):
+    return load_member(path, member)[agent]
+
+
+def member_table(path: str | Path) -> list[dict]:
+    """One row per member for display: name, split, region, parameters, c_p, success, passed."""
+    members, _ = load_population(path)
+    rows = []
+    for m in members:
+        met = m.get("metrics", {})
+        rows.append({"member": m["name"], "split": m["split"], "region": m.get("region") or "-",
+                     "params": ", ".join(f"{k}={v:g}" if isinstance(v, (int, float)) else f"{k}={v}"
+                                         for k, v in m["params"].items()) or "-",
+                     "c_p": m["c_p"], "seed": m["seed"],
+                     "success": met.get("eval_success", "-"),
+                     "success_sampled": met.get("eval_success_stochastic", "-"),
+                     "attempts": m.get("attempts", 1),
+                     "passed": "-" if m.get("passed") is None else m["passed"]})
+    return rows

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from hrirobust.core.errors import UsageError
 from hrirobust.envs.driving import core
 from hrirobust.ird.belief import ParticleBelief, designer_log_likelihood, entropy
 from hrirobust.ird.planner import FeatureSumCache, plan_batch
@@ -61,14 +62,19 @@ def random_scores(candidates: torch.Tensor, rng: np.random.Generator) -> torch.T
     return torch.tensor(rng.uniform(size=candidates.shape[0]), dtype=torch.float32)
 
 
+def check_method(method: str) -> str:
+    """`method` if it is an acquisition method, else a UsageError naming the choices."""
+    if method not in METHODS:
+        raise UsageError(f"unknown acquisition method {method!r}; choose one of {', '.join(METHODS)}")
+    return method
+
+
 def scores_for(method: str, belief: ParticleBelief, candidates: torch.Tensor, norm_full: torch.Tensor,
                cache: FeatureSumCache, rng: np.random.Generator, mode: str = "joint",
                designed: torch.Tensor | None = None) -> torch.Tensor:
     """(n_cand,) the acquisition scores of `method`; the next environment is their argmax."""
-    if method == "infogain":
+    if check_method(method) == "infogain":
         return info_gain(belief, candidates, norm_full, cache, mode, designed)
     if method == "difficulty":
         return difficulty_scores(candidates)
-    if method == "random":
-        return random_scores(candidates, rng)
-    raise ValueError(f"unknown acquisition method {method!r}; choose one of {', '.join(METHODS)}")
+    return random_scores(candidates, rng)

@@ -1,7 +1,8 @@
 """Reward designers: whoever answers a design query with proxy weights.
 
-A simulated designer and a person at the terminal answer through the same `respond(query)`
-(STYLE.md item 6), so `ird-propose --interactive` and `ird-experiment` run the same loop.
+A simulated designer and a person at the terminal are both a `Designer`: they answer the same
+`respond(query)`, so `ird-propose --interactive` and `ird-experiment` run the same
+`hrirobust.ird.loop.design_loop` with a different designer.
 
 The simulated designer follows the designer model of eq. 4.1 with beta = 0.1 / |M|: it picks
 a proxy from a pool of prior weights with probability proportional to
@@ -13,7 +14,7 @@ from __future__ import annotations
 import dataclasses
 import sys
 from pathlib import Path
-from typing import IO, Protocol
+from typing import IO, Protocol, runtime_checkable
 
 import numpy as np
 import torch
@@ -38,7 +39,10 @@ class DesignQuery:
     """A top-down picture of the new environment with the suggestion's trajectory."""
 
 
+@runtime_checkable
 class Designer(Protocol):
+    """The role `design_loop` asks: proxy weights for the environments of a query."""
+
     def respond(self, query: DesignQuery) -> dict[str, float] | None:
         """Proxy weights by feature name, or None when the designer stops."""
 

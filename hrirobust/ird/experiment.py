@@ -1,126 +1,38 @@
-"""Assisted reward design loops: one proposal step from a history, and the simulated-designer
-experiment of thesis §4.3.
+"""The simulated-designer experiment of thesis §4.3, written as an "ird-experiment" artifact.
 
-A proposal step (`propose`) rebuilds the belief from the designs so far, samples N_cand
-candidates from M_devel, scores them with the acquisition function and returns the best with
-the MAP trajectory on it. The experiment (`run_experiment`) repeats query -> update -> propose
-with a simulated designer for every method and mode, and measures on M_deploy the relative
-regret (r_w* - r_w) / (r_w* - r_min) of the posterior mean and of the proxy, their violation
-counts, and the edge-case ratio r(M_next) of each proposal. Seeds fan out on an executor.
+For every mode and method, `design_loop` runs query -> update -> propose with a simulated
+designer, and each iteration measures on M_deploy the relative regret
+(r_w* - r_w) / (r_w* - r_min) of the posterior mean and of the proxy, their violation counts,
+and the edge-case ratio r(M_next) of the next proposal. Seeds fan out on an executor.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import os
+import shutil
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from hrirobust.core.artifacts import write_artifact
+from hrirobust.core.config import check_positive
+from hrirobust.core.errors import UsageError
 from hrirobust.core.executors import parallel_map
 from hrirobust.core.rng import spawn_seeds
 from hrirobust.envs.driving import core
 from hrirobust.envs.driving.distributions import M_DEPLOY, M_DEVEL
-from hrirobust.ird.acquisition import METHODS, MODES, scores_for
-from hrirobust.ird.belief import Observation, ParticleBelief, WeightSpace
-from hrirobust.ird.designer import DesignQuery, SimulatedDesigner
-from hrirobust.ird.history import History
+from hrirobust.ird.acquisition import METHODS, MODES
+from hrirobust.ird.belief import ParticleBelief, WeightSpace
+from hrirobust.ird.designer import SimulatedDesigner
+from hrirobust.ird.loop import DesignConfig, DesignState, Proposal, design_loop, weights_tensor
 from hrirobust.ird.planner import FeatureSumCache, PlannerConfig, plan_batch
 
-
-@dataclasses.dataclass(frozen=True)
-class DesignConfig:
-    """Settings shared by `ird-propose` and `ird-experiment`."""
-
-    particles: int = 500
-    """N_p, particles of the belief over w*."""
-    candidates: int = 64
-    """N_cand, candidate environments sampled from M_devel per proposal."""
-    normalizers: int = 64
-    """K, prior weights whose trajectories estimate the designer model's normaliser."""
-    inverse_beta: float = 1.0
-    """Rationality assumed by the inverse designer model."""
-    mcmc_steps: int = 20
-    """Metropolis-Hastings moves after each belief update."""
-    plan_iterations: int = 200
-    """Adam iterations per (re)plan."""
-    log_max: float = 1.5
-    """Prior: log of each free weight uniform in [-log_max, log_max]."""
-
-    def planner(self) -> PlannerConfig:
-        return PlannerConfig(iterations=self.plan_iterations)
-
-
-def weights_tensor(weights: dict[str, float]) -> torch.Tensor:
-    """(6,) full weights from a name -> weight mapping (missing features weigh zero)."""
-    return torch.tensor([float(weights.get(n, 0.0)) for n in core.FEATURES])
-
-
-def env_sets(envs: torch.Tensor, mode: str) -> list[torch.Tensor]:
-    """For each design i, the environments its proxy is designed on."""
-    return [envs[: i + 1] if mode == "joint" else envs[i:i + 1] for i in range(envs.shape[0])]
-
-
-def observation(proxy: torch.Tensor, envs: torch.Tensor, norm_full: torch.Tensor,
-                cache: FeatureSumCache, beta: float) -> Observation:
-    """The evidence of proxy weights (6,) designed on envs (m, 8)."""
-    return Observation(cache.grid(proxy[None], envs).sum(1)[0], cache.grid(norm_full, envs).sum(1), beta)
-
-
-def belief_from_history(history: History, cfg: DesignConfig, rng: np.random.Generator,
-                        cache: FeatureSumCache) -> tuple[ParticleBelief, torch.Tensor]:
-    """The belief after every design in `history`, and the normaliser weights (K, 6).
-
-    The weight space grows with the features the designs use; when a design adds one, the
-    belief is re-inferred over the augmented space from all the proxies so far (MCMC), with a
-    normaliser drawn in that space.
-    """
-    names = tuple(history.designs[0].weights) if history.designs else core.FEATURES
-    space = WeightSpace(names, cfg.log_max)
-    norm_full = space.full(space.sample_prior(cfg.normalizers, rng))
-    belief = ParticleBelief.from_prior(space, cfg.particles, rng, mcmc_steps=cfg.mcmc_steps)
-    envs = history.envs
-    sets = env_sets(envs, history.mode)
-    proxies = [weights_tensor(d.weights) for d in history.designs]
-    for i, d in enumerate(history.designs):
-        new = [n for n in d.weights if n not in space.names]
-        if new:
-            space = WeightSpace(space.names + tuple(new), cfg.log_max)
-            norm_full = space.full(space.sample_prior(cfg.normalizers, rng))
-            obs = [observation(proxies[j], sets[j], norm_full, cache, cfg.inverse_beta) for j in range(i)]
-            belief.reinfer(space, obs, rng)
-        belief.update(observation(proxies[i], sets[i], norm_full, cache, cfg.inverse_beta), rng)
-    return belief, norm_full
-
-
-@dataclasses.dataclass(frozen=True)
-class Proposal:
-    env: torch.Tensor
-    """(8,) the proposed environment."""
-    scores: torch.Tensor
-    """(n_cand,) acquisition score of every candidate."""
-    candidates: torch.Tensor
-    """(n_cand, 8)."""
-    map_weights: dict[str, float]
-    """The belief's MAP weights."""
-    belief: ParticleBelief
-
-
-def propose(history: History, method: str, cfg: DesignConfig, rng: np.random.Generator,
-            cache: FeatureSumCache | None = None) -> Proposal:
-    """One assisted-reward-design step: belief from the history, then the next environment."""
-    cache = cache or FeatureSumCache(cfg.planner())
-    belief, norm_full = belief_from_history(history, cfg, rng, cache)
-    candidates = M_DEVEL.sample(cfg.candidates, rng)
-    scores = scores_for(method, belief, candidates, norm_full, cache, rng, history.mode, history.envs)
-    best = int(torch.argmax(scores))
-    map_w = {n: float(v) for n, v in zip(belief.space.names, belief.map())}
-    return Proposal(candidates[best], scores, candidates, map_w, belief)
-
-
-# --- the simulated-designer experiment ---------------------------------------------------
+KIND = "ird-experiment"
+SCHEMA = 1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -146,14 +58,17 @@ class ExperimentConfig:
     ratio_deploy: int = 50
     """Deployment environments for the denominator of r(M_next)."""
     design: DesignConfig = DesignConfig()
+    """The belief and the proposals (`--set design.particles=...`)."""
 
     def __post_init__(self):
-        for m in self.methods:
-            if m not in METHODS:
-                raise ValueError(f"unknown method {m!r}; choose from {', '.join(METHODS)}")
-        for m in self.modes:
-            if m not in MODES:
-                raise ValueError(f"unknown mode {m!r}; choose from {', '.join(MODES)}")
+        for key, given, known in (("methods", self.methods, METHODS), ("modes", self.modes, MODES)):
+            bad = [m for m in given if m not in known]
+            if bad or not given:
+                raise UsageError(f"config key '{key}': {', '.join(map(repr, bad)) or 'none given'}; "
+                                 f"choose from {', '.join(known)}")
+        check_positive(self, "seeds", "deploy", "designer_pool", "designer_beta", "ratio_particles",
+                       "ratio_deploy")
+        check_positive(self, "iterations", allow_zero=True)
 
 
 def _regret_and_violations(weights_full: torch.Tensor, envs: torch.Tensor, w_true: torch.Tensor,
@@ -174,7 +89,6 @@ def run_seed(args: tuple[ExperimentConfig, int, str | None]) -> list[dict]:
     a run cut short keeps what it finished.
     """
     cfg, k, partial = args
-    torch.set_num_threads(max(1, torch.get_num_threads()))
     dcfg = cfg.design
     pcfg = dcfg.planner()
     seed = spawn_seeds(cfg.seed, cfg.seeds)[k]
@@ -202,6 +116,7 @@ def run_seed(args: tuple[ExperimentConfig, int, str | None]) -> list[dict]:
 
 
 def _run_one(cfg, mode, method, k, seed, space, w_true, deploy, m0, cache, r_star, r_min, sub):
+    """One design run: iteration 0 answers on m0, then `cfg.iterations` proposals."""
     dcfg = cfg.design
     pcfg = dcfg.planner()
     # same designer pool, normaliser and prior particles for every method of a seed
@@ -211,32 +126,37 @@ def _run_one(cfg, mode, method, k, seed, space, w_true, deploy, m0, cache, r_sta
     norm_full = space.full(space.sample_prior(dcfg.normalizers, np.random.default_rng([seed, 11])))
     belief = ParticleBelief.from_prior(space, dcfg.particles, np.random.default_rng([seed, 13]),
                                        mcmc_steps=dcfg.mcmc_steps)
-    envs = m0
-    rows = []
-    for it in range(cfg.iterations + 1):
-        t0 = time.perf_counter()
-        design_on = envs if mode == "joint" else envs[-1:]
-        proxy = designer.respond(DesignQuery(design_on, space.names))
-        proxy_full = weights_tensor(proxy)
-        ess = belief.update(observation(proxy_full, design_on, norm_full, cache, dcfg.inverse_beta), rng)
-        mean_full = space.full(belief.mean()[None])[0]
+    state = DesignState(dcfg, space, belief, norm_full, cache, mode)
+    rows: list[dict] = []
+    clock = [time.perf_counter()]
+
+    def stamp(row: dict) -> None:  # a row's seconds: its answer, update, regret and next proposal
+        now = time.perf_counter()
+        row["seconds"] += now - clock[0]
+        clock[0] = now
+
+    def answered(state: DesignState, ess: float) -> None:
+        proxy_full = weights_tensor(state.history.designs[-1].weights)
+        mean_full = space.full(state.belief.mean()[None])[0]
         (reg_mean, reg_proxy), (vio_mean, vio_proxy) = _regret_and_violations(
             torch.stack([mean_full, proxy_full]), deploy, w_true, r_star, r_min, pcfg)
-        row = {"mode": mode, "method": method, "seed": k, "iteration": it,
-               "regret_mean": float(reg_mean.mean()), "regret_proxy": float(reg_proxy.mean()),
-               "violations_mean": float(vio_mean.mean()), "violations_proxy": float(vio_proxy.mean()),
-               "ess": ess, "ratio_next": float("nan"), "difficulty_next": float("nan"),
-               **{f"w_mean_{n}": float(v) for n, v in zip(space.names, belief.mean())}}
-        if it < cfg.iterations:
-            candidates = M_DEVEL.sample(dcfg.candidates, rng)
-            scores = scores_for(method, belief, candidates, norm_full, cache, rng, mode, envs)
-            nxt = candidates[int(torch.argmax(scores))][None]
-            row["ratio_next"] = _edge_case_ratio(belief, nxt, deploy[sub], w_true, r_star[sub],
-                                                 r_min[sub], cfg.ratio_particles, rng, pcfg)
-            row["difficulty_next"] = float(core.difficulty(nxt)[0])
-            envs = torch.cat([envs, nxt])
-        row["seconds"] = time.perf_counter() - t0
-        rows.append(row)
+        rows.append({"mode": mode, "method": method, "seed": k, "iteration": len(rows),
+                     "regret_mean": float(reg_mean.mean()), "regret_proxy": float(reg_proxy.mean()),
+                     "violations_mean": float(vio_mean.mean()), "violations_proxy": float(vio_proxy.mean()),
+                     "ess": ess, "ratio_next": float("nan"), "difficulty_next": float("nan"),
+                     **{f"w_mean_{n}": float(v) for n, v in zip(space.names, state.belief.mean())},
+                     "seconds": 0.0})
+        stamp(rows[-1])
+
+    def proposed(prop: Proposal) -> None:
+        nxt = prop.env[None]
+        rows[-1]["ratio_next"] = _edge_case_ratio(state.belief, nxt, deploy[sub], w_true, r_star[sub],
+                                                  r_min[sub], cfg.ratio_particles, rng, pcfg)
+        rows[-1]["difficulty_next"] = float(core.difficulty(nxt)[0])
+        stamp(rows[-1])
+
+    design_loop(designer, state, method, rng, cfg.iterations + 1, first_env=m0[0],
+                on_proposal=proposed, on_answer=answered)
     return rows
 
 
@@ -262,6 +182,36 @@ def run_experiment(cfg: ExperimentConfig, executor: str = "local", jobs: int = 1
     rows = parallel_map(run_seed, [(cfg, k, partial) for k in range(cfg.seeds)],
                         executor=executor, jobs=jobs, address=address)
     return [r for part in rows for r in part]
+
+
+def write_experiment(out: str | os.PathLike, cfg: ExperimentConfig, executor: str = "local",
+                     jobs: int = 1, address: str | None = None) -> tuple[list[dict], list[dict], float]:
+    """Run the experiment and write it as an ird-experiment artifact at `out`.
+
+    Files: results.csv (every row), summary.csv and summary.md (final-iteration regret),
+    tests.csv (infogain against each baseline, with two or more seeds) and regret.png (the
+    shape of Fig. 4.4). Rows of finished runs wait in `.OUT.partial/` until the artifact is
+    written. Returns the summary table, the tests and the seconds taken.
+    """
+    from hrirobust.ird.plots import plot_experiment
+
+    out = Path(out)
+    partial = out.parent / f".{out.name}.partial"
+    partial.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    rows = run_experiment(cfg, executor=executor, jobs=jobs, address=address, partial=str(partial))
+    seconds = time.perf_counter() - t0
+    table, tests = summarise(rows)
+    with write_artifact(out, KIND, SCHEMA, config=cfg) as w:
+        w.save_csv(rows, "results.csv")
+        w.save_csv(table, "summary.csv")
+        if tests:
+            w.save_csv(tests, "tests.csv")
+        w.save_text(summary_markdown(table, tests), "summary.md")
+        plot_experiment(rows, w.file("regret.png"))
+        w.metrics.update({"seconds": seconds, "runs": len({(r["mode"], r["method"], r["seed"]) for r in rows})})
+    shutil.rmtree(partial, ignore_errors=True)
+    return table, tests, seconds
 
 
 # --- statistics --------------------------------------------------------------------------

@@ -138,3 +138,12 @@ def history_to_dict(h: History) -> dict:
 
 def history_to_yaml(h: History) -> str:
     return yaml.safe_dump(history_to_dict(h), sort_keys=False, default_flow_style=None)
+
+
+def write_history(path: str | Path, h: History) -> Path:
+    """Write `h` as a history YAML file at `path`, atomically."""
+    from hrirobust.core.artifacts import atomic_file
+
+    with atomic_file(path) as f:
+        f.write(history_to_yaml(h))
+    return Path(path)

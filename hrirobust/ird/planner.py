@@ -13,9 +13,9 @@ depends on row b only, and planning a batch gives each row the plan it would get
 The gradient is the adjoint (costate) recursion of the shooting problem, written out by hand
 over (batch,) vectors (`_adjoint_grad`; a test checks it against autograd through
 `core.step` / `core.features`). One Adam iteration (rollout, costates, update) is then a single
-pointwise program, which `torch.compile` (inductor, the machine's gcc) turns into one
-vectorised loop: about 9x the speed of compiling the autograd version on this machine, and
-quicker to compile. Eager torch runs it when HRIROBUST_NO_COMPILE=1 or compiling fails.
+pointwise program, which `torch.compile` (inductor) turns into one vectorised loop, faster to
+run and to compile than the autograd version (docs/BENCHMARKS.md has the figures). Eager torch
+runs it when HRIROBUST_NO_COMPILE=1 or compiling fails.
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ import os
 
 import torch
 
+from hrirobust.core.errors import UsageError
 from hrirobust.envs.driving import core
 
 log = logging.getLogger(__name__)
@@ -55,11 +56,11 @@ class PlannerConfig:
     def __post_init__(self):
         for name in ("steps", "horizon", "replan_every", "iterations", "chunk"):
             if getattr(self, name) < 1:
-                raise ValueError(f"planner {name} must be at least 1, got {getattr(self, name)}")
+                raise UsageError(f"planner {name} must be at least 1, got {getattr(self, name)}")
         if self.replan_every > self.horizon:
-            raise ValueError("planner replan_every must not exceed horizon")
+            raise UsageError("planner replan_every must not exceed horizon")
         if self.compile not in ("auto", "on", "off"):
-            raise ValueError(f"planner compile must be auto, on or off, got {self.compile!r}")
+            raise UsageError(f"planner compile must be auto, on or off, got {self.compile!r}")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -69,11 +69,6 @@ class PreferenceDataset:
     def env_id(self) -> str:
         return self.trajectories.env_id
 
-    def split(self, name: str) -> PairSet:
-        if name not in self.splits:
-            raise UsageError(f"--split {name!r} is not one of {', '.join(SPLITS)}")
-        return self.splits[name]
-
 
 def all_pairs(index: np.ndarray) -> np.ndarray:
     """(n*(n-1)/2, 2) every unordered pair (i < j position-wise) of the given indices."""

@@ -15,6 +15,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from hrirobust.core import progress
+from hrirobust.core.config import check_positive
 from hrirobust.core.errors import UsageError
 from hrirobust.core.trajectories import Trajectories
 from hrirobust.prefs.dataset import PreferenceDataset, build_dataset
@@ -64,6 +65,7 @@ class GenerateConfig:
             raise UsageError(f"--teacher {self.teacher!r} is not one of {', '.join(KINDS)}")
         if not self.epsilons or any(not 0 <= e <= 1 for e in self.epsilons):
             raise UsageError(f"--epsilons {','.join(map(str, self.epsilons))}: give values in [0, 1]")
+        check_positive(self, "max_steps")
         n_train(self.size)
 
     @property

@@ -6,9 +6,10 @@ rewards; the loss is cross-entropy over [R_i, R_j] against the (possibly soft) l
 Batching: a minibatch of pairs touches far fewer unique trajectories than 2 x pairs (324
 trajectories make 52,326 pairs). Each step runs the net once over the batch's unique
 trajectories, sums their steps into returns, and gathers the pair logits from those returns —
-never a forward pass per pair. `fit_per_pair` is the thesis' Algorithm 1 as written (two
-forward passes and one backward per pair, gradients accumulated over the same minibatches), kept
-as the reference and benchmark baseline: both follow the same optimisation path.
+never a forward pass per pair. `fit_bradley_terry(..., per_pair=True)` is the thesis' Algorithm 1
+as written (two forward passes and one backward per pair, gradients accumulated over the same
+minibatches), kept as the reference and benchmark baseline: both follow the same optimisation
+path.
 """
 
 from __future__ import annotations
@@ -51,8 +52,8 @@ class FitConfig:
     device: str = "cpu"
     """Torch device."""
     threads: int = 1
-    """Torch CPU threads during the fit (0: torch's default). One thread avoids the hand-offs that
-    made these small matmuls up to 30x slower on a loaded 2-core machine."""
+    """Torch CPU threads during the fit (0: torch's default). The matmuls are small, so extra
+    threads mostly add hand-offs between them."""
 
     def __post_init__(self):
         if any(h <= 0 for h in self.hidden):

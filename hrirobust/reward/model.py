@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import os
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -21,6 +21,7 @@ from torch import nn
 
 from hrirobust.core.artifacts import load_artifact
 from hrirobust.core.errors import UsageError
+from hrirobust.core.rewards import RewardFn
 
 KIND = "reward"
 SCHEMA = 1
@@ -119,30 +120,31 @@ class LoadedReward:
         r = self.per_step(trajs.features)
         return (r * trajs.mask).sum(axis=1)
 
+    def reward_fn(self) -> RewardFn:
+        """The learned reward as a RewardFn; it reads only `features`, the (N, n_features) full
+        feature rows (info["features"]), through the view it was trained on."""
+        n_features = len(self.feature_names)
 
-def load_reward_fn(path: str | os.PathLike, env_id: str) -> Callable[..., np.ndarray]:
-    """A callable fn(obs, action, next_obs, features) -> (batch,) learned per-step rewards.
+        def fn(obs: Any, action: Any, next_obs: Any, features: np.ndarray) -> np.ndarray:
+            f = np.asarray(features, dtype=np.float32)
+            if f.ndim == 1:
+                f = f[None]
+            if f.shape[-1] != n_features:
+                raise UsageError(
+                    f"--reward {self.path}: expects {n_features} features ({', '.join(self.feature_names)}), "
+                    f"got {f.shape[-1]}"
+                )
+            return self.per_step(f).reshape(-1)
 
-    The net reads only `features`, the (batch, n_features) full vector from info["features"],
-    through the feature view it was trained on. A reward learned on another env is a UsageError.
-    """
+        return fn
+
+
+def load_reward_fn(path: str | os.PathLike, env_id: str) -> RewardFn:
+    """The learned reward of the artifact at `path` as a RewardFn for env `env_id`; a reward
+    learned on another env is a UsageError."""
     rew = LoadedReward(path)
     rew.check_env(env_id)
-    n_features = len(rew.feature_names)
-
-    def fn(obs: Any, action: Any, next_obs: Any, features: np.ndarray) -> np.ndarray:
-        f = np.asarray(features, dtype=np.float32)
-        if f.ndim == 1:
-            f = f[None]
-        if f.shape[-1] != n_features:
-            raise UsageError(
-                f"--reward {path}: expects {n_features} features ({', '.join(rew.feature_names)}), "
-                f"got {f.shape[-1]}"
-            )
-        return rew.per_step(f).reshape(-1)
-
-    fn.reward = rew  # type: ignore[attr-defined]
-    return fn
+    return rew.reward_fn()
 
 
 def save_reward(out: str | os.PathLike, net: RewardNet, columns: np.ndarray, hidden: Sequence[int],

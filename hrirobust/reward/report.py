@@ -1,4 +1,4 @@
-"""A Table 3.1-shaped markdown report from reward-eval artifacts (`reward-eval table`).
+"""A Table 3.1-shaped markdown report from reward-eval artifacts (`reward-table`).
 
 Rows are learned rewards. Each row gathers: the reward artifact's train/val/test accuracy, its
 feature view and its teacher (from the preference set it was fitted on); from a `returns`
@@ -12,24 +12,33 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from hrirobust.core.artifacts import is_artifact, load_artifact
+from hrirobust.core.artifacts import atomic_file, is_artifact, load_artifact
 from hrirobust.core.errors import UsageError
+from hrirobust.prefs.dataset import KIND as PREFS_KIND
+from hrirobust.reward.eval import KIND as EVAL_KIND
+from hrirobust.reward.eval import SCHEMA as EVAL_SCHEMA
+from hrirobust.reward.model import KIND as REWARD_KIND
+from hrirobust.reward.model import SCHEMA as REWARD_SCHEMA
 
 THESIS_REACHER = ("thesis Table 3.1, Reacher", "full", "oracle", 0.954, 0.956, 0.966,
                   (44.988, 3.395), (-42.716, -5.560), (0.100, 0.827))
 
 
 def find_evals(paths: list[str | os.PathLike]) -> list:
-    """reward-eval artifacts at the given paths or directly inside them."""
+    """reward-eval artifacts at the given paths or directly inside them (other kinds inside a
+    folder are skipped; a path that is an artifact of another kind, or of a newer schema, is an
+    error)."""
     arts = []
     for p in map(Path, paths):
-        cands = [p] if is_artifact(p) else sorted(c for c in p.iterdir() if is_artifact(c)) if p.is_dir() else []
+        if is_artifact(p):
+            arts.append(load_artifact(p, EVAL_KIND, EVAL_SCHEMA, what="--eval"))
+            continue
+        cands = sorted(c for c in p.iterdir() if is_artifact(c)) if p.is_dir() else []
         if not cands:
             raise UsageError(f"--eval {p}: neither a reward-eval artifact nor a folder of them")
         for c in cands:
-            a = load_artifact(c, what="--eval")
-            if a.kind == "reward-eval":
-                arts.append(a)
+            if load_artifact(c, what="--eval").kind == EVAL_KIND:
+                arts.append(load_artifact(c, EVAL_KIND, EVAL_SCHEMA, what="--eval"))
     if not arts:
         raise UsageError(f"--eval {', '.join(map(str, paths))}: no reward-eval artifacts found")
     return arts
@@ -39,7 +48,7 @@ def _teacher(reward_art) -> str:
     for inp in reward_art.manifest.get("inputs", {}):
         if is_artifact(inp):
             a = load_artifact(inp)
-            if a.kind == "preferences":
+            if a.kind == PREFS_KIND:
                 t = a.meta.get("teacher", {})
                 kind = t.get("kind", "?")
                 extra = {"stochastic": "beta", "myopic": "gamma", "mistakes": "mistake_eps",
@@ -81,7 +90,7 @@ def collect_rows(arts: list) -> list[dict]:
             row["kl"] = m.get("kl/kl")
     for key, row in rows.items():
         if is_artifact(key):
-            r = load_artifact(key, "reward", what="reward")
+            r = load_artifact(key, REWARD_KIND, REWARD_SCHEMA, what="reward")
             row.update({f"{s}_acc": r.metrics.get(f"{s}/accuracy") for s in ("train", "val", "test")})
             row["features"] = r.config.get("features", "?")
             row["teacher"] = _teacher(r)
@@ -111,3 +120,12 @@ def table_markdown(paths: list[str | os.PathLike]) -> str:
         lines.append(f"| {Path(r['reward']).name} | {_pair(r.get('epic_rewl'), r.get('epic_rl'))} | "
                      f"{_f(r.get('kl'))} | {'-' if pref is None else ('yes' if pref else 'no')} |")
     return "\n".join(lines) + "\n"
+
+
+def write_table(paths: list[str | os.PathLike], out: str | os.PathLike | None = None) -> str:
+    """The report of the reward-eval artifacts at `paths`; with `out`, also written to that file."""
+    text = table_markdown(paths)
+    if out is not None:
+        with atomic_file(out) as f:
+            f.write(text)
+    return text

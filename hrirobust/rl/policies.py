@@ -12,6 +12,7 @@ activation) and, for single-agent artifacts, the same spec at the top level.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 from collections.abc import Mapping, Sequence
@@ -23,11 +24,12 @@ from torch import nn
 
 from hrirobust.core.artifacts import load_artifact, write_artifact
 from hrirobust.core.errors import UsageError
+from hrirobust.rl.running_stats import RunningMeanStd
 
 KIND = "policy"
 SCHEMA = 1
 ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "leaky_relu": nn.LeakyReLU}
-_LOG_2PI = math.log(2 * math.pi)
+LOG_2PI = math.log(2 * math.pi)
 
 
 def space_spec(space) -> dict[str, Any]:
@@ -40,15 +42,6 @@ def space_spec(space) -> dict[str, Any]:
         return {"type": "box", "shape": list(space.shape), "low": space.low.tolist(),
                 "high": space.high.tolist()}
     raise UsageError(f"space {space} is not supported; policies need Box or Discrete spaces")
-
-
-def space_from_spec(spec: Mapping[str, Any]):
-    import gymnasium as gym
-
-    if spec["type"] == "discrete":
-        return gym.spaces.Discrete(int(spec["n"]))
-    return gym.spaces.Box(np.array(spec["low"], np.float32), np.array(spec["high"], np.float32),
-                          dtype=np.float32)
 
 
 def _init_pair(fan_in: int, fan_out: int, gains: tuple[float, float]) -> torch.Tensor:
@@ -109,25 +102,22 @@ class Policy(nn.Module):
         return {"observation_space": self.obs_spec, "action_space": self.act_spec, "hidden": list(self.hidden),
                 "activation": self.activation, "obs_clip": self.obs_clip, "normalize_obs": self.normalize_obs}
 
-    # -- observation statistics (Chan et al. parallel update, as SB3's RunningMeanStd) --
+    # -- observation statistics --
+    @property
+    def obs_rms(self) -> RunningMeanStd:
+        """The running observation statistics, on this policy's float64 buffers (updates write through)."""
+        return RunningMeanStd(mean=self.obs_mean.numpy(), var=self.obs_var.numpy(), count=self.obs_count.numpy())
+
     def update_obs_stats(self, obs: np.ndarray) -> None:
-        x = torch.as_tensor(obs, dtype=torch.float64).reshape(-1, self.obs_dim)
-        n = x.shape[0]
-        mean, var = x.mean(0), x.var(0, unbiased=False)
-        tot = self.obs_count + n
-        delta = mean - self.obs_mean
-        m2 = self.obs_var * self.obs_count + var * n + delta.square() * self.obs_count * n / tot
-        self.obs_mean += delta * n / tot
-        self.obs_var.copy_(m2 / tot)
-        self.obs_count.copy_(tot)
+        """Merge a batch of raw observations (batch, obs_dim) into the running statistics."""
+        self.obs_rms.update(obs)
 
     def norm_obs(self, obs: np.ndarray | torch.Tensor) -> torch.Tensor:
         """Raw observations (batch, obs_dim) -> normalised float32 tensor."""
-        x = torch.as_tensor(np.asarray(obs) if not torch.is_tensor(obs) else obs).reshape(-1, self.obs_dim)
-        if not self.normalize_obs:
-            return x.float()
-        x = (x.double() - self.obs_mean) / torch.sqrt(self.obs_var + 1e-8)
-        return x.clamp(-self.obs_clip, self.obs_clip).float()
+        x = (obs.detach().cpu().numpy() if torch.is_tensor(obs) else np.asarray(obs)).reshape(-1, self.obs_dim)
+        if self.normalize_obs:
+            x = self.obs_rms.normalize(x, self.obs_clip)
+        return torch.from_numpy(x.astype(np.float32, copy=False))
 
     # -- torch entry points (inputs already normalised) --
     def heads(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -161,7 +151,7 @@ class Policy(nn.Module):
         std = self.log_std.exp()
         eps = torch.randn(out.shape, generator=generator)
         a = out + std * eps
-        logp = (-0.5 * eps.square() - self.log_std - 0.5 * _LOG_2PI).sum(-1)
+        logp = (-0.5 * eps.square() - self.log_std - 0.5 * LOG_2PI).sum(-1)
         return a, logp, v
 
     def evaluate(self, x: torch.Tensor, actions: torch.Tensor):
@@ -173,8 +163,8 @@ class Policy(nn.Module):
             ent = -(logp_all.exp() * logp_all).sum(-1)
             return logp, ent, v
         z = (actions - out) / self.log_std.exp()
-        logp = (-0.5 * z.square() - self.log_std - 0.5 * _LOG_2PI).sum(-1)
-        ent = (0.5 + 0.5 * _LOG_2PI + self.log_std).sum().expand(out.shape[0])
+        logp = (-0.5 * z.square() - self.log_std - 0.5 * LOG_2PI).sum(-1)
+        ent = (0.5 + 0.5 * LOG_2PI + self.log_std).sum().expand(out.shape[0])
         return logp, ent, v
 
     def mode(self, x: torch.Tensor) -> torch.Tensor:
@@ -208,8 +198,32 @@ class Policy(nn.Module):
         return self.to_env(a)
 
 
-def policy_state(policy: Policy) -> dict[str, torch.Tensor]:
-    return {k: v.detach().clone() for k, v in policy.state_dict().items()}
+def make_policies(env, cfg, seed: int) -> dict[str, Policy]:
+    """A fresh policy per agent of vector env `env` (`hrirobust.rl.vec.agent_spaces`), with the
+    network of `cfg` (a `PPOConfig`: hidden, activation, log_std_init, norm_obs), seeded by `seed`."""
+    from hrirobust.core.rng import torch_seed
+    from hrirobust.rl.vec import agent_spaces
+
+    out = {}
+    for i, (name, (osp, asp)) in enumerate(agent_spaces(env).items()):
+        with torch_seed(seed + 7919 * i):
+            out[name] = Policy(space_spec(osp), space_spec(asp), cfg.hidden, cfg.activation, cfg.log_std_init)
+        out[name].normalize_obs = cfg.norm_obs
+    return out
+
+
+@contextlib.contextmanager
+def torch_threads(n: int):
+    """Run torch on `n` CPU threads inside the block, restoring the process-wide count after it.
+
+    Acting with a small MLP on a batch of a few observations is fastest on one thread (extra
+    threads wait on each other), while minibatch updates may gain from more."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def policy_from_spec(spec: Mapping[str, Any], state: Mapping[str, torch.Tensor] | None = None) -> Policy:

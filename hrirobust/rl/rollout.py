@@ -9,17 +9,15 @@ from __future__ import annotations
 
 import contextlib
 import os
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from hrirobust.core.errors import UsageError
+from hrirobust.core.rewards import RewardFn
 from hrirobust.core.trajectories import Trajectories
-from hrirobust.rl.policies import Policy
+from hrirobust.rl.policies import Policy, torch_threads
 from hrirobust.rl.vec import make_vec_env, real_next_obs
-
-RewardFn = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 
 def random_actions(space, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -53,27 +51,18 @@ def rollout(policy: Policy, env_id: str, n_episodes: int, rng: np.random.Generat
     n_env = max(1, min(int(num_envs), n_episodes))
     env = make_vec_env(env_id, n_env, max_steps)
     try:
-        with one_thread():
-            return _collect(policy, env, env_id, n_episodes, rng, epsilon, deterministic)
+        with torch_threads(1):
+            return rollout_env(policy, env, n_episodes, rng, epsilon, deterministic, env_id)
     finally:
         env.close()
 
 
-@contextlib.contextmanager
-def one_thread():
-    """Run torch on one CPU thread (process-wide, restored after): a small MLP on a batch of a few
-    observations is fastest on one, and on a loaded machine extra threads wait on each other."""
-    import torch
-
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(n)
-
-
-def _collect(policy, env, env_id, n_episodes, rng, epsilon, deterministic) -> Trajectories:
+def rollout_env(policy, env, n_episodes: int, rng: np.random.Generator, epsilon: float = 0.0,
+                deterministic: bool = True, env_id: str | None = None) -> Trajectories:
+    """`rollout` on a vector env that already exists (`make_vec_env`, or one following its contract,
+    such as the unregistered toy envs of `hrirobust.rl.toy`); `env_id` (default `env.env_id`,
+    else "") is recorded in the trajectories. Slot i of the env runs episodes i, i + N, ..."""
+    env_id = env_id if env_id is not None else getattr(env, "env_id", "")
     n_env = env.num_envs
     quota = np.array([n_episodes // n_env + (i < n_episodes % n_env) for i in range(n_env)])
     done_count = np.zeros(n_env, dtype=np.int64)
@@ -226,7 +215,7 @@ def render_episode(policy: Policy, env_id: str, path: str | os.PathLike, rng: np
     env = make(env_id, render_mode="rgb_array")
     frames = []
     try:
-        with one_thread():
+        with torch_threads(1):
             obs, _ = env.reset(seed=int(rng.integers(2**31)))
             frames.append(_render(env, path))
             while True:

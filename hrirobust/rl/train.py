@@ -1,5 +1,6 @@
-"""`policy-train` as a library call: config with per-env presets, reward selection, training,
-evaluation and the policy artifact. The CLI verb only parses flags and prints.
+"""`policy-train` as a library call: config with per-env presets, training, evaluation and the
+policy artifact. The caller loads a learned reward (`hrirobust.reward.model.load_reward_fn`, a
+higher layer) and passes it in; the CLI verb only parses flags, loads inputs and prints.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import numpy as np
 
 from hrirobust.core.config import parse_sets, read_yaml_config, resolve_config
 from hrirobust.core.errors import UsageError
+from hrirobust.core.rewards import RewardFn
 from hrirobust.rl.ppo import PPOConfig, train_ppo
 
 
@@ -63,20 +65,6 @@ def resolve_train_config(config_file=None, sets: Iterable[str] = (), **flags) ->
     return resolve_config(PolicyTrainConfig, None, layered, **flags)
 
 
-def load_reward(reward: str, env_id: str):
-    """None for 'true', else the learned reward callable of a reward artifact."""
-    if reward == "true":
-        return None
-    if not Path(reward).exists():
-        raise UsageError(f"--reward {reward}: give 'true' or the directory of a reward artifact (reward-fit --out)")
-    try:
-        from hrirobust.reward.model import load_reward_fn
-    except ImportError as e:
-        raise UsageError(f"--reward {reward}: learned rewards need hrirobust.reward.model, which this "
-                         f"installation lacks ({e}); use --reward true") from e
-    return load_reward_fn(reward, env_id)
-
-
 def load_init(path: str, env_id: str, hidden, activation: str):
     """The policies of the warm-start artifact `path`, checked against the env and network config."""
     from hrirobust.rl.policies import load_policies
@@ -98,18 +86,28 @@ def checkpoint_path(out: Path) -> Path:
     return out.parent / f"{out.name}.ckpt"
 
 
-def train_policy(cfg: PolicyTrainConfig, out: Path, fresh: bool = False) -> dict[str, Any]:
-    """Train with PPO, evaluate, write the policy artifact at `out`; returns the summary."""
+def train_policy(cfg: PolicyTrainConfig, out: Path, fresh: bool = False,
+                 reward_fn: RewardFn | None = None) -> dict[str, Any]:
+    """Train with PPO, evaluate, write the policy artifact at `out`; returns the summary.
+
+    Args:
+        cfg: the resolved config (`resolve_train_config`).
+        out: the policy artifact's directory; `OUT.ckpt` beside it holds the checkpoint.
+        fresh: discard an existing checkpoint instead of resuming from it.
+        reward_fn: the learned reward `cfg.reward` names, loaded by the caller; None when
+            `cfg.reward` is "true" (the env's reward).
+    """
     from hrirobust.core.artifacts import is_artifact
     from hrirobust.rl.policies import save_policy
     from hrirobust.rl.rollout import evaluate
     from hrirobust.rl.vec import make_vec_env
 
+    if (cfg.reward != "true") != (reward_fn is not None):
+        raise ValueError(f"train_policy: cfg.reward is {cfg.reward!r}; pass reward_fn exactly when it is not 'true'")
     out = Path(out)
     # fail before training, not after it, when the artifact could not be written
     if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not is_artifact(out))):
         raise UsageError(f"--out {out} exists and is not an artifact directory; choose another path or remove it")
-    reward_fn = load_reward(cfg.reward, cfg.env)
     init = load_init(cfg.init, cfg.env, cfg.hidden, cfg.activation) if cfg.init else None
     env = make_vec_env(cfg.env, cfg.num_envs)
     ckpt = checkpoint_path(out)

@@ -17,6 +17,8 @@ contract directly.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import gymnasium as gym
 import numpy as np
 
@@ -90,10 +92,22 @@ class _StepInfo(gym.vector.VectorWrapper):
         return obs, rew, term, trunc, out
 
 
-def real_next_obs(next_obs: np.ndarray, done: np.ndarray, info: dict) -> np.ndarray:
-    """The observation each step actually led to (the final one where an episode ended)."""
+def agent_spaces(env) -> dict[str, tuple[gym.Space, gym.Space]]:
+    """{agent: (observation space, action space)} of a vector env: an env with several agents has
+    `Dict` spaces keyed by agent name; a single-agent env has the one agent "agent"."""
+    obs_sp, act_sp = env.single_observation_space, env.single_action_space
+    if isinstance(obs_sp, gym.spaces.Dict):
+        return {k: (obs_sp[k], act_sp[k]) for k in obs_sp.spaces}
+    return {"agent": (obs_sp, act_sp)}
+
+
+def real_next_obs(next_obs, done: np.ndarray, info: dict):
+    """The observation each step actually led to (the final one where an episode ended); for
+    several agents' dict observations, per agent (`info["final_obs"]` is then a dict too)."""
     if not done.any():
         return next_obs
+    if isinstance(next_obs, Mapping):
+        return {k: real_next_obs(v, done, {"final_obs": info["final_obs"][k]}) for k, v in next_obs.items()}
     out = np.array(next_obs, copy=True)
     out[done] = info["final_obs"][done]
     return out

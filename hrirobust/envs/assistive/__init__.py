@@ -37,8 +37,9 @@ REGISTRATIONS = [
     dict(id="hrirobust/AssistiveReacher-v0", entry_point="hrirobust.envs.assistive.reacher2d:AssistiveReacherEnv",
          vector_entry_point="hrirobust.envs.assistive.reacher2d:AssistiveReacherVecEnv", max_episode_steps=40),
 ] + [
-    dict(id=env_id, entry_point="hrirobust.envs.assistive.wrappers:make_robot_env",
-         vector_entry_point="hrirobust.envs.assistive.wrappers:make_robot_vec",
+    # entry points in humans/: they load a human partner given as an artifact path (human=PATH)
+    dict(id=env_id, entry_point="hrirobust.humans.partners:make_robot_env",
+         vector_entry_point="hrirobust.humans.partners:make_robot_vec",
          max_episode_steps=EPISODE_STEPS,
          kwargs={"task": task, "human": "static", **({"itch_mode": "exposed"} if task == "itch" else {})})
     for env_id, task in ROBOT_ONLY.items()

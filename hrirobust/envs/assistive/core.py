@@ -1,36 +1,68 @@
 """Two-agent batched task base: a same-step-autoreset vector env and its single-env view.
 
-A task subclasses `TwoAgentVecEnv` and implements `_reset_rows(rows)` and `_advance(a_robot,
-a_human) -> StepOut` over all N envs at once. The base class owns the gymnasium plumbing:
-`Dict` spaces keyed "robot"/"human", action clipping, the reward as the sum of named terms,
-time limits and same-step autoreset (`info["final_obs"]` holds {agent: (N, dim)} last
-observations of episodes that ended). `TwoAgentEnv` is the plain `gymnasium.Env` over one row,
-for `gymnasium.make`.
+A task subclasses `TwoAgentVecEnv` and implements `_reset_rows(rows)`, `_observe()`,
+`_advance(a_robot, a_human) -> StepOut` over all N envs at once, and `hidden_params()`. The base
+class owns the gymnasium plumbing: `Dict` spaces keyed "robot"/"human", action clipping, the
+reward as the sum of named terms, time limits and same-step autoreset. `TwoAgentEnv` is the plain
+`gymnasium.Env` over one row, for `gymnasium.make`.
 
-`MujocoTask` adds what the MuJoCo tasks share: N `MjData` of one scene, joint-position servos
-driven by joint-angle deltas (REFERENCE.md: actions clipped to [-1, 1] and scaled by 0.05 rad
-per step, the servo target then held for 5 control sub-steps of 0.02 s, i.e. 0.1 s and 10
-MuJoCo steps of 0.01 s), contact-force sums between named geom groups, and rendering.
+Info. `reset` returns the hidden parameters of the new episodes (`hidden_params()`: itch
+position, c_p, alpha_H, ...). Each step's `info` describes the step just taken, in every row
+(hrirobust's vector-env contract, `hrirobust.rl.vec`): reward terms, features, success and the
+hidden parameters of the episode that step belonged to. Where episodes ended and were reset in
+the same step, `info["final_obs"]` holds {agent: (N, dim)} last observations and
+`info["reset_params"]` the hidden parameters of the episodes the returned observations begin
+(all rows; rows that were not reset repeat their current parameters). Gymnasium's own
+`SyncVectorEnv` does it the other way round (the reset rows' `info` is the new episode's, the
+finished step's goes to `info["final_info"]`); here consumers read features and success of the
+last step of an episode where they read every other step's. Without autoreset (the single envs)
+an env truncates at its own `max_episode_steps` and stays there until `reset`.
+
+`MujocoTask` adds what the MuJoCo tasks share: N `MjData` of one scene, joint-position servos,
+contact-force sums between named geom groups, and rendering. Control follows Assistive Gym
+(Erickson et al. 2020, `AssistiveEnv.take_step`): actions are clipped to [-1, 1] and each step
+sets every joint's servo target from the joint's *measured* angle, target = q + 0.05 a, held for
+the step's 0.1 s (10 MuJoCo steps of 0.01 s). Targets are not accumulated: with zero action the
+target is where the joint is, so pressing into the person does not wind force up (the servo gains
+in `assets/` are discussed in docs/assistive.md). A static partner (`hold_still`) keeps the
+targets of its reset posture instead, as Assistive Gym's non-controllable humans do.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import os
 from pathlib import Path
 
 import gymnasium as gym
 import mujoco
 import numpy as np
 
-from hrirobust.envs.physics import BatchStepper
+from hrirobust.core.errors import UsageError
+from hrirobust.envs.physics import BatchStepper, ContactSensors
 
 ASSETS = Path(__file__).parent / "assets"
 AGENTS = ("robot", "human")
 ACTION_SCALE = 0.05
-"""Joint-angle delta (rad) of a full action (REFERENCE.md)."""
+"""Servo target offset (rad) from the measured joint angle of a full action."""
 CONTROL_DT = 0.1
 """Seconds per env step: 5 control sub-steps of 0.02 s."""
+
+
+def resolve_weights(given, defaults: dict[str, float], presets: dict[str, dict[str, float]]) -> dict[str, float]:
+    """A task's reward weights from its `reward_weights` argument: None (the defaults), a preset
+    name, or {term: weight} overriding the defaults. Unknown names are usage errors."""
+    if given is None:
+        return dict(defaults)
+    if isinstance(given, str):
+        if given not in presets:
+            raise UsageError(f"reward_weights {given!r}: use a preset ({', '.join(presets)}) or a mapping")
+        return dict(presets[given])
+    if not isinstance(given, dict):
+        raise UsageError(f"reward_weights must be a preset name or a mapping, not {given!r}")
+    unknown = [k for k in given if k not in defaults]
+    if unknown:
+        raise UsageError(f"reward_weights: unknown term {unknown[0]!r}; terms: {', '.join(defaults)}")
+    return {**defaults, **{k: float(v) for k, v in given.items()}}
 
 
 @dataclasses.dataclass
@@ -44,7 +76,8 @@ class StepOut:
     success: np.ndarray
     """(N,) bool: the episode's success so far (an episode's success is its last step's value)."""
     extra: dict[str, np.ndarray]
-    """Other per-step info: counts, privileged human parameters, ..."""
+    """Other per-step info: counts, forces, distances, ... (hidden parameters come from
+    `hidden_params()`)."""
 
 
 class TwoAgentVecEnv(gym.vector.VectorEnv):
@@ -88,6 +121,14 @@ class TwoAgentVecEnv(gym.vector.VectorEnv):
     def _advance(self, a_robot: np.ndarray, a_human: np.ndarray) -> StepOut:
         raise NotImplementedError
 
+    def hidden_params(self) -> dict[str, np.ndarray]:
+        """{name: (N, ...)} the hidden parameters of each row's current episode (what the human
+        knows and the robot must infer): itch position, c_p, alpha_H, ..."""
+        return {}
+
+    def hold_still(self, agent: str) -> None:
+        """Make `agent` a static partner that holds its reset posture (it is sent zero actions)."""
+
     # -- gymnasium API --
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         if seed is not None:
@@ -96,10 +137,7 @@ class TwoAgentVecEnv(gym.vector.VectorEnv):
         self._reset_rows(rows)
         self._elapsed[:] = 0
         self._obs = self._observe()
-        return {k: v.copy() for k, v in self._obs.items()}, self._reset_info()
-
-    def _reset_info(self) -> dict:
-        return {}
+        return {k: v.copy() for k, v in self._obs.items()}, self.hidden_params()
 
     def step(self, actions):
         a_r = np.clip(np.asarray(actions["robot"], dtype=np.float64).reshape(self.num_envs, -1), -1.0, 1.0)
@@ -108,15 +146,17 @@ class TwoAgentVecEnv(gym.vector.VectorEnv):
         reward = np.sum([out.terms[k] for k in self.reward_terms], axis=0)
         self._elapsed += 1
         terminated = np.zeros(self.num_envs, dtype=bool)
-        truncated = (self._elapsed >= self.max_episode_steps) if self.autoreset else terminated.copy()
-        info = {"reward_terms": out.terms, "features": out.features, "success": out.success, **out.extra}
+        truncated = self._elapsed >= self.max_episode_steps
+        info = {"reward_terms": out.terms, "features": out.features, "success": out.success, **out.extra,
+                **self.hidden_params()}
         obs = out.obs
-        if truncated.any():
+        if truncated.any() and self.autoreset:
             info["final_obs"] = {k: v.copy() for k, v in obs.items()}
             rows = np.flatnonzero(truncated)
             self._reset_rows(rows)
             self._elapsed[rows] = 0
             obs = self._observe()
+            info["reset_params"] = self.hidden_params()
         self._obs = obs
         return {k: v.copy() for k, v in obs.items()}, reward, terminated, truncated, info
 
@@ -128,7 +168,9 @@ class TwoAgentVecEnv(gym.vector.VectorEnv):
 
 
 class TwoAgentEnv(gym.Env):
-    """One env of a `TwoAgentVecEnv` class, for `gymnasium.make` (time limit: gymnasium's TimeLimit)."""
+    """One env of a `TwoAgentVecEnv` class, for `gymnasium.make`. It truncates at its own
+    `max_episode_steps` (a population member's episode length), gymnasium's TimeLimit at the
+    registration's."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": int(1 / CONTROL_DT)}
     vec_cls: type[TwoAgentVecEnv] = TwoAgentVecEnv
@@ -188,20 +230,26 @@ def _scalar(x):
 
 
 class MujocoTask(TwoAgentVecEnv):
-    """N `MjData` of one scene; joint-delta servo control of the robot's and the human's joints."""
+    """N `MjData` of one scene; servo targets of the robot's and the human's joints set from their
+    measured angles each step (see the module docstring)."""
 
     scene = ""
     robot_joints = tuple(f"robot_j{i}" for i in range(1, 8))
     human_joints: tuple[str, ...] = ()
-    substeps = 10
+    contact_pairs: dict[str, tuple[str, str | None]] = {}
+    """Contact sensors, read for all envs by `self.contact_sensors.read(self._stepper)` (`ContactSensors`)."""
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, autoreset: bool = True,
                  render_mode: str | None = None, physics_threads: int | None = None):
-        self.model = mujoco.MjModel.from_xml_path(str(ASSETS / self.scene))
+        spec = mujoco.MjSpec.from_file(str(ASSETS / self.scene))
+        self.contact_sensors = ContactSensors(self.contact_pairs)
+        self.contact_sensors.add_to(spec)  # sensors only read contacts: the physics is unchanged
+        self.model = spec.compile()
         m = self.model
         self.substeps = int(round(CONTROL_DT / m.opt.timestep))
-        self.datas = [mujoco.MjData(m) for _ in range(int(num_envs))]
-        self._stepper = BatchStepper(m, self.datas, physics_threads)
+        # MuJoCo's batch API: one call steps every env; datas[i] is env i's MjData, copied on access
+        self._stepper = BatchStepper(m, int(num_envs), physics_threads)
+        self.datas = self._stepper.datas
         self.home = m.key("home").id
         joint_act = {m.jnt_qposadr[m.actuator_trnid[i, 0]]: i for i in range(m.nu)}
         self.r_qadr = np.array([m.joint(n).qposadr[0] for n in self.robot_joints])
@@ -218,6 +266,7 @@ class MujocoTask(TwoAgentVecEnv):
         self.geom_is_tool = (m.geom_bodyid == m.body("tool").id) & (m.geom_contype > 0)
         self.tool_site = m.site("tool_tip").id
         self.tool_body = m.body("tool").id
+        self.static_agents: set[str] = set()
         self._renderer = None
         super().__init__(num_envs, max_episode_steps, autoreset, render_mode)
 
@@ -234,12 +283,20 @@ class MujocoTask(TwoAgentVecEnv):
         self.ctrl[i] = d.ctrl
         mujoco.mj_forward(m, d)
 
+    def hold_still(self, agent: str) -> None:
+        if agent not in AGENTS:
+            raise ValueError(f"agent {agent!r} is not one of {AGENTS}")
+        self.static_agents.add(agent)
+
     def _apply_and_step(self, a_robot: np.ndarray, a_human: np.ndarray) -> None:
-        """Move the servo targets by the scaled actions and simulate one control step (0.1 s)."""
+        """Set the servo targets to the measured joint angles plus the scaled actions (a static
+        agent keeps its reset targets) and simulate one control step (0.1 s)."""
         c = self.ctrl
-        c[:, self.r_act] += ACTION_SCALE * a_robot
-        if len(self.h_act):
-            c[:, self.h_act] += ACTION_SCALE * a_human
+        q = self._stepper.qpos  # (N, nq) measured, from the batch
+        if "robot" not in self.static_agents:
+            c[:, self.r_act] = q[:, self.r_qadr] + ACTION_SCALE * a_robot
+        if len(self.h_act) and "human" not in self.static_agents:
+            c[:, self.h_act] = q[:, self.h_qadr] + ACTION_SCALE * a_human
         np.clip(c, self.ctrl_lo, self.ctrl_hi, out=c)
         self._stepper.step(c, self.substeps)
 
@@ -259,7 +316,7 @@ class MujocoTask(TwoAgentVecEnv):
         return f, d.contact.pos[idx].copy(), g[idx].copy()
 
     def render_frame(self, row: int = 0, width: int = 480, height: int = 360) -> np.ndarray:
-        os.environ.setdefault("MUJOCO_GL", "egl")
+        # the GL backend (MUJOCO_GL) is chosen when mujoco is imported: hrirobust.envs sets it
         if self._renderer is None or (self._renderer.width, self._renderer.height) != (width, height):
             self._renderer = mujoco.Renderer(self.model, height, width)
             self._camera = mujoco.MjvCamera()

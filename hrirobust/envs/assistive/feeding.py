@@ -1,7 +1,7 @@
 """`hrirobust/Feeding-v0`: the arm brings a spoon with 8 food particles to the person's mouth.
 
 The particles (spheres of radius 0.005 m, free bodies) start in the spoon's bowl. Each step, from
-MuJoCo state and contacts (REFERENCE.md, Assistive Gym's rules):
+MuJoCo state and contacts (Assistive Gym's rules, Erickson et al. 2020):
 
 * delivered: a particle within 0.03 m of the mouth scores +20 and leaves the scene;
 * spilled: a particle more than 0.1 m from the spoon scores -5 and leaves the scene;
@@ -11,16 +11,19 @@ A particle that leaves is parked on the floor far from the scene (so it no longe
 Success: at least 75% of the particles delivered. The person moves their head (3 joints,
 `head_x/y/z`); the arm stays at rest.
 
-Reward terms (their sum is the reward): distance -|mouth - spoon|, action -0.01 |a_robot|, food
-(+20 delivered, -5 spilled), and the preference terms velocity -0.25 |spoon velocity|,
-force_nontarget -0.01 (robot force on the person - spoon force on the person), high_force
--0.05 spoon force when it is 10 N or more, food_hit -1 per particle hitting the person,
-food_velocity -(sum of the speeds of particles entering the mouth); human_action
--c_p |0.05 a_human|^2.
+Reward terms (their sum is the reward), with weights w from `reward_weights` (`WEIGHTS`, or a
+mapping overriding them): distance -w |mouth - spoon| (1), action -w |a_robot| (0.01), food
+w (+20 per particle delivered, -5 per particle spilled) (1), and the preference terms velocity
+-w |spoon velocity| (0.25), force_nontarget -w (robot force on the person - spoon force on the
+person) (0.01), high_force -w spoon force when it is 10 N or more (0.05), food_hit -w per particle
+hitting the person (1), food_velocity -w (sum of the speeds of particles entering the mouth) (1);
+human_action -c_p |a_human|^2 (thesis eq. 5.3, on the human's action as the policy outputs it,
+clipped to [-1, 1]; c_p = `human_action_penalty`).
 
 Observations. Robot (25): spoon position (3), spoon orientation (4), spoon - mouth (3), 7 joint
 angles, head centre position (3), head orientation (4), robot force on the person (1). Human (10):
-3 head joint angles, spoon position (3), spoon - mouth (3), robot force on the person (1).
+3 head joint angles, spoon position (3), spoon - mouth (3), robot force on the person (1). Hidden
+parameters (`reset` and step `info`): `human_action_penalty`.
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from hrirobust.envs.assistive.core import ACTION_SCALE, CONTROL_DT, MujocoTask, StepOut, TwoAgentEnv
+from hrirobust.envs.assistive.core import CONTROL_DT, MujocoTask, StepOut, TwoAgentEnv, resolve_weights
 
 N_FOOD = 8
 MOUTH_RADIUS = 0.03
@@ -37,6 +40,9 @@ FORCE_LIMIT = 10.0
 PARK = np.array([50.0, 50.0, 0.005])
 # particle spots in the tool body's frame: a 2 x 4 grid on the bowl
 _SPOTS = np.array([[0.0085, y, z] for y in (-0.007, 0.007) for z in (0.132, 0.144, 0.156, 0.168)])
+
+WEIGHTS = {"distance": 1.0, "action": 0.01, "food": 1.0, "velocity": 0.25, "force_nontarget": 0.01,
+           "high_force": 0.05, "food_hit": 1.0, "food_velocity": 1.0}
 
 HUMAN_JOINTS = ("head_x", "head_y", "head_z")
 REWARD_TERMS = ("reward_distance", "reward_action", "reward_food", "reward_velocity", "reward_force_nontarget",
@@ -75,8 +81,9 @@ class FeedingVecEnv(MujocoTask):
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, autoreset: bool = True,
                  render_mode: str | None = None, human_action_penalty: float = 0.0, robot_noise: float = 0.03,
                  human_noise: float = 0.1, success_fraction: float = 0.75,
-                 physics_threads: int | None = None):
+                 reward_weights: str | dict | None = None, physics_threads: int | None = None):
         self.c_p = float(human_action_penalty)
+        self.weights = resolve_weights(reward_weights, WEIGHTS, {"default": WEIGHTS})
         self.robot_noise, self.human_noise = float(robot_noise), float(human_noise)
         self.success_fraction = float(success_fraction)
         self.obs_dims = {"robot": 25, "human": 10}
@@ -173,17 +180,18 @@ class FeedingVecEnv(MujocoTask):
         mouth_vel = (speed * delivered).sum(1)
         diff = self.spoon - self.mouth
         vel = np.linalg.norm(self.spoon - prev_spoon, axis=1) / CONTROL_DT
-        f_s = self.spoon_force
+        f_s, w = self.spoon_force, self.weights
+        dist = np.linalg.norm(diff, axis=1)
         terms = {
-            "reward_distance": -np.linalg.norm(diff, axis=1),
-            "reward_action": -0.01 * np.linalg.norm(a_robot, axis=1),
-            "reward_food": 20.0 * n_del - 5.0 * n_spill,
-            "reward_velocity": -0.25 * vel,
-            "reward_force_nontarget": -0.01 * np.maximum(self.force_on_human - f_s, 0.0),
-            "reward_high_force": -0.05 * f_s * (f_s >= FORCE_LIMIT),
-            "reward_food_hit": -1.0 * n_hit,
-            "reward_food_velocity": -mouth_vel,
-            "reward_human_action": -self.c_p * np.square(ACTION_SCALE * a_human).sum(1),
+            "reward_distance": -w["distance"] * dist,
+            "reward_action": -w["action"] * np.linalg.norm(a_robot, axis=1),
+            "reward_food": w["food"] * (20.0 * n_del - 5.0 * n_spill),
+            "reward_velocity": -w["velocity"] * vel,
+            "reward_force_nontarget": -w["force_nontarget"] * np.maximum(self.force_on_human - f_s, 0.0),
+            "reward_high_force": -w["high_force"] * f_s * (f_s >= FORCE_LIMIT),
+            "reward_food_hit": -w["food_hit"] * n_hit,
+            "reward_food_velocity": -w["food_velocity"] * mouth_vel,
+            "reward_human_action": -self.c_p * np.square(a_human).sum(1),
         }
         features = np.concatenate([
             diff, f_s[:, None], a_robot, n_del[:, None], n_spill[:, None], n_hit[:, None], mouth_vel[:, None],
@@ -193,10 +201,12 @@ class FeedingVecEnv(MujocoTask):
         total_del = (self.status == 1).sum(1)
         extra = {
             "delivered": total_del, "spilled": (self.status == 2).sum(1), "hit_human": self.hit.sum(1),
-            "force_on_human": self.force_on_human.copy(), "spoon_force": f_s.copy(),
-            "distance": -terms["reward_distance"], "human_action_penalty": np.full(n, self.c_p),
+            "force_on_human": self.force_on_human.copy(), "spoon_force": f_s.copy(), "distance": dist,
         }
         return StepOut(self._observe(), terms, features, total_del >= self.success_fraction * N_FOOD, extra)
+
+    def hidden_params(self) -> dict[str, np.ndarray]:
+        return {"human_action_penalty": np.full(self.num_envs, self.c_p)}
 
 
 class FeedingEnv(TwoAgentEnv):

@@ -4,29 +4,47 @@ Itch point. It lies on the skin of the right upper arm or forearm capsule, given
 along the arm from shoulder to wrist (upper arm 0.279 m, forearm 0.257 m, so s < 0.52 is the upper
 arm) and `theta` around the limb (0: front at the home posture, -pi/2: the outer, lateral side).
 Regions for held-out splits (thesis §5.4, Fig. 5.5): `q1`..`q4`, four equal portions of s from
-shoulder to wrist; `itch_mode` "around" samples theta uniformly, "line" puts every itch on the
+shoulder to wrist. `itch_mode` "around" samples theta uniformly, "line" puts every itch on the
 lateral line (theta = -pi/2), "exposed" samples the half of the limb that faces the robot
 (theta in [-0.7 pi, 0.3 pi]: front, lateral and top, not the side against the body or the armrest),
-which a robot can reach without the person moving (the static-human envs use it). Fixed
+which a robot can reach without the person moving (the static-human envs use it), and
+"two_point" is RIGID's setting (thesis §6.6): the middle of the forearm or the middle of the upper
+arm, drawn per episode with equal chance, on the lateral line (§6.6 does not say which side; the
+lateral one faces the robot); `itch_region` keeps the points inside its regions. Fixed
 `itch_s`/`itch_theta` give one human of a population.
 
-Scratch (REFERENCE.md): a step scores +5 when the tool touches the skin within 0.025 m of the itch
-point, the contact point has moved more than 0.01 m (on the skin, in the limb's frame) since the
-last scored scratch, and the tool's force at the target is below 10 N. Success: at least 25
-scratches in the episode (`success_scratches`).
+Scratch (Assistive Gym's scratch_itch.py): a step scores when the tool touches the skin within
+0.025 m of the itch point, the contact point has moved more than 0.01 m (on the skin, in the
+limb's frame) since the last scored scratch, and the tool's force at the target is below 10 N.
+Success: at least 25 scratches in the episode (`success_scratches`).
 
-Reward terms (their sum is the reward): distance -|target - tool|, action -0.01 |a_robot|,
-scratch, and the preference terms velocity -0.25 |tool velocity|, force_nontarget
--0.01 (total robot force on the human - tool force at the target), high_force -0.05 force at the
-target when it is 10 N or more; human_action -c_p |0.05 a_human|^2 (thesis eq. 5.3, on the
-applied joint-angle delta; c_p = `human_action_penalty`, 0 by default).
+Reward terms (their sum is the reward), with weights w from `reward_weights` (`WEIGHTS`, the
+defaults, or a preset of `PRESETS`, or a mapping overriding the defaults):
+
+* distance        -w |target - tool|                                     (w = 1)
+* action          -w |a_robot|                                           (w = 0.01)
+* scratch         +w per scored scratch                                  (w = 5)
+* velocity        -w |tool velocity|                                     (w = 0.25)
+* force_nontarget -w (robot force on the human - tool force at target)   (w = 0.01)
+* high_force      -w force at the target when it is 10 N or more         (w = 0.05)
+* contact_nonarm  -w robot force on the person anywhere but the arms     (w = 0)
+* human_action    -c_p |a_human|^2 (thesis eq. 5.3, on the human's action as the policy outputs
+  it, clipped to [-1, 1]; c_p = `human_action_penalty`, 0 by default).
+
+Preset "rigid" (thesis §6.6 raises the distance penalty and adds a penalty for robot contact
+anywhere but the human's arms, without numbers): distance w = 2 (doubled) and contact_nonarm
+w = 0.05 per N (the weight Assistive Gym gives high forces at the target); our choices. RIGID's
+whole setting is `itch_mode="two_point", reward_weights="rigid", max_episode_steps=100,
+robot_observes_target=False`.
 
 Observations. Robot (30): tool position (3), tool orientation quaternion (4), tool - target (3),
 target (3), 7 joint angles, shoulder (3), elbow (3), wrist (3), tool force (1);
 `robot_observes_target=False` drops the two target entries (24 dims) for the thesis' ch. 5/6
-setting where the robot must infer the itch. Human (14): 10 joint angles, tool position (3),
-total force on the human (1). Privileged human parameters are in `info` only: `itch_pos`,
-`itch_s`, `itch_theta`, `human_action_penalty`.
+setting where the robot must infer the itch. Human (34; Assistive Gym's human observation, the
+person knows their itch in every mode): tool position (3), tool orientation (4), tool - target
+(3), target (3), 10 joint angles, shoulder (3), elbow (3), wrist (3), robot force on the human
+(1), tool force at the target (1). Hidden parameters are in `reset`'s and each step's `info`
+(`hidden_params`): `itch_pos`, `itch_s`, `itch_theta`, `human_action_penalty`.
 """
 
 from __future__ import annotations
@@ -34,7 +52,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from hrirobust.envs.assistive.core import ACTION_SCALE, CONTROL_DT, MujocoTask, StepOut, TwoAgentEnv
+from hrirobust.core.errors import UsageError
+from hrirobust.envs.assistive.core import CONTROL_DT, MujocoTask, StepOut, TwoAgentEnv, resolve_weights
 
 UPPER_LEN, UPPER_R = 0.279, 0.043
 FORE_LEN, FORE_R = 0.257, 0.033
@@ -42,16 +61,20 @@ S_SPLIT = UPPER_LEN / (UPPER_LEN + FORE_LEN)
 REGIONS = {"q1": (0.0, 0.25), "q2": (0.25, 0.5), "q3": (0.5, 0.75), "q4": (0.75, 1.0), "all": (0.0, 1.0)}
 LATERAL = -np.pi / 2
 EXPOSED = (-0.7 * np.pi, 0.3 * np.pi)
-ITCH_MODES = ("around", "line", "exposed")
+ITCH_MODES = ("around", "line", "exposed", "two_point")
+TWO_POINTS = (S_SPLIT / 2, S_SPLIT + (1 - S_SPLIT) / 2)
+"""s of the middle of the upper arm and of the forearm (itch_mode "two_point")."""
 SCRATCH_RADIUS = 0.025
 SCRATCH_MOVE = 0.01
 FORCE_LIMIT = 10.0
-SCRATCH_REWARD = 5.0
+WEIGHTS = {"distance": 1.0, "action": 0.01, "scratch": 5.0, "velocity": 0.25, "force_nontarget": 0.01,
+           "high_force": 0.05, "contact_nonarm": 0.0}
+PRESETS = {"default": WEIGHTS, "rigid": {**WEIGHTS, "distance": 2.0, "contact_nonarm": 0.05}}
 
 HUMAN_JOINTS = ("right_pecs_x", "right_pecs_y", "right_pecs_z", "right_shoulder_x", "right_shoulder_y",
                 "right_shoulder_z", "right_elbow", "right_forearm_roll", "right_wrist_x", "right_wrist_y")
 REWARD_TERMS = ("reward_distance", "reward_action", "reward_scratch", "reward_velocity",
-                "reward_force_nontarget", "reward_high_force", "reward_human_action")
+                "reward_force_nontarget", "reward_high_force", "reward_contact_nonarm", "reward_human_action")
 
 
 def _xyz(name):
@@ -93,36 +116,46 @@ class ItchScratchingVecEnv(MujocoTask):
     feature_names = tuple(n for n, _ in FEATURES)
     feature_tags = tuple(t for _, t in FEATURES)
     reward_terms = REWARD_TERMS
+    contact_obs = {"robot": (-1,), "human": (-2, -1)}
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, autoreset: bool = True,
                  render_mode: str | None = None, itch_region: str | list | tuple = "all",
                  itch_mode: str = "around", itch_s: float | None = None, itch_theta: float | None = None,
                  human_action_penalty: float = 0.0, robot_observes_target: bool = True,
                  success_scratches: int = 25, robot_noise: float = 0.05, human_noise: float = 0.05,
-                 physics_threads: int | None = None):
+                 reward_weights: str | dict | None = None, physics_threads: int | None = None):
         regions = [itch_region] if isinstance(itch_region, str) else list(itch_region)
         bad = [r for r in regions if r not in REGIONS]
         if bad or not regions:
-            raise ValueError(f"itch_region {itch_region!r}: use one or more of {', '.join(REGIONS)}")
+            raise UsageError(f"itch_region {itch_region!r}: use one or more of {', '.join(REGIONS)}")
         if itch_mode not in ITCH_MODES:
-            raise ValueError(f"itch_mode {itch_mode!r}: use one of {', '.join(ITCH_MODES)}")
+            raise UsageError(f"itch_mode {itch_mode!r}: use one of {', '.join(ITCH_MODES)}")
         if (itch_s is None) != (itch_theta is None):
-            raise ValueError("give both itch_s and itch_theta, or neither")
+            raise UsageError("give both itch_s and itch_theta, or neither")
         if itch_s is not None and not 0.0 <= itch_s <= 1.0:
-            raise ValueError(f"itch_s {itch_s} must be in [0, 1]")
+            raise UsageError(f"itch_s {itch_s} must be in [0, 1]")
+        self.two_points = [s for s in TWO_POINTS if any(REGIONS[r][0] <= s < REGIONS[r][1] for r in regions)]
+        if itch_mode == "two_point" and not self.two_points:
+            raise UsageError(f"itch_region {itch_region!r} holds neither two_point itch (s = "
+                             f"{TWO_POINTS[0]:.2f} in q2, {TWO_POINTS[1]:.2f} in q4)")
         self.regions = regions
         self.itch_mode = itch_mode
         self.fixed_itch = None if itch_s is None else (float(itch_s), float(itch_theta))
         self.c_p = float(human_action_penalty)
+        self.weights = resolve_weights(reward_weights, WEIGHTS, PRESETS)
         self.robot_observes_target = bool(robot_observes_target)
         self.success_scratches = int(success_scratches)
         self.robot_noise, self.human_noise = float(robot_noise), float(human_noise)
-        self.obs_dims = {"robot": 30 if robot_observes_target else 24, "human": 14}
+        self.obs_dims = {"robot": 30 if robot_observes_target else 24, "human": 34}
         self.act_dims = {"robot": 7, "human": len(HUMAN_JOINTS)}
         super().__init__(num_envs, max_episode_steps, autoreset, render_mode, physics_threads)
         m, n = self.model, self.num_envs
         self.limb_bodies = np.array([m.body("right_upper_arm").id, m.body("right_forearm").id])
         self.geom_is_arm = np.isin(m.geom_bodyid, self.limb_bodies) & (m.geom_contype > 0)
+        # "the arms" of §6.6: both arms' upper arm, forearm and hand (the left arm is part of the torso body)
+        arms = np.isin(m.geom_bodyid, [m.body(b).id for b in ("right_upper_arm", "right_forearm", "right_hand")])
+        arms |= np.isin(np.arange(m.ngeom), [m.geom(g).id for g in ("upper_arm_left", "forearm_left")])
+        self.geom_is_nonarm = self.geom_is_human & ~arms
         self.sites = np.array([m.site(s).id for s in ("right_shoulder", "right_elbow", "right_wrist")])
         self.itch_s, self.itch_theta = np.zeros(n), np.zeros(n)
         self.itch_limb, self.itch_pt = np.zeros(n, dtype=np.int64), np.zeros((n, 3))
@@ -133,11 +166,14 @@ class ItchScratchingVecEnv(MujocoTask):
         self.tool_force = np.zeros(n)
         self.force_on_human = np.zeros(n)
         self.force_at_target = np.zeros(n)
+        self.force_nonarm = np.zeros(n)
 
     def _sample_itch(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         rng = self._np_random
         if self.fixed_itch is not None:
             return np.full(k, self.fixed_itch[0]), np.full(k, self.fixed_itch[1])
+        if self.itch_mode == "two_point":
+            return np.asarray(self.two_points)[rng.integers(0, len(self.two_points), k)], np.full(k, LATERAL)
         which = rng.integers(0, len(self.regions), k)
         lo = np.array([REGIONS[self.regions[w]][0] for w in which])
         hi = np.array([REGIONS[self.regions[w]][1] for w in which])
@@ -160,6 +196,7 @@ class ItchScratchingVecEnv(MujocoTask):
         self.tool_force[rows] = 0.0
         self.force_on_human[rows] = 0.0
         self.force_at_target[rows] = 0.0
+        self.force_nonarm[rows] = 0.0
         self._read_state()
         self.prev_tool[rows] = self.tool_pos[rows]
 
@@ -181,19 +218,26 @@ class ItchScratchingVecEnv(MujocoTask):
         if self.robot_observes_target:
             parts += [diff, self.target]
         parts += [self.qpos[:, self.r_qadr], self.joints.reshape(-1, 9), self.tool_force[:, None]]
-        human = [self.qpos[:, self.h_qadr], self.tool_pos, self.force_on_human[:, None]]
+        human = [self.tool_pos, self.tool_quat, diff, self.target, self.qpos[:, self.h_qadr], self.joints.reshape(-1, 9),
+                 self.force_on_human[:, None], self.force_at_target[:, None]]
         return {"robot": np.concatenate(parts, 1), "human": np.concatenate(human, 1)}
 
+    def hidden_params(self) -> dict[str, np.ndarray]:
+        return {"itch_pos": self.target.copy(), "itch_s": self.itch_s.copy(), "itch_theta": self.itch_theta.copy(),
+                "human_action_penalty": np.full(self.num_envs, self.c_p)}
+
     def _contacts(self) -> np.ndarray:
-        """Per env: tool force, robot force on the human, tool force at the target; returns scratched (N,)."""
+        """Per env: tool force, robot force on the human (anywhere, and off the arms), tool force at
+        the target; returns scratched (N,)."""
         n = self.num_envs
         scratched = np.zeros(n, dtype=bool)
         everything = np.ones(self.model.ngeom, dtype=bool)
         for i, d in enumerate(self.datas):
             f_tool, _, _ = self.contact_forces(d, self.geom_is_tool, everything)
-            f_rh, _, _ = self.contact_forces(d, self.geom_is_robot, self.geom_is_human)
+            f_rh, _, pairs = self.contact_forces(d, self.geom_is_robot, self.geom_is_human)
             f_arm, pos, _ = self.contact_forces(d, self.geom_is_tool, self.geom_is_arm)
             self.tool_force[i], self.force_on_human[i] = f_tool.sum(), f_rh.sum()
+            self.force_nonarm[i] = f_rh[self.geom_is_nonarm[pairs].any(1)].sum()
             near = np.linalg.norm(pos - self.target[i], axis=1) < SCRATCH_RADIUS
             self.force_at_target[i] = f_at = f_arm[near].sum()
             if not near.any():
@@ -216,15 +260,17 @@ class ItchScratchingVecEnv(MujocoTask):
         self.scratches += scratched
         diff = self.tool_pos - self.target
         vel = np.linalg.norm(self.tool_pos - prev_tool, axis=1) / CONTROL_DT
-        f_t = self.force_at_target
+        f_t, w = self.force_at_target, self.weights
+        dist = np.linalg.norm(diff, axis=1)
         terms = {
-            "reward_distance": -np.linalg.norm(diff, axis=1),
-            "reward_action": -0.01 * np.linalg.norm(a_robot, axis=1),
-            "reward_scratch": SCRATCH_REWARD * scratched,
-            "reward_velocity": -0.25 * vel,
-            "reward_force_nontarget": -0.01 * np.maximum(self.force_on_human - f_t, 0.0),
-            "reward_high_force": -0.05 * f_t * (f_t >= FORCE_LIMIT),
-            "reward_human_action": -self.c_p * np.square(ACTION_SCALE * a_human).sum(1),
+            "reward_distance": -w["distance"] * dist,
+            "reward_action": -w["action"] * np.linalg.norm(a_robot, axis=1),
+            "reward_scratch": w["scratch"] * scratched,
+            "reward_velocity": -w["velocity"] * vel,
+            "reward_force_nontarget": -w["force_nontarget"] * np.maximum(self.force_on_human - f_t, 0.0),
+            "reward_high_force": -w["high_force"] * f_t * (f_t >= FORCE_LIMIT),
+            "reward_contact_nonarm": -w["contact_nonarm"] * self.force_nonarm,
+            "reward_human_action": -self.c_p * np.square(a_human).sum(1),
         }
         features = np.concatenate([
             self.tool_pos, diff, self.tool_force[:, None], a_robot, prev_tool, self.force_on_human[:, None],
@@ -234,8 +280,7 @@ class ItchScratchingVecEnv(MujocoTask):
         extra = {
             "scratched": scratched, "scratches": self.scratches.copy(), "tool_force": self.tool_force.copy(),
             "force_at_target": f_t.copy(), "force_on_human": self.force_on_human.copy(),
-            "distance": -terms["reward_distance"], "itch_pos": self.target.copy(), "itch_s": self.itch_s.copy(),
-            "itch_theta": self.itch_theta.copy(), "human_action_penalty": np.full(self.num_envs, self.c_p),
+            "force_nonarm": self.force_nonarm.copy(), "distance": dist,
         }
         return StepOut(self._observe(), terms, features, self.scratches >= self.success_scratches, extra)
 

@@ -6,13 +6,17 @@ fingertip touches the human (closer than 0.06 m) the human is carried along with
 and pushes with force k_H (cos(alpha_H + pi/2), sin(alpha_H + pi/2)), modelled kinematically as a
 displacement of 0.02 k_H m per step, so the push direction, 90 degrees from the target, is what
 reveals alpha_H (thesis Fig. 5.4). The human may also move themself by up to 0.01 m per step (their
-action), at the cost c_p |a_human|^2 (`human_action_penalty`). 40 steps per episode.
+action, 0.01 a_human). 40 steps per episode.
 
 Hidden parameters: alpha_H in [-pi, pi], k_H in [0.5, 1.5] sampled per episode (`alpha_range`,
-`k_range`), or fixed with `alpha_h` / `k_h` for one human of a population; both are in `info`.
+`k_range`), or fixed with `alpha_h` / `k_h` for one human of a population; they and c_p are in
+`reset`'s and each step's `info` (`alpha_h`, `k_h`, `human_action_penalty`).
 
-Reward terms: distance -|human - target|, action -0.01 |a_robot|^2, human_action. Success: the
-human is within 0.1 m of the target (the step's value; an episode's success is its last step's).
+Reward terms, with weights from `reward_weights` (a mapping overriding `WEIGHTS`): distance
+-w |human - target| (1), action -w |a_robot|^2 (0.01), human_action -c_p |a_human|^2 (thesis
+eq. 5.3, on the human's action as the policy outputs it, clipped to [-1, 1]; c_p =
+`human_action_penalty`). Success: the human is within 0.1 m of the target (the step's value; an
+episode's success is its last step's).
 
 Observations. Robot (11): cos and sin of the 2 joint angles (4), fingertip (2), human position
 (2), the human's displacement over the last step (2), contact flag (1). Human (7): own position
@@ -23,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hrirobust.envs.assistive.core import StepOut, TwoAgentEnv, TwoAgentVecEnv
+from hrirobust.envs.assistive.core import StepOut, TwoAgentEnv, TwoAgentVecEnv, resolve_weights
 
 LINK = 0.5
 TARGET_DIST = 0.6
@@ -33,6 +37,7 @@ HUMAN_STEP = 0.01
 ROBOT_STEP = 0.1
 SUCCESS = 0.1
 REWARD_TERMS = ("reward_distance", "reward_action", "reward_human_action")
+WEIGHTS = {"distance": 1.0, "action": 0.01}
 FEATURES = (("human_minus_target_x", "causal"), ("human_minus_target_y", "causal"), ("action_0", "causal"),
             ("action_1", "causal"), ("fingertip_x", "distractor"), ("fingertip_y", "distractor"),
             ("human_x", "distractor"), ("human_y", "distractor"), ("contact", "indicator"))
@@ -58,10 +63,12 @@ class AssistiveReacherVecEnv(TwoAgentVecEnv):
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, autoreset: bool = True,
                  render_mode: str | None = None, alpha_range: tuple[float, float] = (-np.pi, np.pi),
                  k_range: tuple[float, float] = (0.5, 1.5), alpha_h: float | None = None,
-                 k_h: float | None = None, human_action_penalty: float = 0.0):
+                 k_h: float | None = None, human_action_penalty: float = 0.0,
+                 reward_weights: str | dict | None = None):
         self.alpha_range, self.k_range = tuple(map(float, alpha_range)), tuple(map(float, k_range))
         self.alpha_fixed, self.k_fixed = alpha_h, k_h
         self.c_p = float(human_action_penalty)
+        self.weights = resolve_weights(reward_weights, WEIGHTS, {"default": WEIGHTS})
         super().__init__(num_envs, max_episode_steps, autoreset, render_mode)
         n = self.num_envs
         self.q, self.h, self.dh = np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2))
@@ -103,15 +110,18 @@ class AssistiveReacherVecEnv(TwoAgentVecEnv):
         diff = self.h - self.target
         dist = np.linalg.norm(diff, axis=1)
         terms = {
-            "reward_distance": -dist,
-            "reward_action": -0.01 * np.square(a_robot).sum(1),
-            "reward_human_action": -self.c_p * np.square(HUMAN_STEP * a_human).sum(1),
+            "reward_distance": -self.weights["distance"] * dist,
+            "reward_action": -self.weights["action"] * np.square(a_robot).sum(1),
+            "reward_human_action": -self.c_p * np.square(a_human).sum(1),
         }
         c = self._contact(tip1)
         features = np.concatenate([diff, a_robot, tip1, self.h, c[:, None]], 1).astype(np.float32)
-        extra = {"distance": dist, "contact": c, "alpha_h": self.alpha.copy(), "k_h": self.k.copy(),
-                 "human_action_penalty": np.full(self.num_envs, self.c_p)}
+        extra = {"distance": dist, "contact": c}
         return StepOut(self._observe(), terms, features, dist < SUCCESS, extra)
+
+    def hidden_params(self) -> dict[str, np.ndarray]:
+        return {"alpha_h": self.alpha.copy(), "k_h": self.k.copy(),
+                "human_action_penalty": np.full(self.num_envs, self.c_p)}
 
     def render_frame(self, row: int = 0, width: int = 360, height: int = 360) -> np.ndarray:
         """A top-down picture: arm (grey), human (blue), hidden target (red)."""

@@ -1,4 +1,8 @@
-"""Offscreen video of one episode of a two-agent task (MuJoCo needs MUJOCO_GL=egl or osmesa)."""
+"""Offscreen video of one episode of a two-agent task.
+
+MuJoCo renders offscreen through the GL backend named by `MUJOCO_GL`, which it reads when it is
+first imported; `hrirobust.envs` sets it to `egl` unless it is set (osmesa: software).
+"""
 
 from __future__ import annotations
 
@@ -16,15 +20,16 @@ def _check_writer(path: Path) -> None:
         raise UsageError(f"--out {path}: give a .mp4 or .gif file name")
     if suffix == ".mp4":
         try:
-            import imageio_ffmpeg  # noqa: F401
+            import imageio_ffmpeg  # noqa: F401  (a dependency; a broken install still gets a clear error)
         except ImportError as e:
             raise UsageError(f"--out {path}: writing .mp4 needs the imageio-ffmpeg package, which is not "
-                             "installed; install it or give a .gif file name") from e
+                             "installed; reinstall hrirobust or give a .gif file name") from e
 
 
 def render_episode(env_id: str, robot, human, path: str | os.PathLike, seed: int = 0, steps: int | None = None,
                    width: int = 480, height: int = 360, fps: int = 10, env_kwargs: dict | None = None) -> dict:
-    """Roll one episode with `robot` and `human` policies (None: the agent stays still) and write it.
+    """Roll one episode with `robot` and `human` policies (None: the agent holds its start
+    posture) and write it.
 
     Returns {frames, return, success}.
     """
@@ -35,8 +40,10 @@ def render_episode(env_id: str, robot, human, path: str | os.PathLike, seed: int
     _check_writer(path)
     if env_id not in TWO_AGENT:
         raise UsageError(f"--env {env_id!r}: render takes a two-agent env, one of {', '.join(TWO_AGENT)}")
-    os.environ.setdefault("MUJOCO_GL", "egl")
     env = make_vec(env_id, 1, autoreset=False, **(env_kwargs or {}))
+    for agent, policy in (("robot", robot), ("human", human)):
+        if policy is None:
+            env.unwrapped.hold_still(agent)
     obs, _ = env.reset(seed=seed)
     try:
         first = env.render_frame(0, width, height)

@@ -2,15 +2,19 @@
 
 * `FixedPartnerVecEnv(env, learner="robot", partner=policy)`: a fixed human policy turns the task
   into a robot env; `learner="human"` with a robot policy gives a human env.
-* `partner=None` is the static partner: it sends zero actions, so its servos hold its (randomised)
-  start posture. A static human is the robot-only training setting of thesis ch. 3.
+* `partner=None` is the static partner: it sends zero actions and its servos hold its
+  (randomised) start posture (`TwoAgentVecEnv.hold_still`), as Assistive Gym's non-controllable
+  humans do. A static human is the robot-only training setting of thesis ch. 3.
 
 The single-agent env keeps the task's contract: `info["features"]`, `info["success"]`,
-`info["reward_terms"]` and `info["final_obs"]` (the learner's rows), and `feature_names` /
+`info["reward_terms"]`, the hidden parameters (in `reset`'s info too, and the new episodes' in
+`info["reset_params"]` after an autoreset) and `info["final_obs"]` (the learner's rows), and `feature_names` /
 `feature_tags`, so PPO, rollouts, preference generation and reward learning run on it unchanged.
 The registered ids `hrirobust/ItchScratchingStaticHuman-v0` and `hrirobust/FeedingStaticHuman-v0`
 are the static-human robot envs; pass `human=PATH` (a policy artifact with a "human" agent, or
-`POPULATION_DIR#member`) to `gymnasium.make` / `make_vec` for a fixed learned human.
+`POPULATION_DIR#member`) to `gymnasium.make` / `make_vec` for a fixed learned human. Loading a
+partner from an artifact belongs to `hrirobust.humans.partners` (envs sit below rl and humans in
+the layer order), so those ids' entry points are that module's `make_robot_env` / `make_robot_vec`.
 """
 
 from __future__ import annotations
@@ -37,6 +41,8 @@ class FixedPartnerVecEnv(gym.vector.VectorEnv):
         self.env = env
         self.learner, self.partner_name = learner, _other(learner)
         self.partner = partner
+        if partner is None:
+            env.hold_still(self.partner_name)
         self.deterministic = deterministic
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self.num_envs = env.num_envs
@@ -99,8 +105,8 @@ class FixedPartnerEnv(gym.Env):
         self.reward_terms = vec.reward_terms
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        obs, _ = reset_vec_of_one(self, seed, options)
-        return obs[0], {}
+        obs, info = reset_vec_of_one(self, seed, options)
+        return obs[0], _row(info)
 
     def step(self, action):
         obs, rew, term, trunc, info = self.vec.step(np.asarray(action)[None])
@@ -131,28 +137,23 @@ def _task_cls(task: str):
     return getattr(importlib.import_module(mod), name)
 
 
-def load_partner(spec: str | None, agent: str):
-    """None or "static" -> None; a policy artifact path, or `POPULATION#member`, -> that agent's Policy."""
-    if spec is None or spec == "static":
-        return None
-    if "#" in str(spec):
-        from hrirobust.humans.population import load_member_policy
-
-        path, member = str(spec).rsplit("#", 1)
-        return load_member_policy(path, member, agent)
-    from hrirobust.rl.policies import load_policy
-
-    return load_policy(spec, agent=agent, what=f"--{agent}")
-
-
-def make_robot_vec(num_envs: int = 1, task: str = "itch", human: str | None = "static", max_episode_steps=None,
+def make_robot_vec(num_envs: int = 1, task: str = "itch", human=None, max_episode_steps=None,
                    **kwargs) -> FixedPartnerVecEnv:
-    """Robot env of `task` with a static (`human="static"`) or fixed learned human (a path)."""
+    """Robot env of `task` with a static human (None) or a fixed human partner (anything with
+    `act(obs, deterministic, rng)`). Partners stored as artifacts are loaded by
+    `hrirobust.humans.partners`, whose `make_robot_vec` the registered ids use."""
     env = _task_cls(task)(num_envs, max_episode_steps=max_episode_steps, **kwargs)
-    return FixedPartnerVecEnv(env, "robot", load_partner(human, "human"))
+    return FixedPartnerVecEnv(env, "robot", _check_partner(human))
 
 
-def make_robot_env(task: str = "itch", human: str | None = "static", render_mode: str | None = None,
+def make_robot_env(task: str = "itch", human=None, render_mode: str | None = None,
                    **kwargs) -> FixedPartnerEnv:
+    """Single-env version of `make_robot_vec`."""
     env = _task_cls(task)(1, autoreset=False, render_mode=render_mode, **kwargs)
-    return FixedPartnerEnv(FixedPartnerVecEnv(env, "robot", load_partner(human, "human")), render_mode)
+    return FixedPartnerEnv(FixedPartnerVecEnv(env, "robot", _check_partner(human)), render_mode)
+
+
+def _check_partner(partner):
+    if partner is None or hasattr(partner, "act"):
+        return partner
+    raise TypeError(f"partner {partner!r} has no act(); load artifacts with hrirobust.humans.partners")

@@ -22,7 +22,7 @@ import math
 
 import torch
 
-# --- world (REFERENCE.md, "Assisted reward design"; the original code's constants) ----------
+# --- world (thesis §4.3; the constants of the authors' rdb code) ----------
 DT = 0.25
 FRICTION = 0.1
 LANE_WIDTH = 0.13

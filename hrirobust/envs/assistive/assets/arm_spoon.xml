@@ -6,7 +6,10 @@
   <default>
     <default class="robot">
       <joint damping="3" armature="0.1" limited="true"/>
-      <position kp="300" kv="30" forcerange="-80 80"/>
+      <!-- targets are set from the measured angles each step (q + 0.05 a): kv 10 lets a full
+           action move a joint ~0.05 rad per 0.1 s step, and 6 N m bounds what a blocked joint
+           pushes with (docs/assistive.md, "Control") -->
+      <position kp="300" kv="10" forcerange="-6 6"/>
       <default class="robot_visual">
         <geom contype="0" conaffinity="0" group="2" rgba="0.25 0.25 0.3 1"/>
       </default>

@@ -12,7 +12,8 @@
   <default>
     <default class="human">
       <joint damping="2" armature="0.05" limited="true"/>
-      <position kp="60" kv="6" forcerange="-40 40"/>
+      <!-- a full action moves a joint ~0.05 rad per 0.1 s step (targets q + 0.05 a) -->
+      <position kp="150" kv="8" forcerange="-30 30"/>
       <default class="human_visual">
         <geom contype="0" conaffinity="0" group="2" rgba="0.87 0.72 0.6 1"/>
       </default>
@@ -22,7 +23,7 @@
       </default>
       <default class="head_joint">
         <joint damping="1" armature="0.02"/>
-        <position kp="40" kv="4" forcerange="-20 20"/>
+        <position kp="80" kv="4" forcerange="-20 20"/>
       </default>
     </default>
     <default class="chair">

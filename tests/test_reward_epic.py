@@ -1,29 +1,27 @@
-"""EPIC closed-form cases, the discriminator KL on Gaussians, saliency shapes and plots."""
+"""EPIC: closed-form cases on (s, a, s') rewards and on feature rewards, and the true rewards."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
 
+from hrirobust.core.errors import UsageError
 from hrirobust.prefs.synthetic import synthetic_trajectories
-from hrirobust.reward.evaluate import (
-    KLConfig,
+from hrirobust.reward.epic import (
+    EpicConfig,
     action_columns,
-    discriminator_kl,
     epic_distance,
     feature_transitions,
-    plot_heatmap,
-    saliency,
-    spread,
+    no_features,
+    on_features,
     true_reward_on_features,
 )
-from hrirobust.reward.model import RewardNet
 
 GAMMA = 0.9
 
 
-def base_reward(s, a, s2):
+def base_reward(s, a, s2, features):
+    assert features.shape == (len(s), 0)  # no FeatureFn: an empty features array
     return np.sin(s[:, 0]) * a[:, 0] + s2[:, 1] ** 2 - 0.5 * a[:, 1]
 
 
@@ -41,21 +39,22 @@ def coverage(rng, n=2000):
 def test_epic_invariant_to_scale_and_shaping(rng):
     s, a, s2 = coverage(rng)
 
-    def shaped(s, a, s2):
-        return 2.0 * base_reward(s, a, s2) + GAMMA * potential(s2) - potential(s) + 7.0
+    def shaped(s, a, s2, f):
+        return 2.0 * base_reward(s, a, s2, f) + GAMMA * potential(s2) - potential(s) + 7.0
 
     d = epic_distance(base_reward, shaped, s, a, s2, rng, gamma=GAMMA)
     assert d < 1e-6
     # the raw Pearson distance is far from 0: shaping matters without canonicalisation
-    raw = np.corrcoef(base_reward(s, a, s2), shaped(s, a, s2))[0, 1]
+    f = no_features(s, a, s2)
+    raw = np.corrcoef(base_reward(s, a, s2, f), shaped(s, a, s2, f))[0, 1]
     assert np.sqrt((1 - raw) / 2) > 0.1
 
 
 def test_epic_negation_and_symmetry(rng):
     s, a, s2 = coverage(rng)
-    neg = lambda s, a, s2: -base_reward(s, a, s2)  # noqa: E731
+    neg = lambda s, a, s2, f: -base_reward(s, a, s2, f)  # noqa: E731
     assert epic_distance(base_reward, neg, s, a, s2, np.random.default_rng(3), gamma=GAMMA) == pytest.approx(1.0, abs=1e-6)
-    other = lambda s, a, s2: np.cos(s2[:, 0]) + a[:, 1]  # noqa: E731
+    other = lambda s, a, s2, f: np.cos(s2[:, 0]) + a[:, 1]  # noqa: E731
     d1 = epic_distance(base_reward, other, s, a, s2, np.random.default_rng(4), gamma=GAMMA)
     d2 = epic_distance(other, base_reward, s, a, s2, np.random.default_rng(4), gamma=GAMMA)
     assert d1 == pytest.approx(d2, abs=1e-12)
@@ -70,41 +69,21 @@ def test_epic_on_feature_rewards(rng):
     true = true_reward_on_features(trajs.env_id, trajs.feature_names)
     # the closed form reproduces the stored true rewards
     np.testing.assert_allclose(true(trajs.features[trajs.mask]), trajs.rewards[trajs.mask], rtol=1e-4, atol=1e-6)
-    r_true = ft.reward(true)
-    r_double = ft.reward(lambda x: 2 * true(x) + 1)
-    assert epic_distance(r_true, r_double, ft.s, ft.a, ft.s2, rng) < 1e-6
+    # a transition's feature row is rebuilt from its action and next state
+    real = trajs.features[:, 1:][trajs.mask[:, 1:]]
+    np.testing.assert_array_equal(ft.features(ft.s, ft.a, ft.s2), real)
+    r_true = on_features(true)
+    r_double = on_features(lambda x: 2 * true(x) + 1)
+    assert epic_distance(r_true, r_double, ft.s, ft.a, ft.s2, rng, features=ft.features) < 1e-6
+    r_neg = on_features(lambda x: -true(x))
+    assert epic_distance(r_true, r_neg, ft.s, ft.a, ft.s2, rng, features=ft.features) == pytest.approx(1.0, abs=1e-6)
 
 
-def test_kl_of_two_gaussians(rng):
-    # N(0, 1) vs N(1, 1): KL = 0.5 each way, symmetric 1.0; tolerance 0.3 for a finite sample
-    p = rng.normal(0.0, 1.0, (3000, 1))
-    q = rng.normal(1.0, 1.0, (3000, 1))
-    res = discriminator_kl(p, q, KLConfig(hidden=(32, 32), max_epochs=30, patience=4))
-    assert res["kl"] == pytest.approx(1.0, abs=0.3)
-    assert res["kl_pq"] == pytest.approx(0.5, abs=0.2) and res["kl_qp"] == pytest.approx(0.5, abs=0.2)
-    same = discriminator_kl(p, rng.normal(0.0, 1.0, (3000, 1)), KLConfig(hidden=(32, 32), max_epochs=30, patience=4))
-    assert abs(same["kl"]) < 0.15
-
-
-def test_saliency_shapes_and_values():
-    torch.manual_seed(0)
-    net = RewardNet(3, (8,))
-    with torch.no_grad():  # a linear reward: the saliency is its weight at every step
-        net.mlp[0].weight.copy_(torch.eye(8, 3))
-        net.mlp[0].bias.fill_(10.0)
-        net.mlp[2].weight.copy_(torch.tensor([[1.0, -2.0, 0.5, 0, 0, 0, 0, 0]]))
-    x = np.random.default_rng(0).normal(size=(20, 3))
-    g = saliency(net, x)
-    assert g.shape == (20, 3)
-    np.testing.assert_allclose(g, np.tile([1.0, -2.0, 0.5], (20, 1)), rtol=1e-6)
-    sp = spread(x)
-    assert set(sp) == {"std", "variance", "range"} and sp["range"].shape == (3,)
-
-
-def test_heatmap_png(tmp_path):
-    p = tmp_path / "s.png"
-    plot_heatmap(p, np.random.default_rng(0).normal(size=(3, 10)), ["a", "b", "c"], "step", "t")
-    assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+def test_epic_config_is_checked():
+    with pytest.raises(UsageError, match="epic.gamma"):
+        EpicConfig(gamma=1.5)
+    with pytest.raises(UsageError, match="'samples'"):
+        EpicConfig(samples=0)
 
 
 def test_feeding_true_reward_on_features_matches_the_env():

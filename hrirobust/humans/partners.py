@@ -1,0 +1,67 @@
+"""Partners loaded from artifacts: a policy artifact's agent, or a population member.
+
+The envs take any partner with `act(obs, deterministic, rng)`; this module turns the strings a
+user gives (`--human PATH`, `POPULATION_DIR#member`, `static`) into such partners, and provides
+the entry points of the registered robot-only assistive ids (`gymnasium.make(id, human=PATH)`).
+"""
+
+from __future__ import annotations
+
+from hrirobust.core.errors import UsageError
+from hrirobust.envs.assistive import wrappers
+
+
+def load_partner(spec: str | None, agent: str):
+    """None or "static" -> None; a policy artifact path, or `POPULATION#member`, -> that agent's Policy."""
+    if spec is None or spec == "static":
+        return None
+    if not isinstance(spec, str):
+        return spec  # already a partner object
+    if "#" in spec:
+        from hrirobust.humans.population import load_member_policy
+
+        path, member = spec.rsplit("#", 1)
+        return load_member_policy(path, member, agent)
+    from hrirobust.rl.policies import load_policy
+
+    return load_policy(spec, agent=agent, what=f"--{agent}")
+
+
+def member_env(spec: str | None) -> tuple[str, dict] | None:
+    """(env_id, env_kwargs) of a `POPULATION#member` spec (its hidden parameters, c_p and
+    episode length); None for anything else. These win over any kwargs given with the spec."""
+    if not isinstance(spec, str) or "#" not in spec:
+        return None
+    from hrirobust.humans.population import load_member
+
+    path, member = spec.rsplit("#", 1)
+    m = load_member(path, member)
+    return m["env_id"], m["env_kwargs"]
+
+
+def _task_kwargs(task: str, human, kwargs: dict) -> dict:
+    """kwargs for the robot env of `task`; a population member's own env parameters win over
+    the registration's defaults (e.g. the static-human id's `itch_mode`)."""
+    env = member_env(human)
+    if env is None:
+        return kwargs
+    from hrirobust.envs.assistive import TWO_AGENT
+
+    if TWO_AGENT.get(env[0]) != task:
+        raise UsageError(f"--human {human}: that member lives in {env[0]}, not in a {task} env")
+    return {**kwargs, **env[1]}
+
+
+def make_robot_vec(num_envs: int = 1, task: str = "itch", human: str | None = "static", max_episode_steps=None,
+                   **kwargs) -> wrappers.FixedPartnerVecEnv:
+    """Robot env of `task` with a static (`human="static"`) or fixed learned human (a policy
+    artifact path, or `POPULATION#member`, whose env parameters are restored)."""
+    # a member's own episode length wins too (gymnasium passes the registration's 200 here)
+    kw = _task_kwargs(task, human, {"max_episode_steps": max_episode_steps, **kwargs})
+    return wrappers.make_robot_vec(num_envs, task, load_partner(human, "human"), **kw)
+
+
+def make_robot_env(task: str = "itch", human: str | None = "static", render_mode: str | None = None,
+                   **kwargs) -> wrappers.FixedPartnerEnv:
+    """Single-env version of `make_robot_vec` (for `gymnasium.make`)."""
+    return wrappers.make_robot_env(task, load_partner(human, "human"), render_mode, **_task_kwargs(task, human, kwargs))

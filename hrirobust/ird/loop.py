@@ -1,0 +1,194 @@
+"""The assisted-reward-design loop (thesis §4.2): ask the designer, update the belief, propose.
+
+`DesignState` is the robot's side of the loop: the weight space, the particle belief over w*,
+the normaliser weights and the designs so far. `design_loop` runs query -> answer -> update ->
+propose with any `Designer`: `ird-propose --interactive` passes a person at the terminal,
+`ird-experiment` a simulated one, and hooks record each proposal and each answer. A proxy's
+likelihood is the designer model of eq. 4.1 (`hrirobust.ird.belief.Observation`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from hrirobust.core.config import check_positive
+from hrirobust.core.errors import UsageError
+from hrirobust.envs.driving import core
+from hrirobust.envs.driving.distributions import M_DEVEL
+from hrirobust.ird.acquisition import scores_for
+from hrirobust.ird.belief import Observation, ParticleBelief, WeightSpace
+from hrirobust.ird.designer import Designer, DesignQuery
+from hrirobust.ird.history import Design, History
+from hrirobust.ird.planner import FeatureSumCache, PlannerConfig
+
+
+@dataclasses.dataclass(frozen=True)
+class DesignConfig:
+    """Settings of the belief and the proposals, shared by `ird-propose` and `ird-experiment`."""
+
+    particles: int = 500
+    """N_p, particles of the belief over w*."""
+    candidates: int = 64
+    """N_cand, candidate environments sampled from M_devel per proposal."""
+    normalizers: int = 64
+    """K, prior weights whose trajectories estimate the designer model's normaliser."""
+    inverse_beta: float = 1.0
+    """Rationality assumed by the inverse designer model."""
+    mcmc_steps: int = 20
+    """Metropolis-Hastings moves after each belief update."""
+    plan_iterations: int = 200
+    """Adam iterations per (re)plan."""
+    log_max: float = 1.5
+    """Prior: log of each free weight uniform in [-log_max, log_max]."""
+
+    def __post_init__(self):
+        if self.particles < 2:
+            raise UsageError(f"config key 'particles' = {self.particles} must be at least 2")
+        check_positive(self, "candidates", "normalizers", "inverse_beta", "plan_iterations", "log_max")
+        check_positive(self, "mcmc_steps", allow_zero=True)
+
+    def planner(self) -> PlannerConfig:
+        return PlannerConfig(iterations=self.plan_iterations)
+
+
+def weights_tensor(weights: dict[str, float]) -> torch.Tensor:
+    """(6,) full weights from a name -> weight mapping (missing features weigh zero)."""
+    return torch.tensor([float(weights.get(n, 0.0)) for n in core.FEATURES])
+
+
+def observation(proxy: torch.Tensor, envs: torch.Tensor, norm_full: torch.Tensor,
+                cache: FeatureSumCache, beta: float) -> Observation:
+    """The evidence of proxy weights (6,) designed on envs (m, 8)."""
+    return Observation(cache.grid(proxy[None], envs).sum(1)[0], cache.grid(norm_full, envs).sum(1), beta)
+
+
+@dataclasses.dataclass(frozen=True)
+class Proposal:
+    env: torch.Tensor
+    """(8,) the proposed environment."""
+    scores: torch.Tensor
+    """(n_cand,) acquisition score of every candidate."""
+    candidates: torch.Tensor
+    """(n_cand, 8)."""
+    map_weights: dict[str, float]
+    """The belief's MAP weights when the environment was proposed."""
+
+
+class DesignState:
+    """The robot's belief over w* and the designs it came from; grows with each answer."""
+
+    def __init__(self, cfg: DesignConfig, space: WeightSpace, belief: ParticleBelief,
+                 norm_full: torch.Tensor, cache: FeatureSumCache, mode: str = "joint"):
+        self.cfg = cfg
+        self.space = space
+        self.belief = belief
+        self.norm_full = norm_full
+        """(K, 6) normaliser weights."""
+        self.cache = cache
+        self.history = History(mode)
+        self._evidence: list[tuple[torch.Tensor, torch.Tensor]] = []  # (proxy (6,), envs (m, 8))
+
+    @classmethod
+    def start(cls, cfg: DesignConfig, rng: np.random.Generator, cache: FeatureSumCache | None = None,
+              mode: str = "joint", names: tuple[str, ...] = core.FEATURES) -> DesignState:
+        """The prior over weights on `names`, before any design."""
+        space = WeightSpace(names, cfg.log_max)
+        norm_full = space.full(space.sample_prior(cfg.normalizers, rng))
+        belief = ParticleBelief.from_prior(space, cfg.particles, rng, mcmc_steps=cfg.mcmc_steps)
+        return cls(cfg, space, belief, norm_full, cache or FeatureSumCache(cfg.planner()), mode)
+
+    @classmethod
+    def from_history(cls, history: History, cfg: DesignConfig, rng: np.random.Generator,
+                     cache: FeatureSumCache | None = None) -> DesignState:
+        """The belief after every design in `history`, over the features its first design weighs."""
+        names = tuple(history.designs[0].weights) if history.designs else core.FEATURES
+        state = cls.start(cfg, rng, cache, history.mode, names)
+        for d in history.designs:
+            state.observe(d.env, d.weights, rng)
+        return state
+
+    @property
+    def mode(self) -> str:
+        return self.history.mode
+
+    def design_envs(self, env: torch.Tensor) -> torch.Tensor:
+        """(m, 8) the environments a proxy for the new `env` (8,) must work on: every one so far
+        and `env` in joint mode, `env` alone in independent mode."""
+        if self.mode == "joint":
+            return torch.cat([self.history.envs, env[None]])
+        return env[None]
+
+    def query(self, env: torch.Tensor, suggestion: dict[str, float] | None = None,
+              picture: Path | None = None) -> DesignQuery:
+        return DesignQuery(self.design_envs(env), self.space.names, suggestion, picture)
+
+    def observe(self, env: torch.Tensor, weights: dict[str, float], rng: np.random.Generator) -> float:
+        """Add the designer's proxy `weights` for `env`; returns the update's effective sample size.
+
+        A proxy that weighs a feature no earlier one did augments the space: the normaliser is
+        redrawn there and the belief re-inferred from all the evidence so far (thesis §4.2).
+        """
+        envs = self.design_envs(env)
+        new = [n for n in weights if n not in self.space.names]
+        if new:
+            self.space = WeightSpace(self.space.names + tuple(new), self.cfg.log_max)
+            self.norm_full = self.space.full(self.space.sample_prior(self.cfg.normalizers, rng))
+            self.belief.reinfer(self.space, [self._observation(p, e) for p, e in self._evidence], rng)
+        proxy = weights_tensor(weights)
+        self._evidence.append((proxy, envs))
+        self.history = self.history.with_design(Design(env, dict(weights)))
+        return self.belief.update(self._observation(proxy, envs), rng)
+
+    def _observation(self, proxy: torch.Tensor, envs: torch.Tensor) -> Observation:
+        return observation(proxy, envs, self.norm_full, self.cache, self.cfg.inverse_beta)
+
+    def propose(self, method: str, rng: np.random.Generator) -> Proposal:
+        """The next environment: the best of N_cand candidates from M_devel under `method`."""
+        candidates = M_DEVEL.sample(self.cfg.candidates, rng)
+        scores = scores_for(method, self.belief, candidates, self.norm_full, self.cache, rng,
+                            self.mode, self.history.envs)
+        best = int(torch.argmax(scores))
+        map_w = {n: float(v) for n, v in zip(self.space.names, self.belief.map())}
+        return Proposal(candidates[best], scores, candidates, map_w)
+
+
+def propose(history: History, method: str, cfg: DesignConfig, rng: np.random.Generator,
+            cache: FeatureSumCache | None = None) -> Proposal:
+    """One assisted-reward-design step: the belief from the history, then the next environment."""
+    return DesignState.from_history(history, cfg, rng, cache).propose(method, rng)
+
+
+def design_loop(designer: Designer, state: DesignState, method: str, rng: np.random.Generator,
+                rounds: int, *, first_env: torch.Tensor | None = None,
+                on_proposal: Callable[[Proposal], Path | None] | None = None,
+                on_answer: Callable[[DesignState, float], None] | None = None) -> DesignState:
+    """Query -> answer -> update -> propose, for at most `rounds` answers.
+
+    Args:
+        designer: answers each query with proxy weights, or None to stop.
+        state: the belief so far; updated in place with every answer.
+        method: acquisition function choosing each next environment.
+        first_env: (8,) ask about this environment first instead of proposing one.
+        on_proposal: called with each proposal before the designer sees it; may return a
+            picture of it to show with the query.
+        on_answer: called after each update with the state and the update's effective sample size.
+    """
+    env, suggestion, picture = first_env, None, None
+    for _ in range(rounds):
+        if env is None:
+            prop = state.propose(method, rng)
+            picture = on_proposal(prop) if on_proposal else None
+            env, suggestion = prop.env, prop.map_weights
+        answer = designer.respond(state.query(env, suggestion, picture))
+        if answer is None:
+            break
+        ess = state.observe(env, answer, rng)
+        if on_answer:
+            on_answer(state, ess)
+        env, suggestion, picture = None, None, None
+    return state

@@ -1,0 +1,96 @@
+"""Gradient saliency of a learned reward along an episode, and `reward-eval saliency`.
+
+d r_t / d x_t for each feature at each step of an episode, and each feature's spread over it
+(std, variance, range), drawn as heatmaps with the features on the y axis (thesis Fig. 3.7).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from hrirobust.core.errors import UsageError
+from hrirobust.reward.data import load_data, source_name
+from hrirobust.reward.model import LoadedReward
+
+FILES = ("saliency.png", "spread.png", "saliency.npz")
+"""What `saliency_of_episode` writes."""
+
+
+def saliency(net: nn.Module, x: np.ndarray) -> np.ndarray:
+    """(T, F) gradient of the per-step reward r_t with respect to the features x_t of step t."""
+    xt = torch.as_tensor(np.asarray(x, np.float32)).requires_grad_(True)
+    r = net(xt)  # (T,) steps are independent, so d sum / d x_t = d r_t / d x_t
+    (grad,) = torch.autograd.grad(r.sum(), xt)
+    return grad.numpy()
+
+
+def spread(x: np.ndarray) -> dict[str, np.ndarray]:
+    """(F,) each: std, variance and range of each feature over one trajectory's (T, F) rows."""
+    return {"std": x.std(0), "variance": x.var(0), "range": x.max(0) - x.min(0)}
+
+
+def plot_heatmap(path, values: np.ndarray, row_names: Sequence[str], col_label: str, title: str,
+                 col_names: Sequence[str] | None = None, diverging: bool = True) -> None:
+    """A (rows, cols) heatmap with the row (feature) names on the y axis, written to `path`."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from hrirobust.core.artifacts import atomic_path
+
+    rows, cols = values.shape
+    fig, ax = plt.subplots(figsize=(min(12, 2 + 0.18 * cols + (1.5 if col_names else 0)), 1 + 0.32 * rows))
+    if diverging:
+        lim = float(np.abs(values).max()) or 1.0
+        im = ax.imshow(values, aspect="auto", cmap="RdBu_r", vmin=-lim, vmax=lim, interpolation="nearest")
+    else:
+        im = ax.imshow(values, aspect="auto", cmap="viridis", interpolation="nearest")
+    ax.set_yticks(range(rows))
+    ax.set_yticklabels(list(row_names), fontsize=8)
+    if col_names is not None:
+        ax.set_xticks(range(cols))
+        ax.set_xticklabels(list(col_names), fontsize=8)
+    ax.set_xlabel(col_label)
+    ax.set_title(title, fontsize=10)
+    fig.colorbar(im, ax=ax)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+
+
+def saliency_of_episode(reward: str | os.PathLike, data: str | os.PathLike, out_dir: str | os.PathLike,
+                        rng: np.random.Generator, episodes: int = 50, episode: int = 0) -> dict:
+    """Write the saliency and spread heatmaps of one episode of `data` and their arrays (`FILES`)
+    into `out_dir`; returns the mean saliency and the range of every feature of the view."""
+    out_dir = Path(out_dir)
+    rew = LoadedReward(reward)
+    trajs = load_data(data, episodes, rng)
+    rew.check_env(trajs.env_id, "--reward")
+    rew.check_features(trajs.feature_names)
+    if not 0 <= episode < len(trajs):
+        raise UsageError(f"--episode {episode}: the data has {len(trajs)} episodes")
+    t = trajs.subset([episode])
+    x = t.features[0, : t.lengths[0]][:, rew.columns]  # (T, F_view)
+    grad = saliency(rew.net, x)  # (T, F_view)
+    sp = spread(x)
+    names = rew.view_names
+    name = source_name(data)
+    plot_heatmap(out_dir / "saliency.png", grad.T, names, "timestep",
+                 f"d reward / d feature along episode {episode} of {name}")
+    stats = np.stack([sp["std"], sp["variance"], sp["range"]], axis=1)  # (F, 3)
+    plot_heatmap(out_dir / "spread.png", stats, names, "statistic over the episode",
+                 f"feature spread, episode {episode} of {name}",
+                 col_names=["std", "variance", "range"], diverging=False)
+    np.savez_compressed(out_dir / "saliency.npz", saliency=grad, std=sp["std"], variance=sp["variance"],
+                        range=sp["range"], features=x)
+    mean_grad = grad.mean(axis=0)
+    return {f"saliency/mean/{n}": float(g) for n, g in zip(names, mean_grad)} | {
+        f"spread/range/{n}": float(r) for n, r in zip(names, sp["range"])}

@@ -1,0 +1,76 @@
+"""Resumable PPO checkpoints (kind "ppo-checkpoint", schema 1), as safetensors and JSON (no pickle).
+
+A checkpoint holds each agent's policy and Adam state, the torch generator, the reward scalers
+and the training history, and the config it was written with: a run resumes only from a
+checkpoint of the same config, less the keys in `NOT_IN_KEY`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from collections.abc import Mapping
+
+import torch
+
+from hrirobust.core.artifacts import load_artifact, write_artifact
+from hrirobust.core.errors import UsageError
+
+KIND = "ppo-checkpoint"
+SCHEMA = 1
+NOT_IN_KEY = ("checkpoint_every", "update_threads", "fast_update")
+"""Config keys a resumed run may change: how often it saves, its threads, which update path it takes
+(both paths compute the same update)."""
+
+
+def config_key(cfg) -> dict:
+    """The config as JSON would store it, less the keys a resumed run may change."""
+    return json.loads(json.dumps({k: v for k, v in dataclasses.asdict(cfg).items() if k not in NOT_IN_KEY}))
+
+
+def save_checkpoint(path: str | os.PathLike, cfg, iteration: int, history: list, pols: Mapping,
+                    opts: Mapping[str, torch.optim.Optimizer], scalers: Mapping, gen: torch.Generator) -> None:
+    """Write the state after `iteration` iterations at `path` (atomically, replacing an older one)."""
+    with write_artifact(path, KIND, SCHEMA, config=cfg) as w:
+        for n, p in pols.items():
+            w.save_tensors(p.state_dict(), f"policy-{n}.safetensors")
+        for n, o in opts.items():
+            tensors, steps = {}, {}
+            for i, st in o.state_dict()["state"].items():
+                tensors[f"{i}.exp_avg"], tensors[f"{i}.exp_avg_sq"] = st["exp_avg"], st["exp_avg_sq"]
+                steps[str(i)] = float(st["step"])
+            if tensors:
+                w.save_tensors(tensors, f"optim-{n}.safetensors")
+            w.save_json(steps, f"optim-{n}-steps.json")
+        w.save_tensors({"torch_rng": gen.get_state()}, "rng.safetensors")
+        w.save_json({"iteration": iteration, "scalers": {n: s.state_dict() for n, s in scalers.items()},
+                     "history": history}, "state.json")
+        w.meta["iteration"] = iteration
+
+
+def load_checkpoint(path: str | os.PathLike, cfg, pols: Mapping, opts: Mapping[str, torch.optim.Optimizer],
+                    scalers: Mapping, gen: torch.Generator) -> tuple[int, list]:
+    """Restore policies, optimisers, reward scalers and generator in place; returns (iteration,
+    history). A checkpoint written with another config is a UsageError naming the keys that differ."""
+    art = load_artifact(path, KIND, SCHEMA, what="checkpoint")
+    saved, now = {k: v for k, v in art.config.items() if k not in NOT_IN_KEY}, config_key(cfg)
+    if saved != now:
+        diff = sorted(k for k in set(saved) | set(now) if saved.get(k) != now.get(k))
+        raise UsageError(f"checkpoint {path} was written with a different config ({', '.join(diff)} differ); "
+                         "remove it to start afresh or rerun with the same config")
+    for n, p in pols.items():
+        p.load_state_dict(art.load_tensors(f"policy-{n}.safetensors"))
+    for n, o in opts.items():
+        steps = art.load_json(f"optim-{n}-steps.json")
+        if steps:
+            t = art.load_tensors(f"optim-{n}.safetensors")
+            sd = o.state_dict()
+            sd["state"] = {int(i): {"step": torch.tensor(s), "exp_avg": t[f"{i}.exp_avg"],
+                                    "exp_avg_sq": t[f"{i}.exp_avg_sq"]} for i, s in steps.items()}
+            o.load_state_dict(sd)
+    gen.set_state(art.load_tensors("rng.safetensors")["torch_rng"])
+    state = art.load_json("state.json")
+    for n, s in scalers.items():
+        s.load_state_dict(state["scalers"][n])
+    return int(state["iteration"]), list(state["history"])

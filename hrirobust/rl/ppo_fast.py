@@ -1,0 +1,148 @@
+"""PPO's minibatch step in closed form, for the plain actor-critic MLP.
+
+`hrirobust.rl.ppo.minibatch_step` is the readable update every policy can take (autograd, then
+`clip_grad_norm_` and `Adam.step`). This module computes the same update without autograd: the
+forward pass keeps its activations and the backward pass is two batched matmuls and one fused
+activation backward per layer; the gradient norm is clipped with foreach kernels and Adam is
+stepped through its fused kernel on the optimiser's own state (state dicts and checkpoints are
+unchanged). At MLP sizes the per-op overhead of autograd and the optimiser's bookkeeping is most
+of an update's cost, which this avoids.
+
+It calls private torch APIs (`torch._fused_adam_`, `torch._foreach_*`,
+`torch.ops.aten.tanh_backward` / `threshold_backward`), so `available()` checks they exist and
+that torch is in `TORCH_RANGE`; `applies()` adds the conditions on the policy and the config.
+`train_ppo` takes this path wherever `applies()` is true; tests check both paths give the same
+gradients and parameters.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+
+from hrirobust.rl.policies import LOG_2PI, Policy
+
+TORCH_RANGE = ("2.4", "2.14")
+"""Torch versions [low, high) the fast path is enabled on: 2.4 has the first CPU kernel of
+`_fused_adam_`; 2.13 is the newest checked against the public path. Widen `high` after
+`tests/test_rl_ppo.py`'s equivalence tests pass on a newer torch."""
+
+
+def available() -> bool:
+    """Whether this torch has the private kernels the fast path calls, in a checked version."""
+    low, high = TORCH_RANGE
+    aten = torch.ops.aten
+    return (low <= torch.__version__ < high
+            and all(hasattr(torch, f) for f in ("_fused_adam_", "_foreach_add_", "_foreach_norm", "_foreach_mul_"))
+            and hasattr(aten, "tanh_backward") and hasattr(aten, "threshold_backward"))
+
+
+def applies(policy: Policy, cfg, aux_loss=None) -> bool:
+    """Whether `policy`'s update under `cfg` (a `PPOConfig`) can take the fast path: a plain
+    `Policy` (a subclass may change the network) with tanh or relu, no auxiliary loss, no value
+    clipping, `cfg.fast_update`, and `available()`."""
+    return (cfg.fast_update and aux_loss is None and not cfg.clip_vloss and type(policy) is Policy
+            and policy.activation in ("tanh", "relu") and available())
+
+
+def minibatch_stepper(policy: Policy, opt: torch.optim.Optimizer, cfg) -> Callable[[dict], torch.Tensor]:
+    """A function that takes one minibatch step and returns its per-sample stats, (5, batch):
+    gradients in closed form, the global norm clipped to `cfg.max_grad_norm`, one Adam step."""
+    params = list(policy.parameters())
+    adam_step = adam_stepper(opt, params)
+
+    def step(mb: dict) -> torch.Tensor:
+        with torch.no_grad():
+            stats = closed_form_grads(policy, mb, cfg)
+            grads = [q.grad for q in params if q.grad is not None]
+            norm = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
+            torch._foreach_mul_(grads, torch.clamp(cfg.max_grad_norm / (norm + 1e-6), max=1.0))
+        adam_step()
+        return stats
+
+    return step
+
+
+def adam_stepper(opt: torch.optim.Optimizer, params: list) -> Callable[[], None]:
+    """`opt.step` for a fused single-group torch Adam, minus its per-call Python bookkeeping
+    (grouping tensors by device and dtype, state checks): the two kernels Adam's fused path runs
+    (step count + 1, `torch._fused_adam_`) on the optimiser's own state. Falls back to `opt.step`
+    until the state exists (first step) or when the optimiser is not a plain fused Adam."""
+    g = opt.param_groups[0] if len(opt.param_groups) == 1 else None
+    fast = (isinstance(opt, torch.optim.Adam) and g is not None and g.get("fused") and not g["amsgrad"]
+            and not g["maximize"] and g["weight_decay"] == 0 and hasattr(torch, "_fused_adam_")
+            and all(q in opt.state and "exp_avg" in opt.state[q] for q in params))
+    if not fast:
+        return opt.step
+    st = [opt.state[q] for q in params]
+    exp_avgs, exp_avg_sqs, steps = [x["exp_avg"] for x in st], [x["exp_avg_sq"] for x in st], [x["step"] for x in st]
+    beta1, beta2 = g["betas"]
+
+    def step() -> None:
+        grads = [q.grad for q in params]
+        with torch.no_grad():
+            torch._foreach_add_(steps, 1)
+            torch._fused_adam_(params, grads, exp_avgs, exp_avg_sqs, [], steps, amsgrad=False, lr=g["lr"],
+                               beta1=beta1, beta2=beta2, weight_decay=0.0, eps=g["eps"], maximize=False,
+                               grad_scale=None, found_inf=None)
+
+    return step
+
+
+def closed_form_grads(p: Policy, mb: dict, cfg) -> torch.Tensor:
+    """The gradient of `ppo.ppo_loss` without value clipping (clipped surrogate + vf_coef * MSE -
+    ent_coef * entropy) of one minibatch, written into the parameters' .grad. Returns the
+    per-sample stats (pg_loss, v_loss, entropy, approx_kl, clipfrac), (5, batch), whose means
+    are `ppo_loss`'s stats. Call under `torch.no_grad()`."""
+    x, adv = mb["obs"], mb["adv"]
+    B = x.shape[0]
+    W, b = p.layers()
+    L = len(W)
+    tanh = p.activation == "tanh"
+    hs = [x.unsqueeze(0).expand(2, *x.shape)]  # activations of the stacked actor / critic, (2, B, width)
+    for i in range(L):
+        z = torch.baddbmm(b[i], hs[-1], W[i])
+        hs.append((torch.tanh(z) if tanh else torch.relu(z)) if i < L - 1 else z)
+    out, v = hs[-1][0], hs[-1][1, :, 0]
+    acts = mb["actions"]
+    if p.discrete:
+        logp_all = torch.log_softmax(out, -1)
+        probs = logp_all.exp()
+        idx = acts.long().reshape(-1, 1)
+        logp = logp_all.gather(-1, idx).squeeze(-1)
+        ent = -(probs * logp_all).sum(-1)
+    else:
+        inv_std = torch.exp(-p.log_std)
+        zq = (acts - out) * inv_std
+        logp = (-0.5 * zq.square() - p.log_std - 0.5 * LOG_2PI).sum(-1)
+        ent = (0.5 + 0.5 * LOG_2PI + p.log_std).sum().expand(B)
+    log_ratio = logp - mb["logp"]
+    ratio = log_ratio.exp()
+    surr1, surr2 = -adv * ratio, -adv * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef)
+    err = v - mb["returns"]
+    # d loss / d logp: the unclipped branch's gradient, except where the clipped branch is larger
+    # (then the ratio lies outside the clip range and the clamp has zero gradient)
+    g_logp = torch.where(surr2 > surr1, 0.0, -adv) * ratio / B
+    d_out = torch.zeros_like(hs[-1])
+    if p.discrete:
+        # d logp / d logits = onehot - p; d H / d logits = -p (log p + H)
+        g = -g_logp[:, None] * probs
+        g.scatter_add_(1, idx, g_logp[:, None])
+        g += (cfg.ent_coef / B) * probs * (logp_all + ent[:, None])
+        d_out[0] = g
+    else:
+        d_out[0] = g_logp[:, None] * zq * inv_std  # d logp / d mean = z / std
+        # d logp / d log_std = z^2 - 1; the entropy's is 1
+        p.log_std.grad = (g_logp[:, None] * (zq.square() - 1)).sum(0) - cfg.ent_coef
+    d_out[1, :, 0] = (2 * cfg.vf_coef / B) * err
+    d = d_out
+    for i in reversed(range(L)):
+        W[i].grad = torch.bmm(hs[i].transpose(1, 2), d)
+        b[i].grad = d.sum(1, keepdim=True)
+        if i > 0:
+            da = torch.bmm(d, W[i].transpose(1, 2))
+            # fused activation backward: da * (1 - h^2) for tanh, da * (h > 0) for relu
+            d = torch.ops.aten.tanh_backward(da, hs[i]) if tanh else torch.ops.aten.threshold_backward(da, hs[i], 0.0)
+    return torch.stack([torch.maximum(surr1, surr2), err.square(), ent, (ratio - 1) - log_ratio,
+                        ((ratio - 1).abs() > cfg.clip_coef).float()])

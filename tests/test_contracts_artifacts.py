@@ -1,0 +1,408 @@
+"""The artifact contract, over every kind the library writes.
+
+The kinds are found in the source: every `write_artifact(out, KIND, SCHEMA, ...)` call under
+`hrirobust/` (a string literal or a module constant). Each kind needs a builder below, which makes
+the smallest real artifact with public functions or verbs, and the public function that reads it.
+For every kind: write -> load round-trips, an artifact of another kind is refused, and one of a
+newer schema is refused, each with a `UsageError` (DESIGN.md: loading checks kind and schema and
+says what is wrong). A new kind fails `test_every_written_kind_has_a_builder` until it has one.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import json
+import re
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+
+import hrirobust
+from hrirobust.core.artifacts import MANIFEST, load_artifact
+from hrirobust.core.errors import UsageError
+
+PKG = Path(hrirobust.__file__).parent
+ENV = "hrirobust/Reacher-v0"
+
+
+# --------------------------------------------------------------------------- discovery
+
+def _assignments(tree: ast.Module) -> dict[str, ast.expr]:
+    """Module-level NAME = expression assignments."""
+    return {t.id: node.value for node in tree.body if isinstance(node, ast.Assign)
+            for t in node.targets if isinstance(t, ast.Name)}
+
+
+def _imports(tree: ast.Module) -> dict[str, tuple[str, str | None]]:
+    """Local name -> (hrirobust module, imported name or None for a module)."""
+    out: dict[str, tuple[str, str | None]] = {}
+    for n in ast.walk(tree):
+        if isinstance(n, ast.ImportFrom) and n.module and n.module.startswith("hrirobust"):
+            for a in n.names:
+                out[a.asname or a.name] = (n.module, a.name)
+        elif isinstance(n, ast.Import):
+            for a in n.names:
+                if a.name.startswith("hrirobust"):
+                    out[a.asname or a.name] = (a.name, None)
+    return out
+
+
+def _module_file(name: str) -> Path:
+    rel = Path(*name.split(".")[1:])
+    return PKG / rel / "__init__.py" if (PKG / rel).is_dir() else PKG / f"{rel}.py"
+
+
+def _resolve(node: ast.expr, path: Path, where: str) -> Any:
+    """The value of a literal, a module constant, or a constant imported from another module
+    (following aliases such as `KIND = POPULATION_KIND`)."""
+    if isinstance(node, ast.Constant):
+        return node.value
+    tree = ast.parse(path.read_text())
+    assigned, imports = _assignments(tree), _imports(tree)
+    if isinstance(node, ast.Name) and node.id in assigned:
+        return _resolve(assigned[node.id], path, where)
+    if isinstance(node, ast.Name) and node.id in imports:
+        mod, attr = imports[node.id]
+        other = _module_file(mod)
+        if attr in _assignments(ast.parse(other.read_text())):
+            return _resolve(ast.Name(attr), other, where)
+        return _resolve(ast.Name(attr), _module_file(f"{mod}.{attr}"), where)
+    if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in imports:
+        mod, attr = imports[node.value.id]
+        return _resolve(ast.Name(node.attr), _module_file(f"{mod}.{attr}" if attr else mod), where)
+    raise AssertionError(f"{where}: cannot resolve artifact kind/schema {ast.unparse(node)!r}; "
+                         "use a string literal or a module constant")
+
+
+def written_kinds() -> dict[str, int]:
+    """kind -> schema of every `write_artifact` call in the package."""
+    kinds: dict[str, int] = {}
+    for path in sorted(PKG.rglob("*.py")):
+        if path.name == "artifacts.py" and path.parent.name == "core":
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not (isinstance(node, ast.Call) and getattr(node.func, "id", getattr(node.func, "attr", None))
+                    == "write_artifact"):
+                continue
+            where = f"{path.relative_to(PKG.parent)}:{node.lineno}"
+            args = list(node.args) + [None] * 3
+            kw = {k.arg: k.value for k in node.keywords}
+            kind = _resolve(kw.get("kind", args[1]), path, where)
+            schema_node = kw.get("schema", args[2])
+            schema = 1 if schema_node is None else _resolve(schema_node, path, where)
+            assert kinds.get(kind, schema) == schema, f"{where}: kind {kind!r} written with two schemas"
+            kinds[kind] = int(schema)
+    return kinds
+
+
+KINDS = written_kinds()
+
+
+# --------------------------------------------------------------------------- builders
+
+@dataclasses.dataclass
+class Kind:
+    build: Callable[[Path, Callable[[str], Path]], Any]
+    """(dir, get) -> what was written; writes the artifact at dir / "art"; `get(kind)` is
+    another kind's artifact path."""
+    load: Callable[[Path], Any]
+    """The public function that reads this kind."""
+    same: Callable[[Any, Any], None] = lambda loaded, written: None
+    """Asserts the loaded value matches what was written."""
+
+
+def _run(*argv) -> None:
+    from hrirobust.cli.main import run
+
+    assert run([str(a) for a in argv]) == 0, argv
+
+
+def _policy(d: Path, get):
+    import gymnasium as gym
+
+    from hrirobust.rl.policies import Policy, save_policy, space_spec
+
+    obs = gym.spaces.Box(-np.inf, np.inf, (10,), np.float64)
+    act = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+    pol = Policy(space_spec(obs), space_spec(act), (8,))
+    save_policy(d / "art", pol, ENV)
+    return pol
+
+
+def _load_policy(p):
+    from hrirobust.rl.policies import load_policy
+
+    return load_policy(p)
+
+
+def _same_policy(loaded, written):
+    assert loaded.env_id == ENV
+    a, b = loaded.state_dict(), written.state_dict()
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def _trajs(n: int = 8, t: int = 5, seed: int = 0):
+    from hrirobust.core.trajectories import Trajectories
+    from hrirobust.envs.reacher import FEATURE_NAMES, FEATURE_TAGS
+
+    rng = np.random.default_rng(seed)
+    obs = rng.normal(size=(n, t + 1, 10))
+    return Trajectories(obs=obs[:, :-1], actions=rng.uniform(-1, 1, (n, t, 2)), next_obs=obs[:, 1:],
+                        features=rng.normal(size=(n, t, len(FEATURE_NAMES))).astype(np.float32),
+                        rewards=rng.normal(size=(n, t)), lengths=rng.integers(1, t + 1, n),
+                        feature_names=FEATURE_NAMES, feature_tags=FEATURE_TAGS, env_id=ENV,
+                        success=rng.random(n) < 0.5, epsilon=rng.random(n))
+
+
+def _same_trajs(loaded, written):
+    assert (loaded.env_id, loaded.feature_names, loaded.feature_tags) == (
+        written.env_id, written.feature_names, written.feature_tags)
+    a, b = loaded.arrays(), written.arrays()
+    assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+
+
+def _trajectories(d: Path, get):
+    from hrirobust.core.trajectories import save_trajectories
+
+    t = _trajs()
+    save_trajectories(d / "art", t)
+    return t
+
+
+def _load_trajectories(p):
+    from hrirobust.core.trajectories import load_trajectories
+
+    return load_trajectories(p)
+
+
+def _preferences(d: Path, get):
+    from hrirobust.prefs.dataset import build_dataset, save_dataset
+    from hrirobust.prefs.teachers import Teacher
+
+    ds = build_dataset(_trajs(), 2, 2, Teacher(), np.random.default_rng(0))
+    save_dataset(d / "art", ds)
+    return ds
+
+
+def _load_preferences(p):
+    from hrirobust.prefs.dataset import load_dataset
+
+    return load_dataset(p)
+
+
+def _same_preferences(loaded, written):
+    _same_trajs(loaded.trajectories, written.trajectories)
+    assert loaded.splits.keys() == written.splits.keys()
+    for k, s in written.splits.items():
+        for f in ("index", "pairs", "label", "oracle"):
+            np.testing.assert_array_equal(getattr(loaded.splits[k], f), getattr(s, f))
+
+
+def _reward(d: Path, get):
+    from hrirobust.reward.model import RewardNet, save_reward
+
+    t = _trajs()
+    cols = np.array([0, 1, 2, 3, 4])
+    torch.manual_seed(0)
+    net = RewardNet(len(cols), (8,), mean=torch.zeros(5), std=torch.full((5,), 2.0))
+    save_reward(d / "art", net, cols, (8,), t)
+    with torch.no_grad():
+        return t.features, net(torch.as_tensor(t.features[..., cols])).numpy()
+
+
+def _load_reward(p):
+    from hrirobust.reward.model import load_reward_fn
+
+    return load_reward_fn(p, ENV)
+
+
+def _same_reward(fn, written):
+    features, rewards = written
+    f = features.reshape(-1, features.shape[-1])
+    np.testing.assert_allclose(fn(None, None, None, f), rewards.reshape(-1), rtol=1e-6)
+
+
+def _ppo_cfg():
+    from hrirobust.rl.ppo import PPOConfig
+
+    return PPOConfig(total_steps=2 * 2 * 8, num_envs=2, n_steps=8, epochs=1, minibatch_size=8, hidden=(8,),
+                     checkpoint_every=1)
+
+
+def _ppo_checkpoint(d: Path, get):
+    from hrirobust.rl.ppo import train_ppo
+    from hrirobust.rl.toy import PointGoalVec
+
+    # two iterations, a checkpoint after the first (the last one is never checkpointed)
+    train_ppo(PointGoalVec(2, horizon=4), _ppo_cfg(), 0, checkpoint=d / "art")
+    return None
+
+
+def _resume_ppo(p):
+    from hrirobust.rl.ppo import train_ppo
+    from hrirobust.rl.toy import PointGoalVec
+
+    seen = []
+    train_ppo(PointGoalVec(2, horizon=4), _ppo_cfg(), 0, checkpoint=p, callback=lambda it, row: seen.append(it))
+    return seen
+
+
+def _same_resume(seen, written):
+    assert len(seen) == 1, "the resumed run trains only the iteration after the checkpoint"
+
+
+def _population(d: Path, get):
+    (d / "pop.yaml").write_text("env: hrirobust/AssistiveReacher-v0\nreacher: {train: 1}\n")
+    _run("human-cooptimize", "--population", d / "pop.yaml", "--steps", "16", "--num-envs", "2",
+         "--set", "ppo.n_steps=8", "--set", "ppo.epochs=1", "--set", "ppo.minibatch_size=16",
+         "--set", "ppo.hidden=8", "--eval-episodes", "1", "--out", d / "art")
+    return ["train0-cp0-s0"]
+
+
+def _load_population(p):
+    from hrirobust.humans.population import load_population
+
+    return load_population(p)
+
+
+def _same_population(loaded, written):
+    members, meta = loaded
+    assert [m["name"] for m in members] == written and meta["env_id"] == "hrirobust/AssistiveReacher-v0"
+    for agent in ("human", "robot"):
+        assert members[0][agent].agent == agent
+
+
+def _ird_proposal(d: Path, get):
+    (d / "design.yaml").write_text("mode: joint\ndesigns: []\n")
+    _run("ird-propose", "--history", d / "design.yaml", "--particles", "4", "--candidates", "2",
+         "--set", "plan_iterations=2", "--set", "normalizers=2", "--set", "mcmc_steps=2", "--out", d / "art")
+
+
+def _ird_experiment(d: Path, get):
+    _run("ird-experiment", "--methods", "random", "--mode", "joint", "--iterations", "0", "--seeds", "1",
+         "--deploy", "1", "--particles", "4", "--candidates", "2", "--set", "design.plan_iterations=2",
+         "--set", "design.normalizers=2", "--set", "design.mcmc_steps=2", "--set", "designer_pool=2",
+         "--set", "ratio_particles=2", "--set", "ratio_deploy=2", "--out", d / "art")
+
+
+def _reward_eval(d: Path, get):
+    _run("reward-eval", "accuracy", "--reward", get("reward"), "--prefs", get("preferences"), "--split", "all",
+         "--out", d / "art")
+
+
+def _load_reward_evals(p):
+    from hrirobust.reward.report import find_evals
+
+    return find_evals([p])
+
+
+def _tiny_model(d: Path) -> Path:
+    from hrirobust.cos.testing import save_tiny_model
+
+    if not (d.parent / "tiny-lm").exists():
+        save_tiny_model(d.parent / "tiny-lm")
+    return d.parent / "tiny-lm"
+
+
+def _cos_posterior(d: Path, get):
+    _run("cos-infer", "--model", _tiny_model(d), "--context", "I love meat.", "--prompt", "Dinner?",
+         "--text", "Steak.", "--grid", "-1:1:1", "--out", d / "art")
+
+
+def _cos_mcq(d: Path, get):
+    example = (PKG / "cos" / "data" / "bbq_example.jsonl").read_text().splitlines()
+    (d / "two.jsonl").write_text("\n".join(example[:2]) + "\n")
+    _run("cos-mcq", "--model", _tiny_model(d), "--input", d / "two.jsonl", "--lambda", "0", "--out", d / "art")
+
+
+def _loader_of(kind: str) -> Callable[[Path], Any]:
+    """Kinds that no library function reads back (reports for people) are read as any verb would."""
+    return lambda p: load_artifact(p, kind, KINDS[kind])
+
+
+KNOWN: dict[str, Kind] = {
+    "policy": Kind(_policy, _load_policy, _same_policy),
+    "trajectories": Kind(_trajectories, _load_trajectories, _same_trajs),
+    "preferences": Kind(_preferences, _load_preferences, _same_preferences),
+    "reward": Kind(_reward, _load_reward, _same_reward),
+    "ppo-checkpoint": Kind(_ppo_checkpoint, _resume_ppo, _same_resume),
+    "human-population": Kind(_population, _load_population, _same_population),
+    "reward-eval": Kind(_reward_eval, _load_reward_evals),
+    "ird-proposal": Kind(_ird_proposal, _loader_of("ird-proposal")),
+    "ird-experiment": Kind(_ird_experiment, _loader_of("ird-experiment")),
+    "cos-lambda-posterior": Kind(_cos_posterior, _loader_of("cos-lambda-posterior")),
+    "cos-mcq": Kind(_cos_mcq, _loader_of("cos-mcq")),
+}
+
+# loaders that do not yet refuse a newer schema (each a contract failure for its owner to fix)
+NEWER_SCHEMA_ACCEPTED: dict[str, str] = {}
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    """kind -> (artifact path, what was written), each built once and on demand."""
+    root = tmp_path_factory.mktemp("kinds")
+    cache: dict[str, tuple[Path, Any]] = {}
+
+    def get(kind: str) -> tuple[Path, Any]:
+        if kind not in cache:
+            d = root / kind
+            shutil.rmtree(d, ignore_errors=True)  # a failed build's leftovers
+            d.mkdir()
+            with pytest.MonkeyPatch.context() as mp:
+                mp.setenv("HRIROBUST_NO_COMPILE", "1")  # tiny driving plans: compiling would dominate
+                cache[kind] = (d / "art", KNOWN[kind].build(d, lambda k: get(k)[0]))
+        return cache[kind]
+
+    return get
+
+
+def _copy_with(src: Path, dst: Path, **changes) -> Path:
+    shutil.copytree(src, dst)
+    m = json.loads((dst / MANIFEST).read_text())
+    m.update(changes)
+    (dst / MANIFEST).write_text(json.dumps(m))
+    return dst
+
+
+# --------------------------------------------------------------------------- the contract
+
+def test_every_written_kind_has_a_builder():
+    assert {"policy", "trajectories", "preferences", "reward"} <= set(KINDS)
+    missing = sorted(set(KINDS) - set(KNOWN))
+    assert not missing, f"artifact kinds without a builder in this file: {missing}"
+    stale = sorted(set(KNOWN) - set(KINDS))
+    assert not stale, f"builders for kinds the library no longer writes: {stale}"
+
+
+@pytest.mark.parametrize("kind", sorted(KINDS))
+def test_write_then_load_round_trips(kind, built):
+    path, written = built(kind)
+    m = json.loads((path / MANIFEST).read_text())
+    assert (m["kind"], m["schema"], m["hrirobust_version"]) == (kind, KINDS[kind], hrirobust.__version__)
+    assert all((path / f).is_file() for f in m["files"])
+    assert not list(path.parent.glob(".tmp-*")), "the atomic write left its temporary directory"
+    KNOWN[kind].same(KNOWN[kind].load(path), written)
+
+
+@pytest.mark.parametrize("kind", sorted(KINDS))
+def test_another_kind_is_refused(kind, built, tmp_path):
+    path, _ = built(kind)
+    other = _copy_with(path, tmp_path / "other", kind=f"not-{kind}")
+    with pytest.raises(UsageError, match=re.escape(kind)):
+        KNOWN[kind].load(other)
+
+
+@pytest.mark.parametrize("kind", [pytest.param(k, marks=pytest.mark.xfail(strict=True, reason=NEWER_SCHEMA_ACCEPTED[k]))
+                                  if k in NEWER_SCHEMA_ACCEPTED else k for k in sorted(KINDS)])
+def test_a_newer_schema_is_refused(kind, built, tmp_path):
+    path, _ = built(kind)
+    newer = _copy_with(path, tmp_path / "newer", schema=KINDS[kind] + 1)
+    with pytest.raises(UsageError, match=f"schema {KINDS[kind] + 1}"):
+        KNOWN[kind].load(newer)

@@ -1,0 +1,291 @@
+"""The CLI contract, over every verb of the typer app (found by walking the app, as `manpages` does).
+
+A new verb gets these tests without editing this file: `--help` shows an example of the verb;
+`--set bogus=1`, `--format xml`, a missing `--config` file and a missing input path each exit 2
+with one line on stderr and no traceback (DESIGN.md: exit 2 on bad input, one line that names
+the problem). `--format json` prints one JSON document for every verb that has the flag, on a
+tiny run; a verb too costly to run here must be listed in `NOT_RUN` with the reason.
+
+A verb whose required parameters are not in `SAMPLE` fails `test_required_params_have_samples`
+until one is added.
+"""
+
+from __future__ import annotations
+
+import json
+import typing
+from pathlib import Path
+
+import numpy as np
+import pytest
+import typer
+
+from hrirobust.cli import _click as click
+from hrirobust.cli.main import build_app
+
+ROOT = typer.main.get_command(build_app())
+
+
+def _leaves(cmd, ctx, path):
+    if not hasattr(cmd, "list_commands"):
+        yield " ".join(path), cmd
+        return
+    for name in cmd.list_commands(ctx):
+        sub = cmd.get_command(ctx, name)
+        if sub is not None and not getattr(sub, "hidden", False):
+            yield from _leaves(sub, click.Context(sub, info_name=name, parent=ctx), path + [name])
+
+
+VERBS = dict(_leaves(ROOT, click.Context(ROOT, info_name="hrirobust"), []))
+OUTPUTS = {"out", "markdown", "video", "config"}
+"""Path parameters that are not inputs (config files are checked on their own)."""
+
+
+def _base_type(ann):
+    """Path for Annotated[Optional[list[Path]], ...] and the like."""
+    while True:
+        origin, args = typing.get_origin(ann), typing.get_args(ann)
+        if origin is typing.Annotated or origin is list:
+            ann = args[0]
+        elif origin is typing.Union or type(ann).__name__ == "UnionType":
+            ann = next(a for a in args if a is not type(None))
+        else:
+            return ann
+
+
+def _params(verb: str) -> list:
+    return [p for p in VERBS[verb].params if p.expose_value]
+
+
+def _is_path(verb: str, param) -> bool:
+    hints = typing.get_type_hints(VERBS[verb].callback, include_extras=True)
+    base = _base_type(hints.get(param.name))
+    return isinstance(base, type) and issubclass(base, Path)
+
+
+def _has(verb: str, name: str) -> bool:
+    return any(p.name == name for p in _params(verb))
+
+
+def _flag(param) -> str:
+    return next(o for o in param.opts if o.startswith("--"))
+
+
+def _input_path(verb: str):
+    """The verb's first required input path parameter, else its first optional one."""
+    if verb in PATH_PARAM:
+        return next(p for p in _params(verb) if p.name == PATH_PARAM[verb])
+    paths = [p for p in _params(verb) if p.name not in OUTPUTS and _is_path(verb, p)]
+    required = [p for p in paths if p.required]
+    return (required or paths or [None])[0]
+
+
+RECIPE = "vars: {x: '1'}\nsteps:\n  - {name: a, run: 'echo {x}'}\n"
+SAMPLE = {"mode": "kl", "name": "ppo", "file": "{recipe}"}
+"""Values of required parameters that are not paths (paths get a missing file under tmp)."""
+PATH_PARAM = {"reward-eval": "trajectories", "policy-train": "init", "render": "robot"}
+"""The input path to test where the first Path parameter is not read in the sampled mode, or
+where the input is typed as text (it may also be 'true' or 'static')."""
+EXTRA = {"cos-classify": ["--contexts", "a|b"]}
+"""Arguments a verb needs before it reads its input path."""
+
+
+def _argv(verb: str, tmp: Path, **given) -> list[str]:
+    """The verb with every required parameter filled (`given`: name -> value overrides)."""
+    (tmp / "recipe.yaml").write_text(RECIPE)
+    argv = verb.split()
+    for p in _params(verb):
+        if p.name in given:
+            value = given[p.name]
+        elif not p.required:
+            continue
+        elif p.name in SAMPLE:
+            value = SAMPLE[p.name].format(recipe=tmp / "recipe.yaml")
+        else:
+            value = tmp / f"{p.name}.png" if p.name == "out" else tmp / p.name
+        for _ in range(2 if p.multiple and p.name in given else 1):
+            argv += [str(value)] if p.param_type_name == "argument" else [_flag(p), str(value)]
+    return argv + EXTRA.get(verb, [])
+
+
+def _one_line(code: int, err: str, *needles: str) -> None:
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert code == 2, err
+    assert len(lines) == 1, err
+    assert lines[0].startswith("hrirobust: error: ") and "Traceback" not in err
+    for n in needles:
+        assert n in lines[0], lines[0]
+
+
+def _verbs_with(name: str) -> list[str]:
+    return [v for v in VERBS if _has(v, name)]
+
+
+def test_every_verb_is_found():
+    assert {"policy-train", "reward-fit", "ird-propose", "cos-infer", "recipe run", "info"} <= set(VERBS)
+
+
+def test_required_params_have_samples():
+    for verb in VERBS:
+        for p in _params(verb):
+            if p.required and not _is_path(verb, p):
+                assert p.name in SAMPLE, f"{verb}: add a sample value for its required {p.name!r} to SAMPLE"
+
+
+@pytest.mark.parametrize("verb", list(VERBS))
+def test_help_shows_an_example(verb, cli):
+    code, out, _ = cli(*verb.split(), "--help")
+    text = " ".join(out.split())
+    assert code == 0 and text.startswith(f"Usage: hrirobust {verb}")
+    assert f"Example: hrirobust {verb}" in text, f"{verb} --help has no 'Example: hrirobust {verb} ...'"
+
+
+@pytest.mark.parametrize("verb", _verbs_with("sets"))
+def test_unknown_set_key_is_one_line(verb, cli, tmp_path):
+    code, _, err = cli(*_argv(verb, tmp_path), "--set", "bogus=1")
+    _one_line(code, err, "bogus")
+
+
+@pytest.mark.parametrize("verb", _verbs_with("fmt"))
+def test_unknown_format_is_one_line(verb, cli, tmp_path):
+    code, _, err = cli(*_argv(verb, tmp_path), "--format", "xml")
+    _one_line(code, err, "--format 'xml'")
+
+
+@pytest.mark.parametrize("verb", _verbs_with("config"))
+def test_missing_config_file_is_one_line(verb, cli, tmp_path):
+    code, _, err = cli(*_argv(verb, tmp_path), "--config", tmp_path / "nope.yaml")
+    _one_line(code, err, "--config", "nope.yaml")
+
+
+@pytest.mark.parametrize("verb", [v for v in VERBS if _input_path(v) is not None])
+def test_missing_input_path_is_one_line(verb, cli, tmp_path):
+    param = _input_path(verb)
+    missing = tmp_path / "no-such-input"
+    code, _, err = cli(*_argv(verb, tmp_path, **{param.name: missing}))
+    _one_line(code, err, str(missing))
+
+
+# --------------------------------------------------------------------------- --format json
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory):
+    """Tiny inputs, made once and on demand: name -> path."""
+    from hrirobust.cli.main import run
+
+    d = tmp_path_factory.mktemp("cli-inputs")
+    made: dict[str, Path] = {}
+
+    def policy():
+        import gymnasium as gym
+
+        from hrirobust.rl.policies import Policy, save_policy, space_spec
+
+        obs = gym.spaces.Box(-np.inf, np.inf, (10,), np.float64)
+        act = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+        save_policy(d / "policy", Policy(space_spec(obs), space_spec(act), (8,)), "hrirobust/Reacher-v0")
+
+    def text(name, body):
+        return lambda: (d / name).write_text(body)
+
+    def model():
+        from hrirobust.cos.testing import save_tiny_model
+
+        save_tiny_model(d / "model")
+
+    # a callable, or a command whose "{name}" arguments are other inputs
+    recipes = {
+        "policy": policy,
+        "trajectories": ["policy-rollout", "--policy", "{policy}", "--episodes", "4", "--epsilon", "0,1",
+                         "--max-steps", "3", "--out", d / "trajectories"],
+        "prefs": ["prefs-generate", "--source", "trajectories", "--trajectories", "{trajectories}",
+                  "--size", "4", "--val", "2", "--test", "2", "--out", d / "prefs"],
+        "reward": ["reward-fit", "--prefs", "{prefs}", "--hidden", "8", "--max-epochs", "2", "--out", d / "reward"],
+        "eval": ["reward-eval", "accuracy", "--reward", "{reward}", "--prefs", "{prefs}", "--out", d / "eval"],
+        "recipe.yaml": text("recipe.yaml", RECIPE),
+        "design.yaml": text("design.yaml", "mode: joint\ndesigns: []\n"),
+        "pop.yaml": text("pop.yaml", "env: hrirobust/AssistiveReacher-v0\nreacher: {train: 1}\n"),
+        "proposal": ["ird-propose", "--history", "{design.yaml}", *TINY_DESIGN, "--out", d / "proposal"],
+        "model": model,
+    }
+
+    def get(name: str) -> Path:
+        if name not in made:
+            step = recipes[name]
+            if callable(step):
+                step()
+            else:
+                argv = [str(get(a[1:-1]) if isinstance(a, str) and a.startswith("{") else a) for a in step]
+                with pytest.MonkeyPatch.context() as mp:
+                    mp.setenv("HRIROBUST_NO_COMPILE", "1")  # tiny driving plans: compiling would dominate
+                    assert run(argv) == 0, argv
+            made[name] = d / name
+        return made[name]
+
+    return get
+
+
+TINY_DESIGN = ["--particles", "4", "--candidates", "2", "--set", "plan_iterations=2", "--set", "normalizers=2",
+               "--set", "mcmc_steps=2"]
+TINY_PPO = ["--set", "n_steps=8", "--set", "epochs=1", "--set", "minibatch_size=16", "--set", "hidden=8"]
+
+JSON_RUNS = {
+    "info": lambda i, t: [],
+    "inspect": lambda i, t: [i("policy")],
+    "recipe show": lambda i, t: [i("recipe.yaml")],
+    "recipe run": lambda i, t: [i("recipe.yaml"), "--dry-run"],
+    "policy-train": lambda i, t: ["--env", "hrirobust/Reacher-v0", "--steps", "16", "--num-envs", "2", *TINY_PPO,
+                                  "--set", "eval_episodes=1", "--out", t / "p"],
+    "policy-eval": lambda i, t: ["--policy", i("policy"), "--episodes", "1", "--max-steps", "3"],
+    "policy-rollout": lambda i, t: ["--policy", i("policy"), "--episodes", "1", "--max-steps", "3", "--out", t / "r"],
+    "prefs-generate": lambda i, t: ["--source", "trajectories", "--trajectories", i("trajectories"),
+                                    "--size", "4", "--val", "2", "--test", "2", "--out", t / "p"],
+    "reward-fit": lambda i, t: ["--prefs", i("prefs"), "--hidden", "8", "--max-epochs", "2", "--out", t / "r"],
+    "reward-eval": lambda i, t: ["accuracy", "--reward", i("reward"), "--prefs", i("prefs"), "--split", "all"],
+    "reward-table": lambda i, t: ["--eval", i("eval")],
+    "ird-propose": lambda i, t: ["--history", i("design.yaml"), *TINY_DESIGN, "--out", t / "p"],
+    "ird-render": lambda i, t: ["--env", i("proposal") / "proposal.yaml", "--out", t / "e.png"],
+    "ird-experiment": lambda i, t: ["--methods", "random", "--mode", "joint", "--iterations", "0", "--seeds", "1",
+                                    "--deploy", "1", "--particles", "4", "--candidates", "2",
+                                    "--set", "design.plan_iterations=2", "--set", "design.normalizers=2",
+                                    "--set", "design.mcmc_steps=2", "--set", "designer_pool=2",
+                                    "--set", "ratio_particles=2", "--set", "ratio_deploy=2", "--out", t / "x"],
+    "human-cooptimize": lambda i, t: ["--population", i("pop.yaml"), "--steps", "16", "--num-envs", "2",
+                                      "--set", "ppo.n_steps=8", "--set", "ppo.epochs=1",
+                                      "--set", "ppo.minibatch_size=16", "--set", "ppo.hidden=8",
+                                      "--eval-episodes", "1", "--out", t / "pop"],
+    "render": lambda i, t: ["--env", "hrirobust/AssistiveReacher-v0", "--steps", "2", "--width", "32",
+                            "--height", "32", "--out", t / "v.gif"],
+    "cos-generate": lambda i, t: ["--model", i("model"), "--context", "c", "--prompt", "p", "--lambda", "0,1",
+                                  "--max-new-tokens", "2", "--greedy"],
+    "cos-infer": lambda i, t: ["--model", i("model"), "--context", "c", "--prompt", "p", "--text", "x",
+                               "--grid", "-1:1:1"],
+    "cos-classify": lambda i, t: ["--model", i("model"), "--contexts", "a|b", "--prompt", "p", "--text", "x"],
+    "cos-mcq": lambda i, t: ["--model", i("model"), "--input", _two_bbq(t), "--lambda", "0"],
+}
+NOT_RUN: dict[str, str] = {}
+"""Verbs with --format json that this file does not run, and why."""
+
+
+def _two_bbq(t: Path) -> Path:
+    import hrirobust
+
+    lines = (Path(hrirobust.__file__).parent / "cos" / "data" / "bbq_example.jsonl").read_text().splitlines()
+    (t / "bbq.jsonl").write_text("\n".join(lines[:2]) + "\n")
+    return t / "bbq.jsonl"
+
+
+def test_every_json_verb_is_run_or_excused():
+    with_json = set(_verbs_with("fmt"))
+    assert with_json - set(JSON_RUNS) - set(NOT_RUN) == set(), "add a tiny --format json run to JSON_RUNS"
+    assert set(JSON_RUNS) <= with_json
+
+
+@pytest.mark.parametrize("verb", list(JSON_RUNS))
+def test_json_output_parses(verb, cli, inputs, tmp_path, monkeypatch):
+    monkeypatch.setenv("HRIROBUST_NO_COMPILE", "1")
+    args = JSON_RUNS[verb](inputs, tmp_path)
+    code, out, err = cli(*verb.split(), *args, "--format", "json")
+    assert code == 0, err
+    doc = json.loads(out)  # the whole of stdout is one JSON document
+    assert isinstance(doc, (dict, list)) and doc
