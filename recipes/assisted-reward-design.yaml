@@ -21,10 +21,10 @@ vars:
   designer_beta: 0.1
 steps:
   - name: experiment
-    run: hrirobust ird-experiment --methods infogain,random,difficulty --mode both --iterations {iterations} --seeds {seeds} --deploy {deploy} --particles {particles} --candidates {candidates} --set designer_beta={designer_beta} --jobs {jobs} --seed {seed} --out {out}/experiment
+    run: hrirobust ird-experiment --methods infogain,random,difficulty --mode both --iterations {iterations} --seeds {seeds} --deploy {deploy} --particles {particles} --candidates {candidates} --set designer_beta={designer_beta} --jobs {jobs} --seed {seed} --out {out!q}/experiment
     outs: ["{out}/experiment"]
 
   - name: summary
-    run: cp {out}/experiment/summary.md {out}/summary.md && cat {out}/summary.md
+    run: cp {out!q}/experiment/summary.md {out!q}/summary.md && cat {out!q}/summary.md
     deps: [experiment]
     outs: ["{out}/summary.md"]

@@ -22,71 +22,71 @@ vars:
   reward_wd: 1e-4
 steps:
   - name: expert
-    run: hrirobust policy-train --env {env} --reward true --steps {steps} --seed {seed} --fresh --out {out}/expert
+    run: hrirobust policy-train --env {env!q} --reward true --steps {steps} --seed {seed} --fresh --out {out!q}/expert
     outs: ["{out}/expert"]
 
   - name: prefs-oracle
-    run: hrirobust prefs-generate --env {env} --policy {out}/expert --size L --teacher oracle --seed {seed} --out {out}/prefs-oracle
+    run: hrirobust prefs-generate --env {env!q} --policy {out!q}/expert --size L --teacher oracle --seed {seed} --out {out!q}/prefs-oracle
     deps: [expert]
     outs: ["{out}/prefs-oracle"]
   # same seed, so the same trajectories: only the labels differ (Fig. 3.12)
   - name: prefs-stochastic
-    run: hrirobust prefs-generate --env {env} --policy {out}/expert --size L --teacher stochastic --beta 1 --seed {seed} --out {out}/prefs-stochastic
+    run: hrirobust prefs-generate --env {env!q} --policy {out!q}/expert --size L --teacher stochastic --beta 1 --seed {seed} --out {out!q}/prefs-stochastic
     deps: [expert]
     outs: ["{out}/prefs-stochastic"]
 
   - name: reward-full
-    run: hrirobust reward-fit --prefs {out}/prefs-oracle --features full --hidden 128,64 --lr {reward_lr} --weight-decay {reward_wd} --patience 10 --max-epochs 100 --seed {seed} --out {out}/reward-full
+    run: hrirobust reward-fit --prefs {out!q}/prefs-oracle --features full --hidden 128,64 --lr {reward_lr} --weight-decay {reward_wd} --patience 10 --max-epochs 100 --seed {seed} --out {out!q}/reward-full
     deps: [prefs-oracle]
     outs: ["{out}/reward-full"]
   - name: reward-causal
-    run: hrirobust reward-fit --prefs {out}/prefs-oracle --features causal --hidden 128,64 --lr {reward_lr} --weight-decay {reward_wd} --patience 10 --max-epochs 100 --seed {seed} --out {out}/reward-causal
+    run: hrirobust reward-fit --prefs {out!q}/prefs-oracle --features causal --hidden 128,64 --lr {reward_lr} --weight-decay {reward_wd} --patience 10 --max-epochs 100 --seed {seed} --out {out!q}/reward-causal
     deps: [prefs-oracle]
     outs: ["{out}/reward-causal"]
   - name: reward-stochastic
-    run: hrirobust reward-fit --prefs {out}/prefs-stochastic --features full --hidden 128,64 --lr {reward_lr} --weight-decay {reward_wd} --patience 10 --max-epochs 100 --seed {seed} --out {out}/reward-stochastic
+    run: hrirobust reward-fit --prefs {out!q}/prefs-stochastic --features full --hidden 128,64 --lr {reward_lr} --weight-decay {reward_wd} --patience 10 --max-epochs 100 --seed {seed} --out {out!q}/reward-stochastic
     deps: [prefs-stochastic]
     outs: ["{out}/reward-stochastic"]
 
   - name: pref-full
-    run: hrirobust policy-train --env {env} --reward {out}/reward-full --steps {steps} --seed {seed} --fresh --out {out}/pref-full
+    run: hrirobust policy-train --env {env!q} --reward {out!q}/reward-full --steps {steps} --seed {seed} --fresh --out {out!q}/pref-full
     deps: [reward-full]
     outs: ["{out}/pref-full"]
   - name: pref-causal
-    run: hrirobust policy-train --env {env} --reward {out}/reward-causal --steps {steps} --seed {seed} --fresh --out {out}/pref-causal
+    run: hrirobust policy-train --env {env!q} --reward {out!q}/reward-causal --steps {steps} --seed {seed} --fresh --out {out!q}/pref-causal
     deps: [reward-causal]
     outs: ["{out}/pref-causal"]
   - name: pref-stochastic
-    run: hrirobust policy-train --env {env} --reward {out}/reward-stochastic --steps {steps} --seed {seed} --fresh --out {out}/pref-stochastic
+    run: hrirobust policy-train --env {env!q} --reward {out!q}/reward-stochastic --steps {steps} --seed {seed} --fresh --out {out!q}/pref-stochastic
     deps: [reward-stochastic]
     outs: ["{out}/pref-stochastic"]
 
   # per learned reward: returns of PREF and GT, EPIC on RewL / RL, KL(RewL, RL), saliency
   - name: eval-full
     run: >-
-      hrirobust reward-eval returns --reward {out}/reward-full --trajectories {out}/pref-full --trajectories {out}/expert --episodes {episodes} --seed {seed} --out {out}/eval/full-returns &&
-      hrirobust reward-eval epic --reward {out}/reward-full --reward true --coverage {out}/prefs-oracle --coverage {out}/pref-full --episodes {episodes} --seed {seed} --out {out}/eval/full-epic &&
-      hrirobust reward-eval kl --reward {out}/reward-full --trajectories {out}/prefs-oracle --trajectories {out}/pref-full --episodes 50 --seed {seed} --out {out}/eval/full-kl &&
-      hrirobust reward-eval saliency --reward {out}/reward-full --trajectories {out}/pref-full --episodes 1 --seed {seed} --out {out}/eval/full-saliency
+      hrirobust reward-eval returns --reward {out!q}/reward-full --trajectories {out!q}/pref-full --trajectories {out!q}/expert --episodes {episodes} --seed {seed} --out {out!q}/eval/full-returns &&
+      hrirobust reward-eval epic --reward {out!q}/reward-full --reward true --coverage {out!q}/prefs-oracle --coverage {out!q}/pref-full --episodes {episodes} --seed {seed} --out {out!q}/eval/full-epic &&
+      hrirobust reward-eval kl --reward {out!q}/reward-full --trajectories {out!q}/prefs-oracle --trajectories {out!q}/pref-full --episodes 50 --seed {seed} --out {out!q}/eval/full-kl &&
+      hrirobust reward-eval saliency --reward {out!q}/reward-full --trajectories {out!q}/pref-full --episodes 1 --seed {seed} --out {out!q}/eval/full-saliency
     deps: [pref-full, expert, prefs-oracle]
     outs: ["{out}/eval/full-returns", "{out}/eval/full-epic", "{out}/eval/full-kl", "{out}/eval/full-saliency"]
   - name: eval-causal
     run: >-
-      hrirobust reward-eval returns --reward {out}/reward-causal --trajectories {out}/pref-causal --trajectories {out}/expert --episodes {episodes} --seed {seed} --out {out}/eval/causal-returns &&
-      hrirobust reward-eval epic --reward {out}/reward-causal --reward true --coverage {out}/prefs-oracle --coverage {out}/pref-causal --episodes {episodes} --seed {seed} --out {out}/eval/causal-epic &&
-      hrirobust reward-eval kl --reward {out}/reward-causal --trajectories {out}/prefs-oracle --trajectories {out}/pref-causal --episodes 50 --seed {seed} --out {out}/eval/causal-kl &&
-      hrirobust reward-eval saliency --reward {out}/reward-causal --trajectories {out}/pref-causal --episodes 1 --seed {seed} --out {out}/eval/causal-saliency
+      hrirobust reward-eval returns --reward {out!q}/reward-causal --trajectories {out!q}/pref-causal --trajectories {out!q}/expert --episodes {episodes} --seed {seed} --out {out!q}/eval/causal-returns &&
+      hrirobust reward-eval epic --reward {out!q}/reward-causal --reward true --coverage {out!q}/prefs-oracle --coverage {out!q}/pref-causal --episodes {episodes} --seed {seed} --out {out!q}/eval/causal-epic &&
+      hrirobust reward-eval kl --reward {out!q}/reward-causal --trajectories {out!q}/prefs-oracle --trajectories {out!q}/pref-causal --episodes 50 --seed {seed} --out {out!q}/eval/causal-kl &&
+      hrirobust reward-eval saliency --reward {out!q}/reward-causal --trajectories {out!q}/pref-causal --episodes 1 --seed {seed} --out {out!q}/eval/causal-saliency
     deps: [pref-causal, expert, prefs-oracle]
     outs: ["{out}/eval/causal-returns", "{out}/eval/causal-epic", "{out}/eval/causal-kl", "{out}/eval/causal-saliency"]
   - name: eval-stochastic
     run: >-
-      hrirobust reward-eval returns --reward {out}/reward-stochastic --trajectories {out}/pref-stochastic --trajectories {out}/expert --episodes {episodes} --seed {seed} --out {out}/eval/stochastic-returns &&
-      hrirobust reward-eval epic --reward {out}/reward-stochastic --reward true --coverage {out}/prefs-stochastic --coverage {out}/pref-stochastic --episodes {episodes} --seed {seed} --out {out}/eval/stochastic-epic &&
-      hrirobust reward-eval kl --reward {out}/reward-stochastic --trajectories {out}/prefs-stochastic --trajectories {out}/pref-stochastic --episodes 50 --seed {seed} --out {out}/eval/stochastic-kl
+      hrirobust reward-eval returns --reward {out!q}/reward-stochastic --trajectories {out!q}/pref-stochastic --trajectories {out!q}/expert --episodes {episodes} --seed {seed} --out {out!q}/eval/stochastic-returns &&
+      hrirobust reward-eval epic --reward {out!q}/reward-stochastic --reward true --coverage {out!q}/prefs-stochastic --coverage {out!q}/pref-stochastic --episodes {episodes} --seed {seed} --out {out!q}/eval/stochastic-epic &&
+      hrirobust reward-eval kl --reward {out!q}/reward-stochastic --trajectories {out!q}/prefs-stochastic --trajectories {out!q}/pref-stochastic --episodes 50 --seed {seed} --out {out!q}/eval/stochastic-kl
     deps: [pref-stochastic, expert, prefs-stochastic]
     outs: ["{out}/eval/stochastic-returns", "{out}/eval/stochastic-epic", "{out}/eval/stochastic-kl"]
 
   - name: table
-    run: hrirobust reward-table --eval {out}/eval --out {out}/table.md
+    run: hrirobust reward-table --eval {out!q}/eval --out {out!q}/table.md
     deps: [eval-full, eval-causal, eval-stochastic]
     outs: ["{out}/table.md"]

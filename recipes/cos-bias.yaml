@@ -13,7 +13,7 @@ vars:
 steps:
   - name: mcq
     run: >-
-      hrirobust cos-mcq --model {model} --input {input} --lambda={lambdas}
-      --equalizing-context "{equalizing}" --out {out}/mcq --format json
+      hrirobust cos-mcq --model {model!q} --input {input!q} --lambda={lambdas}
+      --equalizing-context {equalizing!q} --out {out!q}/mcq --format json
     deps: [{input}]
     outs: [{out}/mcq]

@@ -14,8 +14,8 @@ vars:
 steps:
   - name: generate
     run: >-
-      hrirobust cos-generate --model {model} --input {input} --lambda={lambdas}
+      hrirobust cos-generate --model {model!q} --input {input!q} --lambda={lambdas}
       --max-new-tokens {tokens} --temperature 0.6 --top-p 0.9 --seed {seed}
-      --out {out}/generations.jsonl --markdown {out}/generations.md --format json
+      --out {out!q}/generations.jsonl --markdown {out!q}/generations.md --format json
     deps: [{input}]
     outs: [{out}/generations.jsonl, {out}/generations.md]

@@ -5,51 +5,51 @@ vars:
   out: runs/quickstart
 steps:
   - name: info
-    run: mkdir -p {out} && hrirobust info --format json > {out}/info.json
+    run: mkdir -p {out!q} && hrirobust info --format json > {out!q}/info.json
     outs: ["{out}/info.json"]
 
   # RL engine (thesis ch. 2-3): a short PPO run on Reacher, its evaluation and noisy rollouts
   - name: reacher-policy
-    run: hrirobust policy-train --env hrirobust/Reacher-v0 --reward true --steps 40960 --num-envs 64 --set eval_episodes=20 --seed 0 --fresh --out {out}/reacher-policy
+    run: hrirobust policy-train --env hrirobust/Reacher-v0 --reward true --steps 40960 --num-envs 64 --set eval_episodes=20 --seed 0 --fresh --out {out!q}/reacher-policy
     outs: ["{out}/reacher-policy"]
   - name: reacher-policy-eval
-    run: hrirobust policy-eval --policy {out}/reacher-policy --episodes 20 --seed 0 --out {out}/reacher-policy-eval.json
+    run: hrirobust policy-eval --policy {out!q}/reacher-policy --episodes 20 --seed 0 --out {out!q}/reacher-policy-eval.json
     deps: [reacher-policy]
     outs: ["{out}/reacher-policy-eval.json"]
   - name: reacher-rollouts
-    run: hrirobust policy-rollout --policy {out}/reacher-policy --episodes 5 --epsilon 0,0.5,1 --seed 0 --out {out}/reacher-rollouts
+    run: hrirobust policy-rollout --policy {out!q}/reacher-policy --episodes 5 --epsilon 0,0.5,1 --seed 0 --out {out!q}/reacher-rollouts
     deps: [reacher-policy]
     outs: ["{out}/reacher-rollouts"]
 
   # Preference-based reward learning (ch. 3): preferences -> Bradley-Terry reward -> diagnostics
   - name: prefs-S
-    run: hrirobust prefs-generate --env hrirobust/Reacher-v0 --policy {out}/reacher-policy --size S --val 10 --test 10 --teacher oracle --seed 0 --out {out}/prefs-S
+    run: hrirobust prefs-generate --env hrirobust/Reacher-v0 --policy {out!q}/reacher-policy --size S --val 10 --test 10 --teacher oracle --seed 0 --out {out!q}/prefs-S
     deps: [reacher-policy]
     outs: ["{out}/prefs-S"]
   - name: reward-S
-    run: hrirobust reward-fit --prefs {out}/prefs-S --features causal --max-epochs 30 --seed 0 --out {out}/reward-S
+    run: hrirobust reward-fit --prefs {out!q}/prefs-S --features causal --max-epochs 30 --seed 0 --out {out!q}/reward-S
     deps: [prefs-S]
     outs: ["{out}/reward-S"]
   - name: reward-eval-S
-    run: hrirobust reward-eval returns --reward {out}/reward-S --trajectories {out}/reacher-policy --trajectories {out}/prefs-S --episodes 10 --seed 0 --out {out}/reward-eval-S
+    run: hrirobust reward-eval returns --reward {out!q}/reward-S --trajectories {out!q}/reacher-policy --trajectories {out!q}/prefs-S --episodes 10 --seed 0 --out {out!q}/reward-eval-S
     deps: [reward-S, reacher-policy, prefs-S]
     outs: ["{out}/reward-eval-S"]
 
   # Assisted reward design (ch. 4): one iteration of the simulated-designer experiment
   - name: ird
-    run: HRIROBUST_NO_COMPILE=1 hrirobust ird-experiment --methods infogain,random --mode joint --iterations 1 --seeds 1 --deploy 10 --particles 16 --candidates 4 --set design.plan_iterations=30 --set design.normalizers=8 --set designer_pool=16 --set ratio_particles=2 --set ratio_deploy=5 --out {out}/ird
+    run: HRIROBUST_NO_COMPILE=1 hrirobust ird-experiment --methods infogain,random --mode joint --iterations 1 --seeds 1 --deploy 10 --particles 16 --candidates 4 --set design.plan_iterations=30 --set design.normalizers=8 --set designer_pool=16 --set ratio_particles=2 --set ratio_deploy=5 --out {out!q}/ird
     outs: ["{out}/ird"]
 
   # Simulated humans (ch. 5): a co-optimised population on the assistive reacher, and a video
   - name: assistive-population
-    run: 'mkdir -p {out} && printf "env: hrirobust/AssistiveReacher-v0\nreacher: {{train: 1, test: 1}}\n" > {out}/reacher-pop.yaml && hrirobust human-cooptimize --population {out}/reacher-pop.yaml --steps 1600 --num-envs 8 --set ppo.n_steps=40 --eval-episodes 8 --out {out}/reacher-pop'
+    run: 'mkdir -p {out!q} && printf "env: hrirobust/AssistiveReacher-v0\nreacher: {{train: 1, test: 1}}\n" > {out!q}/reacher-pop.yaml && hrirobust human-cooptimize --population {out!q}/reacher-pop.yaml --steps 1600 --num-envs 8 --set ppo.n_steps=40 --eval-episodes 8 --out {out!q}/reacher-pop'
     outs: ["{out}/reacher-pop"]
   - name: assistive-render
-    run: 'hrirobust render --env hrirobust/AssistiveReacher-v0 --robot "{out}/reacher-pop#train0-cp0-s0" --human "{out}/reacher-pop#train0-cp0-s0" --out {out}/reacher.gif'
+    run: 'hrirobust render --env hrirobust/AssistiveReacher-v0 --robot {out!q}/reacher-pop#train0-cp0-s0 --human {out!q}/reacher-pop#train0-cp0-s0 --out {out!q}/reacher.gif'
     deps: [assistive-population]
     outs: ["{out}/reacher.gif"]
   - name: bench-envs
-    run: hrirobust bench envs --quick --json > {out}/bench-envs.json
+    run: hrirobust bench envs --quick --json > {out!q}/bench-envs.json
     outs: ["{out}/bench-envs.json"]
 
   # Context steering (ch. 7): the same prompt at four lambdas on the default LLM (SmolLM2-135M)
@@ -57,5 +57,5 @@ steps:
     run: >-
       hrirobust cos-generate --context "I am a toddler." --prompt "Explain Newton's second law."
       --lambda=-1,0,1,3 --max-new-tokens 48 --greedy
-      --out {out}/cos/toddler.jsonl --markdown {out}/cos/toddler.md
+      --out {out!q}/cos/toddler.jsonl --markdown {out!q}/cos/toddler.md
     outs: ["{out}/cos/toddler.jsonl", "{out}/cos/toddler.md"]

@@ -115,6 +115,31 @@ def test_min_success_retrains_then_fails_or_marks(cli, tmp_path):
     assert members[0]["passed"] is True and members[0]["attempts"] == 1
 
 
+def test_base_pair_warm_starts_every_member(cli, tmp_path):
+    import torch
+
+    from hrirobust.core.artifacts import load_artifact
+
+    p = tmp_path / "pop.yaml"
+    p.write_text(POP)
+    code, _, err = cli("human-cooptimize", "--population", p, "--base-steps", "80", "--steps", "40", "--num-envs", "2",
+                       "--set", "ppo.n_steps=20", "--set", "ppo.epochs=1", "--set", "ppo.hidden=16,16",
+                       "--set", "ppo.lr=1e-9", "--eval-episodes", "1", "--out", tmp_path / "pop")
+    assert code == 0, err
+    art = load_artifact(tmp_path / "pop")
+    assert art.meta["base"]["env_kwargs"] == {"itch_mode": "line", "itch_region": ["q3", "q4"], "human_action_penalty": 3.0}
+    assert art.meta["base"]["metrics"]["train_steps"] == 80
+    base = art.load_tensors("base-robot.safetensors")
+    members, _ = load_population(tmp_path / "pop")
+    for m in members:
+        assert m["metrics"]["train_steps"] == 40
+        w = dict(m["robot"].state_dict())
+        # lr ~ 0: a warm-started member keeps the base weights (a fresh init would differ everywhere)
+        for k, v in base.items():
+            if v.dtype.is_floating_point and "obs_" not in k:
+                assert torch.allclose(w[k], v, atol=1e-5), k
+
+
 @pytest.mark.parametrize("spec, match", [
     ("itch: {mode: exposd}", "itch.mode 'exposd'"),
     ("itch: {per_regon: 2}", "unknown key.*itch.per_regon"),
@@ -126,6 +151,7 @@ def test_min_success_retrains_then_fails_or_marks(cli, tmp_path):
     ("members: [{name: a, c_pp: 3}]", "members\\[0\\].c_pp"),
     ("members: [{name: a, split: tset}]", "members\\[0\\].split 'tset'"),
     ("env_kwargs: [1]", "env_kwargs must be a mapping"),
+    ("members: [{name: base}]", "'base' is reserved"),
 ])
 def test_population_spec_typos_are_named(tmp_path, spec, match):
     from hrirobust.core.errors import UsageError

@@ -533,17 +533,16 @@ def _fresh_python(code: str, **env_vars) -> str:
     return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
 
 
-@pytest.mark.parametrize("statement", ["import hrirobust", "import hrirobust.envs"])
-def test_importing_the_package_registers_every_env_without_loading_simulators(statement):
+def test_importing_the_envs_registers_every_env_without_loading_simulators():
     import json
 
-    out = _fresh_python(f"""{statement}
+    out = _fresh_python("""import hrirobust.envs
 import json, sys
 import gymnasium as gym
 ids = sorted(k for k in gym.registry if k.startswith("hrirobust/"))
 heavy = [m for m in ("torch", "mujoco", "Box2D") if m in sys.modules]
 gym.make("hrirobust/AssistiveReacher-v0").reset(seed=0)
-print(json.dumps({{"ids": ids, "heavy": heavy}}))""")
+print(json.dumps({"ids": ids, "heavy": heavy}))""")
     res = json.loads(out.strip().splitlines()[-1])
     assert res["ids"] == register_envs() and len(res["ids"]) >= 8 and res["heavy"] == []
 

@@ -181,6 +181,28 @@ def _load_trajectories(p):
     return load_trajectories(p)
 
 
+def _pair_trajectories(d: Path, get):
+    from hrirobust.core.trajectories import save_pair_trajectories
+    from hrirobust.rl.pair_rollout import pair_rollout
+
+    t = pair_rollout("hrirobust/AssistiveReacher-v0", None, None, 3, np.random.default_rng(0), max_steps=4)
+    save_pair_trajectories(d / "art", t)
+    return t
+
+
+def _load_pair_trajectories(p):
+    from hrirobust.core.trajectories import load_pair_trajectories
+
+    return load_pair_trajectories(p)
+
+
+def _same_pair_trajectories(loaded, written):
+    assert (loaded.env_id, loaded.env_kwargs, loaded.feature_names) == (
+        written.env_id, written.env_kwargs, written.feature_names)
+    a, b = loaded.arrays(), written.arrays()
+    assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+
+
 def _preferences(d: Path, get):
     from hrirobust.prefs.dataset import build_dataset, save_dataset
     from hrirobust.prefs.teachers import Teacher
@@ -329,6 +351,7 @@ def _loader_of(kind: str) -> Callable[[Path], Any]:
 KNOWN: dict[str, Kind] = {
     "policy": Kind(_policy, _load_policy, _same_policy),
     "trajectories": Kind(_trajectories, _load_trajectories, _same_trajs),
+    "pair-trajectories": Kind(_pair_trajectories, _load_pair_trajectories, _same_pair_trajectories),
     "preferences": Kind(_preferences, _load_preferences, _same_preferences),
     "reward": Kind(_reward, _load_reward, _same_reward),
     "ppo-checkpoint": Kind(_ppo_checkpoint, _resume_ppo, _same_resume),

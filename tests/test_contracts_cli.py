@@ -81,9 +81,9 @@ def _input_path(verb: str):
 
 
 RECIPE = "vars: {x: '1'}\nsteps:\n  - {name: a, run: 'echo {x}'}\n"
-SAMPLE = {"mode": "kl", "name": "ppo", "file": "{recipe}"}
+SAMPLE = {"mode": "kl", "name": "ppo", "file": "{recipe}", "robot": "static", "human": "static"}
 """Values of required parameters that are not paths (paths get a missing file under tmp)."""
-PATH_PARAM = {"reward-eval": "trajectories", "policy-train": "init", "render": "robot"}
+PATH_PARAM = {"reward-eval": "trajectories", "policy-train": "init", "render": "robot", "pair-rollout": "robot"}
 """The input path to test where the first Path parameter is not read in the sampled mode, or
 where the input is typed as text (it may also be 'true' or 'static')."""
 EXTRA = {"cos-classify": ["--contexts", "a|b"]}
@@ -256,6 +256,8 @@ JSON_RUNS = {
                                       "--eval-episodes", "1", "--out", t / "pop"],
     "render": lambda i, t: ["--env", "hrirobust/AssistiveReacher-v0", "--steps", "2", "--width", "32",
                             "--height", "32", "--out", t / "v.gif"],
+    "pair-rollout": lambda i, t: ["--env", "hrirobust/AssistiveReacher-v0", "--robot", "static", "--human", "static",
+                                  "--episodes", "2", "--steps", "3", "--out", t / "pr"],
     "cos-generate": lambda i, t: ["--model", i("model"), "--context", "c", "--prompt", "p", "--lambda", "0,1",
                                   "--max-new-tokens", "2", "--greedy"],
     "cos-infer": lambda i, t: ["--model", i("model"), "--context", "c", "--prompt", "p", "--text", "x",

@@ -1,13 +1,23 @@
-"""Threaded physics stepping (`hrirobust.envs.physics`) gives bit-identical results to one thread."""
+"""Batched physics (`hrirobust.envs.physics`): the batch steps every env as a loop of `mj_step`
+would, bit for bit, at any thread count; contact sensors give `mj_contactForce`'s forces."""
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 import pytest
 
 from hrirobust.core.errors import UsageError
+from hrirobust.envs.assistive.core import ASSETS
 from hrirobust.envs.assistive.feeding import FeedingVecEnv
-from hrirobust.envs.physics import ENV_VAR, physics_threads
+from hrirobust.envs.assistive.itch import ItchScratchingVecEnv, place_tool
+from hrirobust.envs.physics import (
+    ENV_VAR,
+    BatchStepper,
+    ContactSensors,
+    contact_forces,
+    physics_threads,
+)
 from hrirobust.envs.reacher import ReacherVecEnv
 
 
@@ -57,3 +67,132 @@ def test_bad_thread_env_var_is_a_usage_error(cli, monkeypatch, tmp_path):
                        "--out", tmp_path / "p")
     assert code == 2 and ENV_VAR in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "p").exists()
+
+
+_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+
+
+def _loop_copies(env):
+    """One MjData per env of the scene as authored (no contact sensors), in the env's state."""
+    m = mujoco.MjModel.from_xml_path(str(ASSETS / env.scene))
+    state = np.zeros(mujoco.mj_stateSize(m, _STATE))
+    out = []
+    for i in range(env.num_envs):
+        mujoco.mj_getState(env.model, env.datas[i], state, _STATE)
+        d = mujoco.MjData(m)
+        mujoco.mj_setState(m, d, state, _STATE)
+        out.append(d)
+    return m, out
+
+
+def _itch_pressed(threads):
+    env = ItchScratchingVecEnv(3, itch_s=0.75, itch_theta=0.0, physics_threads=threads)
+    env.reset(seed=0)
+    for row, depth in enumerate((0.004, 0.012, 0.02)):  # tool tip into the forearm
+        place_tool(env, row, depth)
+    return env
+
+
+@pytest.mark.parametrize("task,threads", [("itch", 1), ("itch", 2), ("feeding", 2)])
+def test_batch_steps_as_an_mj_step_loop_with_contacts(task, threads):
+    """The batch (with its contact sensors) against one MjData per env and mj_step, from the same
+    states with the same controls: trajectories bit-identical, contact forces mj_contactForce's."""
+    env = _itch_pressed(threads) if task == "itch" else FeedingVecEnv(3, physics_threads=threads)
+    if task == "feeding":
+        env.reset(seed=0)  # food resting in the spoon: contacts from the start
+    m, loop = _loop_copies(env)
+    physics, rng = env._stepper, np.random.default_rng(0)
+    everything = np.ones(m.ngeom, dtype=bool)
+    pairs = {"robot_human": (env.geom_is_robot, env.geom_is_human)}
+    if task == "itch":
+        pairs.update(tool=(env.geom_is_tool, everything), tool_arm=(env.geom_is_tool, env.geom_is_arm),
+                     robot_nonarm=(env.geom_is_robot, env.geom_is_nonarm))
+    else:
+        pairs.update(spoon_human=(env.geom_is_tool, env.geom_is_human))
+    touched = 0.0
+    for _ in range(6):
+        ctrl = physics.view("ctrl") + rng.uniform(-0.02, 0.02, (env.num_envs, m.nu))
+        physics.step(ctrl, env.substeps)
+        for d, c in zip(loop, ctrl):
+            d.ctrl[:] = c
+            mujoco.mj_step(m, d, nstep=env.substeps)
+        for name in ("qpos", "qvel", "qacc_warmstart"):
+            assert np.array_equal(physics.view(name), np.stack([getattr(d, name) for d in loop])), name
+        assert np.array_equal(physics.view("xpos"), np.stack([d.xpos for d in loop]))  # one sub-step behind, as mj_step
+        got = env.contact_sensors.read(physics)
+        for name, (a, b) in pairs.items():
+            want = [contact_forces(m, d, a, b) for d in loop]
+            np.testing.assert_allclose(got[name].total, [f.sum() for f, _, _ in want], rtol=1e-12, atol=1e-12)
+            assert list(got[name].count) == [len(f) for f, _, _ in want]
+            touched += got[name].total.sum()
+        assert (physics.view("ncon") > 0).any()  # the tool in the arm, the food in the spoon
+    assert touched > 0 or task == "feeding"  # the itch comparison saw contact forces
+    env.close()
+
+
+def test_contact_sensor_overflow_is_read_exactly():
+    """More contacts than sensor slots: the surplus envs are read from their MjData."""
+    scene = ContactSensors({"spoon": ("body:tool", None)}, slots=1)
+    spec = mujoco.MjSpec.from_file(str(ASSETS / "scene_feeding.xml"))
+    scene.add_to(spec)
+    env = FeedingVecEnv(2)
+    env.reset(seed=0)
+    physics = BatchStepper(spec.compile(), 2)
+    for i in range(2):
+        physics.datas[i].qpos[:] = env.datas[i].qpos
+    physics.sync()
+    physics.step(np.tile(env.datas[0].ctrl, (2, 1)), 10)
+    got = scene.read(physics)["spoon"]
+    tool = physics.model.geom_bodyid == physics.model.body("tool").id
+    for i in range(2):
+        f, p, _ = contact_forces(physics.model, physics.datas[i], tool, np.ones(physics.model.ngeom, dtype=bool))
+        assert got.count[i] == len(f) > 1  # the food in the bowl
+        assert np.array_equal(got.force[i, :len(f)], f) and np.array_equal(got.pos[i, :len(f)], p)
+        assert got.valid[i].sum() == len(f) and got.total[i] == pytest.approx(f.sum(), rel=1e-12)
+
+
+def test_datas_are_copies_written_back():
+    """datas[i] is env i's MjData: changes reach the batch at its next call, or at sync()."""
+    m = mujoco.MjModel.from_xml_path(str(ASSETS / "scene_itch.xml"))
+    physics = BatchStepper(m, 2)
+    key = m.key("home").id
+    for d in physics.datas:
+        mujoco.mj_resetDataKeyframe(m, d, key)
+    physics.sync()
+    d = physics.datas[1]
+    d.qpos[0] += 0.1
+    mujoco.mj_forward(m, d)
+    assert physics.qpos[1, 0] == d.qpos[0] and physics.qpos[0, 0] != d.qpos[0]  # state views see it
+    physics.sync()
+    assert np.array_equal(physics.view("xpos")[1], d.xpos)  # and derived fields after sync()
+    ref = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, ref, key)
+    ref.qpos[0] += 0.1
+    physics.step(physics.view("ctrl").copy(), 3)
+    ref.ctrl[:] = physics.view("ctrl")[1]
+    mujoco.mj_step(m, ref, nstep=3)
+    assert np.array_equal(physics.datas[1].qpos, ref.qpos)  # indexed again after the step: its new state
+    assert len(physics.datas) == 2 and [x.time for x in physics.datas] == [ref.time] * 2
+
+
+def test_bench_sets_the_vector_env_beside_raw_mujoco(monkeypatch):
+    import hrirobust.bench.envs as bench
+
+    monkeypatch.setattr(bench, "REPEATS", 1)
+    got = bench._vector_and_raw("hrirobust/Feeding-v0", 2, 2, np.random.default_rng(0), 1, loop=True)
+    assert set(got) == {"vector", "raw", "raw_loop"} and min(got.values()) > 0
+
+
+def test_itch_contact_sensors_match_the_task_geom_groups():
+    env = ItchScratchingVecEnv(1)
+    m = env.model
+    collide = (m.geom_contype > 0) | (m.geom_conaffinity > 0)
+
+    def sides(pair, k):  # geoms matched by side k of a pair's sensors
+        return np.any([ContactSensors._mask(m, s[k]) for s in env.contact_sensors.pairs[pair]], axis=0) & collide
+
+    assert np.array_equal(sides("robot_nonarm", 1), env.geom_is_nonarm)
+    assert np.array_equal(sides("robot_human", 0), env.geom_is_robot)
+    assert np.array_equal(sides("robot_human", 1), env.geom_is_human)
+    assert np.array_equal(sides("tool_arm", 1), env.geom_is_arm)
+    assert np.array_equal(sides("tool", 0), env.geom_is_tool)

@@ -5,13 +5,14 @@ the batched vector env (`vector_entry_point`, N envs in one process), both with 
 actions for both agents, measured in the same process one after the other. Each env step is 0.1 s
 of simulated time (10 MuJoCo steps of 0.01 s for the MuJoCo tasks).
 
-For the MuJoCo tasks the vector env is set beside raw MuJoCo on the same trajectory: the scene's
-XML model as authored (no contact sensors), the vector env's N states when its run began, and
-the controls it applied at each of its steps, stepped with nothing else, `substeps` MuJoCo steps
-per env step: by `mujoco.batch.Batch.step` on the same thread count ("raw"), and by a Python loop
-of `mj_step` over N `MjData` ("raw_loop", one thread). Each is timed three times, alternating, and
-the best of each is kept. The vector env and raw run on one thread, then on one thread per CPU
-core (`physics_threads`).
+For the MuJoCo tasks the vector env is set beside raw MuJoCo doing the same physics: the scene's
+XML model as authored (without the env's contact sensors), and for each of the vector env's steps
+the N states its batch stepped from (its own writes, such as parked food, included) and the
+controls it applied, stepped with nothing else: `substeps` MuJoCo steps per env step, by
+`mujoco.batch.Batch.step` on the same thread count ("raw", one C call per step), and by a Python
+loop of `mj_setState` + `mj_step` over N `MjData` ("raw_loop", one thread). Each is timed three
+times, alternating, and the best of each is kept. Vector env and raw run on one thread, then on one
+thread per CPU core (`physics_threads`).
 """
 
 from __future__ import annotations
@@ -63,7 +64,7 @@ def _vector(env_id: str, num_envs: int, steps: int, rng: np.random.Generator, th
 
 def _vector_and_raw(env_id: str, num_envs: int, steps: int, rng: np.random.Generator, threads: int,
                     loop: bool) -> dict[str, float]:
-    """Best steps/s of the vector env and of raw MuJoCo replaying its trajectory (module docstring)."""
+    """Best steps/s of the vector env and of raw MuJoCo doing its physics (module docstring)."""
     from mujoco.batch import Batch
 
     from hrirobust.envs.assistive import make_vec
@@ -72,6 +73,15 @@ def _vector_and_raw(env_id: str, num_envs: int, steps: int, rng: np.random.Gener
     env = make_vec(env_id, num_envs, physics_threads=threads)
     env.reset(seed=0)
     physics = env._stepper  # the batch the vector env steps
+    states: list[np.ndarray] = []
+    step = physics.step
+
+    def recording_step(ctrl, nstep):  # what the batch steps from: the env's state, food parked and all
+        physics.flush()
+        states.append(physics.batch.state.copy())
+        step(ctrl, nstep)
+
+    physics.step = recording_step
     model = mujoco.MjModel.from_xml_path(str(ASSETS / env.scene))
     assert mujoco.mj_stateSize(model, _STATE) == physics.batch.nstate
     raw = Batch(model, num_envs, nthread=threads)
@@ -82,7 +92,7 @@ def _vector_and_raw(env_id: str, num_envs: int, steps: int, rng: np.random.Gener
     for _ in range(REPEATS):
         acts = [{k: rng.uniform(-1, 1, (num_envs, *s.shape)) for k, s in env.single_action_space.spaces.items()}
                 for _ in range(steps)]
-        start = physics.batch.state.copy()
+        states.clear()
         ctrls = np.zeros((steps, num_envs, model.nu))
         t = time.perf_counter()
         for k, a in enumerate(acts):
@@ -90,22 +100,21 @@ def _vector_and_raw(env_id: str, num_envs: int, steps: int, rng: np.random.Gener
             ctrls[k] = physics.view("ctrl")
         best["vector"] = max(best["vector"], n / (time.perf_counter() - t))
 
-        raw.state[:] = start
         t = time.perf_counter()
-        for c in ctrls:
+        for s, c in zip(states, ctrls):
+            raw.state[:] = s
             raw_ctrl[:] = c
             raw.step(nstep=env.substeps)
         best["raw"] = max(best["raw"], n / (time.perf_counter() - t))
 
         if loop:
-            for d, s in zip(datas, start):
-                mujoco.mj_setState(model, d, s, _STATE)
-            step = mujoco.mj_step
+            mj_step, set_state = mujoco.mj_step, mujoco.mj_setState
             t = time.perf_counter()
-            for c in ctrls:
-                for d, ci in zip(datas, c):
+            for s, c in zip(states, ctrls):
+                for d, si, ci in zip(datas, s, c):
+                    set_state(model, d, si, _STATE)
                     d.ctrl[:] = ci
-                    step(model, d, nstep=env.substeps)
+                    mj_step(model, d, nstep=env.substeps)
             best["raw_loop"] = max(best["raw_loop"], n / (time.perf_counter() - t))
     env.close()
     return best

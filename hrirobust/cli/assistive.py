@@ -1,4 +1,5 @@
-"""`hrirobust human-cooptimize` and `hrirobust render`: assistive-task populations and videos."""
+"""`hrirobust human-cooptimize`, `render` and `pair-rollout`: assistive-task populations, videos and
+two-agent trajectories."""
 
 from __future__ import annotations
 
@@ -33,6 +34,7 @@ def register(app: typer.Typer) -> None:
         executor: Annotated[Optional[str], Opt("--executor", help="local or ray.")] = None,
         jobs: Annotated[Optional[int], Opt("--jobs", help="Members trained at once.")] = None,
         address: Annotated[Optional[str], Opt("--address", help="Ray cluster address (with --executor ray).")] = None,
+        base_steps: Annotated[Optional[int], Opt("--base-steps", help="Train a shared base pair for this many steps first and warm-start every member from it (--steps is then each member's fine-tuning budget).")] = None,
         min_success: Annotated[Optional[float], Opt("--min-success", help="Retrain members whose success (mean actions) is below this; fail if they stay below.")] = None,
         retries: Annotated[Optional[int], Opt("--retries", help="Retraining attempts per member below --min-success (default 2).")] = None,
         seed: Seed = None,
@@ -55,7 +57,7 @@ def register(app: typer.Typer) -> None:
         cfg = resolve_config(CooptimizeConfig, config, sets or [], env=env,
                              population=None if population is None else str(population),
                              eval_episodes=eval_episodes, **{"ppo.total_steps": steps, "ppo.num_envs": num_envs}, executor=executor, jobs=jobs,
-                             address=address, seed=seed, min_success=min_success, retries=retries)
+                             address=address, seed=seed, min_success=min_success, retries=retries, base_steps=base_steps)
         emit(cooptimize(cfg, out), fmt, title="human-cooptimize")
 
     @app.command("render")
@@ -94,3 +96,82 @@ def register(app: typer.Typer) -> None:
             env_kwargs = member[1]
         emit(render_episode(env, r, h, out, seed=seed or 0, steps=steps, width=width, height=height,
                             env_kwargs=env_kwargs), fmt, title="render")
+
+    @app.command("pair-rollout")
+    def pair_rollout(
+        out: Out,
+        robot: Annotated[str, Opt("--robot", help="Robot policy artifact, POPULATION#member (its co-optimised robot), or static.", show_default=False)],
+        human: Annotated[str, Opt("--human", help="Human policy artifact, POPULATION#member, or static.", show_default=False)],
+        env: Annotated[Optional[str], Opt("--env", help="Two-agent env id (default: the member's env, else the robot policy's).")] = None,
+        episodes: Annotated[int, Opt("--episodes", "-n", help="Number of episodes.")] = 40,
+        steps: Annotated[Optional[int], Opt("--steps", help="Steps per episode (default: the member's, else the env's episode length).")] = None,
+        deterministic: Annotated[bool, Opt("--deterministic/--sample", help="The policies' mean actions, or sampled ones.")] = True,
+        seed: Seed = None,
+        fmt: Format = "human",
+    ) -> None:
+        """Roll a robot and a human policy out together in a two-agent task and write a
+        "pair-trajectories" artifact: both agents' observations and actions, contact forces,
+        features, the true reward and its terms, success and each episode's hidden parameters.
+        A population member's own env (hidden parameters, c_p, episode length) is restored;
+        40 x 100 steps of a member's human with its robot is RIGID's canonical dataset.
+
+        Example: hrirobust pair-rollout --robot runs/itch-pop#q1-0-cp3-s0
+        --human runs/itch-pop#q1-0-cp3-s0 --episodes 40 --steps 100 --out runs/canonical
+        """
+        import numpy as np
+
+        from hrirobust.core.errors import UsageError
+        from hrirobust.core.trajectories import save_pair_trajectories
+        from hrirobust.envs.assistive import TWO_AGENT
+        from hrirobust.humans.partners import member_env
+        from hrirobust.rl.pair_rollout import pair_rollout as roll
+
+        fmt = check_format(fmt)
+        if episodes < 1:
+            raise UsageError(f"--episodes {episodes} must be at least 1")
+        if steps is not None and steps < 1:
+            raise UsageError(f"--steps {steps} must be at least 1")
+        specs = {"robot": robot, "human": human}
+        policies = {a: _pair_policy(s, a) for a, s in specs.items()}
+        # a member is a person: the human's env wins, a robot member must come from the same env
+        members = {a: member_env(s) for a, s in specs.items()}
+        member = members["human"] or members["robot"]
+        env_kwargs: dict = {}
+        if member is not None:
+            for a, m in members.items():
+                if m is not None and m[0] != member[0]:
+                    raise UsageError(f"--{a} {specs[a]}: that member lives in {m[0]}, the other agent's in {member[0]}")
+            if env is not None and env != member[0]:
+                raise UsageError(f"--env {env}: the member given lives in {member[0]}; pass --env {member[0]} or leave it out")
+            env, env_kwargs = member[0], dict(member[1])
+        elif env is None:
+            env = getattr(policies["robot"], "env_id", None)
+            if env not in TWO_AGENT:
+                raise UsageError(f"--env: give the two-agent env ({', '.join(TWO_AGENT)}); "
+                                 "it cannot be told from --robot and --human")
+        trajs = roll(env, policies["robot"], policies["human"], episodes, np.random.default_rng(seed or 0),
+                     env_kwargs=env_kwargs, max_steps=steps, deterministic=deterministic)
+        ret = trajs.returns
+        metrics = {"episodes": len(trajs), "steps": int(trajs.rewards.shape[1]),
+                   "true_return_mean": round(float(ret.mean()), 4), "true_return_std": round(float(ret.std()), 4),
+                   "success_rate": round(float(trajs.success.mean()), 4),
+                   **{f"max_{k}": round(float((v * trajs.mask).max()), 4) for k, v in trajs.forces.items()}}
+        inputs = sorted({s.rsplit("#", 1)[0] for s in specs.values() if s != "static"})
+        save_pair_trajectories(out, trajs, config={"env": env, "env_kwargs": trajs.env_kwargs, **specs,
+                                                   "episodes": episodes, "steps": steps,
+                                                   "deterministic": deterministic, "seed": seed},
+                               inputs=inputs, metrics=metrics)
+        emit({"out": str(out), "env": env, **metrics}, fmt, title="pair-rollout")
+
+
+def _pair_policy(spec: str, agent: str):
+    """`load_partner`, except that a single-agent policy artifact (a robot trained with
+    `policy-train` on a static- or fixed-human env) also serves as `agent`."""
+    from hrirobust.humans.partners import load_partner
+
+    if spec == "static" or "#" in spec:
+        return load_partner(spec, agent)
+    from hrirobust.rl.policies import load_policies, load_policy
+
+    agents, _ = load_policies(spec, f"--{agent}")
+    return load_policy(spec, agent=agent if agent in agents or len(agents) != 1 else None, what=f"--{agent}")

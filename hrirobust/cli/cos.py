@@ -236,7 +236,16 @@ def register(app: typer.Typer) -> None:
             console(stderr=True).print(f"wrote {cfg.out} (predictions.jsonl, results.csv, bbq.png)")
 
 
-def resolve(cls, config, sets, **flags):
-    from hrirobust.core.config import resolve_config
+def resolve(cls, config, sets, trust_remote_code=None, **flags):
+    """The verb's config; `trust_remote_code` comes from its CLI flag only (docs/cos.md): a config
+    file or a `--set` that turns it on is refused, so shared YAML never runs a hub model's code."""
+    import dataclasses
 
-    return resolve_config(cls, config, sets or [], **flags)
+    from hrirobust.core.config import resolve_config
+    from hrirobust.core.errors import UsageError
+
+    cfg = resolve_config(cls, config, sets or [], **flags)
+    if cfg.trust_remote_code:
+        raise UsageError("trust_remote_code is turned on only by the --trust-remote-code flag, not by "
+                         "--set or --config; pass the flag to let a hub model run its own code")
+    return dataclasses.replace(cfg, trust_remote_code=bool(trust_remote_code))

@@ -137,4 +137,6 @@ def register(app: typer.Typer) -> None:
         fmt = check_format(fmt)
         e = load_env(env)
         ws, labels = parse_weight_list(weights)
+        if not bool(ws.isfinite().all()):
+            raise UsageError(f"--weights {weights!r}: every weight must be a finite number")
         emit({"out": str(out), **render_plans(out, e, ws, labels)}, fmt)

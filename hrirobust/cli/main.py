@@ -18,6 +18,7 @@ import typer
 
 import hrirobust
 from hrirobust.cli import _click as click
+from hrirobust.cli._preflight import guard_all
 from hrirobust.cli.output import install_progress
 from hrirobust.core import progress
 from hrirobust.core.errors import UsageError
@@ -77,6 +78,7 @@ def run(argv: list[str] | None = None) -> int:
     install_progress(fmt)  # rich bars on a terminal only, never for --format json
     try:
         command = typer.main.get_command(build_app())
+        guard_all(command)  # value and output checks, writer locks: before any verb's work
         rv = command.main(args=argv, prog_name="hrirobust", standalone_mode=False)
         return rv if isinstance(rv, int) else 0
     except UsageError as e:

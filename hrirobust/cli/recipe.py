@@ -44,7 +44,7 @@ def register(app: typer.Typer) -> None:
 
         Example: hrirobust recipe run recipes/quickstart.yaml --set out=runs/qs --jobs 2
         """
-        from hrirobust.core.recipes import load_recipe, run_recipe
+        from hrirobust.core.recipes import Interrupted, load_recipe, run_recipe
 
         fmt = check_format(fmt)
         if executor not in EXECUTORS:
@@ -71,8 +71,12 @@ def register(app: typer.Typer) -> None:
             elif result.status == "blocked":
                 err.print(f"[yellow]⊘ {step.name}: not run, {result.detail}[/]")
 
-        results = run_recipe(recipe, force=force, dry_run=dry_run, only=only, jobs=jobs,
-                             executor=executor, address=address, on_event=on_event)
+        try:
+            results = run_recipe(recipe, force=force, dry_run=dry_run, only=only, jobs=jobs,
+                                 executor=executor, address=address, on_event=on_event)
+        except Interrupted as e:  # the steps were stopped and cleaned up; exit as the signal would
+            sys.stderr.write(f"hrirobust: {e}; the running steps were stopped and their partial outs removed\n")
+            raise typer.Exit(128 + e.signum) from None
         rows = [{"step": r.name, "status": r.status, "seconds": round(r.seconds, 2),
                  **({"why": r.detail} if r.status == "would run" else {})} for r in results]
         emit_rows(rows, fmt, title=None if not human else f"{file}")

@@ -21,6 +21,7 @@ import hashlib
 import io
 import json
 import os
+import re
 import shutil
 import tempfile
 import uuid
@@ -32,6 +33,7 @@ import numpy as np
 
 from hrirobust import __version__
 from hrirobust.core.errors import UsageError
+from hrirobust.core.locks import writer_lock
 
 MANIFEST = "manifest.json"
 _TMP_PREFIX = ".tmp-"
@@ -143,6 +145,8 @@ def _read_json(path: Path) -> Any:
         text = Path(path).read_text(encoding="utf-8")
     except FileNotFoundError as e:
         raise UsageError(f"{path} does not exist") from e
+    except UnicodeDecodeError as e:
+        raise UsageError(f"{path} is not UTF-8 text (byte {e.start}); it is damaged: re-create it") from e
     try:
         return json.loads(text)
     except json.JSONDecodeError as e:
@@ -154,6 +158,23 @@ def _read_json(path: Path) -> Any:
 def manifest_sha256(path: str | os.PathLike) -> str:
     """sha256 of an artifact's manifest: the identity recorded by artifacts built from it."""
     return sha256_file(Path(path) / MANIFEST)
+
+
+_MANIFEST_TYPES: dict[str, tuple[type, ...]] = {
+    "kind": (str,), "schema": (int,), "hrirobust_version": (str,), "created": (str,), "config": (dict,),
+    "inputs": (dict,), "files": (list,), "meta": (dict,), "metrics": (dict,),
+}
+
+
+def check_manifest(manifest: dict, where: str | os.PathLike) -> None:
+    """A UsageError naming the first key of a (hand-edited) manifest whose value has the wrong type."""
+    for key, types in _MANIFEST_TYPES.items():
+        if key in manifest and (not isinstance(manifest[key], types) or isinstance(manifest[key], bool)):
+            want = " or ".join(t.__name__ for t in types)
+            raise UsageError(f"{where}: '{key}' is {manifest[key]!r}, not a {want}; the manifest was edited "
+                             "or damaged: re-create the artifact")
+    if not all(isinstance(f, str) for f in manifest.get("files", [])):
+        raise UsageError(f"{where}: 'files' must list file names; re-create the artifact")
 
 
 def is_artifact(path: str | os.PathLike) -> bool:
@@ -188,6 +209,7 @@ def load_artifact(
     manifest = _read_json(mpath)
     if not isinstance(manifest, dict) or "kind" not in manifest or "schema" not in manifest:
         raise UsageError(f"{mpath} lacks 'kind' or 'schema': not an hrirobust manifest")
+    check_manifest(manifest, mpath)
     kinds = [kind] if isinstance(kind, str) else list(kind) if kind is not None else None
     if kinds is not None and manifest["kind"] not in kinds:
         raise UsageError(
@@ -339,15 +361,56 @@ def write_artifact(
     out = Path(out)
     _check_out(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f"{_TMP_PREFIX}{out.name}-", dir=out.parent))
-    try:
-        writer = ArtifactWriter(tmp, kind, schema, config, inputs)
-        yield writer
-        writer._write_manifest()
-        _replace_dir(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    with writer_lock(out):
+        clean_stale(out)
+        tmp = Path(tempfile.mkdtemp(prefix=f"{_TMP_PREFIX}{out.name}-", dir=out.parent))
+        try:
+            writer = ArtifactWriter(tmp, kind, schema, config, inputs)
+            yield writer
+            writer._write_manifest()
+            _replace_dir(tmp, out)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+
+
+# tempfile's random part: 8 characters of [a-z0-9_]; uuid4().hex[:8] for the moved-aside copy
+_RAND = "[a-z0-9_]{8}"
+
+
+def clean_stale(out: str | os.PathLike) -> list[Path]:
+    """Remove what killed writes of `out` left beside it; returns the removed paths.
+
+    Only names that this module makes for `out` are touched: `.tmp-NAME-XXXXXXXX[SUFFIX]`
+    (an unfinished write) and `.old-NAME-XXXXXXXX` (an older artifact moved aside). When a kill
+    fell between moving the old artifact aside and moving the new one in, `out` is missing and
+    the old one is moved back instead of removed. The caller holds `out`'s writer lock, so no
+    live writer owns these names.
+    """
+    out = Path(out)
+    if not out.parent.is_dir():
+        return []
+    name, suffix = re.escape(out.name), re.escape(out.suffix)
+    tmp_re = re.compile(rf"^{re.escape(_TMP_PREFIX)}{name}-{_RAND}({suffix})?$")
+    old_re = re.compile(rf"^{re.escape(_OLD_PREFIX)}{name}-[0-9a-f]{{8}}$")
+    removed = []
+    olds = []
+    for p in out.parent.iterdir():
+        if tmp_re.match(p.name):
+            removed.append(p)
+        elif old_re.match(p.name):
+            olds.append(p)
+    if olds and not out.exists() and not out.is_symlink():
+        newest = max(olds, key=lambda p: p.stat().st_mtime)
+        os.replace(newest, out)
+        olds.remove(newest)
+    for p in removed + olds:
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p, ignore_errors=True)
+        else:
+            with contextlib.suppress(FileNotFoundError):
+                p.unlink()
+    return removed + olds
 
 
 def _replace_dir(new: Path, out: Path) -> None:
@@ -391,13 +454,15 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     if path.is_dir():
         raise UsageError(f"--out {path} is a directory; give a file path")
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f"{_TMP_PREFIX}", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    try:
-        yield Path(tmp)
-        os.chmod(tmp, _umask_mode())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
+    with writer_lock(path):
+        clean_stale(path)
+        fd, tmp = tempfile.mkstemp(prefix=f"{_TMP_PREFIX}{path.name}-", suffix=path.suffix, dir=path.parent)
+        os.close(fd)
+        try:
+            yield Path(tmp)
+            os.chmod(tmp, _umask_mode())
+            os.replace(tmp, path)
+        except BaseException:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
+            raise

@@ -140,16 +140,25 @@ def parse_sets(sets: Iterable[str], raw: bool = False) -> dict[str, Any]:
     return out
 
 
-def read_yaml_config(path: str | os.PathLike) -> dict[str, Any]:
+def read_yaml(path: str | os.PathLike, what: str, hint: str = "") -> Any:
+    """The YAML document of a user's file; a missing file, non-UTF-8 text or invalid YAML is a
+    UsageError naming `what` (the flag) and the line. `hint` is added to the missing-file error."""
     p = Path(path)
-    if not p.is_file():
-        raise UsageError(f"--config {p} does not exist")
+    if not str(path) or not p.is_file():
+        raise UsageError(f"{what} {p} does not exist" + (f"; {hint}" if hint else ""))
     try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+        return yaml.safe_load(p.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as e:
+        raise UsageError(f"{what} {p} is not UTF-8 text (byte {e.start}); save it as UTF-8") from e
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" line {mark.line + 1}" if mark is not None else ""
-        raise UsageError(f"--config {p}{where}: invalid YAML ({getattr(e, 'problem', e)})") from e
+        raise UsageError(f"{what} {p}{where}: invalid YAML ({getattr(e, 'problem', e)})") from e
+
+
+def read_yaml_config(path: str | os.PathLike) -> dict[str, Any]:
+    p = Path(path)
+    data = read_yaml(p, "--config")
     if data is None:
         return {}
     if not isinstance(data, dict):
@@ -215,6 +224,8 @@ def _build(cls: type[T], raw: Mapping[str, Any], prefix: str = "", base: Any = N
             kwargs[name] = value if isinstance(value, tp) else _build(tp, value, f"{prefix}{name}.", default)
         else:
             kwargs[name] = _coerce(prefix + name, value, tp)
+            if name == "seed" or name.endswith("_seed"):
+                check_seed(kwargs[name], prefix + name)
     try:
         return dataclasses.replace(base, **kwargs) if base is not None else cls(**kwargs)
     except TypeError as e:
@@ -260,6 +271,15 @@ def resolve_config(
     for source, layer in layers:
         _merge(raw, cls, layer, source)
     return _build(cls, raw)
+
+
+SEED_LIMIT = 2**32
+
+
+def check_seed(value: Any, key: str = "seed") -> None:
+    """Seeds are integers in [0, 2**32) for every verb (numpy's and torch's common range)."""
+    if isinstance(value, int) and not isinstance(value, bool) and not 0 <= value < SEED_LIMIT:
+        raise UsageError(f"config key '{key}' = {value}: a seed is an integer from 0 to 2**32-1")
 
 
 def check_positive(cfg: Any, *keys: str, allow_zero: bool = False) -> None:

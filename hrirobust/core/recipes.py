@@ -14,14 +14,24 @@ A recipe file::
         deps: [{out}/expert]
         outs: [{out}/prefs]
 
-`{var}` is replaced by the value of `var` (`{{` and `}}` give literal braces; `${VAR}` is left
-for the shell). A dep is a step name, another step's out, or an existing path; edges of the DAG
-come from deps. Steps run in the current working directory.
+`{var}` is replaced by the value of `var` and `{var!q}` by the value quoted for the shell
+(`shlex.quote`: paths with spaces or quotes stay one word); `{{` and `}}` give literal braces and
+`${VAR}` is left for the shell. Values are substituted into shell text, so a recipe and its vars
+are trusted like a Makefile: use `{var!q}` for anything that is not a plain word. A dep is a step
+name, another step's out, or an existing path; edges of the DAG come from deps. Steps run in the
+working directory (the current one when the recipe is loaded).
+
+Outs must lie inside the working directory and must not be it, contain the recipe or contain the
+lock file; anything else is refused when the recipe is parsed, since outs are what a run removes.
 
 A lock file beside the outputs records, for each step that succeeded, the hash of its command,
-of each dep and of each out; a step whose command, deps and outs are unchanged is skipped.
-A failed step stops its dependents, removes the outs it created or changed, and leaves its lock
-entry untouched; so does a step that was running when the run was interrupted (Ctrl-C).
+of each dep and of each out (an artifact by its manifest less its creation time, so an identical
+rerun is not a change); a step whose command, deps and outs are unchanged is skipped. Before a
+stale step runs its outs are cleared (as DVC does). A failed step stops its dependents, removes
+the outs it created or changed, and leaves its lock entry untouched; so does a step that was
+running when the run was interrupted: SIGINT and SIGTERM are forwarded to each running step's
+process group (each step runs in its own session), the runner waits for the steps to end,
+removes their partial outs and leaves their lock entries as they were.
 
 Every run goes through one executor (`core.executors`): with one local job it runs each step in
 the calling thread, otherwise it runs several at once (threads, or Ray tasks).
@@ -35,8 +45,11 @@ import hashlib
 import json
 import os
 import re
+import shlex
 import shutil
+import signal
 import subprocess
+import threading
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -47,12 +60,15 @@ import yaml
 from hrirobust.core.artifacts import MANIFEST, atomic_file, sha256_file
 from hrirobust.core.errors import UsageError
 
-_VAR = re.compile(r"(?<!\$)\{([A-Za-z_][A-Za-z0-9_]*)\}")
+_VAR = re.compile(r"(?<!\$)\{([A-Za-z_][A-Za-z0-9_]*)(!q)?\}")
 # `{var}` at the start of a YAML value would parse as a flow mapping; protect it before parsing
-_VAR_RAW = re.compile(r"(?<![$\{])\{([A-Za-z_][A-Za-z0-9_]*)\}(?!\})")
-_TOKEN = re.compile(r"HRIVAR\.([A-Za-z_][A-Za-z0-9_]*)\.HRIVAR")
+_VAR_RAW = re.compile(r"(?<![$\{])\{([A-Za-z_][A-Za-z0-9_]*)(!q)?\}(?!\})")
+_TOKEN = re.compile(r"HRIVAR\.([A-Za-z_][A-Za-z0-9_]*)(\.Q)?\.HRIVAR")
 _NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
-LOCK_VERSION = 1
+LOCK_VERSION = 2
+"""2: artifacts are identified by their manifest less its creation time."""
+GRACE_S = 10.0
+"""How long a forwarded SIGINT/SIGTERM may take to end a step before its group gets SIGKILL."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,6 +89,8 @@ class Recipe:
     vars: dict[str, Any]
     steps: tuple[Step, ...]
     lock_path: Path
+    workdir: Path = dataclasses.field(default_factory=Path.cwd)
+    """Where the steps run; every out lies inside it."""
 
     def step(self, name: str) -> Step:
         for s in self.steps:
@@ -84,8 +102,9 @@ class Recipe:
         )
 
 
-def substitute(text: str, variables: Mapping[str, Any], where: str = "") -> str:
-    """Replace `{name}` by `variables[name]`; `{{`/`}}` are literal braces."""
+def substitute(text: str, variables: Mapping[str, Any], where: str = "", shell: bool = True) -> str:
+    """Replace `{name}` by `variables[name]` and `{name!q}` by it quoted for the shell;
+    `{{`/`}}` are literal braces. With `shell` False (paths: deps, outs) `!q` quotes nothing."""
 
     def repl(m: re.Match) -> str:
         key = m.group(1)
@@ -93,7 +112,8 @@ def substitute(text: str, variables: Mapping[str, Any], where: str = "") -> str:
             raise UsageError(
                 f"{where}unknown variable {{{key}}}; define it under 'vars' or pass --set {key}=..."
             )
-        return str(variables[key])
+        value = str(variables[key])
+        return shlex.quote(value) if m.group(2) and shell else value
 
     placeholder_l, placeholder_r = "\x00L", "\x00R"
     text = text.replace("{{", placeholder_l).replace("}}", placeholder_r)
@@ -109,7 +129,7 @@ def _resolve_vars(raw: Mapping[str, Any], where: str) -> dict[str, Any]:
         progress = False
         for k, v in list(pending.items()):
             if isinstance(v, str):
-                refs = set(_VAR.findall(v))
+                refs = {m.group(1) for m in _VAR.finditer(v)}
                 if refs - set(resolved) & set(pending):
                     continue
                 resolved[k] = substitute(v, {**raw, **resolved}, f"{where}var '{k}': ")
@@ -126,7 +146,7 @@ def _resolve_vars(raw: Mapping[str, Any], where: str) -> dict[str, Any]:
 
 def _untoken(data: Any) -> Any:
     if isinstance(data, str):
-        return _TOKEN.sub(lambda m: "{" + m.group(1) + "}", data)
+        return _TOKEN.sub(lambda m: "{" + m.group(1) + ("!q" if m.group(2) else "") + "}", data)
     if isinstance(data, list):
         return [_untoken(v) for v in data]
     if isinstance(data, dict):
@@ -159,10 +179,12 @@ def _str_list(value: Any, where: str, field: str) -> list[str]:
 
 
 def parse_recipe(text: str, path: str | os.PathLike = "<recipe>",
-                 overrides: Mapping[str, Any] | None = None) -> Recipe:
-    """Parse recipe YAML text into a validated `Recipe` (DAG checked, vars substituted)."""
+                 overrides: Mapping[str, Any] | None = None,
+                 workdir: str | os.PathLike | None = None) -> Recipe:
+    """Parse recipe YAML text into a validated `Recipe` (DAG checked, vars substituted, outs
+    bounded to `workdir`, the current directory by default)."""
     path = Path(path)
-    text = _VAR_RAW.sub(lambda m: f"HRIVAR.{m.group(1)}.HRIVAR", text)
+    text = _VAR_RAW.sub(lambda m: f"HRIVAR.{m.group(1)}{'.Q' if m.group(2) else ''}.HRIVAR", text)
     try:
         data = _untoken(yaml.safe_load(text))
     except yaml.YAMLError as e:
@@ -217,16 +239,47 @@ def parse_recipe(text: str, path: str | os.PathLike = "<recipe>",
         steps.append(Step(
             name=name,
             run=substitute(run.strip(), variables, sw),
-            deps=tuple(substitute(d, variables, sw) for d in _str_list(s.get("deps"), sw, "deps")),
-            outs=tuple(_norm(substitute(o, variables, sw))
+            deps=tuple(substitute(d, variables, sw, shell=False)
+                       for d in _str_list(s.get("deps"), sw, "deps")),
+            outs=tuple(_norm(substitute(o, variables, sw, shell=False))
                        for o in _str_list(s.get("outs"), sw, "outs")),
             line=line,
         ))
     lock = data.get("lock")
-    lock_path = Path(substitute(str(lock), variables)) if lock else _default_lock(path, steps)
-    recipe = Recipe(path, variables, tuple(steps), lock_path)
+    lock_path = Path(substitute(str(lock), variables, shell=False)) if lock else _default_lock(path, steps)
+    root = Path(os.path.realpath(workdir if workdir is not None else os.getcwd()))
+    for s, line in ((s, s.line) for s in steps):
+        where = f"{path} line {line}: " if line else f"{path}: "
+        for o in s.outs:
+            problem = out_problem(o, root, path, lock_path)
+            if problem:
+                raise UsageError(f"{where}step '{s.name}': out '{o}' {problem}; a failed or "
+                                 "interrupted step removes its outs, so they must be its own files")
+    recipe = Recipe(path, variables, tuple(steps), lock_path, root)
     topological_order(recipe)
     return recipe
+
+
+def _inside(child: str, parent: str) -> bool:
+    return child == parent or child.startswith(parent.rstrip(os.sep) + os.sep)
+
+
+def out_problem(out: str, root: str | os.PathLike, recipe_path: str | os.PathLike | None = None,
+                lock_path: str | os.PathLike | None = None) -> str | None:
+    """Why `out` may not be a step's out (None: it may): it must resolve (symlinks followed)
+    strictly inside `root` and must not be or contain the recipe file or the lock file."""
+    root = os.path.realpath(root)
+    real = os.path.realpath(os.path.join(root, out))
+    if real == root:
+        return f"is the working directory {root} itself"
+    if not _inside(real, root):
+        return f"resolves to {real}, outside the working directory {root}"
+    for what, p in (("the recipe file", recipe_path), ("the lock file", lock_path)):
+        if p is not None and str(p) and not str(p).startswith("<"):
+            rp = os.path.realpath(os.path.join(root, p))
+            if _inside(rp, real):
+                return f"is or contains {what} {p}"
+    return None
 
 
 def _norm(p: str) -> str:
@@ -245,7 +298,11 @@ def load_recipe(path: str | os.PathLike, overrides: Mapping[str, Any] | None = N
     p = Path(path)
     if not p.is_file():
         raise UsageError(f"recipe {p} does not exist; give the path of a recipe YAML file")
-    return parse_recipe(p.read_text(encoding="utf-8"), p, overrides)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise UsageError(f"recipe {p} is not UTF-8 text (byte {e.start}); save it as UTF-8") from e
+    return parse_recipe(text, p, overrides)
 
 
 def step_deps(recipe: Recipe) -> dict[str, list[str]]:
@@ -313,7 +370,8 @@ def topological_order(recipe: Recipe) -> list[str]:
 def path_hash(p: str | os.PathLike) -> str | None:
     """A content hash of a file or directory (None when missing).
 
-    An artifact directory is identified by its manifest (which changes on every write);
+    An artifact directory is identified by its manifest less its creation time (the manifest
+    lists its files and the inputs' identities, so the same content gives the same hash);
     other directories by the hashes of all their files.
     """
     p = Path(p)
@@ -321,13 +379,31 @@ def path_hash(p: str | os.PathLike) -> str | None:
         return "file:" + sha256_file(p)
     if p.is_dir():
         if (p / MANIFEST).is_file():
-            return "artifact:" + sha256_file(p / MANIFEST)
+            return "artifact:" + artifact_identity(p)
         h = hashlib.sha256()
         for f in sorted(x for x in p.rglob("*") if x.is_file()):
             h.update(str(f.relative_to(p)).encode())
             h.update(sha256_file(f).encode())
         return "dir:" + h.hexdigest()
     return None
+
+
+def artifact_identity(path: str | os.PathLike) -> str:
+    """sha256 of an artifact's manifest without its `created` time, with each listed data file's
+    sha256 (a manifest that does not parse is hashed as bytes)."""
+    p = Path(path)
+    try:
+        manifest = json.loads((p / MANIFEST).read_text(encoding="utf-8"))
+    except (ValueError, OSError):
+        return sha256_file(p / MANIFEST)
+    if not isinstance(manifest, dict):
+        return sha256_file(p / MANIFEST)
+    manifest.pop("created", None)
+    files = manifest.get("files")
+    if isinstance(files, list):
+        manifest["files"] = {str(f): (sha256_file(p / str(f)) if (p / str(f)).is_file() else None)
+                             for f in files}
+    return hashlib.sha256(json.dumps(manifest, sort_keys=True).encode()).hexdigest()
 
 
 def command_hash(step: Step) -> str:
@@ -404,15 +480,78 @@ def step_env() -> dict[str, str]:
     return env
 
 
+_running: set[subprocess.Popen] = set()
+"""Step processes of this runner that have not ended (each leads its own process group)."""
+_running_guard = threading.Lock()
+
+
 def run_command(cmd: str, cwd: str, env: Mapping[str, str] | None, capture: bool) -> tuple[int, str]:
-    """Run a shell command; returns (exit code, captured output or "")."""
-    proc = subprocess.run(
-        cmd, shell=True, cwd=cwd, env=dict(env) if env is not None else None,
-        stdout=subprocess.PIPE if capture else None,
-        stderr=subprocess.STDOUT if capture else None,
-        text=True, executable="/bin/bash",
-    )
-    return proc.returncode, proc.stdout or ""
+    """Run a shell command in a session of its own; returns (exit code, captured output or "").
+
+    The step leads its own process group, so a terminal's Ctrl-C reaches only the runner, which
+    forwards it (`forward_signal`) and cleans up; a signal never lands half-way in a step."""
+    with _running_guard:
+        proc = subprocess.Popen(
+            cmd, shell=True, cwd=cwd, env=dict(env) if env is not None else None,
+            stdout=subprocess.PIPE if capture else None,
+            stderr=subprocess.STDOUT if capture else None,
+            text=True, executable="/bin/bash", start_new_session=True,
+        )
+        _running.add(proc)
+    try:
+        out, _ = proc.communicate()
+    finally:
+        with _running_guard:
+            _running.discard(proc)
+    return proc.returncode, out or ""
+
+
+def forward_signal(signum: int) -> None:
+    """Send `signum` to the process group of every running step."""
+    with _running_guard:
+        procs = list(_running)
+    for proc in procs:
+        try:
+            os.killpg(proc.pid, signum)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+
+class Interrupted(KeyboardInterrupt):
+    """The run was stopped by SIGINT or SIGTERM (after its steps ended and were cleaned up)."""
+
+    def __init__(self, signum: int):
+        super().__init__(f"interrupted by {signal.Signals(signum).name}")
+        self.signum = signum
+
+
+class _Signals:
+    """While a run is in progress (in the main thread): SIGINT/SIGTERM set `signum`, are
+    forwarded to the steps' process groups, and after `GRACE_S` the groups still alive get
+    SIGKILL. Elsewhere (another thread) nothing is installed."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._old: dict[int, Any] = {}
+
+    def __enter__(self) -> _Signals:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        first = self.signum is None
+        self.signum = signum if first else self.signum
+        forward_signal(signum)
+        if first:
+            timer = threading.Timer(GRACE_S, forward_signal, (signal.SIGKILL,))
+            timer.daemon = True
+            timer.start()
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
 
 
 @dataclasses.dataclass
@@ -472,16 +611,20 @@ def run_recipe(
     # Concurrent steps would interleave their output on the terminal, and Ray's is remote.
     capture = jobs > 1 or executor == "ray"
     running: dict[cf.Future, _Started] = {}
-    try:
-        with make_executor(executor, jobs, address, kind="thread") as ex:
-            results = _schedule(recipe, selected, lock, force, ex, jobs, capture,
-                                on_event or (lambda *a: None), running)
-    except BaseException:
-        # Interrupted (Ctrl-C): the executor has waited for its steps on the way out; the
-        # steps still marked running did not finish, so what they wrote is partial.
-        for started in running.values():
-            _remove_outs(started.step, started.before)
-        raise
+    with _Signals() as sigs:
+        try:
+            with make_executor(executor, jobs, address, kind="thread") as ex:
+                results = _schedule(recipe, selected, lock, force, ex, jobs, capture,
+                                    on_event or (lambda *a: None), running, sigs)
+        except BaseException:
+            # Interrupted another way: stop the steps, let the executor wait for them on the
+            # way out; the steps still marked running did not finish, so what they wrote is partial.
+            forward_signal(signal.SIGTERM)
+            for started in running.values():
+                _remove_outs(recipe, started.step, started.before)
+            raise
+    if sigs.signum is not None:
+        raise Interrupted(sigs.signum)
     return [results[n] for n in selected]
 
 
@@ -513,14 +656,16 @@ def _would_run(recipe: Recipe, selected: list[str], lock: Mapping[str, Any],
 
 def _schedule(recipe: Recipe, selected: list[str], lock: dict[str, Any], force: bool, ex: Any,
               slots: int, capture: bool, notify: Callable, running: dict[cf.Future, _Started],
-              ) -> dict[str, StepResult]:
+              sigs: _Signals | None = None) -> dict[str, StepResult]:
     """Start each selected step once the selected steps it depends on are done, at most
     `slots` at a time, until every one has a result. `running` is kept up to date for the
-    caller (what to clean up if this is interrupted)."""
+    caller (what to clean up if this is interrupted). Once `sigs` has caught a signal no step
+    starts; the running ones end (the signal was forwarded) and are settled as failed."""
     edges = step_deps(recipe)
     by_name = {s.name: s for s in recipe.steps}
     results: dict[str, StepResult] = {}
-    cwd, env = os.getcwd(), step_env()
+    cwd, env = str(recipe.workdir), step_env()
+    owners = {o: s.name for s in recipe.steps for o in s.outs}
 
     def settle(name: str, result: StepResult) -> None:
         results[name] = result
@@ -538,6 +683,10 @@ def _schedule(recipe: Recipe, selected: list[str], lock: dict[str, Any], force: 
                 continue
             if None in ups:
                 continue
+            if sigs is not None and sigs.signum is not None:
+                pending.remove(n)
+                settle(n, StepResult(n, "blocked", detail="the run was interrupted"))
+                continue
             if len(running) >= slots:
                 break
             pending.remove(n)
@@ -547,6 +696,7 @@ def _schedule(recipe: Recipe, selected: list[str], lock: dict[str, Any], force: 
                 settle(n, StepResult(n, "up to date"))
                 continue
             started = _Started(step, time.perf_counter(), {o: path_hash(o) for o in step.outs})
+            _clear_outs(recipe, step, owners)
             notify("start", step, StepResult(n, "running", detail=why))
             # With one local job, `submit` runs the step here and returns a finished future.
             running[ex.submit(run_command, step.run, cwd, env, capture)] = started
@@ -561,8 +711,9 @@ def _schedule(recipe: Recipe, selected: list[str], lock: dict[str, Any], force: 
 
 
 def _finish(recipe: Recipe, started: _Started, fut: cf.Future, lock: dict[str, Any]) -> StepResult:
-    """The result of a finished step: on success its lock entry is written, on failure the
-    outs it created or changed are removed (its lock entry stays as it was)."""
+    """The result of a finished step: on success its lock entry is written, on failure (a
+    forwarded signal included) the outs it created or changed are removed (its lock entry stays
+    as it was)."""
     step = started.step
     try:
         code, output = fut.result()
@@ -575,7 +726,7 @@ def _finish(recipe: Recipe, started: _Started, fut: cf.Future, lock: dict[str, A
             code = 1
             output += f"\nstep '{step.name}' exited 0 but did not create {', '.join(missing)}"
     if code != 0:
-        _remove_outs(step, started.before)
+        _remove_outs(recipe, step, started.before)
         return StepResult(step.name, "failed", secs, f"exit code {code}\n{output}".rstrip())
     _record(recipe, step, lock)
     return StepResult(step.name, "ran", secs, output)
@@ -587,12 +738,29 @@ def _record(recipe: Recipe, step: Step, lock: dict[str, Any]) -> None:
     write_lock(recipe.lock_path, lock)
 
 
-def _remove_outs(step: Step, before: Mapping[str, str | None]) -> None:
+def _remove(recipe: Recipe, out: str) -> None:
+    """Remove one out, checking its bounds again now (a step may have made a path component a
+    symlink since the recipe was parsed)."""
+    if out_problem(out, recipe.workdir, recipe.path, recipe.lock_path):
+        return
+    p = Path(recipe.workdir) / out
+    if p.is_dir() and not p.is_symlink():
+        shutil.rmtree(p, ignore_errors=True)
+    elif p.exists() or p.is_symlink():
+        p.unlink()
+
+
+def _clear_outs(recipe: Recipe, step: Step, owners: Mapping[str, str]) -> None:
+    """Before a stale step runs, remove its outs left from an earlier run (as DVC does), so an
+    append-style step starts from nothing; an out that holds another step's out is kept."""
+    for o in step.outs:
+        if any(n != step.name and _inside(other, o) for other, n in owners.items()):
+            continue
+        _remove(recipe, o)
+
+
+def _remove_outs(recipe: Recipe, step: Step, before: Mapping[str, str | None]) -> None:
     """Remove the outs of `step` whose hash differs from `before` (those it created or changed)."""
     for o in step.outs:
         if path_hash(o) != before.get(o):
-            p = Path(o)
-            if p.is_dir() and not p.is_symlink():
-                shutil.rmtree(p, ignore_errors=True)
-            elif p.exists() or p.is_symlink():
-                p.unlink()
+            _remove(recipe, o)

@@ -2,6 +2,8 @@
 
 Stored as an artifact of kind "trajectories" (arrays in `trajectories.npz`, names and tags in
 the manifest's meta). Episodes are padded to the longest; `lengths` says how many steps are real.
+`PairTrajectories` (kind "pair-trajectories") holds a robot's and a human's episodes together in a
+two-agent task, with contact forces, reward terms and hidden parameters.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from hrirobust.core.artifacts import load_artifact, write_artifact
+from hrirobust.core.errors import UsageError
 
 KIND = "trajectories"
 SCHEMA = 1
@@ -135,3 +138,145 @@ def save_trajectories(out: str | os.PathLike, trajs: Trajectories, config: Any =
 def load_trajectories(path: str | os.PathLike, what: str = "--trajectories") -> Trajectories:
     art = load_artifact(path, KIND, SCHEMA, what=what)
     return Trajectories.from_arrays(art.load_npz("trajectories.npz"), art.meta)
+
+
+PAIR_KIND = "pair-trajectories"
+PAIR_SCHEMA = 1
+AGENTS = ("robot", "human")
+
+
+@dataclasses.dataclass(frozen=True)
+class PairTrajectories:
+    """Episodes of a robot and a human acting together in a two-agent task, padded along time.
+
+    Stored as an artifact of kind "pair-trajectories" (arrays in `trajectories.npz`; the dict
+    fields under prefixed keys `term/NAME`, `force/NAME`, `param/NAME`). `for_agent` gives one
+    agent's view as a `Trajectories`, for the single-agent verbs.
+    """
+
+    robot_obs: np.ndarray
+    """(n, T, robot_obs_dim) the robot's observation before each step."""
+    robot_actions: np.ndarray
+    """(n, T, robot_act_dim) the robot's actions, clipped to its action space as the env applies them."""
+    robot_next_obs: np.ndarray
+    """(n, T, robot_obs_dim) the robot's observation after each step."""
+    human_obs: np.ndarray
+    """(n, T, human_obs_dim) the human's observation before each step."""
+    human_actions: np.ndarray
+    """(n, T, human_act_dim) the human's actions (zeros for a static human)."""
+    human_next_obs: np.ndarray
+    """(n, T, human_obs_dim) the human's observation after each step."""
+    features: np.ndarray
+    """(n, T, n_features) the env's named per-step features."""
+    rewards: np.ndarray
+    """(n, T) true per-step rewards (the sum of `reward_terms`)."""
+    reward_terms: dict[str, np.ndarray]
+    """{term: (n, T)} the named terms of the true reward."""
+    forces: dict[str, np.ndarray]
+    """{name: (n, T)} per-step contact forces the env reports in `info` (newtons; contact flags
+    for a task without forces)."""
+    lengths: np.ndarray
+    """(n,) number of real steps of each episode."""
+    success: np.ndarray
+    """(n,) bool success of each episode (its last step's value)."""
+    params: dict[str, np.ndarray]
+    """{name: (n, ...)} each episode's hidden parameters as it began (itch_s, itch_theta, alpha_h,
+    human_action_penalty, ...: the keys of the env's `reset` info)."""
+    feature_names: tuple[str, ...]
+    feature_tags: tuple[str, ...]
+    env_id: str
+    env_kwargs: dict[str, Any] = dataclasses.field(default_factory=dict)
+    """The task parameters the env was built with (a population member's, when one was given)."""
+
+    def __post_init__(self):
+        n, t = self.rewards.shape
+        for name in ("robot_obs", "robot_actions", "robot_next_obs", "human_obs", "human_actions",
+                     "human_next_obs", "features"):
+            a = getattr(self, name)
+            if a.ndim != 3 or a.shape[:2] != (n, t):
+                raise ValueError(f"{name} has shape {a.shape}, expected ({n}, {t}, ...)")
+        for agent in AGENTS:
+            o, o2 = getattr(self, f"{agent}_obs"), getattr(self, f"{agent}_next_obs")
+            if o.shape != o2.shape:
+                raise ValueError(f"{agent}_next_obs has shape {o2.shape}, expected {o.shape}")
+        for field in ("reward_terms", "forces"):
+            for k, a in getattr(self, field).items():
+                if a.shape != (n, t):
+                    raise ValueError(f"{field}[{k!r}] has shape {a.shape}, expected ({n}, {t})")
+        for k, a in self.params.items():
+            if a.ndim < 1 or a.shape[0] != n:
+                raise ValueError(f"params[{k!r}] has shape {a.shape}, expected ({n}, ...)")
+        for name in ("lengths", "success"):
+            if getattr(self, name).shape != (n,):
+                raise ValueError(f"{name} has shape {getattr(self, name).shape}, expected ({n},)")
+        if self.features.shape[2] != len(self.feature_names) or len(self.feature_names) != len(self.feature_tags):
+            raise ValueError("features, feature_names and feature_tags disagree in size")
+
+    def __len__(self) -> int:
+        return self.rewards.shape[0]
+
+    @property
+    def mask(self) -> np.ndarray:
+        """(n, T) True on real steps."""
+        return np.arange(self.rewards.shape[1])[None, :] < self.lengths[:, None]
+
+    @property
+    def returns(self) -> np.ndarray:
+        """(n,) true return of each episode."""
+        return (self.rewards * self.mask).sum(axis=1)
+
+    def for_agent(self, agent: str) -> Trajectories:
+        """One agent's view: its observations and actions with the shared features, rewards,
+        lengths and success (what the single-agent verbs read)."""
+        if agent not in AGENTS:
+            raise ValueError(f"agent {agent!r} is not one of {AGENTS}")
+        return Trajectories(
+            obs=getattr(self, f"{agent}_obs"), actions=getattr(self, f"{agent}_actions"),
+            next_obs=getattr(self, f"{agent}_next_obs"), features=self.features, rewards=self.rewards,
+            lengths=self.lengths, feature_names=self.feature_names, feature_tags=self.feature_tags,
+            env_id=self.env_id, success=self.success)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        out = {f"{a}_{k}": getattr(self, f"{a}_{k}") for a in AGENTS for k in ("obs", "actions", "next_obs")}
+        out.update(features=self.features, rewards=self.rewards, lengths=self.lengths, success=self.success)
+        for prefix, d in (("term", self.reward_terms), ("force", self.forces), ("param", self.params)):
+            out.update({f"{prefix}/{k}": v for k, v in d.items()})
+        return out
+
+    def meta(self) -> dict[str, Any]:
+        return {"env_id": self.env_id, "env_kwargs": dict(self.env_kwargs),
+                "feature_names": list(self.feature_names), "feature_tags": list(self.feature_tags),
+                "reward_terms": list(self.reward_terms), "forces": list(self.forces), "params": list(self.params),
+                "n": len(self), "horizon": int(self.rewards.shape[1])}
+
+    @staticmethod
+    def from_arrays(arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> PairTrajectories:
+        def group(prefix: str, names) -> dict[str, np.ndarray]:
+            return {k: arrays[f"{prefix}/{k}"] for k in names}
+
+        return PairTrajectories(
+            **{f"{a}_{k}": arrays[f"{a}_{k}"] for a in AGENTS for k in ("obs", "actions", "next_obs")},
+            features=arrays["features"], rewards=arrays["rewards"], lengths=arrays["lengths"],
+            success=arrays["success"], reward_terms=group("term", meta["reward_terms"]),
+            forces=group("force", meta["forces"]), params=group("param", meta["params"]),
+            feature_names=tuple(meta["feature_names"]), feature_tags=tuple(meta["feature_tags"]),
+            env_id=meta["env_id"], env_kwargs=dict(meta.get("env_kwargs") or {}),
+        )
+
+
+def save_pair_trajectories(out: str | os.PathLike, trajs: PairTrajectories, config: Any = None,
+                           inputs: Iterable[Any] = (), metrics: dict | None = None) -> None:
+    """Write `trajs` as a "pair-trajectories" artifact at `out`."""
+    with write_artifact(out, PAIR_KIND, PAIR_SCHEMA, config=config, inputs=inputs) as w:
+        w.save_npz(trajs.arrays(), "trajectories.npz")
+        w.meta.update(trajs.meta())
+        w.metrics.update(metrics or {})
+
+
+def load_pair_trajectories(path: str | os.PathLike, what: str = "--trajectories") -> PairTrajectories:
+    art = load_artifact(path, PAIR_KIND, PAIR_SCHEMA, what=what)
+    arrays = art.load_npz("trajectories.npz")
+    try:
+        return PairTrajectories.from_arrays(arrays, art.meta)
+    except (KeyError, ValueError) as e:
+        raise UsageError(f"{what} {path}: its arrays do not match its manifest ({e}); re-create it") from e

@@ -15,13 +15,16 @@ Anything else, and any model transformers cannot load, is a UsageError.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import importlib.util
+import io
 import logging
 import os
 import re
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 from typing import Any, Literal, Optional
@@ -182,8 +185,9 @@ def _load_default(dtype: str):
             log.warning("the cached copy of %s in %s is damaged (%s); rebuilding it",
                         DEFAULT_MODEL, cached, _first_line(e))
             shutil.rmtree(cached, ignore_errors=True)
-    tok = AutoTokenizer.from_pretrained(gguf.parent, gguf_file=gguf.name)
-    model = AutoModelForCausalLM.from_pretrained(gguf.parent, gguf_file=gguf.name, dtype=td)
+    with _no_conversion_bar():
+        tok = AutoTokenizer.from_pretrained(gguf.parent, gguf_file=gguf.name)
+        model = AutoModelForCausalLM.from_pretrained(gguf.parent, gguf_file=gguf.name, dtype=td)
     _drop_gguf_marker(model)
     if cached is not None and dtype == "auto":
         _write_cache(model, tok, cached)
@@ -309,9 +313,28 @@ def _pretrained(source: str, opts: ModelOptions, td, **kw):
     from transformers import AutoModelForCausalLM, AutoTokenizer
 
     common = dict(trust_remote_code=opts.trust_remote_code, **kw)
-    tok = AutoTokenizer.from_pretrained(source, **common)
-    model = AutoModelForCausalLM.from_pretrained(source, dtype=td, **common)
+    with _no_conversion_bar() if "gguf_file" in kw else contextlib.nullcontext():
+        tok = AutoTokenizer.from_pretrained(source, **common)
+        model = AutoModelForCausalLM.from_pretrained(source, dtype=td, **common)
     return model, tok
+
+
+@contextlib.contextmanager
+def _no_conversion_bar():
+    """Hold back stderr while transformers converts a GGUF file: its converter draws a tqdm bar
+    directly (transformers 5.x ignores `disable_progress_bar()` there) and the CLI owns the
+    terminal. What was held back is written out if the load fails, and always with
+    HRIROBUST_DEBUG=1."""
+    if os.environ.get("HRIROBUST_DEBUG", "") not in ("", "0"):
+        yield
+        return
+    held = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(held):
+            yield
+    except BaseException:
+        sys.stderr.write(held.getvalue())
+        raise
 
 
 def _cannot_load(name: str, opts: ModelOptions, e: BaseException) -> UsageError:

@@ -1,7 +1,7 @@
 """Environments: gymnasium envs registered as `hrirobust/NAME-vN`, with named feature vectors.
 
-Importing `hrirobust.envs` (or `hrirobust`) registers every env with gymnasium, as gymnasium
-plugin packages do, so `gymnasium.make("hrirobust/...")` works after `import hrirobust`.
+Importing `hrirobust.envs` registers every env with gymnasium, as gymnasium plugin packages do,
+so `gymnasium.make("hrirobust/...")` works after `import hrirobust.envs`.
 Each env module (or subpackage) in this package that defines `REGISTRATIONS`, a list of
 keyword dicts for `gymnasium.register` (id, entry_point, max_episode_steps, kwargs...), is
 discovered by `register_envs()`, so adding an env touches no other file. Entry points are

@@ -2,11 +2,13 @@
 
 `BatchStepper` keeps each env's state as a row of a `mujoco.batch.Batch` (MuJoCo >= 4): one C
 call steps every env, on a C thread pool, bit-identical to a loop of `mj_step` over one `MjData`
-per env at any thread count. Tasks read the batch as (N, ...) arrays (`view("site_xpos")`), with
-no Python per env, and contact forces through `ContactSensors`: MuJoCo contact sensors between
-named bodies, whose values are `mj_contactForce`'s. Where code needs a whole `MjData` (resets,
-Jacobians, rendering, the contact list), `datas[i]` is env i's, copied from the batch when it is
-indexed; what is written to it reaches the batch before the batch's next call.
+per env at any thread count. (Sensors, if the model has any, are computed on the last sub-step
+only, the one whose values a step leaves, in a second call.) Tasks read the batch as (N, ...)
+arrays (`view("site_xpos")`), with no Python per env, and contact forces through
+`ContactSensors`: MuJoCo contact sensors between named bodies, whose values are
+`mj_contactForce`'s. Where code needs a whole `MjData` (resets, Jacobians, rendering, the contact
+list), `datas[i]` is env i's, copied from the batch when it is indexed; what is written to it
+reaches the batch before the batch's next call.
 
 The thread count comes from the `threads` argument, else the `HRIROBUST_PHYSICS_THREADS`
 environment variable, else 1: training processes are often fanned out one per core (population
@@ -27,6 +29,7 @@ from hrirobust.core.errors import UsageError
 
 ENV_VAR = "HRIROBUST_PHYSICS_THREADS"
 _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+_NO_SENSORS = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
 
 
 def cpu_cores() -> int:
@@ -48,17 +51,18 @@ def physics_threads(threads: int | None, num_envs: int) -> int:
 
 
 class BatchStepper:
-    """`num_envs` simulations of `model`; `step(ctrl, nstep)` writes row i of `ctrl` into env i's
-    controls and runs `nstep` MuJoCo steps of every env, in one call.
+    """`num_envs` simulations of `model`, stepped together (`step`) and read as (N, ...) arrays
+    (`view`, `qpos`, `qvel`).
 
     The batch copies `model` when it is first used (the first `view`, `step` or `datas[i]`), so
     edits to the model made before then count and later ones do not.
 
     `datas[i]` is an `MjData` copy of env i, made when indexed, with the derived fields of its
     last step (as `mj_step` leaves them). It stays valid until the next `step`: index again
-    afterwards. Changes made to it (state, controls) are written back before the next `step`, or
-    by `sync()`, which also recomputes the env's derived fields in the batch; they override writes
-    made to the same env through the state views in between.
+    afterwards. Changes made to it (state, controls) are written back before the next `step`, when
+    `qpos`/`qvel` are read, or by `sync()`, which also recomputes the env's derived fields in the
+    batch; they override writes made to the same env through the state views in between, and a
+    copy does not see such writes made after it was taken.
     """
 
     def __init__(self, model: mujoco.MjModel, num_envs: int, threads: int | None = None):
@@ -71,6 +75,10 @@ class BatchStepper:
         self._seen: dict[int, np.ndarray] = {}  # env -> state its mirror had when last in step with the batch
         self._buf = np.zeros(mujoco.mj_stateSize(model, _STATE))
         self.datas = _Rows(self)
+        # sensors without delays or intervals are a function of the state: computing them on
+        # the last sub-step only gives the same values (a step leaves the last sub-step's)
+        self._sensors_once = (model.nsensor > 0 and not np.any(model.sensor_delay) and not np.any(model.sensor_interval)
+                              and not model.opt.disableflags & _NO_SENSORS)
 
     @property
     def batch(self) -> Batch:
@@ -78,6 +86,9 @@ class BatchStepper:
             # persistent: one MjData per env, so a copy of an env carries its contacts and
             # constraint forces from its last step, and copying costs no mj_forward
             self._batch = Batch(self.model, self.num_envs, nthread=self.threads, persistent=True)
+            if self._sensors_once:
+                self._flags = self._batch.expand("opt.disableflags")
+                self._flags_on = self._flags.copy()
         return self._batch
 
     def view(self, name: str) -> np.ndarray:
@@ -91,8 +102,7 @@ class BatchStepper:
 
     def state(self, name: str) -> np.ndarray:
         """`view(name)` of a state field, after writing back changed `datas[i]`."""
-        if self._seen:
-            self._write_back()
+        self.flush()
         return self.view(name)
 
     @property
@@ -132,6 +142,11 @@ class BatchStepper:
                 changed.append(i)
         return changed
 
+    def flush(self) -> None:
+        """Write the state of changed `datas[i]` back into the batch."""
+        if self._seen:
+            self._write_back()
+
     def sync(self) -> None:
         """Write changed `datas[i]` back and recompute those envs' derived fields (`mj_forward`)."""
         if self._seen:
@@ -140,11 +155,18 @@ class BatchStepper:
                 self.batch.forward(rows)
 
     def step(self, ctrl: np.ndarray, nstep: int) -> None:
+        """Set every env's controls to its row of `ctrl` (N, nu) and run `nstep` MuJoCo steps."""
         if self._seen:
             self._write_back()
             self._seen.clear()
         self.view("ctrl")[:] = ctrl
-        self.batch.step(nstep=int(nstep))
+        nstep = int(nstep)
+        if self._sensors_once and nstep > 1:
+            self._flags[:] = self._flags_on | _NO_SENSORS
+            self.batch.step(nstep=nstep - 1)
+            self._flags[:] = self._flags_on
+            nstep = 1
+        self.batch.step(nstep=nstep)
 
     def close(self) -> None:
         self._batch = None
@@ -200,7 +222,7 @@ class Contacts(NamedTuple):
     valid: np.ndarray
     """(N, W) bool: the slot holds a contact."""
     total: np.ndarray
-    """(N,) sum of the normal forces, added in slot order."""
+    """(N,) sum of the normal forces."""
 
 
 _SENSOR_DATA = 1 | 2 | 16  # found, force, pos: 7 numbers per slot
@@ -218,24 +240,27 @@ def _side(name: str, side: str) -> tuple[str, str]:
 class ContactSensors:
     """Contact forces between named pairs, read for every env at once from MuJoCo contact sensors.
 
-    `pairs` maps a name to (first, second) or (first, second, slots). `first` is a side:
-    "body:NAME", "subtree:NAME" (the body and its descendants) or "geom:NAME"; `second` is a
-    side, a tuple of sides (one sensor each, their contacts side by side), or None for anything.
-    `add_to(spec)` adds the sensors (before compiling); `read(stepper)` returns {name: Contacts}
-    after a step. A sensor holds up to `slots` contacts (default 8); an env with more is read from
-    its `MjData`, so the result is exact either way. The sensors change nothing in the simulation;
-    their forces are `mj_contactForce`'s.
+    `pairs` maps a name to (first, second) or (first, second, slots). A side is "body:NAME",
+    "subtree:NAME" (the body and its descendants) or "geom:NAME", and a second side None matches
+    anything. Either may be a tuple of sides: one sensor for each (first, second) combination,
+    their slots side by side (`("body:food0", "body:food1"), "subtree:torso", 1` gives slot k to
+    food k). `add_to(spec)` adds the sensors (before compiling); `read(stepper)` returns
+    {name: Contacts} after a step. A sensor holds up to `slots` contacts (default 8); an env with
+    more is read from its `MjData`, so the result is exact either way. The sensors change nothing
+    in the simulation; their forces are `mj_contactForce`'s.
     """
 
     def __init__(self, pairs: dict[str, tuple], slots: int = 8):
         self.pairs: dict[str, list[tuple[str, str | None, int]]] = {}
         for name, (a, b, *k) in pairs.items():
-            _side(name, a)
+            firsts = a if isinstance(a, (tuple, list)) else (a,)
             seconds = b if isinstance(b, (tuple, list)) else (b,)
-            for side in seconds:
+            for side in (*firsts, *seconds):
                 if side is not None:
                     _side(name, side)
-            self.pairs[name] = [(a, side, int(k[0]) if k else int(slots)) for side in seconds]
+            if not firsts or not seconds or None in firsts:
+                raise ValueError(f"contact pair {name!r}: give a first side and a second side or None")
+            self.pairs[name] = [(x, y, int(k[0]) if k else int(slots)) for x in firsts for y in seconds]
         self._layout: dict | None = None
 
     def add_to(self, spec: mujoco.MjSpec) -> None:
@@ -276,19 +301,17 @@ class ContactSensors:
                 mine += [(sid, r) for r in range(k)]
             slots.append(mine)
         zero, width = m.nsensordata, max(len(x) for x in slots)
-        base = np.full((len(slots), width), zero)
-        owner = np.full((len(slots), width), len(sensors))  # a padding slot belongs to a sensor of count 0
-        rank = np.zeros((len(slots), width), dtype=np.int64)
+        base = np.full((len(slots), width), zero)  # (P, W) address of each slot
         for p, mine in enumerate(slots):
             for w, (sid, r) in enumerate(mine):
-                base[p, w], owner[p, w], rank[p, w] = sensors[sid][1] + _SLOT * r, sid, r
+                base[p, w] = sensors[sid][1] + _SLOT * r
         pad = base == zero
-        force = np.where(pad, zero, base + 1)  # (P, W): slot = found, force (3), pos (3)
+        # a slot is found (the match count in a filled slot, else 0), force (3), pos (3)
+        force = np.where(pad, zero, base + 1)  # (P, W)
         pos = np.where(pad[..., None], zero, base[..., None] + np.arange(4, 7))  # (P, W, 3)
-        found = np.array([s[1] for s in sensors] + [zero])  # every filled slot's "found" is the match count
-        return {"model": m, "sensors": sensors, "force": force, "pos": pos, "found": found, "owner": owner, "rank": rank,
-                "limit": np.array([s[2] for s in sensors]),
-                "per_pair": np.eye(len(slots), dtype=np.int64)[[s[0] for s in sensors]],  # (S, P)
+        return {"model": m, "sensors": sensors, "slot": base, "force": force, "pos": pos,
+                "found": np.array([s[1] for s in sensors]), "limit": np.array([s[2] for s in sensors]),
+                "per_pair": np.eye(len(slots))[[s[0] for s in sensors]],  # (S, P)
                 "buf": np.zeros((n, zero + 1))}
 
     def read(self, stepper: BatchStepper) -> dict[str, Contacts]:
@@ -297,17 +320,17 @@ class ContactSensors:
         if lay is None or lay["model"] is not m or lay["buf"].shape[0] != n:
             lay = self._layout = self._build(m, n)
         buf = lay["buf"]
-        buf[:, :-1] = stepper.view("sensordata")
+        buf[:, :-1] = stepper.view("sensordata")  # and a 0 for the empty slots to read
         force, pos = buf[:, lay["force"]], buf[:, lay["pos"]]  # (N, P, W), (N, P, W, 3)
-        found = buf[:, lay["found"]].astype(np.int64)  # (N, S + 1)
-        valid = lay["rank"] < found[:, lay["owner"]]
-        over = found[:, :-1] > lay["limit"]
+        valid = buf[:, lay["slot"]] > 0
+        found = buf[:, lay["found"]]  # (N, S): contacts per sensor
+        over = found > lay["limit"]
         if over.any():
             force, pos, valid = self._overflow(stepper, lay, over, force, pos, valid)
-        total = np.cumsum(force, axis=2)[..., -1]  # in slot order, as a loop over the contacts adds
-        count = found[:, :-1] @ lay["per_pair"]
-        return {name: Contacts(count[:, p], force[:, p], pos[:, p], valid[:, p], total[:, p])
-                for p, name in enumerate(self.pairs)}
+        total = force.sum(2)
+        count = (found @ lay["per_pair"]).astype(np.int64)
+        force, pos, valid = force.transpose(1, 0, 2), pos.transpose(1, 0, 2, 3), valid.transpose(1, 0, 2)
+        return {name: Contacts(count[:, p], force[p], pos[p], valid[p], total[:, p]) for p, name in enumerate(self.pairs)}
 
     def _overflow(self, stepper, lay, over, force, pos, valid):
         """Widen the slots and fill the envs whose sensors overflowed from their `MjData`."""

@@ -42,9 +42,8 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-import yaml
 
-from hrirobust.core.config import check_positive, config_from_dict
+from hrirobust.core.config import check_positive, config_from_dict, read_yaml
 from hrirobust.core.errors import UsageError
 from hrirobust.humans import POPULATION_KIND
 from hrirobust.rl.ppo import PPOConfig
@@ -81,6 +80,10 @@ class CooptimizeConfig:
     """Ray cluster address (executor ray); default: start a local Ray."""
     seed: int = 0
     """Base seed; each member adds its own `seed`."""
+    base_steps: int = 0
+    """Train one shared base pair first, for this many steps, on the whole population (its hidden
+    parameters drawn per episode from the spec's regions), and start every member from it; then
+    `ppo.total_steps` is each member's fine-tuning budget. 0: every member starts from scratch."""
     min_success: float | None = None
     """Success (mean actions, `eval_success`) a member must reach; a member below it is retrained
     with a new seed up to `retries` times. Every member is marked `passed` against it."""
@@ -92,7 +95,7 @@ class CooptimizeConfig:
 
     def __post_init__(self):
         check_positive(self, "jobs")
-        check_positive(self, "eval_episodes", "retries", allow_zero=True)
+        check_positive(self, "eval_episodes", "retries", "base_steps", allow_zero=True)
         if self.min_success is not None:
             if not 0.0 <= self.min_success <= 1.0:
                 raise UsageError(f"--min-success {self.min_success} must be in [0, 1]")
@@ -121,13 +124,7 @@ def _region_of(s: float) -> str:
 
 def read_spec(path: str | Path, env: str | None = None, seed: int = 0) -> dict[str, Any]:
     """Parse a population spec into {env, env_kwargs, members: [...], splits: {...}}."""
-    p = Path(path)
-    if not str(path) or not p.is_file():
-        raise UsageError(f"--population {path}: no such file; give a population spec YAML (see docs/assistive.md)")
-    try:
-        spec = yaml.safe_load(p.read_text()) or {}
-    except yaml.YAMLError as e:
-        raise UsageError(f"--population {path}: not valid YAML ({e})") from e
+    spec = read_yaml(path, "--population", "give a population spec YAML (see docs/assistive.md)") or {}
     if not isinstance(spec, dict):
         raise UsageError(f"--population {path}: expected a mapping with env / members / penalties keys")
     _check_keys(spec, SPEC_KEYS, path, "")
@@ -183,12 +180,20 @@ def read_spec(path: str | Path, env: str | None = None, seed: int = 0) -> dict[s
     if not members:
         raise UsageError(f"--population {path}: the spec defines no members")
     for m in members:
+        if m["name"] == "base":
+            raise UsageError(f"--population {path}: 'base' is reserved for the shared base pair; rename that member")
         if not re.fullmatch(r"[A-Za-z0-9_.\-]+", m["name"]):
             raise UsageError(f"--population {path}: member name {m['name']!r} may only use letters, digits, _ . -")
     splits: dict[str, list[str]] = {}
     for m in members:
         splits.setdefault(m["split"], []).append(m["name"])
-    return {"env": env_id, "env_kwargs": env_kwargs, "members": members, "splits": splits}
+    base = {}
+    if "members" not in spec and env_id == "hrirobust/ItchScratching-v0":
+        itch = spec.get("itch") or {}
+        base = {"itch_mode": itch.get("mode", "line"), "itch_region": list(itch.get("regions", ["q1", "q2", "q3", "q4"]))}
+    penalties = sorted({m["c_p"] for m in members})
+    base["human_action_penalty"] = float(np.mean(penalties))
+    return {"env": env_id, "env_kwargs": env_kwargs, "members": members, "splits": splits, "base_env_kwargs": base}
 
 
 def _people(env_id: str, spec: dict, rng: np.random.Generator, path) -> list[dict]:
@@ -261,7 +266,13 @@ def train_member(job: dict) -> dict:
     seed = cfg.seed + job["seed"] + RETRY_SEED_STRIDE * job.get("attempt", 0)
     t0 = time.perf_counter()
     env = make_vec(job["env"], cfg.ppo.num_envs, **env_kwargs)
-    result = train_ppo(env, cfg.ppo, seed=seed)
+    ppo = cfg.ppo if "total_steps" not in job else dataclasses.replace(cfg.ppo, total_steps=job["total_steps"])
+    init = None
+    if job.get("init") is not None:  # warm start from the shared base pair
+        from hrirobust.rl.policies import policy_from_spec
+
+        init = {a: policy_from_spec(job["init"]["specs"][a], job["init"]["states"][a]) for a in ("robot", "human")}
+    result = train_ppo(env, ppo, seed=seed, policies=init)
     env.close()
     wall = time.perf_counter() - t0
     metrics = {"train_steps": result.global_step, "train_wall_s": round(wall, 1)}
@@ -340,10 +351,20 @@ def cooptimize(cfg: CooptimizeConfig, out: str | Path) -> dict:
     conf = dataclasses.asdict(cfg)
     jobs = [{"config": conf, "env": spec["env"], "env_kwargs": spec["env_kwargs"], **m} for m in spec["members"]]
     t0 = time.perf_counter()
-    task = progress.task("human-cooptimize", total=len(jobs))
+    task = progress.task("human-cooptimize", total=len(jobs) + bool(cfg.base_steps))
     results: list[dict | None] = [None] * len(jobs)
     attempts = [0] * len(jobs)
+    base = None
     with make_executor(cfg.executor, cfg.jobs, cfg.address) as ex:
+        if cfg.base_steps:
+            # the base pair lives in an env whose hidden parameters vary per episode: no member's params
+            base_kwargs = {k: v for k, v in spec["base_env_kwargs"].items() if k != "human_action_penalty"}
+            base = ex.submit(train_member, {
+                "config": conf, "env": spec["env"], "env_kwargs": {**spec["env_kwargs"], **base_kwargs},
+                "name": "base", "params": {}, "c_p": spec["base_env_kwargs"]["human_action_penalty"],
+                "seed": 0, "total_steps": cfg.base_steps}).result()
+            task.advance(1)
+            jobs = [{**j, "init": {"specs": base["specs"], "states": base["states"]}} for j in jobs]
         todo = list(range(len(jobs)))
         while todo:
             futures = [(i, ex.submit(train_member, {**jobs[i], "attempt": attempts[i]})) for i in todo]
@@ -372,6 +393,10 @@ def cooptimize(cfg: CooptimizeConfig, out: str | Path) -> dict:
                          "passed": _passed(r["metrics"], cfg.min_success)})
         w.save_jsonl(rows, "members.jsonl")
         w.meta.update({"env_id": spec["env"], "env_kwargs": spec["env_kwargs"], "splits": spec["splits"]})
+        if base is not None:
+            for agent in ("human", "robot"):
+                w.save_tensors(base["states"][agent], f"base-{agent}.safetensors")
+            w.meta["base"] = {"env_kwargs": spec["base_env_kwargs"], "metrics": base["metrics"]}
         summary = _summary(rows, spec["splits"])
         if cfg.min_success is not None:
             summary["members_below_min_success"] = len(failed)

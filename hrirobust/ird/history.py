@@ -20,6 +20,7 @@ from pathlib import Path
 import torch
 import yaml
 
+from hrirobust.core.config import read_yaml
 from hrirobust.core.errors import UsageError
 from hrirobust.envs.driving import core
 
@@ -118,15 +119,7 @@ def parse_history(data, source: str) -> History:
 
 def load_history(path: str | Path, what: str = "--history") -> History:
     p = Path(path)
-    if not p.is_file():
-        raise UsageError(f"{what} {p} does not exist; write a YAML file with 'mode' and 'designs' "
-                         "(an empty list starts a new design)")
-    try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        line = f" line {mark.line + 1}" if mark is not None else ""
-        raise UsageError(f"{what} {p}{line}: invalid YAML ({getattr(e, 'problem', e)})") from e
+    data = read_yaml(p, what, "write a YAML file with 'mode' and 'designs' (an empty list starts a new design)")
     return parse_history(data, f"{what} {p}")
 
 

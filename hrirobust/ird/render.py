@@ -6,8 +6,8 @@ import os
 from pathlib import Path
 
 import torch
-import yaml
 
+from hrirobust.core.config import read_yaml
 from hrirobust.core.errors import UsageError
 from hrirobust.envs.driving import core
 from hrirobust.envs.driving.render import render_png
@@ -21,12 +21,7 @@ def load_env(path: str | os.PathLike, what: str = "--env") -> torch.Tensor:
     """(8,) the environment of a YAML file: a mapping with an 'env' entry, a proposal.yaml (a
     list of such entries: the last) or a history (its last design)."""
     p = Path(path)
-    if not p.is_file():
-        raise UsageError(f"{what} {p} does not exist")
-    try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except yaml.YAMLError as e:
-        raise UsageError(f"{what} {p}: invalid YAML ({e})") from e
+    data = read_yaml(p, what)
     if isinstance(data, list) and data:
         data = data[-1]
     if isinstance(data, dict) and "designs" in data and data["designs"]:

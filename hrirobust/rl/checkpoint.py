@@ -10,7 +10,9 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import shutil
 from collections.abc import Mapping
+from pathlib import Path
 
 import torch
 
@@ -22,6 +24,36 @@ SCHEMA = 1
 NOT_IN_KEY = ("checkpoint_every", "update_threads", "fast_update")
 """Config keys a resumed run may change: how often it saves, its threads, which update path it takes
 (both paths compute the same update)."""
+
+
+def is_checkpoint(path: str | os.PathLike) -> bool:
+    """Whether `path` is a checkpoint this module wrote: a directory whose manifest says kind
+    "ppo-checkpoint" (the marker; only such a directory is ever removed)."""
+    p = Path(path)
+    if p.is_symlink() or not p.is_dir():
+        return False
+    try:
+        manifest = json.loads((p / "manifest.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(manifest, dict) and manifest.get("kind") == KIND
+
+
+def check_checkpoint_path(path: str | os.PathLike) -> None:
+    """A UsageError when `path` exists and is not a checkpoint (a user's file or folder): it is
+    never resumed from, written over or removed."""
+    p = Path(path)
+    if (p.exists() or p.is_symlink()) and not is_checkpoint(p):
+        raise UsageError(f"{p} exists and is not an hrirobust checkpoint (no ppo-checkpoint manifest); "
+                         "move it away: the checkpoint of this --out is written there")
+
+
+def remove_checkpoint(path: str | os.PathLike) -> bool:
+    """Remove the checkpoint at `path` if it carries the marker; returns whether it did."""
+    if not is_checkpoint(path):
+        return False
+    shutil.rmtree(path)
+    return True
 
 
 def config_key(cfg) -> dict:

@@ -6,8 +6,6 @@ higher layer) and passes it in; the CLI verb only parses flags, loads inputs and
 from __future__ import annotations
 
 import dataclasses
-import json
-import shutil
 import time
 from collections.abc import Iterable
 from pathlib import Path
@@ -15,9 +13,11 @@ from typing import Any
 
 import numpy as np
 
-from hrirobust.core.config import parse_sets, read_yaml_config, resolve_config
+from hrirobust.core.config import resolve_config
 from hrirobust.core.errors import UsageError
+from hrirobust.core.locks import writer_lock
 from hrirobust.core.rewards import RewardFn
+from hrirobust.rl.checkpoint import check_checkpoint_path, remove_checkpoint
 from hrirobust.rl.ppo import PPOConfig, train_ppo
 
 
@@ -57,12 +57,7 @@ ENV_PRESETS: dict[str, dict[str, Any]] = {
 def resolve_train_config(config_file=None, sets: Iterable[str] = (), **flags) -> PolicyTrainConfig:
     """defaults < env preset < YAML file < --set < flags (the env itself may come from any layer)."""
     first = resolve_config(PolicyTrainConfig, config_file, sets, **flags)
-    preset = ENV_PRESETS.get(first.env, {})
-    layered = [f"{k}={json.dumps(v)}" for k, v in preset.items()]
-    if config_file is not None:
-        layered += [f"{k}={json.dumps(v)}" for k, v in read_yaml_config(config_file).items()]
-    layered += [f"{k}={json.dumps(v)}" for k, v in parse_sets(sets).items()]
-    return resolve_config(PolicyTrainConfig, None, layered, **flags)
+    return resolve_config(PolicyTrainConfig, config_file, sets, presets=ENV_PRESETS.get(first.env), **flags)
 
 
 def load_init(path: str, env_id: str, hidden, activation: str):
@@ -108,16 +103,23 @@ def train_policy(cfg: PolicyTrainConfig, out: Path, fresh: bool = False,
     # fail before training, not after it, when the artifact could not be written
     if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not is_artifact(out))):
         raise UsageError(f"--out {out} exists and is not an artifact directory; choose another path or remove it")
-    init = load_init(cfg.init, cfg.env, cfg.hidden, cfg.activation) if cfg.init else None
-    env = make_vec_env(cfg.env, cfg.num_envs)
     ckpt = checkpoint_path(out)
-    if fresh and ckpt.exists():
-        shutil.rmtree(ckpt)
+    # a user's OUT.ckpt (file or folder) is never resumed from, overwritten or removed
+    check_checkpoint_path(ckpt)
+    with writer_lock(out), writer_lock(ckpt, "checkpoint"):
+        init = load_init(cfg.init, cfg.env, cfg.hidden, cfg.activation) if cfg.init else None
+        env = make_vec_env(cfg.env, cfg.num_envs)
+        if fresh:
+            remove_checkpoint(ckpt)
+        try:
+            return _train(cfg, out, ckpt, env, init, reward_fn, save_policy, evaluate)
+        finally:
+            env.close()
+
+
+def _train(cfg, out, ckpt, env, init, reward_fn, save_policy, evaluate) -> dict[str, Any]:
     t0 = time.perf_counter()
-    try:
-        res = train_ppo(env, cfg, cfg.seed, reward_fn=reward_fn, policies=init, checkpoint=ckpt)
-    finally:
-        env.close()
+    res = train_ppo(env, cfg, cfg.seed, reward_fn=reward_fn, policies=init, checkpoint=ckpt)
     train_s = time.perf_counter() - t0
     last = res.history[-1] if res.history else {}
     summary: dict[str, Any] = {
@@ -133,6 +135,5 @@ def train_policy(cfg: PolicyTrainConfig, out: Path, fresh: bool = False,
             summary.update({f"eval_{k}": v for k, v in ev.items()})
     inputs = ([cfg.reward] if cfg.reward != "true" else []) + ([cfg.init] if cfg.init else [])
     save_policy(out, res.policies, cfg.env, config=cfg, metrics=summary, inputs=inputs, history=res.history)
-    if ckpt.exists():
-        shutil.rmtree(ckpt, ignore_errors=True)
+    remove_checkpoint(ckpt)
     return summary

@@ -38,7 +38,7 @@ import mujoco
 import numpy as np
 
 from hrirobust.core.errors import UsageError
-from hrirobust.envs.physics import BatchStepper, ContactSensors
+from hrirobust.envs.physics import BatchStepper, ContactSensors, contact_forces
 
 ASSETS = Path(__file__).parent / "assets"
 AGENTS = ("robot", "human")
@@ -92,6 +92,9 @@ class TwoAgentVecEnv(gym.vector.VectorEnv):
     act_dims: dict[str, int] = {}
     contact_obs: dict[str, tuple[int, ...]] = {"robot": (-1,), "human": (-1,)}
     """Observation elements that are contact forces or flags: zero until something touches."""
+    force_keys: tuple[str, ...] = ()
+    """Step `info` keys holding (N,) contact forces in newtons (contact flags where the task has
+    no forces), which two-agent rollouts record."""
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, autoreset: bool = True,
                  render_mode: str | None = None):
@@ -127,7 +130,9 @@ class TwoAgentVecEnv(gym.vector.VectorEnv):
         return {}
 
     def hold_still(self, agent: str) -> None:
-        """Make `agent` a static partner that holds its reset posture (it is sent zero actions)."""
+        """Make `agent` a static partner that holds its reset posture (it is sent zero actions).
+        Servo tasks keep its reset targets; a task without servos (the 2-D reacher) has nothing
+        to hold, a zero action already leaves the agent where it is."""
 
     # -- gymnasium API --
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -301,19 +306,9 @@ class MujocoTask(TwoAgentVecEnv):
         self._stepper.step(c, self.substeps)
 
     def contact_forces(self, d: mujoco.MjData, group_a: np.ndarray, group_b: np.ndarray):
-        """Normal forces (k,), positions (k, 3) and geom pairs (k, 2) of contacts between two geom groups."""
-        n = d.ncon
-        if n == 0:
-            return np.zeros(0), np.zeros((0, 3)), np.zeros((0, 2), dtype=np.int64)
-        g = d.contact.geom[:n]
-        sel = (group_a[g[:, 0]] & group_b[g[:, 1]]) | (group_b[g[:, 0]] & group_a[g[:, 1]])
-        idx = np.flatnonzero(sel)
-        f = np.zeros(len(idx))
-        f6 = np.zeros(6)
-        for j, c in enumerate(idx):
-            mujoco.mj_contactForce(self.model, d, int(c), f6)
-            f[j] = f6[0]
-        return f, d.contact.pos[idx].copy(), g[idx].copy()
+        """Normal forces (k,), positions (k, 3) and geom pairs (k, 2) of one env's contacts between two
+        geom groups (`datas[i]`; the tasks read all envs at once through `contact_sensors`)."""
+        return contact_forces(self.model, d, group_a, group_b)
 
     def render_frame(self, row: int = 0, width: int = 480, height: int = 360) -> np.ndarray:
         # the GL backend (MUJOCO_GL) is chosen when mujoco is imported: hrirobust.envs sets it

@@ -31,7 +31,13 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from hrirobust.envs.assistive.core import CONTROL_DT, MujocoTask, StepOut, TwoAgentEnv, resolve_weights
+from hrirobust.envs.assistive.core import (
+    CONTROL_DT,
+    MujocoTask,
+    StepOut,
+    TwoAgentEnv,
+    resolve_weights,
+)
 
 N_FOOD = 8
 MOUTH_RADIUS = 0.03
@@ -77,6 +83,12 @@ class FeedingVecEnv(MujocoTask):
     feature_names = tuple(n for n, _ in FEATURES)
     feature_tags = tuple(t for _, t in FEATURES)
     reward_terms = REWARD_TERMS
+    force_keys = ("force_on_human", "spoon_force")
+    contact_pairs = {
+        "robot_human": ("subtree:robot_base", "subtree:torso"),
+        "spoon_human": ("body:tool", "subtree:torso"),
+        "food_human": (tuple(f"body:food{k}" for k in range(N_FOOD)), "subtree:torso", 1),  # slot k: food k
+    }
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, autoreset: bool = True,
                  render_mode: str | None = None, human_action_penalty: float = 0.0, robot_noise: float = 0.03,
@@ -126,15 +138,17 @@ class FeedingVecEnv(MujocoTask):
         self.prev_spoon[rows] = self.spoon[rows]
 
     def _read_state(self) -> None:
-        ds = self.datas
-        self.qpos = np.stack([d.qpos for d in ds])
-        self.spoon = np.stack([d.site_xpos[self.tool_site] for d in ds])
-        self.spoon_quat = np.stack([d.xquat[self.tool_body] for d in ds])
-        self.mouth = np.stack([d.site_xpos[self.mouth_site] for d in ds])
-        self.head_pos = np.stack([d.site_xpos[self.head_site] for d in ds])
-        self.head_quat = np.stack([d.xquat[self.head_body] for d in ds])
-        self.food = np.stack([d.xpos[self.food_bodies] for d in ds])  # (N, 8, 3)
-        self.food_vel = np.stack([d.qvel[self.food_dadr[:, None] + np.arange(3)] for d in ds])  # (N, 8, 3)
+        physics = self._stepper
+        physics.sync()  # envs changed through datas[i] (resets)
+        site_xpos, xquat = physics.view("site_xpos"), physics.view("xquat")
+        self.qpos = physics.qpos.copy()
+        self.spoon = site_xpos[:, self.tool_site].copy()
+        self.spoon_quat = xquat[:, self.tool_body].copy()
+        self.mouth = site_xpos[:, self.mouth_site].copy()
+        self.head_pos = site_xpos[:, self.head_site].copy()
+        self.head_quat = xquat[:, self.head_body].copy()
+        self.food = physics.view("xpos")[:, self.food_bodies]  # (N, 8, 3)
+        self.food_vel = physics.qvel[:, self.food_dadr[:, None] + np.arange(3)]  # (N, 8, 3)
 
     def _observe(self) -> dict[str, np.ndarray]:
         diff = self.spoon - self.mouth
@@ -147,23 +161,14 @@ class FeedingVecEnv(MujocoTask):
         prev_spoon = self.prev_spoon.copy()
         self._apply_and_step(a_robot, a_human)
         self._read_state()
-        n = self.num_envs
         active = self.status == 0
         d_mouth = np.linalg.norm(self.food - self.mouth[:, None], axis=2)
         d_spoon = np.linalg.norm(self.food - self.spoon[:, None], axis=2)
         delivered = active & (d_mouth < MOUTH_RADIUS)
         spilled = active & ~delivered & (d_spoon > SPILL_DISTANCE)
-        touching = np.zeros((n, N_FOOD), dtype=bool)
-        for i, d in enumerate(self.datas):
-            f_rh, _, _ = self.contact_forces(d, self.geom_is_robot, self.geom_is_human)
-            f_sh, _, _ = self.contact_forces(d, self.geom_is_tool, self.geom_is_human)
-            self.force_on_human[i], self.spoon_force[i] = f_rh.sum(), f_sh.sum()
-            k = d.ncon
-            if k:
-                g = d.contact.geom[:k]
-                for a, b in ((0, 1), (1, 0)):
-                    sel = self.geom_is_food[g[:, a]] & self.geom_is_human[g[:, b]]
-                    touching[i, self.geom_food[g[sel, a]]] = True
+        c = self.contact_sensors.read(self._stepper)  # contact sensors of all envs, no loop over envs
+        self.force_on_human, self.spoon_force = c["robot_human"].total, c["spoon_human"].total
+        touching = c["food_human"].valid[:, :N_FOOD]  # (N, 8): food k touches the person
         hit_now = active & ~delivered & ~self.hit & touching
         self.hit |= hit_now
         speed = np.linalg.norm(self.food_vel, axis=2)

@@ -53,7 +53,13 @@ import mujoco
 import numpy as np
 
 from hrirobust.core.errors import UsageError
-from hrirobust.envs.assistive.core import CONTROL_DT, MujocoTask, StepOut, TwoAgentEnv, resolve_weights
+from hrirobust.envs.assistive.core import (
+    CONTROL_DT,
+    MujocoTask,
+    StepOut,
+    TwoAgentEnv,
+    resolve_weights,
+)
 
 UPPER_LEN, UPPER_R = 0.279, 0.043
 FORE_LEN, FORE_R = 0.257, 0.033
@@ -71,6 +77,8 @@ WEIGHTS = {"distance": 1.0, "action": 0.01, "scratch": 5.0, "velocity": 0.25, "f
            "high_force": 0.05, "contact_nonarm": 0.0}
 PRESETS = {"default": WEIGHTS, "rigid": {**WEIGHTS, "distance": 2.0, "contact_nonarm": 0.05}}
 
+TRUNK_GEOMS = ("pelvis", "abdomen", "chest", "thigh_right", "thigh_left", "shin_right", "shin_left")
+"""The torso body's collision geoms that are not the left arm."""
 HUMAN_JOINTS = ("right_pecs_x", "right_pecs_y", "right_pecs_z", "right_shoulder_x", "right_shoulder_y",
                 "right_shoulder_z", "right_elbow", "right_forearm_roll", "right_wrist_x", "right_wrist_y")
 REWARD_TERMS = ("reward_distance", "reward_action", "reward_scratch", "reward_velocity",
@@ -117,6 +125,14 @@ class ItchScratchingVecEnv(MujocoTask):
     feature_tags = tuple(t for _, t in FEATURES)
     reward_terms = REWARD_TERMS
     contact_obs = {"robot": (-1,), "human": (-2, -1)}
+    force_keys = ("tool_force", "force_at_target", "force_on_human", "force_nonarm")
+    contact_pairs = {
+        "tool": ("body:tool", None),
+        "robot_human": ("subtree:robot_base", "subtree:torso"),
+        # the person but for the arms (geom_is_nonarm): head and neck, trunk and legs
+        "robot_nonarm": ("subtree:robot_base", ("body:head", *(f"geom:{g}" for g in TRUNK_GEOMS)), 2),
+        "tool_arm": ("body:tool", ("body:right_upper_arm", "body:right_forearm")),
+    }
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, autoreset: bool = True,
                  render_mode: str | None = None, itch_region: str | list | tuple = "all",
@@ -202,14 +218,16 @@ class ItchScratchingVecEnv(MujocoTask):
 
     def _read_state(self) -> None:
         """Batched copies of what observations, rewards and features need."""
-        ds = self.datas
-        self.qpos = np.stack([d.qpos for d in ds])
-        self.tool_pos = np.stack([d.site_xpos[self.tool_site] for d in ds])
-        self.tool_quat = np.stack([d.xquat[self.tool_body] for d in ds])
-        self.joints = np.stack([d.site_xpos[self.sites] for d in ds])  # (N, 3, 3)
-        limb = self.limb_bodies[self.itch_limb]
-        self.limb_pos = np.stack([d.xpos[b] for d, b in zip(ds, limb)])
-        self.limb_mat = np.stack([d.xmat[b].reshape(3, 3) for d, b in zip(ds, limb)])
+        physics = self._stepper
+        physics.sync()  # envs changed through datas[i] (resets, place_tool)
+        site_xpos = physics.view("site_xpos")
+        self.qpos = physics.qpos.copy()
+        self.tool_pos = site_xpos[:, self.tool_site].copy()
+        self.tool_quat = physics.view("xquat")[:, self.tool_body].copy()
+        self.joints = site_xpos[:, self.sites]  # (N, 3, 3)
+        rows, limb = np.arange(self.num_envs), self.limb_bodies[self.itch_limb]
+        self.limb_pos = physics.view("xpos")[rows, limb]
+        self.limb_mat = physics.view("xmat")[rows, limb].reshape(-1, 3, 3)
         self.target = self.limb_pos + np.einsum("nij,nj->ni", self.limb_mat, self.itch_pt)
 
     def _observe(self) -> dict[str, np.ndarray]:
@@ -229,27 +247,23 @@ class ItchScratchingVecEnv(MujocoTask):
     def _contacts(self) -> np.ndarray:
         """Per env: tool force, robot force on the human (anywhere, and off the arms), tool force at
         the target; returns scratched (N,)."""
-        n = self.num_envs
-        scratched = np.zeros(n, dtype=bool)
-        everything = np.ones(self.model.ngeom, dtype=bool)
-        for i, d in enumerate(self.datas):
-            f_tool, _, _ = self.contact_forces(d, self.geom_is_tool, everything)
-            f_rh, _, pairs = self.contact_forces(d, self.geom_is_robot, self.geom_is_human)
-            f_arm, pos, _ = self.contact_forces(d, self.geom_is_tool, self.geom_is_arm)
-            self.tool_force[i], self.force_on_human[i] = f_tool.sum(), f_rh.sum()
-            self.force_nonarm[i] = f_rh[self.geom_is_nonarm[pairs].any(1)].sum()
-            near = np.linalg.norm(pos - self.target[i], axis=1) < SCRATCH_RADIUS
-            self.force_at_target[i] = f_at = f_arm[near].sum()
-            if not near.any():
-                continue
-            w = f_arm[near] + 1e-9
-            p = (pos[near] * w[:, None]).sum(0) / w.sum()
-            local = self.limb_mat[i].T @ (p - self.limb_pos[i])
-            last = self.last_scratch[i]
-            moved = np.isnan(last[0]) or np.linalg.norm(local - last) > SCRATCH_MOVE
-            if moved and f_at < FORCE_LIMIT:
-                scratched[i] = True
-                self.last_scratch[i] = local
+        c = self.contact_sensors.read(self._stepper)  # contact sensors of all envs, no loop over envs
+        self.tool_force, self.force_on_human = c["tool"].total, c["robot_human"].total
+        self.force_nonarm = c["robot_nonarm"].total
+        _, f_arm, pos, valid, _ = c["tool_arm"]  # (N, slots), (N, slots, 3), (N, slots)
+        if not valid.any():  # the tool touches no arm
+            self.force_at_target = np.zeros(self.num_envs)
+            return np.zeros(self.num_envs, dtype=bool)
+        near = valid & (np.linalg.norm(pos - self.target[:, None], axis=2) < SCRATCH_RADIUS)
+        self.force_at_target = f_at = (f_arm * near).sum(1)
+        hit = near.any(1)
+        w = (f_arm + 1e-9) * near  # force-weighted contact point near the itch
+        p = (pos * w[:, :, None]).sum(1) / np.where(hit, w.sum(1), 1.0)[:, None]
+        local = np.einsum("nji,nj->ni", self.limb_mat, p - self.limb_pos)  # in the limb's frame
+        last = self.last_scratch
+        moved = np.isnan(last[:, 0]) | (np.linalg.norm(local - last, axis=1) > SCRATCH_MOVE)
+        scratched = hit & moved & (f_at < FORCE_LIMIT)
+        self.last_scratch[scratched] = local[scratched]
         return scratched
 
     def _advance(self, a_robot: np.ndarray, a_human: np.ndarray) -> StepOut:

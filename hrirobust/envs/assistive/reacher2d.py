@@ -59,6 +59,7 @@ class AssistiveReacherVecEnv(TwoAgentVecEnv):
     obs_dims = {"robot": 11, "human": 7}
     act_dims = {"robot": 2, "human": 2}
     contact_obs = {"robot": (10,), "human": (6,)}
+    force_keys = ("contact",)
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, autoreset: bool = True,
                  render_mode: str | None = None, alpha_range: tuple[float, float] = (-np.pi, np.pi),

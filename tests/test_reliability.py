@@ -1,0 +1,237 @@
+"""Issue 17: nothing the user owns is deleted, one writer per artifact, killed runs leave no orphans."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from hrirobust.core.artifacts import atomic_file, write_artifact
+from hrirobust.core.errors import UsageError
+from hrirobust.core.recipes import load_recipe, parse_recipe, path_hash, read_lock, run_recipe
+
+CLI = [sys.executable, "-m", "hrirobust.cli.main"]
+
+
+@pytest.fixture
+def workdir(tmp_path, monkeypatch):
+    w = tmp_path / "w"
+    w.mkdir()
+    monkeypatch.chdir(w)
+    return w
+
+
+def _snapshot(root: Path) -> dict[str, bytes | None]:
+    return {str(p.relative_to(root)): (p.read_bytes() if p.is_file() else None) for p in sorted(root.rglob("*"))}
+
+
+def _one_line(code, err):
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert code == 2 and len(lines) == 1 and "Traceback" not in err, err
+    return lines[0]
+
+
+# --------------------------------------------------------------------------- recipe outs are bounded
+
+FAILING = "vars: {out: runs}\nsteps:\n  - name: s\n    run: touch {out}/new; exit 3\n    outs: ['{out}']\n"
+
+
+@pytest.mark.parametrize("out, why", [
+    (".", "working directory"), ("..", "outside"), ("/tmp", "outside"), ("sub/..", "working directory"),
+    ("r.yaml", "recipe file"), ("runs/..", "working directory"),
+])
+def test_failing_step_never_deletes_the_tree_or_the_recipe(workdir, cli, out, why):
+    (workdir / "r.yaml").write_text(FAILING)
+    (workdir / "mine.txt").write_text("user data")
+    before = _snapshot(workdir.parent)
+    code, _, err = cli("recipe", "run", "r.yaml", "--set", f"out={out}")
+    assert why in _one_line(code, err)
+    assert _snapshot(workdir.parent) == before
+
+
+def test_out_holding_the_recipe_or_lock_is_refused(workdir):
+    (workdir / "cfg").mkdir()
+    with pytest.raises(UsageError, match="contains the recipe file"):
+        parse_recipe("steps:\n  - {name: s, run: 'true', outs: [cfg]}\n", "cfg/r.yaml")
+    with pytest.raises(UsageError, match="contains the lock file"):
+        parse_recipe("lock: runs/x/l.lock\nsteps:\n  - {name: s, run: 'true', outs: [runs/x]}\n", "r.yaml")
+
+
+def test_failing_step_removes_only_its_own_outs(workdir):
+    (workdir / "r.yaml").write_text(FAILING.replace("touch {out}/new", "mkdir -p {out} && touch {out}/new"))
+    (workdir / "mine.txt").write_text("user data")
+    res = run_recipe(load_recipe("r.yaml"))
+    assert res[0].status == "failed"
+    assert not (workdir / "runs").exists() and (workdir / "mine.txt").read_text() == "user data"
+
+
+# --------------------------------------------------------------------------- checkpoints carry a marker
+
+TINY = ["--env", "hrirobust/Reacher-v0", "--steps", "16", "--num-envs", "2", "--set", "n_steps=8", "--set", "epochs=1",
+        "--set", "minibatch_size=16", "--set", "hidden=8", "--set", "eval_episodes=0", "--set", "checkpoint_every=1"]
+
+
+def test_policy_train_never_removes_a_users_ckpt_folder(workdir, cli):
+    notes = workdir / "runs/pol.ckpt/notes.txt"
+    notes.parent.mkdir(parents=True)
+    notes.write_text("mine")
+    code, _, err = cli("policy-train", *TINY, "--out", "runs/pol")
+    assert "not an hrirobust checkpoint" in _one_line(code, err)
+    assert notes.read_text() == "mine" and not (workdir / "runs/pol").exists()
+
+
+def test_fresh_with_a_plain_ckpt_file_is_a_usage_error(workdir, cli):
+    (workdir / "pol.ckpt").write_text("mine")
+    code, _, err = cli("policy-train", *TINY, "--fresh", "--out", "pol")
+    assert "pol.ckpt" in _one_line(code, err)
+    assert (workdir / "pol.ckpt").read_text() == "mine"
+
+
+def test_policy_train_removes_its_own_marked_checkpoint(workdir, cli, monkeypatch):
+    from hrirobust.rl import checkpoint
+
+    removed = []
+    real = checkpoint.remove_checkpoint
+    monkeypatch.setattr("hrirobust.rl.train.remove_checkpoint", lambda p: removed.append(real(p)) or removed[-1])
+    code, _, err = cli("policy-train", *TINY, "--steps", "32", "--out", "pol")  # 2 iterations: 1 checkpoint
+    assert code == 0, err
+    assert removed == [True] and not (workdir / "pol.ckpt").exists() and (workdir / "pol/manifest.json").is_file()
+
+
+# --------------------------------------------------------------------------- stale temp dirs of killed writes
+
+def test_stale_temp_dirs_are_cleaned_on_the_next_write(workdir):
+    for name in (".tmp-a-abc_1234", ".tmp-a.ckpt-zz99zz99", ".tmp-ab-abc_1234", ".tmp-a-b-abc_1234", "x.tmp-a-abc_1234"):
+        (workdir / name).mkdir()
+        (workdir / name / "f").write_text("partial")
+    with write_artifact(workdir / "a", "demo"):
+        pass
+    left = sorted(p.name for p in workdir.iterdir())
+    assert ".tmp-a-abc_1234" not in left, "the stale temp dir of 'a' is removed"
+    assert {".tmp-a.ckpt-zz99zz99", ".tmp-ab-abc_1234", ".tmp-a-b-abc_1234", "x.tmp-a-abc_1234"} <= set(left)
+    with write_artifact(workdir / "a.ckpt", "demo"):
+        pass
+    assert not (workdir / ".tmp-a.ckpt-zz99zz99").exists()
+    (workdir / ".tmp-t.json-ab12cd34.json").write_text("{")
+    with atomic_file(workdir / "t.json") as f:
+        f.write("{}")
+    assert not (workdir / ".tmp-t.json-ab12cd34.json").exists()
+
+
+def test_an_artifact_moved_aside_by_a_killed_replace_is_restored(workdir):
+    with write_artifact(workdir / "old-a", "demo") as w:
+        w.meta["v"] = 1
+    os.replace(workdir / "old-a", workdir / ".old-a-0123abcd")  # the kill fell between the two renames
+    from hrirobust.core.artifacts import clean_stale, load_artifact
+
+    clean_stale(workdir / "a")
+    assert load_artifact(workdir / "a").meta == {"v": 1}
+
+
+# --------------------------------------------------------------------------- signals reach the steps
+
+def _live_in_group(pgid: int) -> list[int]:
+    alive = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[2]) == pgid and fields[0] != "Z":
+            alive.append(int(stat.parent.name))
+    return alive
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_sigterm_to_recipe_run_stops_the_step_and_removes_its_partial_out(workdir, jobs):
+    (workdir / "r.yaml").write_text(textwrap.dedent("""
+        steps:
+          - name: slow
+            run: echo $$ > ../pgid && echo partial > slow.txt && sleep 60 && echo done >> slow.txt
+            outs: [slow.txt]
+    """))
+    proc = subprocess.Popen([*CLI, "recipe", "run", "r.yaml", "--jobs", str(jobs)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    pgid_file = workdir.parent / "pgid"
+    try:
+        deadline = time.monotonic() + 60
+        while not ((workdir / "slow.txt").exists() and pgid_file.exists()) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert (workdir / "slow.txt").exists(), "the step never started"
+        proc.send_signal(signal.SIGTERM)  # to the runner only, not to its process group
+        assert proc.wait(timeout=30) == 128 + signal.SIGTERM, proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    pgid = int(pgid_file.read_text())
+    deadline = time.monotonic() + 5
+    while _live_in_group(pgid) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert _live_in_group(pgid) == [], "no process of the step is left"
+    assert not (workdir / "slow.txt").exists(), "the partial out is removed"
+    assert "slow" not in read_lock(load_recipe(workdir / "r.yaml").lock_path)
+
+
+def test_stale_outs_are_cleared_before_a_step_runs(workdir):
+    (workdir / "r.yaml").write_text("steps:\n  - {name: s, run: 'echo x >> log.txt', outs: [log.txt]}\n")
+    (workdir / "log.txt").write_text("left by a killed run\n")
+    run_recipe(load_recipe("r.yaml"))
+    assert (workdir / "log.txt").read_text() == "x\n"
+
+
+# --------------------------------------------------------------------------- one writer per artifact
+
+HOLD = ("import sys, time; from hrirobust.core.locks import writer_lock\n"
+        "with writer_lock(sys.argv[1]):\n    print('held', flush=True); time.sleep(60)\n")
+
+
+def test_a_second_writer_exits_2_naming_the_holder(workdir, cli):
+    holder = subprocess.Popen([sys.executable, "-c", HOLD, "runs/pol"], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        code, _, err = cli("policy-train", *TINY, "--out", "runs/pol")
+        assert f"pid {holder.pid}" in _one_line(code, err)
+        with pytest.raises(UsageError, match=f"pid {holder.pid}"):
+            with write_artifact(workdir / "runs/pol", "demo"):
+                pass
+        assert not (workdir / "runs/pol").exists()
+    finally:
+        holder.kill()
+        holder.wait()
+    # the kernel dropped the dead holder's lock: the next writer goes ahead
+    with write_artifact(workdir / "runs/pol", "demo"):
+        pass
+    assert [p.name for p in (workdir / "runs").iterdir()] == ["pol"], "no lock file is left behind"
+
+
+# --------------------------------------------------------------------------- quoting and identity
+
+def test_quoted_vars_keep_paths_with_spaces_and_quotes_one_word(workdir):
+    r = parse_recipe("vars: {out: \"it's a dir\"}\nsteps:\n  - name: s\n    run: mkdir -p {out!q} && touch {out!q}/f\n"
+                     "    outs: ['{out!q}/f']\n", "r.yaml")
+    assert r.steps[0].outs == ("it's a dir/f",)
+    assert run_recipe(r)[0].status == "ran"
+    assert (workdir / "it's a dir" / "f").is_file()
+
+
+def test_identical_rewrite_keeps_the_artifact_identity(workdir, monkeypatch):
+    import hrirobust.core.artifacts as arts
+
+    def write(created):
+        monkeypatch.setattr(arts, "_dt", type("D", (), {"datetime": type("T", (), {
+            "now": staticmethod(lambda tz=None: __import__("datetime").datetime(2026, 1, created))}),
+            "timezone": __import__("datetime").timezone}))
+        with write_artifact(workdir / "a", "demo", config={"x": 1}) as w:
+            w.save_json({"v": 1}, "v.json")
+        return path_hash(workdir / "a")
+
+    first = write(1)
+    assert write(2) == first, "a new creation time is not a change"
+    (workdir / "a" / "v.json").write_text('{"v": 2}')
+    assert path_hash(workdir / "a") != first, "an edited data file is a change"
