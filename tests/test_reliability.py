@@ -43,10 +43,14 @@ FAILING = "vars: {out: runs}\nsteps:\n  - name: s\n    run: touch {out}/new; exi
 
 
 @pytest.mark.parametrize("out, why", [
-    (".", "working directory"), ("..", "outside"), ("/tmp", "outside"), ("sub/..", "working directory"),
+    (".", "working directory"), ("..", "outside"), ("ABS", "outside"), ("sub/..", "working directory"),
     ("r.yaml", "recipe file"), ("runs/..", "working directory"),
 ])
 def test_failing_step_never_deletes_the_tree_or_the_recipe(workdir, cli, out, why):
+    # (the old code removed each of these when the step failed; all stay inside pytest's tmp_path)
+    if out == "ABS":
+        out = str(workdir.parent / "elsewhere")
+        (workdir.parent / "elsewhere").mkdir()
     (workdir / "r.yaml").write_text(FAILING)
     (workdir / "mine.txt").write_text("user data")
     before = _snapshot(workdir.parent)
@@ -235,3 +239,45 @@ def test_identical_rewrite_keeps_the_artifact_identity(workdir, monkeypatch):
     assert write(2) == first, "a new creation time is not a change"
     (workdir / "a" / "v.json").write_text('{"v": 2}')
     assert path_hash(workdir / "a") != first, "an edited data file is a change"
+
+
+def test_a_step_whose_out_has_a_live_writer_is_not_started(workdir):
+    (workdir / "r.yaml").write_text("steps:\n  - {name: s, run: 'echo new > out.txt', outs: [out.txt]}\n")
+    (workdir / "out.txt").write_text("being written\n")
+    holder = subprocess.Popen([sys.executable, "-c", HOLD, "out.txt"], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        res = run_recipe(load_recipe("r.yaml"))
+        assert res[0].status == "failed" and f"pid {holder.pid}" in res[0].detail
+        assert (workdir / "out.txt").read_text() == "being written\n", "the live writer's out is left alone"
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+# --------------------------------------------------------------------------- trust and seeds
+
+@pytest.mark.parametrize("how", ["set", "config"])
+def test_trust_remote_code_comes_only_from_its_flag(workdir, cli, how):
+    (workdir / "c.yaml").write_text("trust_remote_code: true\n")
+    args = ["--set", "trust_remote_code=true"] if how == "set" else ["--config", "c.yaml"]
+    code, _, err = cli("cos-generate", "--prompt", "p", *args)
+    assert "--trust-remote-code flag" in _one_line(code, err)
+
+
+def test_trust_remote_code_flag_is_kept():
+    from hrirobust.cli.cos import resolve
+    from hrirobust.cos.generate import GenerateConfig
+
+    assert resolve(GenerateConfig, None, [], trust_remote_code=True, prompt="p").trust_remote_code is True
+    assert resolve(GenerateConfig, None, [], prompt="p").trust_remote_code is False
+
+
+@pytest.mark.parametrize("seed", [-1, 2**32])
+def test_one_seed_rule_for_config_keys(seed):
+    from hrirobust.core.config import resolve_config
+    from hrirobust.rl.train import PolicyTrainConfig
+
+    with pytest.raises(UsageError, match="2\\*\\*32"):
+        resolve_config(PolicyTrainConfig, None, [f"seed={seed}"])
+    assert resolve_config(PolicyTrainConfig, None, [f"seed={2**32 - 1}"]).seed == 2**32 - 1

@@ -24,12 +24,13 @@ import os
 from pathlib import Path
 from typing import Any
 
+from hrirobust.core.config import SEED_LIMIT
 from hrirobust.core.errors import UsageError
 from hrirobust.core.locks import writer_lock
 
 OUTPUTS = ("out", "markdown", "video")
 """Parameters that name files the verb writes."""
-POSITIVE = {"steps", "num_envs", "episodes", "max_steps", "patience", "max_epochs", "batch_pairs",
+POSITIVE = {"steps", "num_envs", "episodes", "max_steps", "patience", "max_epochs",
             "particles", "candidates", "rounds", "seeds", "deploy", "jobs", "width", "height",
             "max_new_tokens", "batch_rows"}
 """Integer parameters for which 0 is meaningless (counts and sizes); every integer is >= 0."""
@@ -37,7 +38,6 @@ IN_PLACE = {"policy-train": {"init"}}
 """Inputs a verb documents it may replace in place (`policy-train --init P --out P` continues a run)."""
 DIR_OUTPUTS_BY_HELP = ("artifact",)
 """An output whose help mentions one of these words is a directory (an artifact)."""
-SEED_LIMIT = 2**32
 
 
 def _flag(param) -> str:
@@ -45,7 +45,7 @@ def _flag(param) -> str:
 
 
 def check_seed(value: int, what: str = "--seed") -> None:
-    """Seeds are integers in [0, 2**32) everywhere (numpy's and torch's common range)."""
+    """Seeds are integers in [0, 2**32) everywhere, flags and config keys alike (`core.config`)."""
     if not 0 <= value < SEED_LIMIT:
         raise UsageError(f"{what} {value}: a seed is an integer from 0 to 2**32-1")
 

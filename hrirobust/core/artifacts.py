@@ -6,7 +6,9 @@ manifest and the creation time, so an artifact describes itself and its provenan
 
 Writes go to a temporary sibling directory; the manifest is written last and the directory is
 renamed into place only when complete, so a killed writer never leaves a directory that loads,
-and an existing artifact is replaced only by a complete new one.
+and an existing artifact is replaced only by a complete new one. A writer holds the out's writer
+lock (`core.locks`) while it writes, and first removes what killed writes of the same out left
+beside it (`clean_stale`).
 
 Nothing here unpickles: tensors are safetensors or `.npz` loaded with `allow_pickle=False`.
 """

@@ -100,6 +100,28 @@ def writer_lock(path: str | os.PathLike, what: str = "--out") -> Iterator[None]:
                 os.close(fd)
 
 
+def held_elsewhere(path: str | os.PathLike) -> str | None:
+    """"pid N" when another process holds the writer lock of `path`, else None (a probe: it
+    takes nothing and creates nothing)."""
+    key = os.path.abspath(path)
+    if key in _held:
+        return None
+    lp = lock_path(key)
+    try:
+        fd = os.open(lp, os.O_RDONLY)
+    except OSError:
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except OSError:
+        return _holder(lp)
+    else:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return None
+    finally:
+        os.close(fd)
+
+
 def is_held_here(path: str | os.PathLike) -> bool:
     """Whether this process holds the writer lock of `path`."""
     return os.path.abspath(path) in _held

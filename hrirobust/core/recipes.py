@@ -59,6 +59,7 @@ import yaml
 
 from hrirobust.core.artifacts import MANIFEST, atomic_file, sha256_file
 from hrirobust.core.errors import UsageError
+from hrirobust.core.locks import held_elsewhere
 
 _VAR = re.compile(r"(?<!\$)\{([A-Za-z_][A-Za-z0-9_]*)(!q)?\}")
 # `{var}` at the start of a YAML value would parse as a flow mapping; protect it before parsing
@@ -533,6 +534,7 @@ class _Signals:
     def __init__(self) -> None:
         self.signum: int | None = None
         self._old: dict[int, Any] = {}
+        self._timer: threading.Timer | None = None
 
     def __enter__(self) -> _Signals:
         if threading.current_thread() is threading.main_thread():
@@ -545,11 +547,13 @@ class _Signals:
         self.signum = signum if first else self.signum
         forward_signal(signum)
         if first:
-            timer = threading.Timer(GRACE_S, forward_signal, (signal.SIGKILL,))
-            timer.daemon = True
-            timer.start()
+            self._timer = threading.Timer(GRACE_S, forward_signal, (signal.SIGKILL,))
+            self._timer.daemon = True
+            self._timer.start()
 
     def __exit__(self, *exc: object) -> None:
+        if self._timer is not None:  # every step has ended: nothing is left to kill
+            self._timer.cancel()
         for sig, old in self._old.items():
             signal.signal(sig, old)
 
@@ -614,12 +618,15 @@ def run_recipe(
     with _Signals() as sigs:
         try:
             with make_executor(executor, jobs, address, kind="thread") as ex:
-                results = _schedule(recipe, selected, lock, force, ex, jobs, capture,
-                                    on_event or (lambda *a: None), running, sigs)
+                try:
+                    results = _schedule(recipe, selected, lock, force, ex, jobs, capture,
+                                        on_event or (lambda *a: None), running, sigs)
+                except BaseException:
+                    forward_signal(signal.SIGTERM)  # stop the steps before the executor waits for them
+                    raise
         except BaseException:
-            # Interrupted another way: stop the steps, let the executor wait for them on the
-            # way out; the steps still marked running did not finish, so what they wrote is partial.
-            forward_signal(signal.SIGTERM)
+            # Interrupted another way (an exception, a signal in a thread without handlers): the
+            # steps still marked running did not finish, so what they wrote is partial.
             for started in running.values():
                 _remove_outs(recipe, started.step, started.before)
             raise
@@ -695,6 +702,11 @@ def _schedule(recipe: Recipe, selected: list[str], lock: dict[str, Any], force: 
             if ok and not force:
                 settle(n, StepResult(n, "up to date"))
                 continue
+            busy = next((f"{o} is being written by {h}" for o in step.outs
+                         if (h := held_elsewhere(Path(recipe.workdir) / o))), None)
+            if busy:  # e.g. the orphan of a killed run: leave it and its outs alone
+                settle(n, StepResult(n, "failed", detail=f"not started: {busy}"))
+                continue
             started = _Started(step, time.perf_counter(), {o: path_hash(o) for o in step.outs})
             _clear_outs(recipe, step, owners)
             notify("start", step, StepResult(n, "running", detail=why))
@@ -741,9 +753,9 @@ def _record(recipe: Recipe, step: Step, lock: dict[str, Any]) -> None:
 def _remove(recipe: Recipe, out: str) -> None:
     """Remove one out, checking its bounds again now (a step may have made a path component a
     symlink since the recipe was parsed)."""
-    if out_problem(out, recipe.workdir, recipe.path, recipe.lock_path):
-        return
     p = Path(recipe.workdir) / out
+    if out_problem(out, recipe.workdir, recipe.path, recipe.lock_path) or held_elsewhere(p):
+        return
     if p.is_dir() and not p.is_symlink():
         shutil.rmtree(p, ignore_errors=True)
     elif p.exists() or p.is_symlink():

@@ -53,6 +53,8 @@ def _parse_range(part: str, flag: str) -> list[float]:
         start, stop, step = (float(p) for p in pieces)
     except ValueError:
         raise UsageError(f"{flag} {part!r}: start, stop and step must be numbers, e.g. -3:3:0.1") from None
+    if not all(math.isfinite(x) for x in (start, stop, step)):
+        raise UsageError(f"{flag} {part!r}: start, stop and step must be finite numbers, e.g. -3:3:0.1")
     if not step > 0:
         raise UsageError(f"{flag} {part!r}: the step must be positive, e.g. -3:3:0.1")
     if stop < start:

@@ -107,6 +107,11 @@ class PPOConfig:
             raise UsageError("config keys 'gamma' must be in (0, 1] and 'gae_lambda' in [0, 1]")
         if self.lr <= 0:
             raise UsageError(f"config key 'lr' = {self.lr} must be positive")
+        if not self.hidden or any(h < 1 for h in self.hidden):
+            raise UsageError(f"config key 'hidden' = {list(self.hidden)}: give one or more layer widths >= 1")
+        for k in ("checkpoint_every", "clip_coef", "vf_coef", "ent_coef", "max_grad_norm"):
+            if getattr(self, k) < 0:
+                raise UsageError(f"config key '{k}' = {getattr(self, k)} must be at least 0")
 
     @property
     def batch_size(self) -> int:

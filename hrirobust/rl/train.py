@@ -36,6 +36,11 @@ class PolicyTrainConfig(PPOConfig):
     observation statistics this run starts from (fine-tuning, curricula, continuing a run past
     its step budget); the optimiser and the learning-rate schedule start afresh."""
 
+    def __post_init__(self):
+        super().__post_init__()
+        if self.eval_episodes < 0:
+            raise UsageError(f"config key 'eval_episodes' = {self.eval_episodes} must be at least 0 (0: skip)")
+
 
 # Hyperparameters per env; a YAML file, --set and flags override them.
 ENV_PRESETS: dict[str, dict[str, Any]] = {
@@ -109,12 +114,24 @@ def train_policy(cfg: PolicyTrainConfig, out: Path, fresh: bool = False,
     with writer_lock(out), writer_lock(ckpt, "checkpoint"):
         init = load_init(cfg.init, cfg.env, cfg.hidden, cfg.activation) if cfg.init else None
         env = make_vec_env(cfg.env, cfg.num_envs)
+        _check_autoreset(env, cfg.env)
         if fresh:
             remove_checkpoint(ckpt)
         try:
             return _train(cfg, out, ckpt, env, init, reward_fn, save_policy, evaluate)
         finally:
             env.close()
+
+
+def _check_autoreset(env, env_id: str) -> None:
+    """PPO here bootstraps from `info["final_obs"]` of the step an episode ends on (same-step
+    autoreset, `hrirobust.rl.vec`); an env that resets on the next step instead is refused."""
+    mode = getattr(env, "metadata", {}).get("autoreset_mode")
+    if mode is not None and not str(mode).endswith("SAME_STEP"):
+        env.close()
+        raise UsageError(f"--env {env_id} is a vector env that resets on the next step ({mode}); policy-train "
+                         "needs same-step autoreset: use an hrirobust/ env or a Gymnasium env without its own "
+                         "vector implementation")
 
 
 def _train(cfg, out, ckpt, env, init, reward_fn, save_policy, evaluate) -> dict[str, Any]:
