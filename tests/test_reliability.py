@@ -281,3 +281,25 @@ def test_one_seed_rule_for_config_keys(seed):
     with pytest.raises(UsageError, match="2\\*\\*32"):
         resolve_config(PolicyTrainConfig, None, [f"seed={seed}"])
     assert resolve_config(PolicyTrainConfig, None, [f"seed={2**32 - 1}"]).seed == 2**32 - 1
+
+
+def test_history_weights_and_envs_must_be_finite():
+    from hrirobust.ird.history import parse_history
+
+    env = {"car0": [0.0, 0.3], "car1": [0.1, 0.8], "cone0": [0.0, 0.5], "cone1": [-0.1, 0.9]}
+    w = {"car": 1.0, "lane": 2.0}
+    parse_history({"mode": "joint", "designs": [{"env": env, "weights": w}]}, "h.yaml")
+    with pytest.raises(UsageError, match="weights.lane must be a positive finite number"):
+        parse_history({"mode": "joint", "designs": [{"env": env, "weights": {**w, "lane": float("nan")}}]}, "h.yaml")
+    with pytest.raises(UsageError, match="env.car1 must be"):
+        parse_history({"mode": "joint", "designs": [{"env": {**env, "car1": [float("inf"), 0.0]}, "weights": w}]},
+                      "h.yaml")
+
+
+def test_non_utf8_jsonl_of_any_name_is_a_usage_error(tmp_path):
+    from hrirobust.cos.tasks import read_jsonl
+
+    p = tmp_path / "prompts.data"
+    p.write_bytes(b'{"prompt": "caf\xe9"}\n')
+    with pytest.raises(UsageError, match="is not UTF-8 text"):
+        read_jsonl(p, ("prompt",), "--input")

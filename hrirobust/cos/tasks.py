@@ -93,30 +93,33 @@ def read_jsonl(path: str | Path, required: Sequence[str] = (), flag: str = "--in
         raise UsageError(f"{flag} {p} does not exist")
     defaults = {k: v for k, v in (defaults or {}).items() if v not in (None, "")}
     rows = []
-    with open(p, encoding="utf-8") as f:
-        for n, line in enumerate(f, 1):
-            if not line.strip():
-                continue
-            try:
-                obj = json.loads(line)
-            except json.JSONDecodeError as e:
-                raise UsageError(f"{flag} {p} line {n}: not valid JSON ({e.msg})") from None
-            if not isinstance(obj, dict):
-                raise UsageError(f"{flag} {p} line {n}: expected a JSON object, got "
-                                 f"{type(obj).__name__}")
-            for key in required:
-                if key not in obj or obj[key] is None:
-                    if key in defaults:
-                        obj[key] = defaults[key]
-                        continue
-                    need = ", ".join(required)
-                    raise UsageError(f"{flag} {p} line {n}: missing field '{key}' (each line "
-                                     f"needs {need})")
-            for key, tp in (types or {}).items():
-                if key in obj and obj[key] is not None:
-                    obj[key] = _check_type(obj[key], tp, f"{flag} {p} line {n}: field '{key}'")
-            obj["_line"] = n
-            rows.append(obj)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise UsageError(f"{flag} {p} is not UTF-8 text (byte {e.start}); save it as UTF-8") from None
+    for n, line in enumerate(text.splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            obj = json.loads(line)
+        except json.JSONDecodeError as e:
+            raise UsageError(f"{flag} {p} line {n}: not valid JSON ({e.msg})") from None
+        if not isinstance(obj, dict):
+            raise UsageError(f"{flag} {p} line {n}: expected a JSON object, got "
+                             f"{type(obj).__name__}")
+        for key in required:
+            if key not in obj or obj[key] is None:
+                if key in defaults:
+                    obj[key] = defaults[key]
+                    continue
+                need = ", ".join(required)
+                raise UsageError(f"{flag} {p} line {n}: missing field '{key}' (each line "
+                                 f"needs {need})")
+        for key, tp in (types or {}).items():
+            if key in obj and obj[key] is not None:
+                obj[key] = _check_type(obj[key], tp, f"{flag} {p} line {n}: field '{key}'")
+        obj["_line"] = n
+        rows.append(obj)
     if not rows:
         raise UsageError(f"{flag} {p} has no lines; give one JSON object per line")
     return rows

@@ -15,6 +15,7 @@ weighs a feature no earlier design did adds that feature from then on (thesis §
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 
 import torch
@@ -69,8 +70,8 @@ def env_from_dict(d, where: str) -> torch.Tensor:
     for k in ENV_KEYS:
         p = d[k]
         if not (isinstance(p, (list, tuple)) and len(p) == 2
-                and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in p)):
-            raise UsageError(f"{where}: env.{k} must be [x, y] numbers, got {p!r}")
+                and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in p)):
+            raise UsageError(f"{where}: env.{k} must be [x, y] finite numbers, got {p!r}")
         vals.extend(float(x) for x in p)
     return torch.tensor(vals, dtype=torch.float32)
 
@@ -83,8 +84,8 @@ def weights_from_dict(d, where: str) -> dict[str, float]:
     for k, v in d.items():
         if k not in core.FEATURES:
             raise UsageError(f"{where}: unknown feature {k!r} in weights; features: {', '.join(core.FEATURES)}")
-        if not isinstance(v, (int, float)) or isinstance(v, bool) or v <= 0:
-            raise UsageError(f"{where}: weights.{k} must be a positive number, got {v!r}")
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v <= 0:
+            raise UsageError(f"{where}: weights.{k} must be a positive finite number, got {v!r}")
         out[k] = float(v)
     if "car" not in out:
         raise UsageError(f"{where}: weights need 'car' (the unit weight the others are relative to)")
