@@ -196,3 +196,31 @@ def test_itch_contact_sensors_match_the_task_geom_groups():
     assert np.array_equal(sides("robot_human", 1), env.geom_is_human)
     assert np.array_equal(sides("tool_arm", 1), env.geom_is_arm)
     assert np.array_equal(sides("tool", 0), env.geom_is_tool)
+
+
+def test_sync_of_envs_touched_out_of_order():
+    """Envs changed in any order (feeding parks food of row 5, then of row 0) sync in one call."""
+    m = mujoco.MjModel.from_xml_path(str(ASSETS / "scene_itch.xml"))
+    physics = BatchStepper(m, 6)
+    for i in (5, 0, 3):
+        d = physics.datas[i]
+        d.qpos[0] += 0.01 * (i + 1)
+    physics.sync()
+    for i in (5, 0, 3):
+        ref = mujoco.MjData(m)
+        mujoco.mj_setState(m, ref, np.asarray(physics.batch.state[i]), mujoco.mjtState.mjSTATE_INTEGRATION)
+        mujoco.mj_forward(m, ref)
+        assert np.array_equal(physics.view("xpos")[i], ref.xpos)
+
+
+def test_feeding_vector_env_runs_through_autoresets():
+    from hrirobust.envs.assistive.feeding import FeedingVecEnv
+
+    env = FeedingVecEnv(6, max_episode_steps=3)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(7):
+        act = {a: rng.uniform(-1, 1, (6, env.act_dims[a])) for a in ("robot", "human")}
+        obs, rew, term, trunc, info = env.step(act)
+        assert np.isfinite(rew).all()
+    env.close()

@@ -303,3 +303,16 @@ def test_non_utf8_jsonl_of_any_name_is_a_usage_error(tmp_path):
     p.write_bytes(b'{"prompt": "caf\xe9"}\n')
     with pytest.raises(UsageError, match="is not UTF-8 text"):
         read_jsonl(p, ("prompt",), "--input")
+
+
+def test_a_prompt_past_the_models_context_is_a_usage_error():
+    from types import SimpleNamespace
+
+    from hrirobust.cos.models import PromptStyle, branch_ids
+
+    lm = SimpleNamespace(tokenizer=lambda text, add_special_tokens: {"input_ids": list(range(len(text.split())))},
+                         model=SimpleNamespace(config=SimpleNamespace(max_position_embeddings=16)))
+    style = PromptStyle(chat=False)
+    assert len(branch_ids(lm, style, "a " * 5, None)) == 5
+    with pytest.raises(UsageError, match="20 tokens, at or past the model's context of 16 tokens"):
+        branch_ids(lm, style, "a " * 20, None)

@@ -398,7 +398,17 @@ def branch_ids(lm: LoadedLM, style: PromptStyle, prompt: str, context: str | Non
         ids = tok(text, add_special_tokens=True)["input_ids"]
     if not ids:
         raise UsageError("the prompt is empty after formatting; give a --prompt or a --context")
+    limit = context_limit(lm)
+    if limit is not None and len(ids) >= limit:
+        raise UsageError(f"the prompt with its context is {len(ids)} tokens, at or past the model's context of "
+                         f"{limit} tokens; shorten the --prompt or --context")
     return list(ids)
+
+
+def context_limit(lm: LoadedLM) -> int | None:
+    """The model's context length in tokens (its config's `max_position_embeddings`), if it has one."""
+    n = getattr(getattr(lm.model, "config", None), "max_position_embeddings", None)
+    return int(n) if isinstance(n, int) and n > 0 else None
 
 
 def text_ids(lm: LoadedLM, style: PromptStyle, text: str, after_prefix: bool = False) -> list[int]:

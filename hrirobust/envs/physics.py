@@ -152,7 +152,7 @@ class BatchStepper:
         if self._seen:
             rows = self._write_back()
             if rows:
-                self.batch.forward(rows)
+                self.batch.forward(sorted(rows))  # the batch API takes sorted, unique ids
 
     def step(self, ctrl: np.ndarray, nstep: int) -> None:
         """Set every env's controls to its row of `ctrl` (N, nu) and run `nstep` MuJoCo steps."""
