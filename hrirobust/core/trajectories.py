@@ -22,8 +22,36 @@ KIND = "trajectories"
 SCHEMA = 1
 
 
+class _Episodes:
+    """What every padded episode set has: `rewards` (n, T), `lengths` (n,), `features` and
+    their names and tags."""
+
+    rewards: np.ndarray
+    lengths: np.ndarray
+    features: np.ndarray
+    feature_names: tuple[str, ...]
+    feature_tags: tuple[str, ...]
+
+    def _check_features(self) -> None:
+        if self.features.shape[2] != len(self.feature_names) or len(self.feature_names) != len(self.feature_tags):
+            raise ValueError("features, feature_names and feature_tags disagree in size")
+
+    def __len__(self) -> int:
+        return self.rewards.shape[0]
+
+    @property
+    def mask(self) -> np.ndarray:
+        """(n, T) True on real steps."""
+        return np.arange(self.rewards.shape[1])[None, :] < self.lengths[:, None]
+
+    @property
+    def returns(self) -> np.ndarray:
+        """(n,) true return of each episode."""
+        return (self.rewards * self.mask).sum(axis=1)
+
+
 @dataclasses.dataclass(frozen=True)
-class Trajectories:
+class Trajectories(_Episodes):
     """A batch of episodes, padded along time."""
 
     obs: np.ndarray
@@ -54,21 +82,7 @@ class Trajectories:
                 raise ValueError(f"{name} has shape {a.shape}, expected ({n}, {t}, ...)")
         if self.lengths.shape != (n,):
             raise ValueError(f"lengths has shape {self.lengths.shape}, expected ({n},)")
-        if self.features.shape[2] != len(self.feature_names) or len(self.feature_names) != len(self.feature_tags):
-            raise ValueError("features, feature_names and feature_tags disagree in size")
-
-    def __len__(self) -> int:
-        return self.rewards.shape[0]
-
-    @property
-    def mask(self) -> np.ndarray:
-        """(n, T) True on real steps."""
-        return np.arange(self.rewards.shape[1])[None, :] < self.lengths[:, None]
-
-    @property
-    def returns(self) -> np.ndarray:
-        """(n,) true return of each episode."""
-        return (self.rewards * self.mask).sum(axis=1)
+        self._check_features()
 
     def subset(self, idx: Any) -> Trajectories:
         idx = np.asarray(idx)
@@ -146,7 +160,7 @@ AGENTS = ("robot", "human")
 
 
 @dataclasses.dataclass(frozen=True)
-class PairTrajectories:
+class PairTrajectories(_Episodes):
     """Episodes of a robot and a human acting together in a two-agent task, padded along time.
 
     Stored as an artifact of kind "pair-trajectories" (arrays in `trajectories.npz`; the dict
@@ -209,21 +223,7 @@ class PairTrajectories:
         for name in ("lengths", "success"):
             if getattr(self, name).shape != (n,):
                 raise ValueError(f"{name} has shape {getattr(self, name).shape}, expected ({n},)")
-        if self.features.shape[2] != len(self.feature_names) or len(self.feature_names) != len(self.feature_tags):
-            raise ValueError("features, feature_names and feature_tags disagree in size")
-
-    def __len__(self) -> int:
-        return self.rewards.shape[0]
-
-    @property
-    def mask(self) -> np.ndarray:
-        """(n, T) True on real steps."""
-        return np.arange(self.rewards.shape[1])[None, :] < self.lengths[:, None]
-
-    @property
-    def returns(self) -> np.ndarray:
-        """(n,) true return of each episode."""
-        return (self.rewards * self.mask).sum(axis=1)
+        self._check_features()
 
     def for_agent(self, agent: str) -> Trajectories:
         """One agent's view: its observations and actions with the shared features, rewards,
