@@ -16,10 +16,10 @@ ORDER = 40
 Opt = typer.Option
 
 
-def _policy(spec: Optional[str], agent: str):
+def _policy(spec: Optional[str], agent: str, single_agent_ok: bool = False):
     from hrirobust.humans.partners import load_partner
 
-    return load_partner(spec, agent)
+    return load_partner(spec, agent, single_agent_ok)
 
 
 def register(app: typer.Typer) -> None:
@@ -132,7 +132,7 @@ def register(app: typer.Typer) -> None:
         if steps is not None and steps < 1:
             raise UsageError(f"--steps {steps} must be at least 1")
         specs = {"robot": robot, "human": human}
-        policies = {a: _pair_policy(s, a) for a, s in specs.items()}
+        policies = {a: _policy(s, a, single_agent_ok=True) for a, s in specs.items()}
         # a member is a person: the human's env wins, a robot member must come from the same env
         members = {a: member_env(s) for a, s in specs.items()}
         member = members["human"] or members["robot"]
@@ -162,16 +162,3 @@ def register(app: typer.Typer) -> None:
                                                    "deterministic": deterministic, "seed": seed},
                                inputs=inputs, metrics=metrics)
         emit({"out": str(out), "env": env, **metrics}, fmt, title="pair-rollout")
-
-
-def _pair_policy(spec: str, agent: str):
-    """`load_partner`, except that a single-agent policy artifact (a robot trained with
-    `policy-train` on a static- or fixed-human env) also serves as `agent`."""
-    from hrirobust.humans.partners import load_partner
-
-    if spec == "static" or "#" in spec:
-        return load_partner(spec, agent)
-    from hrirobust.rl.policies import load_policies, load_policy
-
-    agents, _ = load_policies(spec, f"--{agent}")
-    return load_policy(spec, agent=agent if agent in agents or len(agents) != 1 else None, what=f"--{agent}")

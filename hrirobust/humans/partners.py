@@ -11,8 +11,11 @@ from hrirobust.core.errors import UsageError
 from hrirobust.envs.assistive import wrappers
 
 
-def load_partner(spec: str | None, agent: str):
-    """None or "static" -> None; a policy artifact path, or `POPULATION#member`, -> that agent's Policy."""
+def load_partner(spec: str | None, agent: str, single_agent_ok: bool = False):
+    """None or "static" -> None; a policy artifact path, or `POPULATION#member`, -> that agent's Policy.
+
+    With `single_agent_ok`, a single-agent policy artifact (a robot trained with `policy-train` on
+    a static- or fixed-human env) also serves as `agent`."""
     if spec is None or spec == "static":
         return None
     if not isinstance(spec, str):
@@ -22,8 +25,12 @@ def load_partner(spec: str | None, agent: str):
 
         path, member = spec.rsplit("#", 1)
         return load_member_policy(path, member, agent)
-    from hrirobust.rl.policies import load_policy
+    from hrirobust.rl.policies import load_policies, load_policy
 
+    if single_agent_ok:
+        agents, _ = load_policies(spec, f"--{agent}")
+        if agent not in agents and len(agents) == 1:
+            return load_policy(spec, agent=None, what=f"--{agent}")
     return load_policy(spec, agent=agent, what=f"--{agent}")
 
 
