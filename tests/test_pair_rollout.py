@@ -194,3 +194,16 @@ def test_a_policy_of_other_spaces_is_one_line(tmp_path, cli):
     code, _, err = cli("pair-rollout", "--env", ITCH, "--robot", tmp_path / "p", "--human", "static",
                        "--episodes", "1", "--steps", "2", "--out", tmp_path / "o")
     _one_line(code, err, "--robot", "10 observations")
+
+
+def test_load_partner_takes_a_single_agent_robot_only_when_asked(tmp_path):
+    from hrirobust.core.errors import UsageError
+    from hrirobust.humans.partners import load_partner
+    from hrirobust.rl.policies import Policy, save_policy
+
+    box = {"type": "box", "shape": [30], "low": [-1.0] * 30, "high": [1.0] * 30}
+    act = {"type": "box", "shape": [7], "low": [-1.0] * 7, "high": [1.0] * 7}
+    save_policy(tmp_path / "robot", Policy(box, act, (8,)), "hrirobust/ItchScratchingStaticHuman-v0")
+    assert load_partner(str(tmp_path / "robot"), "robot", single_agent_ok=True).act(np.zeros((2, 30))).shape == (2, 7)
+    with pytest.raises(UsageError, match="has no agent 'robot'"):
+        load_partner(str(tmp_path / "robot"), "robot")
