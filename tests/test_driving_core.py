@@ -43,26 +43,30 @@ def test_batched_step_equals_rows_alone(rng):
         assert torch.equal(core.step(s[i:i + 1], u[i:i + 1])[0], batched[i])
 
 
-def test_features_on_hand_built_states():
+def test_features_are_the_unnormalised_densities_of_the_authors_code():
+    """rdb-cl worlds/week6.py: Gaussian densities with sigmas car (0.0375, 0.16), cones
+    (0.0375, 0.32), lane 0.16; speed (v - 0.8)^2 capped at 0.5; control 2|u|^2; fences from a
+    crash line at +-0.14125, capped at 3 lane widths."""
     zero = torch.zeros(1, 2)
     phi = core.features(state(x=core.GOAL_LANE, v=core.GOAL_SPEED), zero)[0]
     assert phi[F["speed"]] == 0 and phi[F["control"]] == 0
-    assert phi[F["lane"]] == pytest.approx(1.0)
+    assert phi[F["lane"]] == pytest.approx(1 / (math.sqrt(2 * math.pi) * 0.16))
     assert phi[F["car"]] == pytest.approx(0, abs=1e-6) and phi[F["obstacle"]] == pytest.approx(0, abs=1e-6)
     assert phi[F["fence"]] == 0
-    # slower than the goal speed, full steering and throttle
     phi = core.features(state(v=0.4), torch.tensor([[core.STEER_BOUND, core.THROTTLE_BOUND]]))[0]
-    assert phi[F["speed"]] == pytest.approx(-1.0)
-    assert phi[F["control"]] == pytest.approx(-1.0)
-    assert phi[F["lane"]] == pytest.approx(math.exp(-0.5 * (core.LANE_WIDTH / core.LANE_SIGMA) ** 2))
-    # on top of one car and one cone
+    assert phi[F["speed"]] == pytest.approx(-0.16)
+    assert phi[F["control"]] == pytest.approx(-2 * (0.3 ** 2 + 0.5 ** 2))
+    assert phi[F["lane"]] == pytest.approx(math.exp(-0.5 * (0.13 / 0.16) ** 2) / (math.sqrt(2 * math.pi) * 0.16))
+    assert core.features(state(v=2.0), zero)[0, F["speed"]] == pytest.approx(-0.25)  # capped at 0.5
+    # on top of one car and one cone: the densities' peaks
     env = [0.0, 0.0, 0.13, 9.0, 0.0, 0.0, 0.13, 9.0]
     phi = core.features(state(env=env), zero)[0]
-    assert phi[F["car"]] == pytest.approx(-1.0, abs=1e-4)
-    assert phi[F["obstacle"]] == pytest.approx(-1.0, abs=1e-4)
-    # a lane width outside the right fence; far outside is capped
-    phi = core.features(state(x=core.FENCES[1] + core.LANE_WIDTH), zero)[0]
-    assert phi[F["fence"]] == pytest.approx(-1.0)
+    assert phi[F["car"]] == pytest.approx(-1 / (2 * math.pi * 0.0375 * 0.16), rel=1e-4)
+    assert phi[F["obstacle"]] == pytest.approx(-1 / (2 * math.pi * 0.0375 * 0.32), rel=1e-4)
+    # fences: crash lines just outside the outer lane centres; far outside is capped
+    assert core.FENCE_LINE == pytest.approx(0.14125)
+    assert core.features(state(x=0.2), zero)[0, F["fence"]] == pytest.approx(-(0.2 - 0.14125))
+    assert core.features(state(x=-0.2), zero)[0, F["fence"]] == pytest.approx(-(0.2 - 0.14125))
     assert core.features(state(x=-5.0), zero)[0, F["fence"]] == pytest.approx(-core.FENCE_CAP)
 
 
@@ -102,15 +106,25 @@ def test_rollout_matches_repeated_steps(rng):
         assert torch.allclose(feats[:, t], core.features(s, u[:, t]))
 
 
-def test_distributions_filter_colliding_starts_and_deploy_is_closer(rng):
+def test_distributions_are_the_authors_grids_and_deploy_is_closer(rng):
+    assert M_DEVEL.count() == 274_400  # the thesis' "274k"
+    assert M_DEPLOY.count() == 98_000
     dev, dep = M_DEVEL.sample(2000, rng), M_DEPLOY.sample(2000, rng)
     for d, env in ((M_DEVEL, dev), (M_DEPLOY, dep)):
         assert d.valid(env).all()
-        pts = env.reshape(-1, 4, 2)
-        assert (pts[:, :2].norm(dim=-1) >= d.min_car_gap).all()
-    # deploy draws the cars closer to the ego car
-    assert dep.reshape(-1, 4, 2)[:, :2].norm(dim=-1).mean() < dev.reshape(-1, 4, 2)[:, :2].norm(dim=-1).mean()
+        assert (env[:, 0] == 0.0).all() and (env[:, 2] == pytest.approx(-core.LANE_WIDTH))
+        # rdb-cl's filter: no cone in the ego lane, no car on the ego car's nose
+        assert (env[:, [4, 6]].abs() >= core.CAR_WIDTH).all()
+        on_nose = (env[:, 1] > -core.CAR_LENGTH) & (env[:, 1] < 2 * core.CAR_LENGTH)
+        assert not on_nose.any()
+    # deploy draws the cars closer to the ego car: a heavier tail of difficulty
+    assert dep[:, [1, 3]].abs().mean() < dev[:, [1, 3]].abs().mean()
     assert core.difficulty(dep).mean() > core.difficulty(dev).mean()
+    # most of M_devel is nearly empty around the ego car; dense scenes are rare
+    d = core.difficulty(M_DEVEL.enumerate())
+    assert float(d.median()) < 0.4 * float(d.max())
+    hard = M_DEVEL.hardest(1000)
+    assert hard.shape == (1000, 8) and core.difficulty(hard).min() >= torch.quantile(d, 0.99)
     assert M_DEVEL.sample(5, np.random.default_rng(3)).equal(M_DEVEL.sample(5, np.random.default_rng(3)))
 
 

@@ -48,21 +48,30 @@ def test_difficulty_and_random_scores(rng):
         scores_for("oracle", belief, c, torch.ones(2, 6), cache, rng)
 
 
-def test_sign_flip_test_is_exact():
+def test_sign_flip_test_is_exact_for_small_n_and_sampled_past_it():
     assert sign_flip_test(np.array([-1.0, -2.0, -3.0])) == pytest.approx(1 / 8)
     assert sign_flip_test(np.array([1.0, 2.0, 3.0])) == pytest.approx(1.0)
     assert sign_flip_test(np.array([-1.0, 1.0])) == pytest.approx(0.75)
+    # n = 40 would be 2^40 patterns: Monte Carlo, close to the exact tail of all-negative = tiny
+    assert sign_flip_test(-np.ones(40)) == pytest.approx(1 / 20001)
+    d = np.random.default_rng(0).normal(0, 1, 30)
+    assert 0.0 < sign_flip_test(d) < 1.0
 
 
 def test_summary_compares_infogain_with_each_baseline_over_seeds():
     rows = []
     for seed in range(4):
         for m, r in (("infogain", 0.1), ("random", 0.2), ("difficulty", 0.15)):
-            rows.append({"mode": "joint", "method": m, "seed": seed, "iteration": 2,
-                         "regret_mean": r + 0.01 * seed, "regret_proxy": r, "violations_mean": 1.0,
-                         "ratio_next": float("nan")})
+            for it in (0, 2):
+                rows.append({"mode": "joint", "method": m, "seed": seed, "iteration": it,
+                             "regret_samples": r + 0.01 * seed + (0.5 if it == 0 else 0.0),
+                             "regret_mean": r + 0.01 * seed, "regret_proxy": r, "violations_samples": 1.0,
+                             "w_star_percentile": 0.5, "ratio_next": float("nan")})
     table, tests = summarise(rows)
     assert {t["comparison"] for t in tests if t["mode"] == "joint"} == {"infogain < random", "infogain < difficulty"}
-    t = next(t for t in tests if t["comparison"] == "infogain < random" and t["mode"] == "joint")
+    assert {t["metric"] for t in tests} == {"regret_samples", "regret_mean"}
+    assert {t["mode"] for t in tests} == {"joint"}  # modes are never pooled
+    t = next(t for t in tests if t["comparison"] == "infogain < random" and t["metric"] == "regret_samples")
     assert t["wins"] == 4 and t["p_sign_flip"] == pytest.approx(1 / 16) and t["mean_diff"] == pytest.approx(-0.1)
-    assert next(r for r in table if r["method"] == "infogain" and r["mode"] == "joint")["n"] == 4
+    row = next(r for r in table if r["method"] == "infogain" and r["mode"] == "joint")
+    assert row["n"] == 4 and row["regret_samples_first"] == pytest.approx(row["regret_samples"] + 0.5)

@@ -42,7 +42,7 @@ def test_history_round_trips(tmp_path):
     ({"env": ENV}, "designs[1] must have 'env' and 'weights'"),
     ({"env": {**ENV, "car1": [0.1]}, "weights": {"car": 1.0}}, "designs[1]: env.car1"),
     ({"env": ENV, "weights": {"car": 1.0, "sped": 2.0}}, "designs[1]: unknown feature 'sped'"),
-    ({"env": ENV, "weights": {"speed": 2.0}}, "designs[1]: weights need 'car'"),
+    ({"env": ENV, "weights": {"speed": -2.0}}, "designs[1]: weights.speed must be a positive"),
 ])
 def test_malformed_history_exits_2_naming_the_entry(tmp_path, cli, bad, needle):
     p = _history(tmp_path, [{"env": ENV, "weights": {"car": 1.0}}, bad])
@@ -94,15 +94,22 @@ def test_a_design_adding_a_feature_reinfers_the_belief(tmp_path, cli):
 
 def test_interactive_loop_reads_weights_from_stdin(tmp_path, cli, monkeypatch):
     p = _history(tmp_path, [])
-    answers = "speed=2 control=1 lane=1 car=1 obstacle=1 fence=2\n\nq\n"
+    answers = "speed=2 control=1 lane=1 car=1 obstacle=1 fence=2\nspeed=3\nspeed=-1 keep\n\nq\n"
     monkeypatch.setattr("sys.stdin", io.StringIO(answers))
     code, out, err = cli("ird-propose", "--history", p, "--interactive", "--out", tmp_path / "s",
                          "--method", "random", *TINY)
     assert code == 0, err
     assert "Weights for speed, control, lane, car, obstacle, fence" in out
+    assert "Using: speed=2, control=1, lane=1, car=1, obstacle=1, fence=2" in out  # echoed in full
+    assert "no weight given for control" in out  # a partial answer without 'keep' is refused
+    assert "weights must be positive" in out  # what the history loader would reject, refused
+    assert "Stopping the design loop" in out
     h = load_history(tmp_path / "s.history.yaml")
     assert len(h.designs) == 2  # the typed weights, then the accepted estimate; q stops
     assert h.designs[0].weights["fence"] == 2.0
+    rounds = sorted(p.name for p in (tmp_path / "s.rounds").iterdir())
+    assert rounds == ["round01", "round02", "round03"]  # each proposal kept (the third declined)
+    assert (tmp_path / "s.rounds" / "round01" / "proposal.png").exists()
 
 
 def test_terminal_and_simulated_designers_share_the_interface():
@@ -115,14 +122,21 @@ def test_terminal_and_simulated_designers_share_the_interface():
 
     query = DesignQuery(torch.tensor([list(sum(ENV.values(), []))]), core.FEATURES)
     out = io.StringIO()
-    w = TerminalDesigner(io.StringIO("oops\n1 2 3 1 5 6\n"), out).respond(query)
+    w = TerminalDesigner(io.StringIO("oops\nbad\nworse\n1 2 3 1 5 6\n"), out).respond(query)
     assert w == {"speed": 1.0, "control": 2.0, "lane": 3.0, "car": 1.0, "obstacle": 5.0, "fence": 6.0}
-    assert "expected 6 numbers" in out.getvalue()  # a bad line is explained and asked again
+    assert "expected 6 numbers" in out.getvalue()  # bad lines are explained and asked again
+    assert TerminalDesigner(io.StringIO("oops\n"), io.StringIO()).respond(query) is None  # EOF stops
+    unit_q = DesignQuery(query.envs, core.FEATURES, unit="car")
+    out = io.StringIO()
+    w = TerminalDesigner(io.StringIO("1 2 3 4 5 6\n1 2 3 1 5 6\n"), out).respond(unit_q)
+    assert "car is the unit weight" in out.getvalue() and w["car"] == 1.0
+    assert parse_weights("speed=3 keep", ("speed", "car"), default={"speed": 1.0, "car": 1.0}) == \
+        {"speed": 3.0, "car": 1.0}
     cache = FeatureSumCache(PlannerConfig(iterations=3, compile="off"))
     sim = SimulatedDesigner(core.TRUE_WEIGHTS, WeightSpace(), cache, np.random.default_rng(0), pool_size=5)
     assert isinstance(sim, Designer) and isinstance(TerminalDesigner(), Designer)
     w = sim.respond(query)
-    assert set(w) == set(core.FEATURES) and w["car"] == 1.0
+    assert set(w) == set(core.FEATURES) and all(v > 0 for v in w.values())
     with pytest.raises(ValueError, match="missing weights"):
         parse_weights("speed=1", core.FEATURES)
 

@@ -56,7 +56,10 @@ def test_the_loop_asks_updates_and_proposes_until_the_designer_stops(mode):
     for k, (q, p) in enumerate(zip(designer.queries, proposals)):
         assert torch.equal(q.envs[-1], p.env) and q.suggestion == p.map_weights
         assert q.envs.shape[0] == (k + 1 if mode == "joint" else 1)
-    assert len(state.history.designs) == 2 and len(state.belief.observations) == 2
+    # joint mode: the newest joint proxy replaces the earlier ones (rdb-cl); independent: all count
+    assert len(state.history.designs) == 2 and len(state.belief.observations) == (1 if mode == "joint" else 2)
+    if mode == "joint":
+        assert state.belief.observations[0].n_envs == 2
     assert state.history.mode == mode
 
 
@@ -108,7 +111,57 @@ def test_experiment_config_has_a_nested_design_section(tmp_path):
     (ExperimentConfig, {"modes": ("both",)}, "'modes'"),
     (ExperimentConfig, {"seeds": 0}, "'seeds'"),
     (ExperimentConfig, {"iterations": -1}, "'iterations'"),
+    (ExperimentConfig, {"designer": "psychic"}, "'designer'"),
+    (DesignConfig, {"unit": "sped"}, "'unit'"),
+    (DesignConfig, {"designer_beta": 0}, "'designer_beta'"),
 ])
 def test_bad_ird_configs_are_usage_errors(cls, kwargs, match):
     with pytest.raises(UsageError, match=match):
         cls(**kwargs)
+
+
+def test_a_unit_feature_the_weights_lack_is_a_usage_error():
+    cfg = DesignConfig(particles=6, candidates=3, normalizers=3, unit="car")
+    with pytest.raises(UsageError, match="unit feature 'car'"):
+        DesignState.start(cfg, np.random.default_rng(0), _cache(), names=("speed", "lane"))
+
+
+def _small_run(designer: str, designer_beta: float = 0.1, seeds: int = 1, iterations: int = 3):
+    from hrirobust.ird.experiment import run_experiment
+
+    cfg = ExperimentConfig(methods=("random",), modes=("independent",), iterations=iterations, seeds=seeds,
+                           deploy=12, designer=designer, designer_beta=designer_beta, regret_samples=8,
+                           ratio_particles=2, design=DesignConfig(particles=64, candidates=2, normalizers=32,
+                                                                  mcmc_steps=10, plan_iterations=60))
+    rows = run_experiment(cfg)
+    return np.array([[r["regret_samples"] for r in rows if r["seed"] == s] for s in range(seeds)])
+
+
+def test_an_oracle_designer_drives_regret_down_with_the_real_planner():
+    """The sanity mode: when every answer is w*, regret of posterior samples must fall."""
+    reg = _small_run("oracle")[0]
+    assert reg[-1] < 0.6 * reg[0]
+    assert reg[1:].mean() < reg[0]
+
+
+@pytest.mark.slow
+def test_an_informative_designer_makes_regret_fall_on_average():
+    """beta = 2 / |M|: noisy but informative answers; averaged over seeds, the regret of
+    posterior samples falls as designs accumulate (the first against the last iterations)."""
+    reg = _small_run("simulated", designer_beta=2.0, seeds=3, iterations=4).mean(0)
+    assert reg[-2:].mean() < reg[0]
+
+
+def test_joint_mode_counts_every_independent_draw_of_the_latest_joint_designer():
+    """rdb-cl's joint protocol: |M| independent draws from the designer on M_0..M_i replace the
+    earlier evidence; the history records the first as the design."""
+    from hrirobust.ird.designer import SimulatedDesigner
+
+    state = DesignState.start(TINY, np.random.default_rng(0), _cache(), "joint")
+    sim = SimulatedDesigner(core.TRUE_WEIGHTS, state.space, state.cache, np.random.default_rng(1),
+                            pool=state.space.from_full(state.norm_full), draws_per_env=True)
+    state.joint_draws = True
+    design_loop(sim, state, "random", np.random.default_rng(2), rounds=3, first_env=ENV)
+    assert len(state.history.designs) == 3
+    assert len(state.belief.observations) == 3 and all(o.n_envs == 3 for o in state.belief.observations)
+    assert state.extra_draws == []

@@ -68,11 +68,20 @@ def register(app: typer.Typer) -> None:
                   **{f"map_{k}": round(v, 3) for k, v in prop.map_weights.items()}}, fmt)
             return
         saved = out.parent / f"{out.name}.history.yaml"
+        rounds_dir = out.parent / f"{out.name}.rounds"
         designer = TerminalDesigner(sys.stdin, sys.stderr if fmt == "json" else sys.stdout)
-        design_loop(designer, state, method, rng, max(1, rounds),
-                    on_proposal=lambda prop: write_proposal(out, state, prop, method),
+        count = [0]
+
+        def proposed(prop):
+            # every round's proposal and picture is kept; --out holds the latest
+            count[0] += 1
+            write_proposal(rounds_dir / f"round{count[0]:02d}", state, prop, method)
+            return write_proposal(out, state, prop, method)
+
+        design_loop(designer, state, method, rng, max(1, rounds), on_proposal=proposed,
                     on_answer=lambda s, _ess: write_history(saved, s.history))
-        emit({"out": str(out), "designs": len(state.history.designs), "history": str(saved)}, fmt)
+        emit({"out": str(out), "designs": len(state.history.designs), "history": str(saved),
+              "rounds": str(rounds_dir)}, fmt)
 
     @app.command("ird-experiment")
     def ird_experiment(

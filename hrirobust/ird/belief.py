@@ -1,22 +1,21 @@
 """A particle belief over the true reward weights w*, from proxy rewards (thesis §4.2).
 
-Weights live on named features (a subset of the driving features; the rest weigh zero). As in
-the original code, one feature (`car`) is the unit: its weight is fixed at 1, and the prior is
-uniform on the logarithm of every other weight in [-log_max, log_max].
+Weights live on named features (a subset of the driving features; the rest weigh zero). The
+prior is the authors' (rdb-cl `rdb/infer/prior.py` `LogUniformPrior`, with `max_val = 15` in
+`rdb/infer/ird_oc.py`): the logarithm of every free weight uniform in [-log_max, log_max]. A
+`unit` feature is fixed at 1, as rdb-cl's `normalized_key` is (`DesignConfig` fixes `car`);
+without one every weight is free and the weights' scale sets how sharp the likelihood is.
 
-The designer model (eq. 4.1) makes a proxy w~ designed on environments M evidence about w*:
+Each proxy w~ designed on environments M is evidence through the designer model
+(`hrirobust.ird.likelihood.DesignerModel`): an `Observation` holds the feature sums of the
+proxy's trajectories and of the normaliser's on M, so the likelihood of any w is a pair of dot
+products: no planning per particle.
 
-    P(w~ | w*, M) = exp(beta * w* . Phi(w~, M)) / Z(w*, M),    Phi(w, M) = sum_i sum_t phi(xi_{w, M_i})
-
-with Z estimated from K normaliser weights w^_k drawn from the prior, planned on the same
-environments; the candidate's own term is included in the sum (thesis §4.3, "we include the
-candidate w ..."). Every observation is therefore two arrays of feature sums, and the
-likelihood of any w is a pair of dot products: no planning per particle.
-
-The belief is N_p particles; an update is sequential importance resampling followed by a few
-Metropolis-Hastings moves on the full posterior (resample-move), which keeps the particles
-distinct. Adding a feature re-infers the belief over the augmented space by MCMC on all the
-evidence so far.
+The belief is N_p particles. Its evidence is a list of observations; changing it (adding one in
+independent mode, replacing the joint proxy by the newest in joint mode) reweights the particles
+by the ratio of new to old likelihood, resamples, and moves them with random-walk
+Metropolis-Hastings on the full posterior (resample-move), which keeps the particles distinct.
+Adding a feature re-infers the belief over the augmented space from the prior.
 """
 
 from __future__ import annotations
@@ -28,24 +27,25 @@ import numpy as np
 import torch
 
 from hrirobust.envs.driving import core
-
-UNIT_FEATURE = "car"
+from hrirobust.ird.likelihood import DesignerModel
 
 
 @dataclasses.dataclass(frozen=True)
 class WeightSpace:
-    """Weights over `names` (in core.FEATURES order), `car` fixed at 1."""
+    """Weights over `names` (in core.FEATURES order); log-uniform prior on each free weight."""
 
     names: tuple[str, ...] = core.FEATURES
-    log_max: float = 1.5
-    """Prior: log of each free weight uniform in [-log_max, log_max]."""
+    log_max: float = 15.0
+    """Prior: log of each free weight uniform in [-log_max, log_max] (rdb-cl: 15)."""
+    unit: str | None = None
+    """A feature whose weight is fixed at 1 (None: every weight is free, as in rdb-cl)."""
 
     def __post_init__(self):
         unknown = [n for n in self.names if n not in core.FEATURES]
         if unknown:
             raise ValueError(f"unknown features {unknown}; known: {', '.join(core.FEATURES)}")
-        if UNIT_FEATURE not in self.names:
-            raise ValueError(f"the weight space needs the unit feature {UNIT_FEATURE!r}")
+        if self.unit is not None and self.unit not in self.names:
+            raise ValueError(f"the weight space needs its unit feature {self.unit!r}")
         object.__setattr__(self, "names", tuple(n for n in core.FEATURES if n in self.names))
 
     @property
@@ -55,22 +55,22 @@ class WeightSpace:
     @property
     def free(self) -> list[int]:
         """Indices (in `names`) of the weights that are not the unit."""
-        return [i for i, n in enumerate(self.names) if n != UNIT_FEATURE]
+        return [i for i, n in enumerate(self.names) if n != self.unit]
 
     def with_feature(self, name: str) -> WeightSpace:
         return dataclasses.replace(self, names=tuple(self.names) + (name,))
 
     def sample_prior(self, n: int, rng: np.random.Generator) -> torch.Tensor:
-        """(n, dim) weights from the prior."""
+        """(n, dim) weights from the prior (float64: they span many orders of magnitude)."""
         w = np.ones((n, self.dim))
         w[:, self.free] = np.exp(rng.uniform(-self.log_max, self.log_max, size=(n, len(self.free))))
-        return torch.tensor(w, dtype=torch.float32)
+        return torch.tensor(w, dtype=torch.float64)
 
     def log_prior(self, w: torch.Tensor) -> torch.Tensor:
-        """(n,) 0 inside the prior's support, -inf outside."""
-        lw = torch.log(w[:, self.free].clamp(min=1e-30))
-        inside = (lw.abs() <= self.log_max + 1e-6).all(1)
-        return torch.where(inside, 0.0, -math.inf)
+        """(n,) 0 inside the prior's support, -inf outside (uniform on the log weights)."""
+        lw = torch.log(w[:, self.free].double().clamp(min=1e-300))
+        inside = (lw.abs() <= self.log_max + 1e-9).all(1)
+        return torch.where(inside, 0.0, -math.inf).double()
 
     def full(self, w: torch.Tensor) -> torch.Tensor:
         """(n, 6) weights on every driving feature (zero on features outside the space)."""
@@ -82,9 +82,11 @@ class WeightSpace:
         return w_full[:, [core.FEATURES.index(n) for n in self.names]]
 
     def project(self, w_full: torch.Tensor) -> torch.Tensor:
-        """(n, dim) weights of this space from (n, 6) full weights, scaled so car weighs 1."""
+        """(n, dim) weights of this space from (n, 6) full weights (scaled so the unit weighs 1)."""
         w = self.from_full(w_full)
-        return w / w[:, self.names.index(UNIT_FEATURE)].unsqueeze(1)
+        if self.unit is None:
+            return w
+        return w / w[:, self.names.index(self.unit)].unsqueeze(1)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -95,7 +97,9 @@ class Observation:
     """(6,) Phi(w~, M): feature sums of the proxy's trajectories over its environments."""
     norm_phi: torch.Tensor
     """(K, 6) Phi(w^_k, M) for the normaliser weights on the same environments."""
-    beta: float = 1.0
+    n_envs: int = 1
+    """|M|, which sets the designer's beta."""
+    model: DesignerModel = DesignerModel()
 
     def __post_init__(self):
         if self.proxy_phi.shape != (len(core.FEATURES),) or self.norm_phi.ndim != 2 \
@@ -103,19 +107,8 @@ class Observation:
             raise ValueError("proxy_phi must be (6,) and norm_phi (K, 6)")
 
     def log_likelihood(self, w_full: torch.Tensor) -> torch.Tensor:
-        """(n,) log P(w~ | w, M) for candidate true weights w_full (n, 6)."""
-        return designer_log_likelihood(w_full, self.proxy_phi[None], self.norm_phi, self.beta)[:, 0]
-
-
-def designer_log_likelihood(w_full: torch.Tensor, proxy_phi: torch.Tensor, norm_phi: torch.Tensor,
-                            beta: float) -> torch.Tensor:
-    """(n, m) log P(w~_j | w_i, M) for n candidates w (n, 6) and m proxies' sums (m, 6),
-    sharing the normaliser sums (K, 6); the candidate's own term is inside Z."""
-    a = beta * w_full @ proxy_phi.T  # (n, m)
-    b = beta * w_full @ norm_phi.T  # (n, K)
-    k = norm_phi.shape[0]
-    lz = torch.logaddexp(a, torch.logsumexp(b, dim=1, keepdim=True)) - math.log(k + 1)
-    return a - lz
+        """(n,) inverse log P(w~ | w, M) for candidate true weights w_full (n, 6)."""
+        return self.model.log_likelihood(w_full, self.proxy_phi[None], self.norm_phi, self.n_envs)[:, 0]
 
 
 def entropy(logw: torch.Tensor, dim: int = -1) -> torch.Tensor:
@@ -130,12 +123,13 @@ class ParticleBelief:
 
     space: WeightSpace
     particles: torch.Tensor
-    """(N, dim) equally weighted particles."""
+    """(N, dim) equally weighted particles (float64)."""
     observations: list[Observation] = dataclasses.field(default_factory=list)
     mcmc_steps: int = 20
     """Metropolis-Hastings moves after each resampling."""
-    step_size: float = 0.15
-    """Random-walk step on the log weights."""
+    step_size: float | None = None
+    """Random-walk step on the log weights (None: adapted to the particles, 2.38 / sqrt(d) times
+    each log weight's spread, as is usual for resample-move samplers)."""
 
     @classmethod
     def from_prior(cls, space: WeightSpace, n: int, rng: np.random.Generator, **kw) -> ParticleBelief:
@@ -145,35 +139,54 @@ class ParticleBelief:
     def n(self) -> int:
         return self.particles.shape[0]
 
+    def _steps(self) -> torch.Tensor:
+        """(free,) random-walk step of each free log weight."""
+        free = self.space.free
+        if self.step_size is not None:
+            return torch.full((len(free),), float(self.step_size), dtype=torch.float64)
+        spread = torch.log(self.particles[:, free].double()).std(0)
+        return (2.38 / math.sqrt(max(1, len(free))) * spread).clamp(min=0.05, max=self.space.log_max)
+
+    def log_likelihood(self, w: torch.Tensor, observations: list[Observation] | None = None) -> torch.Tensor:
+        """(n,) log-likelihood of weights w (n, dim) under `observations` (default: the belief's)."""
+        full = self.space.full(w.double())
+        out = torch.zeros(w.shape[0], dtype=torch.float64)
+        for obs in self.observations if observations is None else observations:
+            out = out + obs.log_likelihood(full)
+        return out
+
     def log_posterior(self, w: torch.Tensor) -> torch.Tensor:
         """(n,) unnormalised log posterior of weights w (n, dim)."""
-        lp = self.space.log_prior(w)
-        full = self.space.full(w)
-        for obs in self.observations:
-            lp = lp + obs.log_likelihood(full)
-        return lp
+        return self.space.log_prior(w) + self.log_likelihood(w)
 
-    def update(self, obs: Observation, rng: np.random.Generator) -> float:
-        """Add one observation: importance weights, resampling, MH moves. Returns the
-        effective sample size of the importance weights."""
-        logw = obs.log_likelihood(self.space.full(self.particles))
-        self.observations.append(obs)
-        p = torch.softmax(logw.double(), 0).numpy()
+    def set_evidence(self, observations: list[Observation], rng: np.random.Generator) -> float:
+        """Make `observations` the belief's evidence: importance weights new / old likelihood,
+        resampling, MH moves. Returns the effective sample size of the importance weights."""
+        observations = list(observations)
+        logw = self.log_likelihood(self.particles, observations) - self.log_likelihood(self.particles)
+        self.observations = observations
+        p = torch.softmax(logw, 0).numpy()
         ess = float(1.0 / (p ** 2).sum())
+        scale = self._steps()  # from the spread before resampling, which may collapse it
         idx = rng.choice(self.n, size=self.n, p=p / p.sum())
         self.particles = self.particles[idx]
-        self._move(rng, self.mcmc_steps)
+        self._move(rng, self.mcmc_steps, scale)
         return ess
 
-    def _move(self, rng: np.random.Generator, steps: int) -> float:
+    def update(self, obs: Observation, rng: np.random.Generator) -> float:
+        """Add one observation (independent evidence); returns the update's ESS."""
+        return self.set_evidence(self.observations + [obs], rng)
+
+    def _move(self, rng: np.random.Generator, steps: int, scale: torch.Tensor | None = None) -> float:
         """Random-walk MH on the free log weights; returns the acceptance rate."""
         free = self.space.free
         cur = self.particles.clone()
         lp = self.log_posterior(cur)
+        scale = self._steps() if scale is None else scale
         accepted = 0
         for _ in range(steps):
             prop = cur.clone()
-            noise = torch.tensor(rng.normal(0, self.step_size, size=(self.n, len(free))), dtype=cur.dtype)
+            noise = torch.tensor(rng.normal(0, 1, size=(self.n, len(free))), dtype=cur.dtype) * scale
             prop[:, free] = cur[:, free] * torch.exp(noise)
             lq = self.log_posterior(prop)
             # uniform prior on log w: the random walk is symmetric in log space
@@ -192,8 +205,8 @@ class ParticleBelief:
         self.space = space
         self.particles = space.sample_prior(self.n, rng)
         self.observations = []
-        for obs in observations:
-            self.update(obs, rng)
+        for i in range(len(observations)):
+            self.set_evidence(observations[:i + 1], rng)
         return self._move(rng, steps)
 
     def mean(self) -> torch.Tensor:
@@ -203,6 +216,20 @@ class ParticleBelief:
     def map(self) -> torch.Tensor:
         """(dim,) the particle of highest posterior density."""
         return self.particles[int(torch.argmax(self.log_posterior(self.particles)))]
+
+    def percentile(self, w: torch.Tensor) -> float:
+        """Fraction of particles whose posterior density is below that of weights w (dim,):
+        near 1 when w sits where the belief is densest, near 0 when the belief has left it.
+
+        Plans depend on the direction of w only, and with no unit feature the likelihood also
+        on its scale; w is therefore scored at its best scale c * w over the prior's range.
+        """
+        lp = self.log_posterior(self.particles)
+        w = w.double()[None]
+        if self.space.unit is None:
+            c = torch.exp(torch.linspace(-self.space.log_max, self.space.log_max, 121, dtype=torch.float64))
+            w = c[:, None] * w
+        return float((lp < self.log_posterior(w).max()).double().mean())
 
     def summary(self) -> dict:
         lp = self.log_posterior(self.particles)

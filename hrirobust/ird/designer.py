@@ -4,14 +4,16 @@ A simulated designer and a person at the terminal are both a `Designer`: they an
 `respond(query)`, so `ird-propose --interactive` and `ird-experiment` run the same
 `hrirobust.ird.loop.design_loop` with a different designer.
 
-The simulated designer follows the designer model of eq. 4.1 with beta = 0.1 / |M|: it picks
-a proxy from a pool of prior weights with probability proportional to
+The simulated designer follows the designer model of eq. 4.1 with beta = 0.1 / |M|
+(`hrirobust.ird.likelihood.DesignerModel`, the same object the belief inverts): it picks a proxy
+from a pool of prior weights with probability proportional to
 exp(beta * sum_i R_w*(xi_{w~, M_i})), i.e. it is noisily optimal on the environments it sees.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
 from pathlib import Path
 from typing import IO, Protocol, runtime_checkable
@@ -21,6 +23,7 @@ import torch
 
 from hrirobust.envs.driving import core
 from hrirobust.ird.belief import WeightSpace
+from hrirobust.ird.likelihood import DesignerModel
 from hrirobust.ird.planner import FeatureSumCache
 
 
@@ -37,6 +40,8 @@ class DesignQuery:
     """The robot's current estimate (MAP), offered as a starting point."""
     picture: Path | None = None
     """A top-down picture of the new environment with the suggestion's trajectory."""
+    unit: str | None = None
+    """The feature fixed at 1, if any."""
 
 
 @runtime_checkable
@@ -48,33 +53,69 @@ class Designer(Protocol):
 
 
 class SimulatedDesigner:
-    """Noisily optimal designer with true weights `w_true` (by feature name)."""
+    """Noisily optimal designer with true weights `w_true` (by feature name).
+
+    It answers by sampling from the designer model over a pool of prior weights (rdb-cl's
+    importance-sampling designer, `Designer.simulate_impt`, whose pool is the normaliser the
+    inverse model uses): with the pool equal to the belief's normaliser, the belief's
+    likelihood is exactly the distribution the answers are drawn from.
+    """
 
     def __init__(self, w_true: dict[str, float], space: WeightSpace, cache: FeatureSumCache,
-                 rng: np.random.Generator, pool_size: int = 256, beta_scale: float = 0.1):
-        self.w_true = space.full(torch.tensor([[w_true.get(n, 0.0) for n in space.names]]))[0]
+                 rng: np.random.Generator, pool: torch.Tensor | None = None, pool_size: int = 256,
+                 model: DesignerModel | None = None, beta_scale: float | None = None,
+                 draws_per_env: bool = False):
+        self.w_true = space.full(torch.tensor([[w_true.get(n, 0.0) for n in space.names]],
+                                              dtype=torch.float64))[0]
         self.space = space
         self.cache = cache
         self.rng = rng
-        self.pool = space.sample_prior(pool_size, rng)
-        self.beta_scale = beta_scale
+        self.pool = pool if pool is not None else space.sample_prior(pool_size, rng)
+        """(pool, dim) weights the designer chooses among."""
+        model = model or DesignerModel()
+        self.model = model if beta_scale is None else dataclasses.replace(model, beta_scale=beta_scale)
+        self.draws_per_env = draws_per_env
+
+    def probabilities(self, envs: torch.Tensor) -> torch.Tensor:
+        """(pool,) probability of answering each pool member on environments envs (m, 8)."""
+        phi = self.cache.grid(self.space.full(self.pool), envs).sum(1)  # (pool, 6)
+        return torch.softmax(self.model.choice_logits(self.w_true, phi, envs.shape[0]), 0)
+
+    def respond(self, query: DesignQuery) -> dict[str, float] | list[dict[str, float]]:
+        """One proxy drawn from the designer model; with `draws_per_env`, as many independent
+        draws as the query has environments (rdb-cl's joint mode: `[proxies.subsample(1) for _
+        in obs]`), the first being the design."""
+        p = self.probabilities(query.envs).numpy()
+        k = query.envs.shape[0] if self.draws_per_env else 1
+        js = self.rng.choice(len(p), size=k, p=p / p.sum())
+        out = [{n: float(v) for n, v in zip(self.space.names, self.pool[int(j)])} for j in js]
+        return out if k > 1 else out[0]
+
+
+class OracleDesigner:
+    """Answers every query with the true weights (a sanity check: the belief must then
+    concentrate on them and regret fall)."""
+
+    def __init__(self, w_true: dict[str, float], space: WeightSpace):
+        self.answer = {n: float(w_true[n]) for n in space.names}
 
     def respond(self, query: DesignQuery) -> dict[str, float]:
-        phi = self.cache.grid(self.space.full(self.pool), query.envs).sum(1)  # (pool, 6)
-        beta = self.beta_scale / query.envs.shape[0]
-        logits = beta * (phi @ self.w_true)
-        p = torch.softmax(logits.double(), 0).numpy()
-        j = int(self.rng.choice(len(p), p=p / p.sum()))
-        return {n: float(v) for n, v in zip(self.space.names, self.pool[j])}
+        return dict(self.answer)
 
 
 class TerminalDesigner:
-    """A person at the terminal: shows the query, reads weights from `stdin`."""
+    """A person at the terminal: shows the query, reads weights from `stdin`.
 
-    def __init__(self, stdin: IO[str] | None = None, stdout: IO[str] | None = None, tries: int = 3):
+    Every accepted answer is echoed back in full. A line naming only some features is refused
+    unless it ends with `keep` (keep the robot's estimate for the rest); weights must be
+    positive finite numbers (what the history file accepts); the unit feature, if there is
+    one, stays 1. A bad line is explained and asked again; only `q` or the end of the input
+    stops the loop, and it says so.
+    """
+
+    def __init__(self, stdin: IO[str] | None = None, stdout: IO[str] | None = None):
         self.stdin = stdin or sys.stdin
         self.stdout = stdout or sys.stdout
-        self.tries = tries
 
     def _say(self, text: str) -> None:
         self.stdout.write(text)
@@ -88,28 +129,56 @@ class TerminalDesigner:
         if query.picture is not None:
             self._say(f"Picture with the robot's current plan: {query.picture}\n")
         if query.suggestion:
-            self._say("Robot's estimate: " + ", ".join(f"{k}={v:.3g}" for k, v in query.suggestion.items()) + "\n")
-        for _ in range(self.tries):
-            self._say(f"Weights for {', '.join(query.names)} as name=value pairs or {len(query.names)} "
-                      "numbers (empty: accept the estimate, q: stop): ")
+            self._say("Robot's estimate: " + ", ".join(f"{k}={v:.4g}" for k, v in query.suggestion.items()) + "\n")
+        while True:
+            self._say(f"Weights for {', '.join(query.names)}: name=value for each, or {len(query.names)} "
+                      "numbers; some name=value pairs then 'keep' keeps the estimate for the rest; "
+                      "empty: accept the estimate; q: stop: ")
             line = self.stdin.readline()
-            if line == "" or line.strip().lower() in ("q", "quit", "exit"):
+            if line == "":
+                self._say("\nEnd of input: stopping the design loop.\n")
+                return None
+            if line.strip().lower() in ("q", "quit", "exit"):
+                self._say("Stopping the design loop.\n")
                 return None
             try:
-                return parse_weights(line, query.names, default=query.suggestion)
+                w = parse_weights(line, query.names, default=query.suggestion)
+                check_weights(w, query.unit)
             except ValueError as e:
-                self._say(f"  {e}\n")
-        return None
+                self._say(f"  not accepted: {e}\n")
+                continue
+            self._say("Using: " + ", ".join(f"{k}={v:.6g}" for k, v in w.items()) + "\n")
+            return w
 
 
-def parse_weights(text: str, names: tuple[str, ...], default: dict[str, float] | None = None) -> dict[str, float]:
-    """Weights from 'speed=2.5, car=1 ...' (others from `default`) or from len(names) numbers."""
+def check_weights(w: dict[str, float], unit: str | None = None) -> None:
+    """ValueError unless every weight is a positive finite number and the unit weighs 1."""
+    for k, v in w.items():
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"{k}={v:g}: weights must be positive finite numbers")
+    if unit and w.get(unit) != 1.0:
+        raise ValueError(f"{unit} is the unit weight and stays 1")
+
+
+def parse_weights(text: str, names: tuple[str, ...], default: dict[str, float] | None = None,
+                  partial_ok: bool = False) -> dict[str, float]:
+    """Weights from 'speed=2.5, car=1 ...' or from len(names) numbers.
+
+    Features not named take their value from `default` only when the text ends with `keep` (or
+    `partial_ok`); otherwise a missing feature is an error.
+    """
     text = text.strip()
     if not text:
         if default is None:
             raise ValueError("no weights given and no estimate to accept")
         return dict(default)
     parts = [p for p in text.replace(",", " ").split() if p]
+    if parts and parts[-1].lower() == "keep":
+        parts, partial_ok = parts[:-1], True
+        if default is None:
+            raise ValueError("'keep' keeps the robot's estimate, but there is none yet")
+        if not parts:
+            return dict(default)
     if all("=" not in p for p in parts):
         if len(parts) != len(names):
             raise ValueError(f"expected {len(names)} numbers ({', '.join(names)}), got {len(parts)}")
@@ -118,6 +187,7 @@ def parse_weights(text: str, names: tuple[str, ...], default: dict[str, float] |
         except ValueError as e:
             raise ValueError(f"not a number in {text!r}") from e
     out = dict(default or {})
+    given: set[str] = set()
     for p in parts:
         if "=" not in p:
             raise ValueError(f"{p!r} is not name=value")
@@ -128,7 +198,13 @@ def parse_weights(text: str, names: tuple[str, ...], default: dict[str, float] |
             out[k] = float(v)
         except ValueError as e:
             raise ValueError(f"{k}={v!r} is not a number") from e
+        given.add(k)
     missing = [n for n in names if n not in out]
     if missing:
         raise ValueError(f"missing weights for {', '.join(missing)}")
+    if not partial_ok:
+        unset = [n for n in names if n not in given]
+        if unset:
+            raise ValueError(f"no weight given for {', '.join(unset)}; name them all, or end the "
+                             "line with 'keep' to keep the estimate for them")
     return out

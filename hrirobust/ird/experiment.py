@@ -1,9 +1,12 @@
 """The simulated-designer experiment of thesis §4.3, written as an "ird-experiment" artifact.
 
 For every mode and method, `design_loop` runs query -> update -> propose with a simulated
-designer, and each iteration measures on M_deploy the relative regret
-(r_w* - r_w) / (r_w* - r_min) of the posterior mean and of the proxy, their violation counts,
-and the edge-case ratio r(M_next) of the next proposal. Seeds fan out on an executor.
+designer (or, as a sanity check, an oracle answering w*), and each iteration measures on
+M_deploy the relative regret (r_w* - r_w) / (r_w* - r_min) of posterior samples (the authors'
+code, rdb-cl `rdb/exps/active_ird.py`, scores samples), of the posterior mean and of the proxy,
+their violation counts, the percentile of w* in the belief, and the edge-case ratio r(M_next)
+of the next proposal. r_min is the true reward of the plan for -w* in each environment. Seeds
+fan out on an executor; statistics pair methods over seeds within a mode.
 """
 
 from __future__ import annotations
@@ -26,8 +29,8 @@ from hrirobust.core.rng import spawn_seeds
 from hrirobust.envs.driving import core
 from hrirobust.envs.driving.distributions import M_DEPLOY, M_DEVEL
 from hrirobust.ird.acquisition import METHODS, MODES
-from hrirobust.ird.belief import ParticleBelief, WeightSpace
-from hrirobust.ird.designer import SimulatedDesigner
+from hrirobust.ird.belief import ParticleBelief
+from hrirobust.ird.designer import OracleDesigner, SimulatedDesigner
 from hrirobust.ird.loop import DesignConfig, DesignState, Proposal, design_loop, weights_tensor
 from hrirobust.ird.planner import FeatureSumCache, PlannerConfig, plan_batch
 
@@ -49,13 +52,24 @@ class ExperimentConfig:
     """Root seed."""
     deploy: int = 500
     """Deployment environments from M_deploy for evaluation."""
-    designer_pool: int = 256
-    """Prior weights the simulated designer chooses its proxy among."""
+    designer: str = "simulated"
+    """"simulated" (eq. 4.1) or "oracle" (answers w* itself: a sanity check)."""
+    designer_pool: int = 0
+    """Prior weights the simulated designer chooses among (0: the belief's normaliser weights,
+    as in rdb-cl, so that the inverse model is exactly the designer's distribution)."""
     designer_beta: float = 0.1
     """Simulated designer rationality is designer_beta / |M|."""
+    matched: bool = True
+    """The inverse model assumes the simulated designer's beta (design.designer_beta is set to
+    designer_beta); false: design.designer_beta as given."""
+    joint_draws: bool = True
+    """Joint mode: the simulated designer answers each joint query with one independent draw per
+    environment so far, and all of them are evidence (rdb-cl `active_ird.py`); false: one."""
+    regret_samples: int = 8
+    """Posterior samples whose regret is averaged (rdb-cl scores samples, not the mean)."""
     ratio_particles: int = 8
-    """Posterior samples for the edge-case ratio r(M_next)."""
-    ratio_deploy: int = 50
+    """Posterior samples (of the regret samples) for the edge-case ratio r(M_next)."""
+    ratio_deploy: int = 500
     """Deployment environments for the denominator of r(M_next)."""
     design: DesignConfig = DesignConfig()
     """The belief and the proposals (`--set design.particles=...`)."""
@@ -66,9 +80,17 @@ class ExperimentConfig:
             if bad or not given:
                 raise UsageError(f"config key '{key}': {', '.join(map(repr, bad)) or 'none given'}; "
                                  f"choose from {', '.join(known)}")
-        check_positive(self, "seeds", "deploy", "designer_pool", "designer_beta", "ratio_particles",
+        check_positive(self, "seeds", "deploy", "designer_beta", "regret_samples", "ratio_particles",
                        "ratio_deploy")
-        check_positive(self, "iterations", allow_zero=True)
+        check_positive(self, "iterations", "designer_pool", allow_zero=True)
+        if self.designer not in ("simulated", "oracle"):
+            raise UsageError(f"config key 'designer' = {self.designer!r}; choose simulated or oracle")
+
+    def design_config(self) -> DesignConfig:
+        """The belief's settings, with the simulated designer's beta when `matched`."""
+        if self.matched:
+            return dataclasses.replace(self.design, designer_beta=self.designer_beta)
+        return self.design
 
 
 def _regret_and_violations(weights_full: torch.Tensor, envs: torch.Tensor, w_true: torch.Tensor,
@@ -89,11 +111,11 @@ def run_seed(args: tuple[ExperimentConfig, int, str | None]) -> list[dict]:
     a run cut short keeps what it finished.
     """
     cfg, k, partial = args
-    dcfg = cfg.design
+    dcfg = cfg.design_config()
     pcfg = dcfg.planner()
     seed = spawn_seeds(cfg.seed, cfg.seeds)[k]
     base = np.random.default_rng(seed)
-    space = WeightSpace(core.FEATURES, dcfg.log_max)
+    space = dcfg.space()
     w_true = core.true_weights()
     deploy = M_DEPLOY.sample(cfg.deploy, base)
     m0 = M_DEVEL.sample(1, base)
@@ -101,7 +123,7 @@ def run_seed(args: tuple[ExperimentConfig, int, str | None]) -> list[dict]:
     r_both = plan_batch(torch.stack([w_true, -w_true]).repeat_interleave(cfg.deploy, 0),
                         deploy.repeat(2, 1), pcfg).feature_sums @ w_true
     r_star, r_min = r_both[:cfg.deploy], r_both[cfg.deploy:]
-    sub = slice(0, min(cfg.ratio_deploy, cfg.deploy))
+    sub = slice(0, min(cfg.ratio_deploy, cfg.deploy))  # denominator of r(M_next)
     rows: list[dict] = []
     for mode in cfg.modes:
         for method in cfg.methods:
@@ -117,18 +139,26 @@ def run_seed(args: tuple[ExperimentConfig, int, str | None]) -> list[dict]:
 
 def _run_one(cfg, mode, method, k, seed, space, w_true, deploy, m0, cache, r_star, r_min, sub):
     """One design run: iteration 0 answers on m0, then `cfg.iterations` proposals."""
-    dcfg = cfg.design
+    dcfg = cfg.design_config()
     pcfg = dcfg.planner()
     # same designer pool, normaliser and prior particles for every method of a seed
     rng = np.random.default_rng([seed, MODES.index(mode)])
-    designer = SimulatedDesigner(core.TRUE_WEIGHTS, space, cache, np.random.default_rng([seed, 7]),
-                                 pool_size=cfg.designer_pool, beta_scale=cfg.designer_beta)
-    norm_full = space.full(space.sample_prior(dcfg.normalizers, np.random.default_rng([seed, 11])))
+    norm = space.sample_prior(dcfg.normalizers, np.random.default_rng([seed, 11]))
+    if cfg.designer == "oracle":
+        designer = OracleDesigner(core.TRUE_WEIGHTS, space)
+    else:
+        designer = SimulatedDesigner(core.TRUE_WEIGHTS, space, cache, np.random.default_rng([seed, 7]),
+                                     pool=norm if cfg.designer_pool == 0 else None,
+                                     pool_size=cfg.designer_pool or 1, model=dcfg.model(),
+                                     draws_per_env=cfg.joint_draws and mode == "joint")
     belief = ParticleBelief.from_prior(space, dcfg.particles, np.random.default_rng([seed, 13]),
                                        mcmc_steps=dcfg.mcmc_steps)
-    state = DesignState(dcfg, space, belief, norm_full, cache, mode)
+    state = DesignState(dcfg, space, belief, space.full(norm), cache, mode)
+    state.joint_draws = cfg.joint_draws and mode == "joint" and cfg.designer == "simulated"
+    w_star = space.from_full(w_true[None].double())[0]
     rows: list[dict] = []
     clock = [time.perf_counter()]
+    samples: dict = {}
 
     def stamp(row: dict) -> None:  # a row's seconds: its answer, update, regret and next proposal
         now = time.perf_counter()
@@ -138,11 +168,17 @@ def _run_one(cfg, mode, method, k, seed, space, w_true, deploy, m0, cache, r_sta
     def answered(state: DesignState, ess: float) -> None:
         proxy_full = weights_tensor(state.history.designs[-1].weights)
         mean_full = space.full(state.belief.mean()[None])[0]
-        (reg_mean, reg_proxy), (vio_mean, vio_proxy) = _regret_and_violations(
-            torch.stack([mean_full, proxy_full]), deploy, w_true, r_star, r_min, pcfg)
+        idx = rng.choice(state.belief.n, size=min(cfg.regret_samples, state.belief.n), replace=False)
+        samp_full = space.full(state.belief.particles[idx])
+        weights = torch.cat([torch.stack([mean_full.float(), proxy_full.float()]), samp_full.float()])
+        reg, vio = _regret_and_violations(weights, deploy, w_true, r_star, r_min, pcfg)
+        samples.update(w=samp_full, deploy_regret=reg[2:])
         rows.append({"mode": mode, "method": method, "seed": k, "iteration": len(rows),
-                     "regret_mean": float(reg_mean.mean()), "regret_proxy": float(reg_proxy.mean()),
-                     "violations_mean": float(vio_mean.mean()), "violations_proxy": float(vio_proxy.mean()),
+                     "regret_samples": float(reg[2:].mean()), "regret_mean": float(reg[0].mean()),
+                     "regret_proxy": float(reg[1].mean()),
+                     "violations_samples": float(vio[2:].mean()), "violations_mean": float(vio[0].mean()),
+                     "violations_proxy": float(vio[1].mean()),
+                     "w_star_percentile": state.belief.percentile(w_star),
                      "ess": ess, "ratio_next": float("nan"), "difficulty_next": float("nan"),
                      **{f"w_mean_{n}": float(v) for n, v in zip(space.names, state.belief.mean())},
                      "seconds": 0.0})
@@ -150,8 +186,9 @@ def _run_one(cfg, mode, method, k, seed, space, w_true, deploy, m0, cache, r_sta
 
     def proposed(prop: Proposal) -> None:
         nxt = prop.env[None]
-        rows[-1]["ratio_next"] = _edge_case_ratio(state.belief, nxt, deploy[sub], w_true, r_star[sub],
-                                                  r_min[sub], cfg.ratio_particles, rng, pcfg)
+        rows[-1]["ratio_next"] = _edge_case_ratio(samples["w"][:cfg.ratio_particles], nxt,
+                                                  samples["deploy_regret"][:cfg.ratio_particles, sub],
+                                                  w_true, pcfg)
         rows[-1]["difficulty_next"] = float(core.difficulty(nxt)[0])
         stamp(rows[-1])
 
@@ -160,20 +197,13 @@ def _run_one(cfg, mode, method, k, seed, space, w_true, deploy, m0, cache, r_sta
     return rows
 
 
-def _edge_case_ratio(belief, nxt, deploy, w_true, r_star, r_min, n, rng, pcfg) -> float:
-    """r(M_next): mean regret of posterior samples on M_next over their mean regret on deploy."""
-    idx = rng.choice(belief.n, size=min(n, belief.n), replace=False)
-    w = belief.space.full(belief.particles[idx])  # (n, 6)
-    both = torch.cat([nxt, deploy])  # (1 + d, 8)
-    # one batch: w* and -w* on M_next (its r* and r_min), then every sample on every env
-    weights = torch.cat([torch.stack([w_true, -w_true]), w.repeat_interleave(both.shape[0], 0)])
-    envs = torch.cat([nxt.repeat(2, 1), both.repeat(w.shape[0], 1)])
-    r_all = plan_batch(weights, envs, pcfg).feature_sums @ w_true
-    r_next, r = r_all[:2], r_all[2:].reshape(w.shape[0], -1)
-    rs = torch.cat([r_next[:1], r_star])
-    rm = torch.cat([r_next[1:], r_min])
-    regret = (rs - r) / (rs - rm).clamp(min=1e-6)
-    return float(regret[:, 0].mean() / regret[:, 1:].mean().clamp(min=1e-9))
+def _edge_case_ratio(w, nxt, deploy_regret, w_true, pcfg) -> float:
+    """r(M_next): mean regret of posterior samples w (n, 6) on M_next over their mean regret on
+    the deployment environments (deploy_regret (n, d), already measured)."""
+    weights = torch.cat([torch.stack([w_true, -w_true]), w.float()])
+    r = plan_batch(weights, nxt.repeat(weights.shape[0], 1), pcfg).feature_sums @ w_true
+    regret = (r[0] - r[2:]) / (r[0] - r[1]).clamp(min=1e-6)
+    return float(regret.mean() / deploy_regret.mean().clamp(min=1e-9))
 
 
 def run_experiment(cfg: ExperimentConfig, executor: str = "local", jobs: int = 1,
@@ -217,26 +247,36 @@ def write_experiment(out: str | os.PathLike, cfg: ExperimentConfig, executor: st
 # --- statistics --------------------------------------------------------------------------
 
 
-def sign_flip_test(diff: np.ndarray) -> float:
-    """One-sided exact paired permutation p-value for mean(diff) < 0 (all sign flips)."""
+def sign_flip_test(diff: np.ndarray, draws: int = 20000, seed: int = 0) -> float:
+    """One-sided paired permutation p-value for mean(diff) < 0: exact over all 2^n sign flips
+    for n <= 16, else Monte Carlo over `draws` random flips (with the observed one counted)."""
     diff = np.asarray(diff, dtype=float)
     n = len(diff)
     if n == 0:
         return float("nan")
-    signs = np.array(np.meshgrid(*[[-1, 1]] * n)).reshape(n, -1).T  # (2^n, n)
+    if n <= 16:
+        signs = ((np.arange(2 ** n)[:, None] >> np.arange(n)) & 1) * 2 - 1  # (2^n, n)
+        means = (signs * np.abs(diff)).mean(1)
+        return float((means <= diff.mean() + 1e-12).mean())
+    signs = np.random.default_rng(seed).choice([-1.0, 1.0], size=(draws, n))
     means = (signs * np.abs(diff)).mean(1)
-    return float((means <= diff.mean() + 1e-12).mean())
+    return float(((means <= diff.mean() + 1e-12).sum() + 1) / (draws + 1))
 
 
-def welch_t(a: np.ndarray, b: np.ndarray) -> float:
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    va, vb = a.var(ddof=1) / len(a), b.var(ddof=1) / len(b)
-    return float((a.mean() - b.mean()) / np.sqrt(max(va + vb, 1e-300)))
+def paired_t(diff: np.ndarray) -> float:
+    """Paired t statistic of the differences (negative: the first method lower)."""
+    diff = np.asarray(diff, float)
+    if len(diff) < 2:
+        return float("nan")
+    return float(diff.mean() / max(diff.std(ddof=1) / np.sqrt(len(diff)), 1e-300))
 
 
-def summarise(rows: list[dict], iteration: int | None = None) -> tuple[list[dict], list[dict]]:
-    """Final-iteration regret per mode and method, and tests of infogain against the others
-    (paired over seeds: one-sided sign-flip permutation p-value, and Welch's t)."""
+def summarise(rows: list[dict], iteration: int | None = None,
+              metric: str = "regret_samples") -> tuple[list[dict], list[dict]]:
+    """Final-iteration regret per mode and method, and paired tests of infogain against the
+    others per mode (pairs: the seeds, which share the initial environment, deployment set,
+    normaliser and prior particles). Modes are never pooled: a seed's two modes share those
+    too, so their pairs are not independent."""
     if not rows:
         return [], []
     last = iteration if iteration is not None else max(r["iteration"] for r in rows)
@@ -244,31 +284,40 @@ def summarise(rows: list[dict], iteration: int | None = None) -> tuple[list[dict
     table, tests = [], []
     modes = sorted({r["mode"] for r in fin})
     methods = [m for m in METHODS if any(r["method"] == m for r in fin)]
-    for mode in modes + ["both"]:
-        sel = [r for r in fin if mode == "both" or r["mode"] == mode]
-        by = {m: {(r["mode"], r["seed"]): r for r in sel if r["method"] == m} for m in methods}
+
+    def stat(vals, f):
+        return float(f(vals)) if len(vals) else float("nan")
+
+    for mode in modes:
+        by = {m: {r["seed"]: r for r in fin if r["mode"] == mode and r["method"] == m} for m in methods}
         for m in methods:
-            vals = np.array([r["regret_mean"] for r in by[m].values()])
-            proxy = np.array([r["regret_proxy"] for r in by[m].values()])
-            vio = np.array([r["violations_mean"] for r in by[m].values()])
-            ratio = np.array([r["ratio_next"] for r in rows if r["method"] == m and
-                              (mode == "both" or r["mode"] == mode) and r["ratio_next"] == r["ratio_next"]])
+            runs = list(by[m].values())
+            vals = np.array([r[metric] for r in runs])
+            first = np.array([r[metric] for r in rows if r["mode"] == mode and r["method"] == m
+                              and r["iteration"] == 0])
+            ratio = np.array([r["ratio_next"] for r in rows if r["method"] == m and r["mode"] == mode
+                              and r["ratio_next"] == r["ratio_next"]])
             table.append({"mode": mode, "method": m, "iteration": last, "n": len(vals),
-                          "regret_mean": float(vals.mean()) if len(vals) else float("nan"),
-                          "regret_mean_sd": float(vals.std(ddof=1)) if len(vals) > 1 else float("nan"),
-                          "regret_proxy": float(proxy.mean()) if len(proxy) else float("nan"),
-                          "violations_mean": float(vio.mean()) if len(vio) else float("nan"),
-                          "ratio_next_median": float(np.median(ratio)) if len(ratio) else float("nan")})
+                          metric: stat(vals, np.mean),
+                          f"{metric}_sd": float(vals.std(ddof=1)) if len(vals) > 1 else float("nan"),
+                          f"{metric}_first": stat(first, np.mean),
+                          "regret_mean": stat(np.array([r["regret_mean"] for r in runs]), np.mean),
+                          "regret_proxy": stat(np.array([r["regret_proxy"] for r in runs]), np.mean),
+                          "violations_samples": stat(np.array([r["violations_samples"] for r in runs]), np.mean),
+                          "w_star_percentile": stat(np.array([r["w_star_percentile"] for r in runs]), np.mean),
+                          "ratio_next_median": stat(ratio, np.median)})
         if "infogain" in by:
             for other in [m for m in methods if m != "infogain"]:
                 keys = sorted(set(by["infogain"]) & set(by[other]))
                 if len(keys) < 2:
                     continue
-                a = np.array([by["infogain"][key]["regret_mean"] for key in keys])
-                b = np.array([by[other][key]["regret_mean"] for key in keys])
-                tests.append({"mode": mode, "comparison": f"infogain < {other}", "n_pairs": len(keys),
-                              "mean_diff": float((a - b).mean()), "wins": int((a < b).sum()),
-                              "p_sign_flip": sign_flip_test(a - b), "welch_t": welch_t(a, b)})
+                for key_metric in (metric, "regret_mean"):
+                    a = np.array([by["infogain"][key][key_metric] for key in keys])
+                    b = np.array([by[other][key][key_metric] for key in keys])
+                    tests.append({"mode": mode, "metric": key_metric, "comparison": f"infogain < {other}",
+                                  "n_pairs": len(keys), "mean_diff": float((a - b).mean()),
+                                  "wins": int((a < b).sum()), "p_sign_flip": sign_flip_test(a - b),
+                                  "paired_t": paired_t(a - b)})
     return table, tests
 
 
@@ -285,5 +334,6 @@ def summary_markdown(table: list[dict], tests: list[dict]) -> str:
         lines += ["| " + " | ".join(fmt(r[c]) for c in cols) + " |" for r in rows]
         return "\n".join(lines) + "\n"
 
-    return ("## Final relative regret of the posterior mean (mean over seeds)\n\n" + md(table)
-            + "\n## Information gain against the baselines (paired over seeds, one-sided)\n\n" + md(tests))
+    return ("## Final relative regret of posterior samples (mean over seeds)\n\n" + md(table)
+            + "\n## Information gain against the baselines (paired over seeds, per mode, one-sided)\n\n"
+            + md(tests))

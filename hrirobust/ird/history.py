@@ -87,8 +87,6 @@ def weights_from_dict(d, where: str) -> dict[str, float]:
         if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v <= 0:
             raise UsageError(f"{where}: weights.{k} must be a positive finite number, got {v!r}")
         out[k] = float(v)
-    if "car" not in out:
-        raise UsageError(f"{where}: weights need 'car' (the unit weight the others are relative to)")
     return out
 
 
@@ -126,7 +124,7 @@ def load_history(path: str | Path, what: str = "--history") -> History:
 
 def history_to_dict(h: History) -> dict:
     return {"mode": h.mode, "designs": [
-        {"env": env_to_dict(d.env), "weights": {k: round(v, 6) for k, v in d.weights.items()}}
+        {"env": env_to_dict(d.env), "weights": {k: float(f"{v:.7g}") for k, v in d.weights.items()}}
         for d in h.designs]}
 
 

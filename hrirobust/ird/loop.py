@@ -4,7 +4,7 @@
 the normaliser weights and the designs so far. `design_loop` runs query -> answer -> update ->
 propose with any `Designer`: `ird-propose --interactive` passes a person at the terminal,
 `ird-experiment` a simulated one, and hooks record each proposal and each answer. A proxy's
-likelihood is the designer model of eq. 4.1 (`hrirobust.ird.belief.Observation`).
+likelihood is the designer model of eq. 4.1 (`hrirobust.ird.likelihood.DesignerModel`).
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from hrirobust.ird.acquisition import scores_for
 from hrirobust.ird.belief import Observation, ParticleBelief, WeightSpace
 from hrirobust.ird.designer import Designer, DesignQuery
 from hrirobust.ird.history import Design, History
+from hrirobust.ird.likelihood import DesignerModel
 from hrirobust.ird.planner import FeatureSumCache, PlannerConfig
 
 
@@ -37,23 +38,46 @@ class DesignConfig:
     """N_cand, candidate environments sampled from M_devel per proposal."""
     normalizers: int = 64
     """K, prior weights whose trajectories estimate the designer model's normaliser."""
-    inverse_beta: float = 1.0
-    """Rationality assumed by the inverse designer model."""
+    designer_beta: float = 0.1
+    """The designer model's rationality: beta = designer_beta / |M| (thesis §4.3), used by the
+    belief and by information gain alike."""
+    inverse_exponent: float = 1.0
+    """Outer exponent of the inverse model: log P_IRD = inverse_exponent * log P_design (the
+    thesis' "beta = 1 in the inverse model", rdb-cl `ird_oc.py`)."""
     mcmc_steps: int = 20
     """Metropolis-Hastings moves after each belief update."""
     plan_iterations: int = 200
     """Adam iterations per (re)plan."""
-    log_max: float = 1.5
-    """Prior: log of each free weight uniform in [-log_max, log_max]."""
+    log_max: float = 15.0
+    """Prior: log of each free weight uniform in [-log_max, log_max] (rdb-cl: 15)."""
+    unit: str = "car"
+    """The feature whose weight is fixed at 1, as rdb-cl's `normalized_key` does (its w* has
+    dist_cars = 1 and its designer and evaluation normalise by that key). "": every weight free
+    (rdb-cl's `LogUniformPrior` with `normalized_key="__dummy__"`); the weights' scale then acts
+    as a free rationality and the belief grows overconfident (docs/ird.md)."""
+    difficulty_pool: int = 1000
+    """The difficulty method picks at random among this many hardest environments of all of
+    M_devel (rdb-cl `active_ird.py`); 0: the hardest of the N_cand candidates."""
 
     def __post_init__(self):
         if self.particles < 2:
             raise UsageError(f"config key 'particles' = {self.particles} must be at least 2")
-        check_positive(self, "candidates", "normalizers", "inverse_beta", "plan_iterations", "log_max")
-        check_positive(self, "mcmc_steps", allow_zero=True)
+        check_positive(self, "candidates", "normalizers", "designer_beta", "inverse_exponent",
+                       "plan_iterations", "log_max")
+        check_positive(self, "mcmc_steps", "difficulty_pool", allow_zero=True)
+        if self.unit and self.unit not in core.FEATURES:
+            raise UsageError(f"config key 'unit' = {self.unit!r} must be empty or one of {', '.join(core.FEATURES)}")
 
     def planner(self) -> PlannerConfig:
         return PlannerConfig(iterations=self.plan_iterations)
+
+    def model(self) -> DesignerModel:
+        return DesignerModel(self.designer_beta, self.inverse_exponent)
+
+    def space(self, names: tuple[str, ...] = core.FEATURES) -> WeightSpace:
+        if self.unit and self.unit not in names:
+            raise UsageError(f"the weights must include the unit feature {self.unit!r} (config key 'unit')")
+        return WeightSpace(names, self.log_max, self.unit or None)
 
 
 def weights_tensor(weights: dict[str, float]) -> torch.Tensor:
@@ -62,9 +86,10 @@ def weights_tensor(weights: dict[str, float]) -> torch.Tensor:
 
 
 def observation(proxy: torch.Tensor, envs: torch.Tensor, norm_full: torch.Tensor,
-                cache: FeatureSumCache, beta: float) -> Observation:
+                cache: FeatureSumCache, model: DesignerModel) -> Observation:
     """The evidence of proxy weights (6,) designed on envs (m, 8)."""
-    return Observation(cache.grid(proxy[None], envs).sum(1)[0], cache.grid(norm_full, envs).sum(1), beta)
+    return Observation(cache.grid(proxy[None], envs).sum(1)[0], cache.grid(norm_full, envs).sum(1),
+                       envs.shape[0], model)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -92,12 +117,17 @@ class DesignState:
         self.cache = cache
         self.history = History(mode)
         self._evidence: list[tuple[torch.Tensor, torch.Tensor]] = []  # (proxy (6,), envs (m, 8))
+        self.extra_draws: list[dict[str, float]] = []
+        """Further independent answers to the latest joint query (a simulated designer sampled
+        once per environment, as rdb-cl's joint mode does); they join the joint evidence."""
+        self.joint_draws = False
+        """Information gain expects one joint answer per environment (see `extra_draws`)."""
 
     @classmethod
     def start(cls, cfg: DesignConfig, rng: np.random.Generator, cache: FeatureSumCache | None = None,
               mode: str = "joint", names: tuple[str, ...] = core.FEATURES) -> DesignState:
         """The prior over weights on `names`, before any design."""
-        space = WeightSpace(names, cfg.log_max)
+        space = cfg.space(names)
         norm_full = space.full(space.sample_prior(cfg.normalizers, rng))
         belief = ParticleBelief.from_prior(space, cfg.particles, rng, mcmc_steps=cfg.mcmc_steps)
         return cls(cfg, space, belief, norm_full, cache or FeatureSumCache(cfg.planner()), mode)
@@ -125,35 +155,54 @@ class DesignState:
 
     def query(self, env: torch.Tensor, suggestion: dict[str, float] | None = None,
               picture: Path | None = None) -> DesignQuery:
-        return DesignQuery(self.design_envs(env), self.space.names, suggestion, picture)
+        return DesignQuery(self.design_envs(env), self.space.names, suggestion, picture, self.space.unit)
 
     def observe(self, env: torch.Tensor, weights: dict[str, float], rng: np.random.Generator) -> float:
-        """Add the designer's proxy `weights` for `env`; returns the update's effective sample size.
+        """Add the designer's proxy `weights` for `env`; returns the update's effective sample size
+        (N_p after a re-inference).
+
+        Independent mode adds the proxy's evidence to the earlier proxies'; in joint mode the
+        new proxy covers every environment so far and replaces the earlier joint proxies
+        (rdb-cl `active_ird.py`), so M_0 is not counted again at every iteration.
 
         A proxy that weighs a feature no earlier one did augments the space: the normaliser is
         redrawn there and the belief re-inferred from all the evidence so far (thesis §4.2).
         """
         envs = self.design_envs(env)
         new = [n for n in weights if n not in self.space.names]
-        if new:
-            self.space = WeightSpace(self.space.names + tuple(new), self.cfg.log_max)
-            self.norm_full = self.space.full(self.space.sample_prior(self.cfg.normalizers, rng))
-            self.belief.reinfer(self.space, [self._observation(p, e) for p, e in self._evidence], rng)
         proxy = weights_tensor(weights)
         self._evidence.append((proxy, envs))
         self.history = self.history.with_design(Design(env, dict(weights)))
-        return self.belief.update(self._observation(proxy, envs), rng)
+        if new:
+            self.space = self.cfg.space(self.space.names + tuple(new))
+            self.norm_full = self.space.full(self.space.sample_prior(self.cfg.normalizers, rng))
+            self.belief.reinfer(self.space, self._current_evidence(), rng)
+            return float(self.belief.n)
+        return self.belief.set_evidence(self._current_evidence(), rng)
+
+    def _current_evidence(self) -> list[Observation]:
+        if self.mode != "joint":
+            return [self._observation(p, e) for p, e in self._evidence]
+        proxy, envs = self._evidence[-1]
+        draws = [proxy] + [weights_tensor(w) for w in self.extra_draws]
+        self.extra_draws = []
+        return [self._observation(p, envs) for p in draws]
 
     def _observation(self, proxy: torch.Tensor, envs: torch.Tensor) -> Observation:
-        return observation(proxy, envs, self.norm_full, self.cache, self.cfg.inverse_beta)
+        return observation(proxy, envs, self.norm_full, self.cache, self.cfg.model())
 
     def propose(self, method: str, rng: np.random.Generator) -> Proposal:
         """The next environment: the best of N_cand candidates from M_devel under `method`."""
         candidates = M_DEVEL.sample(self.cfg.candidates, rng)
         scores = scores_for(method, self.belief, candidates, self.norm_full, self.cache, rng,
-                            self.mode, self.history.envs)
-        best = int(torch.argmax(scores))
+                            self.mode, self.history.envs, self.cfg.model(),
+                            answers=self.history.envs.shape[0] + 1 if self.joint_draws else 1)
         map_w = {n: float(v) for n, v in zip(self.space.names, self.belief.map())}
+        if method == "difficulty" and self.cfg.difficulty_pool > 0:
+            # rdb-cl: a random pick among the hardest environments of all of M_devel
+            hard = M_DEVEL.hardest(self.cfg.difficulty_pool)
+            return Proposal(hard[int(rng.integers(hard.shape[0]))], scores, candidates, map_w)
+        best = int(torch.argmax(scores))
         return Proposal(candidates[best], scores, candidates, map_w)
 
 
@@ -185,6 +234,8 @@ def design_loop(designer: Designer, state: DesignState, method: str, rng: np.ran
             picture = on_proposal(prop) if on_proposal else None
             env, suggestion = prop.env, prop.map_weights
         answer = designer.respond(state.query(env, suggestion, picture))
+        if isinstance(answer, list):  # several independent answers to one query (rdb-cl joint mode)
+            answer, state.extra_draws = answer[0], answer[1:]
         if answer is None:
             break
         ess = state.observe(env, answer, rng)

@@ -122,12 +122,9 @@ def _adjoint_grad(u: torch.Tensor, s0: torch.Tensor, w: torch.Tensor) -> torch.T
     which costs eager torch far fewer ops than the autograd graph.
     """
     dt, fr = core.DT, core.FRICTION
-    wsp, wct, wln, wcar, wob, wfn = (w[:, i] for i in range(6))
     x, y, h, v = s0[:, 0], s0[:, 1], s0[:, 2], s0[:, 3]
     cars = [(s0[:, 4], s0[:, 5]), (s0[:, 6], s0[:, 7])]
     cones = [(s0[:, 8], s0[:, 9]), (s0[:, 10], s0[:, 11])]
-    sx, sy = core.CAR_SIGMA
-    ox, oy = core.CONE_SIGMA
     saved, direct = [], []
     for t in range(u.shape[0]):
         st, acc = u[t, 0], u[t, 1]
@@ -135,27 +132,14 @@ def _adjoint_grad(u: torch.Tensor, s0: torch.Tensor, w: torch.Tensor) -> torch.T
         saved.append((h, v, c, sn, st))
         x, y, h, v = x + dt * v * c, y + dt * v * sn, h + dt * v * st, v + dt * (acc - fr * v)
         dyc = dt * core.CAR_SPEED * (t + 1)
-        g_x = wln * torch.exp(-0.5 * ((x - core.GOAL_LANE) / core.LANE_SIGMA) ** 2) \
-            * (-(x - core.GOAL_LANE) / core.LANE_SIGMA ** 2)
-        g_y = torch.zeros_like(y)
-        for cx, cy in cars:
-            dx, dy = x - cx, y - (cy + dyc)
-            b = torch.exp(-0.5 * ((dx / sx) ** 2 + (dy / sy) ** 2))
-            g_x = g_x + wcar * b * dx / sx ** 2
-            g_y = g_y + wcar * b * dy / sy ** 2
-        for cx, cy in cones:
-            dx, dy = x - cx, y - cy
-            b = torch.exp(-0.5 * ((dx / ox) ** 2 + (dy / oy) ** 2))
-            g_x = g_x + wob * b * dx / ox ** 2
-            g_y = g_y + wob * b * dy / oy ** 2
-        out = torch.relu(core.FENCES[0] - x) + torch.relu(x - core.FENCES[1])
-        slope = (x > core.FENCES[1]).to(x.dtype) - (x < core.FENCES[0]).to(x.dtype)
-        g_x = g_x - wfn * slope * (out < core.FENCE_CAP * core.LANE_WIDTH).to(x.dtype) / core.LANE_WIDTH
-        g_v = wsp * (-2.0 * (v - core.GOAL_SPEED) / core.SPEED_SCALE ** 2)
-        ab = torch.where(acc >= 0, core.THROTTLE_BOUND, core.BRAKE_BOUND)
-        g_st = wct * (-st / core.STEER_BOUND ** 2) * ((st / core.STEER_BOUND).abs() < 3).to(st.dtype)
-        g_acc = wct * (-acc / ab ** 2) * ((acc / ab).abs() < 3).to(acc.dtype)
-        direct.append((g_x, g_y, g_v, g_st, g_acc))
+        terms = core.feature_terms(x, y, v, st, acc, [(cx, cy + dyc) for cx, cy in cars], cones)
+        # d(w . phi)/d(x, y, v, steer, accel): the features' own derivatives, weighted
+        g = [torch.zeros_like(x) for _ in range(5)]
+        for i, term in enumerate(terms):
+            for k in range(5):
+                if term[k + 1] is not None:
+                    g[k] = g[k] + w[:, i] * term[k + 1]
+        direct.append(tuple(g))
     lx = ly = lh = lv = torch.zeros_like(x)
     grads = [None] * u.shape[0]
     for t in reversed(range(u.shape[0])):

@@ -27,11 +27,12 @@ def plot_experiment(rows: list[dict], path: str | Path) -> Path:
         for m in methods:
             sel = [r for r in rows if r["mode"] == mode and r["method"] == m]
             its = sorted({r["iteration"] for r in sel})
-            for key, ls in (("regret_mean", "-"), ("regret_proxy", ":")):
+            for key, ls in (("regret_samples", "-"), ("regret_mean", "--"), ("regret_proxy", ":")):
                 vals = [np.array([r[key] for r in sel if r["iteration"] == t]) for t in its]
                 mu = np.array([v.mean() for v in vals])
                 sd = np.array([v.std() for v in vals])
-                ax.plot(its, mu, ls, color=STYLE[m], label=f"{m} ({'posterior mean' if ls == '-' else 'proxy'})")
+                what = {"-": "posterior samples", "--": "posterior mean", ":": "proxy"}[ls]
+                ax.plot(its, mu, ls, color=STYLE[m], label=f"{m} ({what})")
                 if ls == "-":
                     ax.fill_between(its, mu - sd, mu + sd, color=STYLE[m], alpha=0.15)
         ax.set_title(f"{mode}: relative regret on M_deploy", fontsize=9)

@@ -32,7 +32,7 @@ def write_proposal(out: str | os.PathLike, state: DesignState, proposal: Proposa
     """
     plan = plan_batch(weights_tensor(proposal.map_weights), proposal.env[None], state.cfg.planner())
     entry = {"env": env_to_dict(proposal.env),
-             "weights": {k: round(v, 4) for k, v in proposal.map_weights.items()}}
+             "weights": {k: float(f"{v:.4g}") for k, v in proposal.map_weights.items()}}
     with write_artifact(out, KIND, SCHEMA, config=state.cfg) as w:
         w.save_text("# The proposed environment. Edit the weights (they start at the robot's MAP\n"
                     "# estimate) and append this entry to the 'designs' list of your history.\n"

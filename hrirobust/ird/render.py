@@ -43,7 +43,7 @@ def parse_weight_list(text: str, what: str = "--weights") -> tuple[torch.Tensor,
             labels.append("true w*")
             continue
         try:
-            wd = parse_weights(part, ("car",), default={"car": 1.0})
+            wd = parse_weights(part, ("car",), default={"car": 1.0}, partial_ok=True)
         except ValueError as err:
             raise UsageError(f"{what} {part!r}: {err}") from err
         ws.append(weights_tensor(wd))

@@ -45,13 +45,21 @@ D_MIN_CAR = 0.1  # collision distance
 D_MIN_CONE = 0.07
 HEADING = math.pi / 2
 
-# Feature shapes: Gaussian widths (lateral, longitudinal) and scales that keep each feature
-# of order one per step, as the original code normalises its features.
-LANE_SIGMA = 0.6 * LANE_WIDTH
-CAR_SIGMA = (0.07, 0.15)
-CONE_SIGMA = (0.05, 0.08)
-SPEED_SCALE = 0.4
-FENCE_CAP = 3.0  # fence feature capped at 3 lane widths
+# Feature shapes and caps of the authors' code (rdb-cl rdb/envs/drive2d/worlds/week6.py and
+# core/feature.py): the features are *unnormalised Gaussian densities* (peak 1/((2 pi)^(d/2)
+# prod sigma)), a fence and a speed term in road units, at which scale the designer's
+# rationality beta = 0.1 is informative and the true weights w* were tuned.
+CAR_LENGTH = 0.16
+CAR_WIDTH = 0.075
+CAR_SIGMA = (CAR_WIDTH / 2, CAR_LENGTH)  # (0.0375, 0.16)
+CONE_SIGMA = (CAR_WIDTH / 2, 2 * CAR_LENGTH)  # (0.0375, 0.32)
+LANE_SIGMA = CAR_LENGTH  # a 1-D density of the lateral distance to the goal-lane centre
+# rdb-cl puts the fences one lane outside the outer lanes (x = +-2 w) and measures how far the
+# car is past a "crash line" half a lane plus half a car plus w/8 inside them
+FENCE_LINE = 2 * LANE_WIDTH - ((LANE_WIDTH + CAR_WIDTH) / 2 + LANE_WIDTH / 8)  # 0.14125
+FENCE_CAP = 3 * LANE_WIDTH  # fence_const 3 lane widths
+SPEED_CAP = 5.0 * (MAX_SPEED - GOAL_SPEED)  # speed_const 5: (v - v_goal) capped above at 0.5
+CONTROL_CAPS = (3 * STEER_BOUND, 3 * THROTTLE_BOUND)  # ctrl_const 3, applied to |u|
 
 FEATURES = ("speed", "control", "lane", "car", "obstacle", "fence")
 VIOLATIONS = ("overspeed", "underspeed", "uncomfortable", "collision", "crash_object",
@@ -87,31 +95,63 @@ def step(state: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
     return torch.cat([ego, cars, state[:, 8:12]], dim=1)
 
 
-def _bump(dx: torch.Tensor, dy: torch.Tensor, sigma: tuple[float, float]) -> torch.Tensor:
-    return torch.exp(-0.5 * ((dx / sigma[0]) ** 2 + (dy / sigma[1]) ** 2))
+_NORM2 = 1.0 / (2 * math.pi)
+_NORM1 = 1.0 / math.sqrt(2 * math.pi)
+
+
+def feature_terms(x, y, v, steer, acc, cars, cones):
+    """Every feature with its derivatives, written once for `features` and the planner's adjoint.
+
+    Args:
+        x, y, v: (batch,) ego position and speed after the step; steer, acc: (batch,) the control.
+        cars, cones: [(cx, cy), ...] (batch,) positions of the human cars and the cones.
+
+    Returns:
+        Per feature, in FEATURES order: (value, d/dx, d/dy, d/dv, d/dsteer, d/daccel), a
+        derivative that is identically zero given as None. Values are rewards (minus rdb-cl's
+        costs): speed -min(v - v_goal, 0.5)^2; control -(min(|u|, 0.9)^2 + min(|u|, 1.5)^2)
+        (= -2|u|^2 within the control bounds); lane +N(x - x_goal; 0.16); car and obstacle
+        -sum_i N((x, y) - p_i; sigma) with sigma (0.0375, 0.16) and (0.0375, 0.32); fence
+        -sum over the two fences of min([distance past the crash line]_+, 3 w).
+    """
+    d = v - GOAL_SPEED
+    dc = d.clamp(max=SPEED_CAP)
+    speed = (-dc * dc, None, None, -2.0 * dc * (d < SPEED_CAP).to(v.dtype), None, None)
+
+    n2 = steer * steer + acc * acc
+    a, b = CONTROL_CAPS
+    ctrl_val = -(torch.minimum(n2, n2.new_tensor(a * a)) + torch.minimum(n2, n2.new_tensor(b * b)))
+    active = (n2 < a * a).to(n2.dtype) + (n2 < b * b).to(n2.dtype)
+    control = (ctrl_val, None, None, None, -2.0 * steer * active, -2.0 * acc * active)
+
+    dl = x - GOAL_LANE
+    g = (_NORM1 / LANE_SIGMA) * torch.exp(-0.5 * (dl / LANE_SIGMA) ** 2)
+    lane = (g, -g * dl / LANE_SIGMA ** 2, None, None, None, None)
+
+    def bumps(points, sigma):
+        sx, sy = sigma
+        val = gx = gy = 0.0
+        for cx, cy in points:
+            dx, dy = x - cx, y - cy
+            bb = (_NORM2 / (sx * sy)) * torch.exp(-0.5 * ((dx / sx) ** 2 + (dy / sy) ** 2))
+            val, gx, gy = val - bb, gx + bb * dx / sx ** 2, gy + bb * dy / sy ** 2
+        return (val, gx, gy, None, None, None)
+
+    left, right = -FENCE_LINE - x, x - FENCE_LINE
+    fence_val = -(left.clamp(0, FENCE_CAP) + right.clamp(0, FENCE_CAP))
+    fence_gx = ((left > 0) & (left < FENCE_CAP)).to(x.dtype) - ((right > 0) & (right < FENCE_CAP)).to(x.dtype)
+    fence = (fence_val, fence_gx, None, None, None, None)
+    return [speed, control, lane, bumps(cars, CAR_SIGMA), bumps(cones, CONE_SIGMA), fence]
 
 
 def features(state: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-    """(batch, 6) features (speed, control, lane, car, obstacle, fence) of Table 4.1.
-
-    speed -((v - v_goal)/0.4)^2; control -((steer/0.3)^2 + (accel/bound)^2)/2, capped at 3
-    times the bounds; lane a Gaussian of the distance to the goal-lane centre; car and
-    obstacle minus the sum of elliptical Gaussians of the offsets to the two cars / cones;
-    fence -([x_left - x]_+ + [x - x_right]_+) in lane widths, capped at 3.
-    """
-    x, y, v = state[:, 0], state[:, 1], state[:, 3]
-    speed = -(((v - GOAL_SPEED) / SPEED_SCALE) ** 2)
-    acc_bound = torch.where(u[:, 1] >= 0, THROTTLE_BOUND, BRAKE_BOUND)
-    control = -0.5 * ((u[:, 0] / STEER_BOUND).clamp(-3, 3) ** 2
-                      + (u[:, 1] / acc_bound).clamp(-3, 3) ** 2)
-    lane = torch.exp(-0.5 * ((x - GOAL_LANE) / LANE_SIGMA) ** 2)
-    car = -(_bump(x - state[:, 4], y - state[:, 5], CAR_SIGMA)
-            + _bump(x - state[:, 6], y - state[:, 7], CAR_SIGMA))
-    obstacle = -(_bump(x - state[:, 8], y - state[:, 9], CONE_SIGMA)
-                 + _bump(x - state[:, 10], y - state[:, 11], CONE_SIGMA))
-    out = torch.relu(FENCES[0] - x) + torch.relu(x - FENCES[1])
-    fence = -(out / LANE_WIDTH).clamp(max=FENCE_CAP)
-    return torch.stack([speed, control, lane, car, obstacle, fence], dim=1)
+    """(batch, 6) features (speed, control, lane, car, obstacle, fence) of Table 4.1 for the
+    step that reached `state` with control `u`, in the forms of the authors' code
+    (`feature_terms`)."""
+    terms = feature_terms(state[:, 0], state[:, 1], state[:, 3], u[:, 0], u[:, 1],
+                          [(state[:, 4], state[:, 5]), (state[:, 6], state[:, 7])],
+                          [(state[:, 8], state[:, 9]), (state[:, 10], state[:, 11])])
+    return torch.stack([t[0] for t in terms], dim=1)
 
 
 def violations(state: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
