@@ -1,28 +1,31 @@
 description: >
-  Thesis ch. 3 on hrirobust/Reacher-v0: expert (PPO on the true reward) -> L preference set
-  (324 training trajectories, 52,326 oracle pairs; 60 + 60 held out) -> Bradley-Terry rewards on
-  the full and the causal feature view, and on a stochastic teacher's labels (beta = 1) ->
-  PREF policies (PPO on each learned reward) -> evaluation against GT (the expert): accuracy,
-  learned and true returns, success, EPIC to the true reward on the reward-learning and the RL
-  distributions, discriminator KL, saliency maps -> a Table 3.1-shaped markdown table.
-  Budget: {steps} PPO steps per policy (thesis: 1M SAC steps); 4 policies (expert + 3 PREF).
-  On the 2-core dev machine one 1M-step Reacher run takes about 4-8 minutes.
-  The thesis' Feeding row: --set env=hrirobust/FeedingStaticHuman-v0 --set reward_lr=1e-3
-  --set reward_wd=1e-5 (Itch Scratching: env=hrirobust/ItchScratchingStaticHuman-v0, reward_wd=1e-3,
-  whose true reward has no closed form on the features, so its EPIC-to-true step fails; the
-  other steps run).
+  Thesis ch. 3 (Table 3.1, Figs. 3.6a and 3.12) on {env}: expert (PPO on the true reward; also GT)
+  -> L preference set (324 training trajectories, 52,326 oracle pairs; 60 + 60 held out) and the
+  same trajectories labelled by a stochastic teacher (beta 1) -> Bradley-Terry rewards on the full
+  and the causal feature view and on the stochastic labels, each fitted two ways and with 3 seeds
+  (the thesis averages 3): "thesis" = the papers' loop (one Adam step per pair, raw inputs,
+  reward-fit --schedule thesis) and "fast" = reward-fit's batched default (16 steps per epoch,
+  standardised inputs) -> one PREF policy (PPO) per reward -> returns, success, EPIC to the true
+  reward on the reward-learning and RL distributions, discriminator KL, saliency (seed 0) ->
+  table.md with one row per (reward, mode), mean +- std over the seeds, the thesis' row beside.
+  The 3 seeds of a step run at once (the thesis loop is sequential, one core per seed).
+  Budget: {expert_steps} PPO steps for the expert, {steps} per PREF policy (thesis: 1M SAC steps
+  for Reacher); 18 PREF policies in all. The thesis' Feeding row: --set env=hrirobust/FeedingStaticHuman-v0
+  --set reward_lr=1e-3 --set reward_wd=1e-5; Itch: env=hrirobust/ItchScratchingStaticHuman-v0,
+  reward_lr=1e-3, reward_wd=1e-3.
 vars:
   out: runs/causal-confusion
   env: hrirobust/Reacher-v0
+  expert_steps: 1000000
   steps: 1000000
   seed: 0
   episodes: 100
-  # Bradley-Terry fit (REFERENCE.md: Reacher lr 1e-2 / wd 1e-4; Feeding 1e-3 / 1e-5; Itch 1e-3 / 1e-3)
+  # Bradley-Terry fit (thesis: Reacher lr 1e-2 / wd 1e-4; Feeding 1e-3 / 1e-5; Itch 1e-3 / 1e-3)
   reward_lr: 1e-2
   reward_wd: 1e-4
 steps:
   - name: expert
-    run: hrirobust policy-train --env {env!q} --reward true --steps {steps} --seed {seed} --fresh --out {out!q}/expert
+    run: hrirobust policy-train --env {env!q} --reward true --steps {expert_steps} --seed {seed} --fresh --out {out!q}/expert
     outs: ["{out}/expert"]
 
   - name: prefs-oracle
@@ -35,58 +38,129 @@ steps:
     deps: [expert]
     outs: ["{out}/prefs-stochastic"]
 
-  - name: reward-full
-    run: hrirobust reward-fit --prefs {out!q}/prefs-oracle --features full --hidden 128,64 --lr {reward_lr} --weight-decay {reward_wd} --patience 10 --max-epochs 100 --seed {seed} --out {out!q}/reward-full
+  - name: reward-full-thesis
+    run: >-
+      pids=""; for s in 0 1 2; do hrirobust reward-fit --prefs {out!q}/prefs-oracle --features full --schedule thesis --inputs raw --hidden 128,64 --lr {reward_lr} --weight-decay {reward_wd} --patience 10 --max-epochs 100 --seed $s --out {out!q}/reward-full-thesis-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
     deps: [prefs-oracle]
-    outs: ["{out}/reward-full"]
-  - name: reward-causal
-    run: hrirobust reward-fit --prefs {out!q}/prefs-oracle --features causal --hidden 128,64 --lr {reward_lr} --weight-decay {reward_wd} --patience 10 --max-epochs 100 --seed {seed} --out {out!q}/reward-causal
+    outs: ["{out}/reward-full-thesis-s0", "{out}/reward-full-thesis-s1", "{out}/reward-full-thesis-s2"]
+  - name: reward-full-fast
+    run: >-
+      pids=""; for s in 0 1 2; do hrirobust reward-fit --prefs {out!q}/prefs-oracle --features full --schedule batched --inputs standardised --hidden 128,64 --lr {reward_lr} --weight-decay {reward_wd} --patience 10 --max-epochs 100 --seed $s --out {out!q}/reward-full-fast-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
     deps: [prefs-oracle]
-    outs: ["{out}/reward-causal"]
-  - name: reward-stochastic
-    run: hrirobust reward-fit --prefs {out!q}/prefs-stochastic --features full --hidden 128,64 --lr {reward_lr} --weight-decay {reward_wd} --patience 10 --max-epochs 100 --seed {seed} --out {out!q}/reward-stochastic
+    outs: ["{out}/reward-full-fast-s0", "{out}/reward-full-fast-s1", "{out}/reward-full-fast-s2"]
+  - name: reward-causal-thesis
+    run: >-
+      pids=""; for s in 0 1 2; do hrirobust reward-fit --prefs {out!q}/prefs-oracle --features causal --schedule thesis --inputs raw --hidden 128,64 --lr {reward_lr} --weight-decay {reward_wd} --patience 10 --max-epochs 100 --seed $s --out {out!q}/reward-causal-thesis-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
+    deps: [prefs-oracle]
+    outs: ["{out}/reward-causal-thesis-s0", "{out}/reward-causal-thesis-s1", "{out}/reward-causal-thesis-s2"]
+  - name: reward-causal-fast
+    run: >-
+      pids=""; for s in 0 1 2; do hrirobust reward-fit --prefs {out!q}/prefs-oracle --features causal --schedule batched --inputs standardised --hidden 128,64 --lr {reward_lr} --weight-decay {reward_wd} --patience 10 --max-epochs 100 --seed $s --out {out!q}/reward-causal-fast-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
+    deps: [prefs-oracle]
+    outs: ["{out}/reward-causal-fast-s0", "{out}/reward-causal-fast-s1", "{out}/reward-causal-fast-s2"]
+  - name: reward-stochastic-thesis
+    run: >-
+      pids=""; for s in 0 1 2; do hrirobust reward-fit --prefs {out!q}/prefs-stochastic --features full --schedule thesis --inputs raw --hidden 128,64 --lr {reward_lr} --weight-decay {reward_wd} --patience 10 --max-epochs 100 --seed $s --out {out!q}/reward-stochastic-thesis-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
     deps: [prefs-stochastic]
-    outs: ["{out}/reward-stochastic"]
-
-  - name: pref-full
-    run: hrirobust policy-train --env {env!q} --reward {out!q}/reward-full --steps {steps} --seed {seed} --fresh --out {out!q}/pref-full
-    deps: [reward-full]
-    outs: ["{out}/pref-full"]
-  - name: pref-causal
-    run: hrirobust policy-train --env {env!q} --reward {out!q}/reward-causal --steps {steps} --seed {seed} --fresh --out {out!q}/pref-causal
-    deps: [reward-causal]
-    outs: ["{out}/pref-causal"]
-  - name: pref-stochastic
-    run: hrirobust policy-train --env {env!q} --reward {out!q}/reward-stochastic --steps {steps} --seed {seed} --fresh --out {out!q}/pref-stochastic
-    deps: [reward-stochastic]
-    outs: ["{out}/pref-stochastic"]
-
-  # per learned reward: returns of PREF and GT, EPIC on RewL / RL, KL(RewL, RL), saliency
-  - name: eval-full
+    outs: ["{out}/reward-stochastic-thesis-s0", "{out}/reward-stochastic-thesis-s1", "{out}/reward-stochastic-thesis-s2"]
+  - name: reward-stochastic-fast
     run: >-
-      hrirobust reward-eval returns --reward {out!q}/reward-full --trajectories {out!q}/pref-full --trajectories {out!q}/expert --episodes {episodes} --seed {seed} --out {out!q}/eval/full-returns &&
-      hrirobust reward-eval epic --reward {out!q}/reward-full --reward true --coverage {out!q}/prefs-oracle --coverage {out!q}/pref-full --episodes {episodes} --seed {seed} --out {out!q}/eval/full-epic &&
-      hrirobust reward-eval kl --reward {out!q}/reward-full --trajectories {out!q}/prefs-oracle --trajectories {out!q}/pref-full --episodes 50 --seed {seed} --out {out!q}/eval/full-kl &&
-      hrirobust reward-eval saliency --reward {out!q}/reward-full --trajectories {out!q}/pref-full --episodes 1 --seed {seed} --out {out!q}/eval/full-saliency
-    deps: [pref-full, expert, prefs-oracle]
-    outs: ["{out}/eval/full-returns", "{out}/eval/full-epic", "{out}/eval/full-kl", "{out}/eval/full-saliency"]
-  - name: eval-causal
+      pids=""; for s in 0 1 2; do hrirobust reward-fit --prefs {out!q}/prefs-stochastic --features full --schedule batched --inputs standardised --hidden 128,64 --lr {reward_lr} --weight-decay {reward_wd} --patience 10 --max-epochs 100 --seed $s --out {out!q}/reward-stochastic-fast-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
+    deps: [prefs-stochastic]
+    outs: ["{out}/reward-stochastic-fast-s0", "{out}/reward-stochastic-fast-s1", "{out}/reward-stochastic-fast-s2"]
+  - name: pref-full-thesis
     run: >-
-      hrirobust reward-eval returns --reward {out!q}/reward-causal --trajectories {out!q}/pref-causal --trajectories {out!q}/expert --episodes {episodes} --seed {seed} --out {out!q}/eval/causal-returns &&
-      hrirobust reward-eval epic --reward {out!q}/reward-causal --reward true --coverage {out!q}/prefs-oracle --coverage {out!q}/pref-causal --episodes {episodes} --seed {seed} --out {out!q}/eval/causal-epic &&
-      hrirobust reward-eval kl --reward {out!q}/reward-causal --trajectories {out!q}/prefs-oracle --trajectories {out!q}/pref-causal --episodes 50 --seed {seed} --out {out!q}/eval/causal-kl &&
-      hrirobust reward-eval saliency --reward {out!q}/reward-causal --trajectories {out!q}/pref-causal --episodes 1 --seed {seed} --out {out!q}/eval/causal-saliency
-    deps: [pref-causal, expert, prefs-oracle]
-    outs: ["{out}/eval/causal-returns", "{out}/eval/causal-epic", "{out}/eval/causal-kl", "{out}/eval/causal-saliency"]
-  - name: eval-stochastic
+      pids=""; for s in 0 1 2; do hrirobust policy-train --env {env!q} --reward {out!q}/reward-full-thesis-s$s --steps {steps} --seed $s --fresh --out {out!q}/pref-full-thesis-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
+    deps: [reward-full-thesis]
+    outs: ["{out}/pref-full-thesis-s0", "{out}/pref-full-thesis-s1", "{out}/pref-full-thesis-s2"]
+  - name: pref-full-fast
     run: >-
-      hrirobust reward-eval returns --reward {out!q}/reward-stochastic --trajectories {out!q}/pref-stochastic --trajectories {out!q}/expert --episodes {episodes} --seed {seed} --out {out!q}/eval/stochastic-returns &&
-      hrirobust reward-eval epic --reward {out!q}/reward-stochastic --reward true --coverage {out!q}/prefs-stochastic --coverage {out!q}/pref-stochastic --episodes {episodes} --seed {seed} --out {out!q}/eval/stochastic-epic &&
-      hrirobust reward-eval kl --reward {out!q}/reward-stochastic --trajectories {out!q}/prefs-stochastic --trajectories {out!q}/pref-stochastic --episodes 50 --seed {seed} --out {out!q}/eval/stochastic-kl
-    deps: [pref-stochastic, expert, prefs-stochastic]
-    outs: ["{out}/eval/stochastic-returns", "{out}/eval/stochastic-epic", "{out}/eval/stochastic-kl"]
+      pids=""; for s in 0 1 2; do hrirobust policy-train --env {env!q} --reward {out!q}/reward-full-fast-s$s --steps {steps} --seed $s --fresh --out {out!q}/pref-full-fast-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
+    deps: [reward-full-fast]
+    outs: ["{out}/pref-full-fast-s0", "{out}/pref-full-fast-s1", "{out}/pref-full-fast-s2"]
+  - name: pref-causal-thesis
+    run: >-
+      pids=""; for s in 0 1 2; do hrirobust policy-train --env {env!q} --reward {out!q}/reward-causal-thesis-s$s --steps {steps} --seed $s --fresh --out {out!q}/pref-causal-thesis-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
+    deps: [reward-causal-thesis]
+    outs: ["{out}/pref-causal-thesis-s0", "{out}/pref-causal-thesis-s1", "{out}/pref-causal-thesis-s2"]
+  - name: pref-causal-fast
+    run: >-
+      pids=""; for s in 0 1 2; do hrirobust policy-train --env {env!q} --reward {out!q}/reward-causal-fast-s$s --steps {steps} --seed $s --fresh --out {out!q}/pref-causal-fast-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
+    deps: [reward-causal-fast]
+    outs: ["{out}/pref-causal-fast-s0", "{out}/pref-causal-fast-s1", "{out}/pref-causal-fast-s2"]
+  - name: pref-stochastic-thesis
+    run: >-
+      pids=""; for s in 0 1 2; do hrirobust policy-train --env {env!q} --reward {out!q}/reward-stochastic-thesis-s$s --steps {steps} --seed $s --fresh --out {out!q}/pref-stochastic-thesis-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
+    deps: [reward-stochastic-thesis]
+    outs: ["{out}/pref-stochastic-thesis-s0", "{out}/pref-stochastic-thesis-s1", "{out}/pref-stochastic-thesis-s2"]
+  - name: pref-stochastic-fast
+    run: >-
+      pids=""; for s in 0 1 2; do hrirobust policy-train --env {env!q} --reward {out!q}/reward-stochastic-fast-s$s --steps {steps} --seed $s --fresh --out {out!q}/pref-stochastic-fast-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
+    deps: [reward-stochastic-fast]
+    outs: ["{out}/pref-stochastic-fast-s0", "{out}/pref-stochastic-fast-s1", "{out}/pref-stochastic-fast-s2"]
+  - name: eval-full-thesis
+    run: >-
+      pids=""; for s in 0 1 2; do (
+      hrirobust reward-eval returns --reward {out!q}/reward-full-thesis-s$s --trajectories {out!q}/pref-full-thesis-s$s --trajectories {out!q}/expert --episodes {episodes} --seed {seed} --out {out!q}/eval/full-thesis-s$s-returns &&
+      hrirobust reward-eval epic --reward {out!q}/reward-full-thesis-s$s --reward true --coverage {out!q}/prefs-oracle --coverage {out!q}/pref-full-thesis-s$s --episodes {episodes} --seed {seed} --out {out!q}/eval/full-thesis-s$s-epic &&
+      hrirobust reward-eval kl --reward {out!q}/reward-full-thesis-s$s --trajectories {out!q}/prefs-oracle --trajectories {out!q}/pref-full-thesis-s$s --episodes 50 --seed {seed} --out {out!q}/eval/full-thesis-s$s-kl ) & pids="$pids $!"; done;
+      for p in $pids; do wait $p || exit 1; done &&
+      hrirobust reward-eval saliency --reward {out!q}/reward-full-thesis-s0 --trajectories {out!q}/pref-full-thesis-s0 --episodes 1 --seed {seed} --out {out!q}/eval/full-thesis-s0-saliency
+    deps: [pref-full-thesis, expert, prefs-oracle]
+    outs: ["{out}/eval/full-thesis-s0-returns", "{out}/eval/full-thesis-s0-epic", "{out}/eval/full-thesis-s0-kl", "{out}/eval/full-thesis-s1-returns", "{out}/eval/full-thesis-s1-epic", "{out}/eval/full-thesis-s1-kl", "{out}/eval/full-thesis-s2-returns", "{out}/eval/full-thesis-s2-epic", "{out}/eval/full-thesis-s2-kl", "{out}/eval/full-thesis-s0-saliency"]
+  - name: eval-full-fast
+    run: >-
+      pids=""; for s in 0 1 2; do (
+      hrirobust reward-eval returns --reward {out!q}/reward-full-fast-s$s --trajectories {out!q}/pref-full-fast-s$s --trajectories {out!q}/expert --episodes {episodes} --seed {seed} --out {out!q}/eval/full-fast-s$s-returns &&
+      hrirobust reward-eval epic --reward {out!q}/reward-full-fast-s$s --reward true --coverage {out!q}/prefs-oracle --coverage {out!q}/pref-full-fast-s$s --episodes {episodes} --seed {seed} --out {out!q}/eval/full-fast-s$s-epic &&
+      hrirobust reward-eval kl --reward {out!q}/reward-full-fast-s$s --trajectories {out!q}/prefs-oracle --trajectories {out!q}/pref-full-fast-s$s --episodes 50 --seed {seed} --out {out!q}/eval/full-fast-s$s-kl ) & pids="$pids $!"; done;
+      for p in $pids; do wait $p || exit 1; done &&
+      hrirobust reward-eval saliency --reward {out!q}/reward-full-fast-s0 --trajectories {out!q}/pref-full-fast-s0 --episodes 1 --seed {seed} --out {out!q}/eval/full-fast-s0-saliency
+    deps: [pref-full-fast, expert, prefs-oracle]
+    outs: ["{out}/eval/full-fast-s0-returns", "{out}/eval/full-fast-s0-epic", "{out}/eval/full-fast-s0-kl", "{out}/eval/full-fast-s1-returns", "{out}/eval/full-fast-s1-epic", "{out}/eval/full-fast-s1-kl", "{out}/eval/full-fast-s2-returns", "{out}/eval/full-fast-s2-epic", "{out}/eval/full-fast-s2-kl", "{out}/eval/full-fast-s0-saliency"]
+  - name: eval-causal-thesis
+    run: >-
+      pids=""; for s in 0 1 2; do (
+      hrirobust reward-eval returns --reward {out!q}/reward-causal-thesis-s$s --trajectories {out!q}/pref-causal-thesis-s$s --trajectories {out!q}/expert --episodes {episodes} --seed {seed} --out {out!q}/eval/causal-thesis-s$s-returns &&
+      hrirobust reward-eval epic --reward {out!q}/reward-causal-thesis-s$s --reward true --coverage {out!q}/prefs-oracle --coverage {out!q}/pref-causal-thesis-s$s --episodes {episodes} --seed {seed} --out {out!q}/eval/causal-thesis-s$s-epic &&
+      hrirobust reward-eval kl --reward {out!q}/reward-causal-thesis-s$s --trajectories {out!q}/prefs-oracle --trajectories {out!q}/pref-causal-thesis-s$s --episodes 50 --seed {seed} --out {out!q}/eval/causal-thesis-s$s-kl ) & pids="$pids $!"; done;
+      for p in $pids; do wait $p || exit 1; done &&
+      hrirobust reward-eval saliency --reward {out!q}/reward-causal-thesis-s0 --trajectories {out!q}/pref-causal-thesis-s0 --episodes 1 --seed {seed} --out {out!q}/eval/causal-thesis-s0-saliency
+    deps: [pref-causal-thesis, expert, prefs-oracle]
+    outs: ["{out}/eval/causal-thesis-s0-returns", "{out}/eval/causal-thesis-s0-epic", "{out}/eval/causal-thesis-s0-kl", "{out}/eval/causal-thesis-s1-returns", "{out}/eval/causal-thesis-s1-epic", "{out}/eval/causal-thesis-s1-kl", "{out}/eval/causal-thesis-s2-returns", "{out}/eval/causal-thesis-s2-epic", "{out}/eval/causal-thesis-s2-kl", "{out}/eval/causal-thesis-s0-saliency"]
+  - name: eval-causal-fast
+    run: >-
+      pids=""; for s in 0 1 2; do (
+      hrirobust reward-eval returns --reward {out!q}/reward-causal-fast-s$s --trajectories {out!q}/pref-causal-fast-s$s --trajectories {out!q}/expert --episodes {episodes} --seed {seed} --out {out!q}/eval/causal-fast-s$s-returns &&
+      hrirobust reward-eval epic --reward {out!q}/reward-causal-fast-s$s --reward true --coverage {out!q}/prefs-oracle --coverage {out!q}/pref-causal-fast-s$s --episodes {episodes} --seed {seed} --out {out!q}/eval/causal-fast-s$s-epic &&
+      hrirobust reward-eval kl --reward {out!q}/reward-causal-fast-s$s --trajectories {out!q}/prefs-oracle --trajectories {out!q}/pref-causal-fast-s$s --episodes 50 --seed {seed} --out {out!q}/eval/causal-fast-s$s-kl ) & pids="$pids $!"; done;
+      for p in $pids; do wait $p || exit 1; done &&
+      hrirobust reward-eval saliency --reward {out!q}/reward-causal-fast-s0 --trajectories {out!q}/pref-causal-fast-s0 --episodes 1 --seed {seed} --out {out!q}/eval/causal-fast-s0-saliency
+    deps: [pref-causal-fast, expert, prefs-oracle]
+    outs: ["{out}/eval/causal-fast-s0-returns", "{out}/eval/causal-fast-s0-epic", "{out}/eval/causal-fast-s0-kl", "{out}/eval/causal-fast-s1-returns", "{out}/eval/causal-fast-s1-epic", "{out}/eval/causal-fast-s1-kl", "{out}/eval/causal-fast-s2-returns", "{out}/eval/causal-fast-s2-epic", "{out}/eval/causal-fast-s2-kl", "{out}/eval/causal-fast-s0-saliency"]
+  - name: eval-stochastic-thesis
+    run: >-
+      pids=""; for s in 0 1 2; do (
+      hrirobust reward-eval returns --reward {out!q}/reward-stochastic-thesis-s$s --trajectories {out!q}/pref-stochastic-thesis-s$s --trajectories {out!q}/expert --episodes {episodes} --seed {seed} --out {out!q}/eval/stochastic-thesis-s$s-returns &&
+      hrirobust reward-eval epic --reward {out!q}/reward-stochastic-thesis-s$s --reward true --coverage {out!q}/prefs-stochastic --coverage {out!q}/pref-stochastic-thesis-s$s --episodes {episodes} --seed {seed} --out {out!q}/eval/stochastic-thesis-s$s-epic &&
+      hrirobust reward-eval kl --reward {out!q}/reward-stochastic-thesis-s$s --trajectories {out!q}/prefs-stochastic --trajectories {out!q}/pref-stochastic-thesis-s$s --episodes 50 --seed {seed} --out {out!q}/eval/stochastic-thesis-s$s-kl ) & pids="$pids $!"; done;
+      for p in $pids; do wait $p || exit 1; done &&
+      hrirobust reward-eval saliency --reward {out!q}/reward-stochastic-thesis-s0 --trajectories {out!q}/pref-stochastic-thesis-s0 --episodes 1 --seed {seed} --out {out!q}/eval/stochastic-thesis-s0-saliency
+    deps: [pref-stochastic-thesis, expert, prefs-stochastic]
+    outs: ["{out}/eval/stochastic-thesis-s0-returns", "{out}/eval/stochastic-thesis-s0-epic", "{out}/eval/stochastic-thesis-s0-kl", "{out}/eval/stochastic-thesis-s1-returns", "{out}/eval/stochastic-thesis-s1-epic", "{out}/eval/stochastic-thesis-s1-kl", "{out}/eval/stochastic-thesis-s2-returns", "{out}/eval/stochastic-thesis-s2-epic", "{out}/eval/stochastic-thesis-s2-kl", "{out}/eval/stochastic-thesis-s0-saliency"]
+  - name: eval-stochastic-fast
+    run: >-
+      pids=""; for s in 0 1 2; do (
+      hrirobust reward-eval returns --reward {out!q}/reward-stochastic-fast-s$s --trajectories {out!q}/pref-stochastic-fast-s$s --trajectories {out!q}/expert --episodes {episodes} --seed {seed} --out {out!q}/eval/stochastic-fast-s$s-returns &&
+      hrirobust reward-eval epic --reward {out!q}/reward-stochastic-fast-s$s --reward true --coverage {out!q}/prefs-stochastic --coverage {out!q}/pref-stochastic-fast-s$s --episodes {episodes} --seed {seed} --out {out!q}/eval/stochastic-fast-s$s-epic &&
+      hrirobust reward-eval kl --reward {out!q}/reward-stochastic-fast-s$s --trajectories {out!q}/prefs-stochastic --trajectories {out!q}/pref-stochastic-fast-s$s --episodes 50 --seed {seed} --out {out!q}/eval/stochastic-fast-s$s-kl ) & pids="$pids $!"; done;
+      for p in $pids; do wait $p || exit 1; done &&
+      hrirobust reward-eval saliency --reward {out!q}/reward-stochastic-fast-s0 --trajectories {out!q}/pref-stochastic-fast-s0 --episodes 1 --seed {seed} --out {out!q}/eval/stochastic-fast-s0-saliency
+    deps: [pref-stochastic-fast, expert, prefs-stochastic]
+    outs: ["{out}/eval/stochastic-fast-s0-returns", "{out}/eval/stochastic-fast-s0-epic", "{out}/eval/stochastic-fast-s0-kl", "{out}/eval/stochastic-fast-s1-returns", "{out}/eval/stochastic-fast-s1-epic", "{out}/eval/stochastic-fast-s1-kl", "{out}/eval/stochastic-fast-s2-returns", "{out}/eval/stochastic-fast-s2-epic", "{out}/eval/stochastic-fast-s2-kl", "{out}/eval/stochastic-fast-s0-saliency"]
 
+  # one row per (reward, mode): mean +- std over the seeds; the thesis' row of this env beside
   - name: table
     run: hrirobust reward-table --eval {out!q}/eval --out {out!q}/table.md
-    deps: [eval-full, eval-causal, eval-stochastic]
+    deps: [eval-full-thesis, eval-full-fast, eval-causal-thesis, eval-causal-fast, eval-stochastic-thesis, eval-stochastic-fast]
     outs: ["{out}/table.md"]

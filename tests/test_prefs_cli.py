@@ -107,7 +107,8 @@ def test_reward_eval_modes(work, cli):
     assert code == 0, err
     assert out == (work / "table.md").read_text()
     table = (work / "table.md").read_text()
-    assert "| rew-full | full | mistakes (mistake_eps 0.2) |" in table and "thesis Table 3.1" in table
+    assert "| rew-full | fast (standardised) | full | mistakes (mistake_eps 0.2) | 1 |" in table
+    assert "thesis Table 3.1, Reacher" in table and "Feeding" not in table
     assert "| rew-full |" in table.split("EPIC")[1]
 
 

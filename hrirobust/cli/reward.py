@@ -28,6 +28,9 @@ def register(app: typer.Typer) -> None:
         patience: Annotated[Optional[int], Opt("--patience", help="Early-stopping patience in epochs (default 10).")] = None,
         max_epochs: Annotated[Optional[int], Opt("--max-epochs", help="Epochs at most (default 100).")] = None,
         batch_pairs: Annotated[Optional[int], Opt("--batch-pairs", help="Pairs per optimiser step (default 0: train pairs / 16).")] = None,
+        schedule: Annotated[Optional[str], Opt("--schedule", help="batched (default, fast), thesis (one Adam step per pair, the papers' loop) or accumulate.")] = None,
+        inputs: Annotated[Optional[str], Opt("--inputs", help="raw, standardised, or auto (default: raw for --schedule thesis, else standardised).")] = None,
+        init: Annotated[Optional[Path], Opt("--init", help="Warm start from this reward artifact (same env, view and --hidden).")] = None,
         env: Annotated[Optional[str], Opt("--env", help="Fail unless the preferences are of this env.")] = None,
         seed: Seed = None,
         device: Device = None,
@@ -36,11 +39,13 @@ def register(app: typer.Typer) -> None:
         fmt: Format = "human",
     ) -> None:
         """Fit a Bradley-Terry reward MLP (LeakyReLU, last layer without bias) to the training
-        pairs with Adam and weight decay, early-stopping on the validation loss; each step runs
-        the net once per unique trajectory in the batch.
+        pairs with Adam and weight decay, early-stopping on the validation loss. --schedule
+        batched (default) takes 16 large-batch steps per epoch on standardised inputs, running
+        the net once per unique trajectory in a batch; --schedule thesis is the papers' loop: one
+        Adam step per pair, pairs shuffled every epoch, raw inputs unless --inputs standardised.
 
-        Example: hrirobust reward-fit --prefs runs/prefs-L --features causal --hidden 128,64
-        --lr 1e-2 --weight-decay 1e-4 --out runs/reward-causal
+        Example: hrirobust reward-fit --prefs runs/prefs-L --features full --schedule thesis
+        --lr 1e-2 --weight-decay 1e-4 --out runs/reward-full-thesis
         """
         from hrirobust.core.config import resolve_config
         from hrirobust.core.device import resolve_device
@@ -54,14 +59,27 @@ def register(app: typer.Typer) -> None:
         dev = None if device is None else str(resolve_device(device))
         cfg = resolve_config(FitConfig, config, sets or [], features=features, hidden=hidden, lr=lr,
                              weight_decay=weight_decay, patience=patience, max_epochs=max_epochs,
-                             batch_pairs=batch_pairs, seed=seed, device=dev)
+                             batch_pairs=batch_pairs, schedule=schedule, inputs=inputs, seed=seed, device=dev)
         ds = load_dataset(prefs, env_id=env)
         t = ds.trajectories
         cols = feature_columns(t.feature_names, t.feature_tags, cfg.features)
-        res = fit_bradley_terry(ds, cols, cfg)
-        save_reward(out, res.net, res.columns, cfg.hidden, t, config=cfg, inputs=[prefs],
-                    metrics=res.metrics, history=res.history)
+        start = None
+        if init is not None:
+            from hrirobust.core.errors import UsageError
+            from hrirobust.reward.model import LoadedReward
+
+            start = LoadedReward(init, what="--init")
+            start.check_env(ds.env_id, what="--init")
+            start.check_features(t.feature_names, what="--init")
+            if list(start.columns) != [int(c) for c in cols]:
+                raise UsageError(f"--init {init} reads the features {', '.join(start.view_names)}, not "
+                                 f"--features {cfg.features}; pass its view")
+        res = fit_bradley_terry(ds, cols, cfg, init=None if start is None else start.net)
+        save_reward(out, res.net, res.columns, cfg.hidden, t, config=cfg,
+                    inputs=[prefs] + ([init] if init is not None else []),
+                    metrics=res.metrics, history=res.history, meta=res.meta)
         emit({"out": str(out), "env": ds.env_id, "features": ",".join(t.feature_names[c] for c in cols),
+              "schedule": res.meta["schedule"], "inputs": res.meta["inputs"],
               **{k: (round(v, 4) if isinstance(v, float) else v) for k, v in res.metrics.items()}}, fmt)
 
     @app.command("reward-eval")
@@ -121,3 +139,59 @@ def register(app: typer.Typer) -> None:
             emit({"out": str(out) if out else None, "table": text}, fmt)
         else:
             typer.echo(text, nl=False)
+
+    @app.command("reward-iterate")
+    def reward_iterate(
+        out: Out,
+        prefs: Annotated[Path, Opt("--prefs", help="The offline preference set (prefs-generate).")],
+        reward: Annotated[Path, Opt("--reward", help="Reward fitted to it (reward-fit), the starting point.")],
+        policy: Annotated[Path, Opt("--policy", help="Policy optimised for that reward (policy-train --reward).")],
+        rounds: Annotated[Optional[int], Opt("--rounds", help="Rounds (thesis: 50).")] = None,
+        new: Annotated[Optional[int], Opt("--new", help="Trajectories sampled from the latest policy per round (thesis: 10).")] = None,
+        reward_epochs: Annotated[Optional[int], Opt("--reward-epochs", help="Reward fine-tuning epochs per round (thesis: 10).")] = None,
+        policy_iterations: Annotated[Optional[int], Opt("--policy-iterations", help="PPO iterations per round (thesis: 100).")] = None,
+        acquisition: Annotated[Optional[str], Opt("--acquisition", help="all (every new pair, thesis) or disagreement (ensemble).")] = None,
+        schedule: Annotated[Optional[str], Opt("--schedule", help="Reward fine-tuning schedule: batched (default) or thesis.")] = None,
+        seed: Seed = None,
+        fmt: Format = "human",
+    ) -> None:
+        """Iterative preference learning (thesis §3.6, Fig. 3.15): each round samples trajectories
+        from the latest policy, labels all their pairs with the training trajectories and among
+        themselves, fine-tunes the reward (warm start) and the policy (warm start), and records
+        test error, true return and success. Writes OUT/round-K/{reward,policy} and the summary
+        artifact OUT/summary (rounds.csv, rounds.png).
+
+        Example: hrirobust reward-iterate --prefs runs/cc/prefs-oracle --reward runs/cc/reward-full-s0
+        --policy runs/cc/pref-full-s0 --rounds 50 --out runs/cc/iterate
+        """
+        from hrirobust.core.artifacts import load_artifact, write_artifact
+        from hrirobust.core.errors import UsageError
+        from hrirobust.prefs.dataset import load_dataset
+        from hrirobust.reward.fit import FitConfig
+        from hrirobust.reward.iterate import KIND, SCHEMA, IterateConfig, iterate, plot_rounds
+
+        fmt = check_format(fmt)
+        install_progress(fmt)
+        given = {"rounds": rounds, "new": new, "reward_epochs": reward_epochs,
+                 "policy_iterations": policy_iterations, "acquisition": acquisition, "seed": seed}
+        cfg = IterateConfig(**{k: v for k, v in given.items() if v is not None})
+        if out.exists() and (not out.is_dir() or any(out.iterdir())):
+            raise UsageError(f"--out {out} exists and is not empty; choose a new folder")
+        ds = load_dataset(prefs)
+        start = load_artifact(reward, "reward", what="--reward")
+        fc = start.config
+        fit_cfg = FitConfig(features=fc.get("features", "full"), hidden=tuple(start.meta["hidden"]),
+                            lr=fc.get("lr", 1e-2), weight_decay=fc.get("weight_decay", 1e-4),
+                            schedule=schedule or "batched", seed=cfg.seed)
+        records = iterate(ds, reward, policy, fit_cfg, cfg, out)
+        with write_artifact(out / "summary", KIND, SCHEMA, config=cfg, inputs=[prefs, reward, policy]) as w:
+            w.save_csv(records, "rounds.csv")
+            plot_rounds(records, w.file("rounds.png"))
+            w.meta["final_reward"] = str(out / f"round-{cfg.rounds}" / "reward")
+            w.meta["final_policy"] = str(out / f"round-{cfg.rounds}" / "policy")
+            w.meta["schedule"] = fit_cfg.schedule
+            last = records[-1]
+            w.metrics.update({f"final/{k}": v for k, v in last.items() if k != "round"})
+            w.metrics.update({f"start/{k}": v for k, v in records[0].items() if k != "round"})
+        emit({"out": str(out), **{f"round {r['round']}": f"test err {r['test_error']:.3f}, true {r['true_return']:.2f}, "
+                                  f"success {r['success']:.2f}" for r in records}}, fmt)

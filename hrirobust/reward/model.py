@@ -149,7 +149,7 @@ def load_reward_fn(path: str | os.PathLike, env_id: str) -> RewardFn:
 
 def save_reward(out: str | os.PathLike, net: RewardNet, columns: np.ndarray, hidden: Sequence[int],
                 trajs: Any, config: Any = None, inputs: Sequence[Any] = (), metrics: dict | None = None,
-                history: list[dict] | None = None) -> None:
+                history: list[dict] | None = None, meta: dict | None = None) -> None:
     """Write a "reward" artifact: weights, the feature view and the env it was learned on."""
     from hrirobust.core.artifacts import write_artifact
 
@@ -162,4 +162,5 @@ def save_reward(out: str | os.PathLike, net: RewardNet, columns: np.ndarray, hid
             "feature_tags": list(trajs.feature_tags), "columns": [int(c) for c in columns],
             "view": [trajs.feature_names[c] for c in columns], "hidden": [int(h) for h in hidden],
         })
+        w.meta.update(meta or {})
         w.metrics.update(metrics or {})

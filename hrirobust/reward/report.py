@@ -10,7 +10,10 @@ coverage set (reward learning, RewL) and the second (RL); from a `kl` evaluation
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
+
+import numpy as np
 
 from hrirobust.core.artifacts import atomic_file, is_artifact, load_artifact
 from hrirobust.core.errors import UsageError
@@ -22,6 +25,14 @@ from hrirobust.reward.model import SCHEMA as REWARD_SCHEMA
 
 THESIS_REACHER = ("thesis Table 3.1, Reacher", "full", "oracle", 0.954, 0.956, 0.966,
                   (44.988, 3.395), (-42.716, -5.560), (0.100, 0.827))
+THESIS_ROWS = {  # thesis Table 3.1 by env family (3 seeds, 52,326 pairs, full view, oracle)
+    "Reacher": THESIS_REACHER,
+    "Feeding": ("thesis Table 3.1, Feeding", "full", "oracle", 0.987, 0.976, 0.976,
+                (277.152, 124.016), (-27.432, 128.933), (0.603, 0.990)),
+    "Itch": ("thesis Table 3.1, Itching", "full", "oracle", 0.954, 0.933, 0.928,
+             (16.588, 10.282), (-47.190, 248.397), (0.013, 0.970)),
+}
+_SEED = re.compile(r"-s\d+$")
 
 
 def find_evals(paths: list[str | os.PathLike]) -> list:
@@ -94,31 +105,85 @@ def collect_rows(arts: list) -> list[dict]:
             row.update({f"{s}_acc": r.metrics.get(f"{s}/accuracy") for s in ("train", "val", "test")})
             row["features"] = r.config.get("features", "?")
             row["teacher"] = _teacher(r)
+            row["mode"] = _mode(r)
+            row["env"] = r.meta.get("env_id", "")
     return list(rows.values())
 
 
+def _mode(reward_art) -> str:
+    """How the reward was fitted: thesis (one step per pair) or fast (batched), and its inputs."""
+    schedule = reward_art.meta.get("schedule", reward_art.config.get("schedule", "batched"))
+    inputs = reward_art.meta.get("inputs", "standardised")
+    name = {"thesis": "thesis", "batched": "fast", "accumulate": "accumulate"}.get(schedule, schedule)
+    return f"{name} ({inputs})"
+
+
+STATS = ("train_acc", "val_acc", "test_acc", "pref_learned_return", "gt_learned_return", "pref_true_return",
+         "gt_true_return", "pref_success", "gt_success", "epic_rewl", "epic_rl", "kl")
+
+
+def group_seeds(rows: list[dict]) -> list[dict]:
+    """Rows whose reward names differ only by a trailing -s<seed> merged: each statistic becomes
+    (mean, std, n) over the seeds that have it; prefers_pref becomes (yes count, n)."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        key = (_SEED.sub("", Path(r["reward"]).name), r.get("mode", "?"), r.get("features", "?"), r.get("teacher", "?"))
+        groups.setdefault(key, []).append(r)
+    out = []
+    for (name, mode, feats, teacher), rs in groups.items():
+        g: dict = {"reward": name, "mode": mode, "features": feats, "teacher": teacher, "seeds": len(rs),
+                   "env": rs[0].get("env", "")}
+        for k in STATS:
+            vals = [r[k] for r in rs if r.get(k) is not None]
+            g[k] = (float(np.mean(vals)), float(np.std(vals)), len(vals)) if vals else None
+        prefs = [bool(r["prefers_pref"]) for r in rs if r.get("prefers_pref") is not None]
+        g["prefers_pref"] = (sum(prefs), len(prefs)) if prefs else None
+        out.append(g)
+    return out
+
+
+def _ms(stat, nd=3) -> str:
+    if stat is None:
+        return "-"
+    mean, std, n = stat
+    return f"{mean:.{nd}f}" if n < 2 else f"{mean:.{nd}f} ± {std:.{nd}f}"
+
+
+def _thesis_row(env: str):
+    for family, row in THESIS_ROWS.items():
+        if family in env:
+            return row
+    return None
+
+
 def table_markdown(paths: list[str | os.PathLike]) -> str:
-    rows = collect_rows(find_evals(paths))
+    """Table 3.1 in the thesis' shape: one row per (reward, mode), mean ± std over its seeds
+    (rewards named NAME-s0, NAME-s1, ... are seeds of NAME), the thesis' row of the env beside."""
+    rows = group_seeds(collect_rows(find_evals(paths)))
     lines = [
-        "| reward | features | teacher | Train | Val | Test | Learned (pref/gt) | True (pref/gt) | Success (pref/gt) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| reward | mode | features | teacher | seeds | Train | Val | Test | Learned (pref / gt) | True (pref / gt) | Success (pref / gt) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {Path(r['reward']).name} | {r.get('features', '?')} | {r.get('teacher', '?')} | "
-            f"{_f(r.get('train_acc'))} | {_f(r.get('val_acc'))} | {_f(r.get('test_acc'))} | "
-            f"{_pair(r.get('pref_learned_return'), r.get('gt_learned_return'))} | "
-            f"{_pair(r.get('pref_true_return'), r.get('gt_true_return'))} | "
-            f"{_pair(r.get('pref_success'), r.get('gt_success'))} |")
-    name, feats, teacher, tr, va, te, lr, trr, su = THESIS_REACHER
-    lines.append(f"| *{name}* | {feats} | {teacher} | {tr:.3f} | {va:.3f} | {te:.3f} | "
-                 f"{_pair(*lr)} | {_pair(*trr)} | {_pair(*su)} |")
-    lines += ["", "| reward | EPIC to true, RewL / RL | symmetric KL (RewL, RL) | learned reward prefers PREF over GT |",
-              "|---|---|---|---|"]
+            f"| {r['reward']} | {r['mode']} | {r['features']} | {r['teacher']} | {r['seeds']} | "
+            f"{_ms(r['train_acc'])} | {_ms(r['val_acc'])} | {_ms(r['test_acc'])} | "
+            f"{_ms(r['pref_learned_return'])} / {_ms(r['gt_learned_return'])} | "
+            f"{_ms(r['pref_true_return'])} / {_ms(r['gt_true_return'])} | "
+            f"{_ms(r['pref_success'])} / {_ms(r['gt_success'])} |")
+    for env in dict.fromkeys(r["env"] for r in rows):
+        th = _thesis_row(env)
+        if th is None:
+            continue
+        name, feats, teacher, tr, va, te, lr, trr, su = th
+        lines.append(f"| *{name}* | thesis (raw) | {feats} | {teacher} | 3 | {tr:.3f} | {va:.3f} | {te:.3f} | "
+                     f"{_pair(*lr)} | {_pair(*trr)} | {_pair(*su)} |")
+    lines += ["", "| reward | mode | EPIC to true, RewL / RL | symmetric KL (RewL, RL) | learned reward prefers PREF over GT |",
+              "|---|---|---|---|---|"]
     for r in rows:
-        pref = r.get("prefers_pref")
-        lines.append(f"| {Path(r['reward']).name} | {_pair(r.get('epic_rewl'), r.get('epic_rl'))} | "
-                     f"{_f(r.get('kl'))} | {'-' if pref is None else ('yes' if pref else 'no')} |")
+        pref = r["prefers_pref"]
+        lines.append(f"| {r['reward']} | {r['mode']} | {_ms(r['epic_rewl'])} / {_ms(r['epic_rl'])} | "
+                     f"{_ms(r['kl'])} | {'-' if pref is None else f'{pref[0]} of {pref[1]} seeds'} |")
     return "\n".join(lines) + "\n"
 
 

@@ -1,0 +1,202 @@
+"""Iterative (online) preference learning, thesis §3.6 and Fig. 3.15 (after Christiano et al. 2017).
+
+Start from an offline preference set, a reward fitted to it and a policy optimised for that
+reward. Every round: sample `new` trajectories from the latest policy, label every pair between
+them and the training trajectories (offline and earlier rounds') and among themselves, append
+those pairs to the training split, fine-tune the reward for `reward_epochs` epochs (warm start,
+best validation epoch kept) and the policy for `policy_iterations` PPO iterations (warm start),
+then record the test error on the fixed test split and the policy's true return and success.
+The thesis: 10 trajectories, 10 epochs, 100 iterations, 50 rounds.
+
+Acquisition `all` labels all those pairs (the thesis). `disagreement` labels only the `queries`
+new pairs on which an ensemble of `ensemble` reward nets (fitted on the current training pairs
+with different seeds) disagrees most (std of their P(j preferred)), the ensemble-disagreement
+query selection of PEBBLE / B-Pref and imitation's preference comparisons.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from hrirobust.core import progress
+from hrirobust.core.artifacts import atomic_file
+from hrirobust.core.errors import UsageError
+from hrirobust.core.trajectories import Trajectories
+from hrirobust.prefs.dataset import PairSet, PreferenceDataset, label_pairs
+from hrirobust.prefs.teachers import make_teacher
+from hrirobust.reward.fit import FitConfig, evaluate_pairs, fit_bradley_terry, prepare
+from hrirobust.reward.model import LoadedReward, save_reward
+
+ACQUISITIONS = ("all", "disagreement")
+KIND = "reward-iterate"
+SCHEMA = 1
+
+
+@dataclasses.dataclass(frozen=True)
+class IterateConfig:
+    rounds: int = 50
+    """Rounds of (sample, label, fine-tune reward, fine-tune policy) (thesis: 50)."""
+    new: int = 10
+    """Trajectories sampled from the latest policy per round (thesis: 10)."""
+    reward_epochs: int = 10
+    """Reward fine-tuning epochs per round (thesis: 10)."""
+    policy_iterations: int = 100
+    """PPO iterations of policy fine-tuning per round (thesis: 100)."""
+    acquisition: str = "all"
+    """all: label every new pair (thesis); disagreement: the `queries` pairs an ensemble disagrees on most."""
+    queries: int = 200
+    """Pairs labelled per round under acquisition=disagreement."""
+    ensemble: int = 3
+    """Reward nets in the disagreement ensemble."""
+    eval_episodes: int = 100
+    """Deterministic evaluation episodes of each round's policy."""
+    seed: int = 0
+    """Seeds sampling, labelling and the fits."""
+
+    def __post_init__(self):
+        for k in ("rounds", "new", "reward_epochs", "policy_iterations", "queries", "ensemble"):
+            if getattr(self, k) < 1:
+                raise UsageError(f"--set {k}={getattr(self, k)} must be at least 1")
+        if self.acquisition not in ACQUISITIONS:
+            raise UsageError(f"--acquisition {self.acquisition!r}: use one of {', '.join(ACQUISITIONS)}")
+        if self.eval_episodes < 1:
+            raise UsageError(f"--set eval_episodes={self.eval_episodes} must be at least 1")
+
+
+def new_pairs(train_index: np.ndarray, new_index: np.ndarray) -> np.ndarray:
+    """(m, 2) every pair (old, new) and every pair inside `new_index`."""
+    a, b = np.meshgrid(train_index, new_index, indexing="ij")
+    cross = np.stack([a.ravel(), b.ravel()], axis=1)
+    i, j = np.triu_indices(len(new_index), k=1)
+    inside = np.stack([new_index[i], new_index[j]], axis=1)
+    return np.concatenate([cross, inside]).astype(np.int32)
+
+
+def extend(ds: PreferenceDataset, new: Trajectories, pairs_fn, rng: np.random.Generator) -> PreferenceDataset:
+    """`ds` with `new` appended to its trajectories and the pairs `pairs_fn(train_index, new_index)`
+    labelled by its teacher appended to the training split (val and test unchanged)."""
+    n0 = len(ds.trajectories)
+    trajs = Trajectories.concat([ds.trajectories, new])
+    new_index = np.arange(n0, n0 + len(new), dtype=np.int32)
+    tr = ds.splits["train"]
+    pairs = pairs_fn(tr.index, new_index)
+    t = {k: v for k, v in ds.teacher.items() if k != "mean_return"}
+    teacher = make_teacher(t.get("kind", "oracle"), **{k: t.get(k) for k in
+                                                      ("beta", "gamma", "skip_threshold", "equal_threshold", "mistake_eps")
+                                                      if isinstance(t.get(k), (int, float))})
+    label, oracle, keep = label_pairs(trajs, pairs, teacher, rng, float(ds.teacher.get("mean_return", trajs.returns.mean())))
+    train = PairSet(index=np.concatenate([tr.index, new_index]), pairs=np.concatenate([tr.pairs, pairs[keep]]),
+                    label=np.concatenate([tr.label, label[keep]]), oracle=np.concatenate([tr.oracle, oracle[keep]]))
+    return dataclasses.replace(ds, trajectories=trajs, splits={**ds.splits, "train": train})
+
+
+def disagreement_pairs(ds: PreferenceDataset, columns: np.ndarray, fit_cfg: FitConfig, cfg: IterateConfig,
+                       candidates: np.ndarray, rng_seed: int) -> np.ndarray:
+    """The `cfg.queries` candidate pairs with the largest std of P(j preferred) across an ensemble."""
+    if len(candidates) <= cfg.queries:
+        return candidates
+    x, mask = prepare(ds, columns)
+    probs = []
+    for k in range(cfg.ensemble):
+        member = fit_bradley_terry(ds, columns, dataclasses.replace(fit_cfg, seed=rng_seed * 97 + k,
+                                                                    max_epochs=cfg.reward_epochs))
+        with torch.no_grad():
+            ret = member.net.returns(x, mask).numpy()
+        d = ret[candidates[:, 1]] - ret[candidates[:, 0]]
+        probs.append(1.0 / (1.0 + np.exp(-np.clip(d, -50, 50))))
+    score = np.std(np.stack(probs), axis=0)
+    return candidates[np.argsort(-score, kind="stable")[:cfg.queries]]
+
+
+def iterate(ds: PreferenceDataset, reward_dir: str | os.PathLike, policy_dir: str | os.PathLike,
+            fit_cfg: FitConfig, cfg: IterateConfig, out: str | os.PathLike, policy_sets: list[str] = ()) -> list[dict]:
+    """Run the loop; round k's reward and policy artifacts go to OUT/round-k/{reward,policy}.
+
+    Returns one record per round (round 0: the starting reward and policy): pairs, test
+    accuracy and error, the policy's learned and true return and success.
+    """
+    from hrirobust.rl.policies import load_policy
+    from hrirobust.rl.rollout import evaluate, rollout
+    from hrirobust.rl.train import resolve_train_config, train_policy
+
+    out = Path(out)
+    rew = LoadedReward(reward_dir)
+    rew.check_env(ds.env_id)
+    rew.check_features(ds.trajectories.feature_names)
+    cols = rew.columns
+    net = rew.net
+    pol_path = str(policy_dir)
+    pol = load_policy(pol_path)
+    if pol.env_id != ds.env_id:
+        raise UsageError(f"--policy {policy_dir} acts in {pol.env_id}, not the preferences' {ds.env_id}")
+    rng = np.random.default_rng(cfg.seed)
+    fit_cfg = dataclasses.replace(fit_cfg, max_epochs=cfg.reward_epochs, patience=cfg.reward_epochs)
+    x, mask = prepare(ds, cols)
+    ev = evaluate(pol, ds.env_id, cfg.eval_episodes, np.random.default_rng(cfg.seed + 1), reward_fn=rew.reward_fn())
+    records = [_record(0, ds, net, x, mask, ev)]
+    with progress.task("reward-iterate", total=cfg.rounds) as bar:
+        for k in range(1, cfg.rounds + 1):
+            new = rollout(pol, ds.env_id, cfg.new, rng, deterministic=False)
+            if cfg.acquisition == "all":
+                ds = extend(ds, new, new_pairs, rng)
+            else:
+                grown = extend(ds, new, lambda a, b: np.zeros((0, 2), np.int32), rng)
+                n0 = len(ds.trajectories)
+                cand = new_pairs(grown.splits["train"].index[:-cfg.new], np.arange(n0, n0 + cfg.new, dtype=np.int32))
+                chosen = disagreement_pairs(grown, cols, fit_cfg, cfg, cand, cfg.seed + k)
+                ds = extend(ds, new, lambda a, b, c=chosen: c, rng)
+            res = fit_bradley_terry(ds, cols, dataclasses.replace(fit_cfg, seed=cfg.seed + k), init=net)
+            net = res.net
+            rdir = out / f"round-{k}" / "reward"
+            save_reward(rdir, net, cols, fit_cfg.hidden, ds.trajectories, config=fit_cfg, inputs=[reward_dir],
+                        metrics=res.metrics, history=res.history, meta=res.meta)
+            # the warm start fixes the net's shape; the env preset gives the PPO batch
+            shape = {"hidden": tuple(pol.hidden), "activation": pol.activation}
+            probe = resolve_train_config(None, list(policy_sets), env=ds.env_id, **shape)
+            pcfg = resolve_train_config(None, list(policy_sets), env=ds.env_id, reward=str(rdir), init=pol_path,
+                                        total_steps=cfg.policy_iterations * probe.batch_size,
+                                        seed=cfg.seed + k, eval_episodes=cfg.eval_episodes, **shape)
+            pdir = out / f"round-{k}" / "policy"
+            train_policy(pcfg, pdir, fresh=True, reward_fn=LoadedReward(rdir).reward_fn())
+            pol_path = str(pdir)
+            pol = load_policy(pol_path)
+            x, mask = prepare(ds, cols)
+            ev = evaluate(pol, ds.env_id, cfg.eval_episodes, np.random.default_rng(cfg.seed + 1),
+                          reward_fn=LoadedReward(rdir).reward_fn())
+            records.append(_record(k, ds, net, x, mask, ev))
+            bar.advance(1, test_err=records[-1]["test_error"], success=records[-1]["success"])
+    return records
+
+
+def _record(k: int, ds: PreferenceDataset, net, x, mask, ev: dict[str, Any]) -> dict:
+    te = evaluate_pairs(net, x, mask, ds.splits["test"])
+    return {"round": k, "train_pairs": len(ds.splits["train"]), "test_accuracy": te["accuracy"],
+            "test_error": 1.0 - te["accuracy"], "learned_return": ev.get("learned_return_mean"),
+            "true_return": ev.get("true_return_mean"), "success": ev.get("success_rate")}
+
+
+def plot_rounds(records: list[dict], path: str | os.PathLike) -> None:
+    """Fig. 3.15's shape: test error, true return and success per round."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    r = [rec["round"] for rec in records]
+    fig, axes = plt.subplots(1, 3, figsize=(11, 3.2))
+    for ax, key, title in zip(axes, ("test_error", "true_return", "success"),
+                              ("test error (1 - accuracy)", "true return", "success rate")):
+        ax.plot(r, [rec[key] for rec in records], marker="o", ms=3)
+        ax.set_xlabel("round")
+        ax.set_title(title)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    with atomic_file(path, "wb") as f:
+        fig.savefig(f, format="png", dpi=120)
+    plt.close(fig)

@@ -1,0 +1,184 @@
+"""reward-fit's thesis schedule: the papers' one-Adam-step-per-pair loop, raw/standardised inputs,
+warm starts, and the usage errors around them."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from hrirobust.core.artifacts import load_artifact
+from hrirobust.core.errors import UsageError
+from hrirobust.prefs.dataset import PairSet, PreferenceDataset, build_dataset
+from hrirobust.prefs.synthetic import synthetic_trajectories
+from hrirobust.prefs.teachers import Teacher
+from hrirobust.reward.fit import FitConfig, ThesisLoop, fit_bradley_terry, make_net, prepare
+
+COLS = np.arange(7)
+
+
+@pytest.fixture(scope="module")
+def ds():
+    rng = np.random.default_rng(1)
+    return build_dataset(synthetic_trajectories(40, 10, rng), n_val=8, n_test=10, teacher=Teacher(), rng=rng)
+
+
+def _close(a, b, atol):
+    for (k, x), y in zip(a.net.state_dict().items(), b.net.state_dict().values()):
+        torch.testing.assert_close(x, y, rtol=1e-3, atol=atol, msg=k)
+
+
+@pytest.mark.parametrize("inputs", ["raw", "standardised"])
+def test_numpy_loop_follows_the_autograd_loop(ds, inputs):
+    """The NumPy loop = autograd + torch.optim.Adam, one pair at a time (the papers' code path).
+    Two float32 paths agree to rounding until a pre-activation crosses LeakyReLU's kink on one
+    side and not the other, after which they drift apart (chaotically, not by a bias); two short
+    epochs stay well before that on this set."""
+    cfg = FitConfig(hidden=(16, 8), schedule="thesis", inputs=inputs, lr=1e-2, weight_decay=1e-4)
+    fast = fit_bradley_terry(ds, COLS, cfg, epochs=2)
+    ref = fit_bradley_terry(ds, COLS, cfg, epochs=2, reference=True)
+    _close(fast, ref, atol=1e-4)
+    np.testing.assert_allclose([h["train_loss"] for h in fast.history],
+                               [h["train_loss"] for h in ref.history], rtol=1e-4)
+    assert fast.history[-1]["val_loss"] == pytest.approx(ref.history[-1]["val_loss"], rel=1e-4)
+
+
+@pytest.mark.parametrize("ragged", [False, True])
+def test_one_adam_step_per_pair(ds, ragged):
+    """After k pairs the loop's weights equal k single-pair Adam steps of torch in the same order
+    (ragged: episodes of different lengths, the padded steps masked out)."""
+    if ragged:
+        t = ds.trajectories
+        lengths = np.where(np.arange(len(t)) % 3 == 0, 6, t.lengths).astype(t.lengths.dtype)
+        ds = PreferenceDataset(dataclasses.replace(t, lengths=lengths), ds.splits, ds.teacher)
+    cfg = FitConfig(hidden=(16, 8), schedule="thesis", inputs="standardised", lr=1e-2, weight_decay=1e-4)
+    net = make_net(cfg, ds, COLS)
+    ref = make_net(cfg, ds, COLS)
+    x, mask = prepare(ds, COLS)
+    tr = ds.splits["train"]
+    loop = ThesisLoop(net, x, mask, tr.pairs, tr.label, cfg)
+    opt = torch.optim.Adam(ref.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    for k in range(25):
+        i, j = (int(v) for v in tr.pairs[k])
+        y = float(tr.label[k])
+        loss = loop._step(i, j, y)
+        opt.zero_grad()
+        logits = torch.stack([ref.returns(x[i:i + 1], mask[i:i + 1])[0], ref.returns(x[j:j + 1], mask[j:j + 1])[0]])
+        ref_loss = torch.nn.functional.cross_entropy(logits[None], torch.tensor([[1 - y, y]]))
+        ref_loss.backward()
+        opt.step()
+        assert loss == pytest.approx(float(ref_loss.detach()), rel=1e-4, abs=1e-6), k
+    loop.sync()
+    for (k, a), b in zip(net.state_dict().items(), ref.state_dict().values()):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5, msg=k)
+
+
+def test_schedule_metrics_and_inputs(ds):
+    n = len(ds.splits["train"])
+    th = fit_bradley_terry(ds, COLS, FitConfig(hidden=(8, 4), schedule="thesis"), epochs=2)
+    assert th.metrics["batch_pairs"] == 1 and th.metrics["optimizer_steps"] == 2 * n
+    assert th.meta == {"schedule": "thesis", "inputs": "raw", "warm_start": False}
+    assert float(th.net.mean.abs().max()) == 0.0 and float((th.net.std - 1).abs().max()) == 0.0
+    fast = fit_bradley_terry(ds, COLS, FitConfig(hidden=(8, 4)), epochs=2)
+    assert fast.metrics["optimizer_steps"] == 2 * 16 and fast.meta["inputs"] == "standardised"
+    # the input scaling is its own switch
+    raw_fast = fit_bradley_terry(ds, COLS, FitConfig(hidden=(8, 4), inputs="raw"), epochs=1)
+    std_th = fit_bradley_terry(ds, COLS, FitConfig(hidden=(8, 4), schedule="thesis", inputs="standardised"), epochs=1)
+    assert raw_fast.meta["inputs"] == "raw" and std_th.meta["inputs"] == "standardised"
+
+
+def test_thesis_schedule_learns(ds):
+    res = fit_bradley_terry(ds, COLS, FitConfig(hidden=(32, 16), schedule="thesis", lr=1e-3, max_epochs=15, patience=3))
+    assert res.metrics["test/accuracy"] > 0.85
+    assert 1 <= res.best_epoch <= res.epochs <= 15
+
+
+def test_warm_start_keeps_weights_and_scaling(ds):
+    cfg = FitConfig(hidden=(8, 4), seed=3)
+    first = fit_bradley_terry(ds, COLS, cfg, epochs=2)
+    # another seed would initialise differently; init wins, and brings its standardiser
+    again = make_net(dataclasses.replace(cfg, seed=9, inputs="raw"), ds, COLS, init=first.net)
+    for (k, a), b in zip(first.net.state_dict().items(), again.state_dict().values()):
+        torch.testing.assert_close(a, b, msg=k)
+    tuned = fit_bradley_terry(ds, COLS, dataclasses.replace(cfg, schedule="thesis", lr=1e-5), epochs=1, init=first.net)
+    assert tuned.meta["warm_start"] and tuned.meta["inputs"] == "standardised"
+    assert tuned.metrics["val/loss"] == pytest.approx(first.metrics["val/loss"], rel=0.05)
+    with pytest.raises(UsageError, match="--init"):
+        make_net(dataclasses.replace(cfg, hidden=(4, 4)), ds, COLS, init=first.net)
+
+
+def test_empty_validation_split_is_a_usage_error(ds):
+    empty = PairSet(index=ds.splits["val"].index, pairs=np.zeros((0, 2), np.int32),
+                    label=np.zeros(0, np.float32), oracle=np.zeros(0, np.float32))
+    bad = PreferenceDataset(ds.trajectories, {**ds.splits, "val": empty}, ds.teacher)
+    with pytest.raises(UsageError, match="validation split has no labelled pairs"):
+        fit_bradley_terry(bad, COLS, FitConfig(hidden=(8, 4)))
+
+
+def test_bad_schedule_and_inputs():
+    with pytest.raises(UsageError, match="--schedule"):
+        FitConfig(schedule="sgd")
+    with pytest.raises(UsageError, match="--inputs"):
+        FitConfig(inputs="minmax")
+
+
+def test_cli_thesis_schedule_and_init(tmp_path, cli):
+    from tests.test_prefs_cli import save_random_policy
+
+    save_random_policy(tmp_path / "pol")
+    code, _, err = cli("prefs-generate", "--policy", tmp_path / "pol", "--size", "10", "--val", "5", "--test", "5",
+                       "--epsilons", "0,1", "--seed", "2", "--out", tmp_path / "prefs")
+    assert code == 0, err
+    code, out, err = cli("reward-fit", "--prefs", tmp_path / "prefs", "--hidden", "8,4", "--schedule", "thesis",
+                         "--max-epochs", "2", "--out", tmp_path / "r1", "--format", "json")
+    assert code == 0, err
+    rec = json.loads(out)
+    assert rec["schedule"] == "thesis" and rec["inputs"] == "raw" and rec["batch_pairs"] == 1
+    art = load_artifact(tmp_path / "r1", "reward")
+    assert art.meta["schedule"] == "thesis" and art.config["inputs"] == "auto"
+    code, out, err = cli("reward-fit", "--prefs", tmp_path / "prefs", "--hidden", "8,4", "--init", tmp_path / "r1",
+                         "--max-epochs", "1", "--out", tmp_path / "r2", "--format", "json")
+    assert code == 0, err
+    assert load_artifact(tmp_path / "r2", "reward").meta["warm_start"] is True
+    assert str(tmp_path / "r1") in " ".join(load_artifact(tmp_path / "r2", "reward").manifest["inputs"])
+    code, _, err = cli("reward-fit", "--prefs", tmp_path / "prefs", "--hidden", "16,4", "--init", tmp_path / "r1",
+                       "--out", tmp_path / "r3")
+    assert code == 2 and "--init" in err and not (tmp_path / "r3").exists()
+    code, _, err = cli("reward-fit", "--prefs", tmp_path / "prefs", "--schedule", "sgd", "--out", tmp_path / "r4")
+    assert code == 2 and "--schedule" in err
+
+
+def test_table_groups_seeds_by_mode():
+    from hrirobust.reward.report import _ms, _thesis_row, group_seeds
+
+    rows = [{"reward": f"/x/reward-full-thesis-s{s}", "mode": "thesis (raw)", "features": "full", "teacher": "oracle",
+             "env": "hrirobust/Reacher-v0", "test_acc": a, "pref_success": p, "prefers_pref": s != 2}
+            for s, a, p in ((0, 0.95, 0.1), (1, 0.97, 0.3), (2, 0.96, 0.2))]
+    rows.append({"reward": "/x/reward-full-fast-s0", "mode": "fast (standardised)", "features": "full",
+                 "teacher": "oracle", "env": "hrirobust/Reacher-v0", "test_acc": 0.99})
+    g = {r["reward"] + "|" + r["mode"]: r for r in group_seeds(rows)}
+    th = g["reward-full-thesis|thesis (raw)"]
+    assert th["seeds"] == 3 and th["prefers_pref"] == (2, 3)
+    assert _ms(th["test_acc"]) == "0.960 ± 0.008" and _ms(th["pref_success"]) == "0.200 ± 0.082"
+    assert _ms(g["reward-full-fast|fast (standardised)"]["test_acc"]) == "0.990"
+    assert _thesis_row("hrirobust/FeedingStaticHuman-v0")[0].endswith("Feeding")
+    assert _thesis_row("hrirobust/ItchScratchingStaticHuman-v0")[0].endswith("Itching")
+    assert _thesis_row("hrirobust/LunarLander-v0") is None
+
+
+def test_causal_confusion_recipe_runs_both_modes_with_three_seeds():
+    from pathlib import Path
+
+    from hrirobust.core.recipes import load_recipe, topological_order
+
+    recipe = load_recipe(Path(__file__).parents[1] / "recipes" / "causal-confusion.yaml", {"out": "runs/cc-test"})
+    topological_order(recipe)  # deps resolve, no cycle
+    fits = {s.name: s for s in recipe.steps if s.name.startswith("reward-")}
+    assert set(fits) == {f"reward-{r}-{m}" for r in ("full", "causal", "stochastic") for m in ("thesis", "fast")}
+    for name, step in fits.items():
+        assert len(step.outs) == 3
+        assert ("--schedule thesis --inputs raw" if name.endswith("thesis") else "--schedule batched") in step.run
+    assert recipe.step("table").run.startswith("hrirobust reward-table")
