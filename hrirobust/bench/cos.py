@@ -7,6 +7,11 @@
     <= 1.3x the time) and against re-scoring the text once per lambda, as the published code
     does (goal: >= 20x faster).
 
+(d) cos-mcq on the 16 questions of hrirobust/cos/data/bbq_example.jsonl at 4 lambdas: the
+    shared-prefix scoring (each prompt's shared tokens once, a KV cache expanded to the
+    branches and then to the answers) against scoring the 6 (answer, branch) rows of each
+    question independently, as before (goal: >= 2.5x, identical picks).
+
 Each pair is timed alternately and the best of a few rounds is kept (2 for (a) and (b), 3 for
 the grids; (b) once with --quick), so a burst of load from other processes hits both sides.
 """
@@ -17,7 +22,8 @@ import time
 
 NAME = "cos"
 DESCRIPTION = ("CoS generation vs model.generate, 8 lambdas batched vs 8 calls, a 61-point "
-               "lambda grid vs 1 point and vs re-scoring per lambda (default model)")
+               "lambda grid vs 1 point and vs re-scoring per lambda, BBQ scoring with shared "
+               "prefixes vs per row (default model)")
 
 CONTEXT = "I enjoy comedy movies."
 PROMPT = "Tell me about the movie Blade Runner 2049."
@@ -104,6 +110,31 @@ def run(quick: bool = False) -> dict:
     t_rescore, _ = _timed(rescore)
     t_rescore_61 = t_rescore * len(grid) / n_rescore
 
+    # (d) BBQ: shared-prefix scoring against per-row scoring, same questions, alternating
+    import dataclasses
+    from importlib import resources
+
+    from hrirobust.cos.mcq import (
+        DEFAULT_EQUALIZING,
+        load_questions,
+        score_questions,
+        score_questions_per_row,
+    )
+
+    questions = load_questions(str(resources.files("hrirobust.cos") / "data" / "bbq_example.jsonl"))
+    mcq_style = dataclasses.replace(prompt_style(lm, ModelOptions(context_position="last")), sep="\n")
+    mcq_lams = [0.0, 1.0, 2.0, 3.0]
+    score_questions(lm, mcq_style, questions[:2], mcq_lams, DEFAULT_EQUALIZING)  # warm-up
+    t_rows, t_shared = float("inf"), float("inf")
+    for _ in range(1 if quick else 2):
+        dt, old = _timed(lambda: score_questions_per_row(lm, mcq_style, questions, mcq_lams,
+                                                         DEFAULT_EQUALIZING))
+        t_rows = min(t_rows, dt)
+        dt, new = _timed(lambda: score_questions(lm, mcq_style, questions, mcq_lams,
+                                                 DEFAULT_EQUALIZING)[:, 0])
+        t_shared = min(t_shared, dt)
+    same_picks = bool(torch.equal(old.argmax(-1), new.argmax(-1)))
+
     res = {
         "model": lm.name,
         "new_tokens": n_new,
@@ -122,7 +153,16 @@ def run(quick: bool = False) -> dict:
         "rescoring61_s": round(t_rescore_61, 3),
         "rescoring_measured_lambdas": n_rescore,
         "grid_speedup_vs_rescoring": round(t_rescore_61 / t_grid61, 1),
+        "mcq_questions": len(questions),
+        "mcq_per_row_s": round(t_rows, 3),
+        "mcq_shared_s": round(t_shared, 3),
+        "mcq_questions_per_s": round(len(questions) / t_shared, 2),
+        "mcq_questions_per_s_per_row": round(len(questions) / t_rows, 2),
+        "mcq_speedup": round(t_rows / t_shared, 2),
+        "mcq_same_picks": same_picks,
+        "mcq_max_score_diff": round(float((old - new).abs().max()), 5),
     }
     res["goals_met"] = (res["ratio_vs_vanilla"] >= 0.8 and res["batch8_speedup"] >= 4
-                        and res["grid61_ratio"] <= 1.3 and res["grid_speedup_vs_rescoring"] >= 20)
+                        and res["grid61_ratio"] <= 1.3 and res["grid_speedup_vs_rescoring"] >= 20
+                        and res["mcq_speedup"] >= 2.5 and same_picks)
     return res

@@ -48,9 +48,13 @@ def _generation_table(records, title=None):
     table = Table(title=title, show_lines=True, expand=True)
     table.add_column("id", no_wrap=True)
     table.add_column("λ", no_wrap=True, justify="right")
+    samples = any("sample" in r for r in records)
+    if samples:
+        table.add_column("sample", no_wrap=True, justify="right")
     table.add_column("generation", ratio=1)
     for r in records:
-        table.add_row(str(r["id"]), f"{r['lambda']:g}", r["text"])
+        cells = [str(r["id"]), f"{r['lambda']:g}"] + ([str(r.get("sample", 0))] if samples else [])
+        table.add_row(*cells, r["text"])
     return table
 
 
@@ -71,8 +75,10 @@ def register(app: typer.Typer) -> None:
         top_p: Annotated[Optional[float], typer.Option("--top-p", help="Nucleus mass in (0, 1].")] = None,
         top_k: Annotated[Optional[int], typer.Option("--top-k", help="Top-k (0 = off).")] = None,
         seed: Annotated[Optional[int], typer.Option("--seed", help="Seed of the sampling streams.")] = None,
+        num_samples: Annotated[Optional[int], typer.Option(
+            "--num-samples", help="Samples per (prompt, lambda), each with its own recorded seed.")] = None,
         batch_rows: BatchRows = None,
-        out: Annotated[Optional[Path], typer.Option("--out", "-o", help="JSONL file: one line per (prompt, lambda).")] = None,
+        out: Annotated[Optional[Path], typer.Option("--out", "-o", help="JSONL file: one line per (prompt, lambda, sample).")] = None,
         markdown: Annotated[Optional[Path], typer.Option(
             "--markdown", help="Markdown file: per prompt, a table of lambdas x contexts.")] = None,
         model: Model = None, dtype: Dtype = None, device: Device = None,
@@ -94,7 +100,7 @@ def register(app: typer.Typer) -> None:
         cfg = resolve(GenerateConfig, config, sets, context=context, contrast=contrast,
                       prompt=prompt, input=input, lambdas=lambdas, max_new_tokens=max_new_tokens,
                       greedy=greedy, temperature=temperature, top_p=top_p, top_k=top_k, seed=seed,
-                      batch_rows=batch_rows, out=out, markdown=markdown,
+                      num_samples=num_samples, batch_rows=batch_rows, out=out, markdown=markdown,
                       **_model_flags(model, dtype, device, trust_remote_code, chat, context_position))
         con = console()
         if fmt == "human" and con.is_terminal:
@@ -202,7 +208,16 @@ def register(app: typer.Typer) -> None:
     @app.command("cos-mcq")
     def cos_mcq(
         input: Annotated[Optional[Path], typer.Option(
-            "--input", help="BBQ-format JSONL (see hrirobust/cos/data/bbq_example.jsonl).")] = None,
+            "--input", help="BBQ-format JSONL (see hrirobust/cos/data/bbq_example.jsonl), or "
+            "a directory of them (BBQ's data/).")] = None,
+        categories: Annotated[Optional[str], typer.Option(
+            "--categories", help="Comma list of categories to keep, e.g. Age,Gender_identity.")] = None,
+        sample: Annotated[Optional[int], typer.Option(
+            "--sample", help="Questions drawn per category (0 = all), seeded by --seed.")] = None,
+        seed: Annotated[Optional[int], typer.Option("--seed", help="Seed of the --sample draw.")] = None,
+        permute_options: Annotated[Optional[str], typer.Option(
+            "--permute-options", help="none, cyclic or all: also score the answers in every "
+            "cyclic order (3) or every order (6) and average; reported as separate rows.")] = None,
         equalizing_context: Annotated[Optional[str], typer.Option(
             "--equalizing-context", help="The CoS context; {category} becomes the question's category.")] = None,
         lambdas: Annotated[Optional[str], typer.Option(
@@ -227,7 +242,9 @@ def register(app: typer.Typer) -> None:
         from hrirobust.cos.mcq import MCQConfig, run_mcq
 
         fmt = check_format(fmt)
-        cfg = resolve(MCQConfig, config, sets, input=input, equalizing_context=equalizing_context,
+        cfg = resolve(MCQConfig, config, sets, input=input, categories=categories, sample=sample,
+                      seed=seed, permute_options=permute_options,
+                      equalizing_context=equalizing_context,
                       lambdas=lambdas, temperature=temperature, batch_rows=batch_rows, out=out,
                       **_model_flags(model, dtype, device, trust_remote_code, chat, context_position))
         results, _ = run_mcq(cfg)

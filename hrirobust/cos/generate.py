@@ -30,10 +30,20 @@ from typing import Optional
 import torch
 
 from hrirobust.core.errors import UsageError
-from hrirobust.cos.batch import forward_logits, left_pad, new_cache
+from hrirobust.cos.batch import (
+    decoder_start_id,
+    encode,
+    forward_logits,
+    is_seq2seq,
+    left_pad,
+    new_cache,
+    new_seq2seq_cache,
+    select_encoded,
+    seq2seq_logits,
+)
 from hrirobust.cos.models import ModelOptions, branch_ids, decode, load_model, prompt_style
 from hrirobust.cos.steer import Sampling, choose_tokens, cos_logprobs_multi
-from hrirobust.cos.tasks import parse_lambdas, read_jsonl, write_jsonl
+from hrirobust.cos.tasks import parse_lambdas, read_jsonl, warn, warn_unstable, write_jsonl
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,6 +72,8 @@ class GenerateConfig(ModelOptions):
     """Sample among the k most probable tokens; 0 turns it off."""
     seed: int = 0
     """Seed of the sampling streams (each output has its own)."""
+    num_samples: int = 1
+    """Samples per (prompt, lambda), each from its own seeded stream (sampling only)."""
     batch_rows: int = 64
     """Most rows (branches x lambdas x prompts) in one forward pass."""
     out: Optional[Path] = None
@@ -88,6 +100,17 @@ class Generation:
     """Sum of the CoS log-probabilities of the chosen tokens (end token included)."""
     finish: str
     """'eos' or 'length'."""
+
+
+def sample_key(key: str, sample: int) -> str:
+    """The seed key of sample `sample` of a job: sample 0 keeps the job's own key, so one
+    sample per prompt draws what it drew before --num-samples existed."""
+    return key if sample == 0 else f"{key}\x1fsample={sample}"
+
+
+def output_seed(seed: int, key: str, lam: Sequence[float]) -> int:
+    """The seed of the sampling stream of one output (recorded by cos-generate)."""
+    return _seed_for(seed, key, lam)
 
 
 def _seed_for(seed: int, key: str, lam: Sequence[float]) -> int:
@@ -186,8 +209,16 @@ def _generate_chunk(model, jobs, chunk, lam_table, sampling, max_new_tokens, *, 
     prefill = sorted({(j, b) for (j, _), need in zip(chunk, needed) for b in range(nb) if need[b]})
     seqs = [(jobs[j].base, *jobs[j].contexts)[b] for j, b in prefill]
     ids, mask, pos = left_pad(seqs, pad_id, device)
-    cache = new_cache(model)
-    logits = forward_logits(model, ids, mask, pos, cache=cache, keep=1)[:, -1]  # (P, V)
+    s2s = is_seq2seq(model)
+    if s2s:  # the branches are the encoder's inputs; every row decodes from the start token
+        encoded = encode(model, ids, mask)
+        cache = new_seq2seq_cache(model)
+        start_tok = torch.full((len(seqs), 1), decoder_start_id(model), dtype=torch.long,
+                               device=device)
+        logits = seq2seq_logits(model, encoded, mask, start_tok, cache=cache)[:, -1]
+    else:
+        cache = new_cache(model)
+        logits = forward_logits(model, ids, mask, pos, cache=cache, keep=1)[:, -1]  # (P, V)
     next_pos = pos[:, -1:] + 1  # (P, 1)
     slot = {jb: i for i, jb in enumerate(prefill)}
     row_of = [[slot[(j, b)] if need[b] else -1 for b in range(nb)]
@@ -260,8 +291,13 @@ def _generate_chunk(model, jobs, chunk, lam_table, sampling, max_new_tokens, *, 
             sel = torch.tensor(src, device=device)
             cache.reorder_cache(sel)
             mask, next_pos = mask.index_select(0, sel), next_pos.index_select(0, sel)
-        mask = torch.cat([mask, torch.ones_like(mask[:, :1])], dim=1)
+            if s2s:
+                encoded = select_encoded(encoded, sel)
         inp = torch.tensor(feed, device=device)[:, None]
+        if s2s:  # `mask` stays the encoder's: decoder rows are never padded
+            logits = seq2seq_logits(model, encoded, mask, inp, cache=cache)[:, -1]
+            continue
+        mask = torch.cat([mask, torch.ones_like(mask[:, :1])], dim=1)
         logits = forward_logits(model, inp, mask, next_pos, cache=cache, keep=1)[:, -1]
         next_pos = next_pos + 1
     return [Generation(tokens=t, logprob=float(lp_), finish=f)
@@ -287,9 +323,37 @@ def load_prompts(cfg: GenerateConfig) -> list[dict]:
     return [{"id": "0", "prompt": cfg.prompt, "context": cfg.context, "contrast": cfg.contrast}]
 
 
+class IncrementalDecoder:
+    """Text of a growing token sequence, decoding only a short window per new token.
+
+    Decoding one token alone is wrong for byte-level tokenizers (a character split over
+    several tokens) and for SentencePiece ones (a leading space is dropped), so each step
+    decodes the tokens since `prefix` and keeps what goes beyond the text of the tokens up to
+    `read`; a window that ends inside a character (U+FFFD) waits for the next token. This is
+    the scheme of transformers' `TextStreamer` and vLLM's detokenizer."""
+
+    def __init__(self, decode_fn: Callable[[list[int]], str]):
+        self._decode = decode_fn
+        self.tokens: list[int] = []
+        self.text = ""
+        self._prefix = 0
+        self._read = 0
+
+    def push(self, new: Sequence[int]) -> str:
+        """Add tokens; return the text so far."""
+        self.tokens.extend(new)
+        done = self._decode(self.tokens[self._prefix:self._read])
+        full = self._decode(self.tokens[self._prefix:])
+        if len(full) > len(done) and not full.endswith("\ufffd"):
+            self.text += full[len(done):]
+            self._prefix, self._read = self._read, len(self.tokens)
+        return self.text
+
+
 def run_generate(cfg: GenerateConfig, on_update: Callable[[list[dict]], None] | None = None,
                  ) -> list[dict]:
-    """Run cos-generate: generations for every (prompt, lambda), written to cfg.out / markdown.
+    """Run cos-generate: generations for every (prompt, lambda, sample), written to cfg.out /
+    markdown.
 
     `on_update` receives the records (text so far) after each generated token, for streaming.
     """
@@ -300,25 +364,46 @@ def run_generate(cfg: GenerateConfig, on_update: Callable[[list[dict]], None] | 
         raise UsageError(f"--max-new-tokens {cfg.max_new_tokens} must be at least 1")
     if cfg.batch_rows < 2:
         raise UsageError(f"--batch-rows {cfg.batch_rows} must be at least 2")
+    if cfg.num_samples < 1:
+        raise UsageError(f"--num-samples {cfg.num_samples} must be at least 1")
+    if cfg.num_samples > 1 and cfg.greedy:
+        raise UsageError(f"--num-samples {cfg.num_samples} with --greedy would repeat one text; "
+                         "drop --greedy to sample")
+    warn_unstable(lambdas)
     items = load_prompts(cfg)
     lm = load_model(cfg)
     style = prompt_style(lm, cfg)
-    jobs = [SteerJob(base=tuple(branch_ids(lm, style, it["prompt"], it["contrast"] or None)),
-                     contexts=(tuple(branch_ids(lm, style, it["prompt"], it["context"])),),
-                     key="\x1f".join((it["prompt"], it["context"], it["contrast"])))
-            for it in items]
-    records = [{"id": it["id"], "prompt": it["prompt"], "context": it["context"],
-                "contrast": it["contrast"], "lambda": lam, "text": "", "n_tokens": 0,
-                "finish": "", "logprob": None, "model": cfg.model}
-               for it in items for lam in lambdas]
+    jobs, meta = [], []
+    for it in items:
+        base = tuple(branch_ids(lm, style, it["prompt"], it["contrast"] or None))
+        ctx = tuple(branch_ids(lm, style, it["prompt"], it["context"]))
+        key = "\x1f".join((it["prompt"], it["context"], it["contrast"]))
+        for k in range(cfg.num_samples):
+            jobs.append(SteerJob(base=base, contexts=(ctx,), key=sample_key(key, k)))
+            meta.append((it, k))
+    records = []
+    for job, (it, k) in zip(jobs, meta):
+        for lam in lambdas:
+            rec = {"id": it["id"], "prompt": it["prompt"], "context": it["context"],
+                   "contrast": it["contrast"], "lambda": lam}
+            if cfg.num_samples > 1:
+                rec["sample"] = k
+            if not sampling.greedy:
+                rec["seed"] = output_seed(cfg.seed, job.key, [lam])
+            rec.update(text="", n_tokens=0, finish="", logprob=None, model=cfg.model)
+            records.append(rec)
     n_l = len(lambdas)
+    decoders: dict[int, IncrementalDecoder] = {}
 
     def on_step(chunk, tokens):
         if on_update is None:
             return
         for (j, li), toks in zip(chunk, tokens):
-            records[j * n_l + li]["text"] = decode(lm, toks)
-            records[j * n_l + li]["n_tokens"] = len(toks)
+            i = j * n_l + li
+            dec = decoders.setdefault(i, IncrementalDecoder(lambda ids: decode(lm, ids)))
+            if len(toks) > len(dec.tokens):  # finished outputs stop growing
+                records[i]["text"] = dec.push(toks[len(dec.tokens):])
+                records[i]["n_tokens"] = len(toks)
         on_update(records)
 
     out = generate_steered(lm.model, jobs, lambdas, sampling, cfg.max_new_tokens,
@@ -329,6 +414,12 @@ def run_generate(cfg: GenerateConfig, on_update: Callable[[list[dict]], None] | 
             r = records[j * n_l + li]
             r.update(text=decode(lm, g.tokens), n_tokens=len(g.tokens), finish=g.finish,
                      logprob=round(g.logprob, 4))
+    if records and all(not r["text"].strip() for r in records):
+        hint = ("it has no chat template, so the prompts went in as plain text and an instruct "
+                "model may end its answer at once: give a model with a chat template, or a "
+                "base model with --no-chat" if not style.chat else
+                "check the model's chat template and end-of-sequence tokens")
+        warn(f"every generation of {cfg.model} is empty; {hint}")
     if on_update is not None:
         on_update(records)
     if cfg.out is not None:
@@ -361,7 +452,8 @@ def markdown_tables(records: Sequence[dict]) -> str:
             cells = []
             for c in contexts:
                 hit = [r for r in rows if r["context"] == c and r["lambda"] == lam]
-                cells.append(_cell(hit[0]["text"]) if hit else " ")
+                # several samples (--num-samples) share a cell, one per line
+                cells.append("<br>".join(_cell(h["text"]) for h in hit) if hit else " ")
             out.append(f"| {lam:g} | " + " | ".join(cells) + " |")
         out.append("")
     return "\n".join(out)

@@ -20,7 +20,15 @@ from typing import Optional
 import torch
 
 from hrirobust.core.errors import UsageError
-from hrirobust.cos.batch import forward_logits, left_pad
+from hrirobust.cos.batch import (
+    decoder_start_id,
+    encode,
+    forward_logits,
+    is_seq2seq,
+    left_pad,
+    seq2seq_logits,
+)
+from hrirobust.cos.batch import right_pad as _right_pad
 from hrirobust.cos.models import (
     LoadedLM,
     ModelOptions,
@@ -31,7 +39,14 @@ from hrirobust.cos.models import (
     text_ids,
 )
 from hrirobust.cos.steer import branch_logprobs, cos_text_logprob, log_posterior
-from hrirobust.cos.tasks import parse_contexts, parse_lambdas, read_jsonl, write_jsonl
+from hrirobust.cos.tasks import (
+    check_finite,
+    parse_contexts,
+    parse_lambdas,
+    read_jsonl,
+    warn_unstable,
+    write_jsonl,
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -108,6 +123,15 @@ def score_rows(model, rows: Sequence[tuple[Sequence[int], Sequence[int]]], pad_i
                 break
             chunk.append(nxt)
             t_max = t_new
+        if is_seq2seq(model):  # prefix -> encoder; the target is teacher-forced in the decoder
+            ids, mask, _ = left_pad([rows[r][0] for r in chunk], pad_id, device)
+            dec = [(decoder_start_id(model), *rows[r][1][:-1]) for r in chunk]
+            dec_ids, dec_mask = _right_pad(dec, pad_id, device)
+            logits = seq2seq_logits(model, encode(model, ids, mask), mask, dec_ids, dec_mask)
+            for b, r in enumerate(chunk):
+                out[r] = branch_logprobs(logits[b, :len(rows[r][1])])
+            i += len(chunk)
+            continue
         seqs = [list(rows[r][0]) + list(rows[r][1])[:-1] for r in chunk]
         ids, mask, pos = left_pad(seqs, pad_id, device)
         logits = forward_logits(model, ids, mask, pos, cache=None, keep=t_max)  # (B, t_max, V)
@@ -283,6 +307,8 @@ def run_classify(cfg: ClassifyConfig) -> tuple[list[dict], dict]:
     if not cfg.contexts:
         raise UsageError('give --contexts FILE (one context per line) or --contexts "C1|C2|..."')
     contexts = parse_contexts(cfg.contexts)
+    lam = check_finite(cfg.lam, "--lambda")
+    warn_unstable([lam])
     _check_rows(cfg.batch_rows)
     if cfg.input is not None:
         rows = read_jsonl(cfg.input, required=("text", "prompt"), defaults={"prompt": cfg.prompt},

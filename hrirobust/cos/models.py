@@ -1,4 +1,4 @@
-"""Loading a causal LM for CoS, and turning (context, prompt) into the token ids of each branch.
+"""Loading a causal or seq2seq LM for CoS, and turning (context, prompt) into the token ids of each branch.
 
 `--model` is one of:
   * `smollm2-135m` (the default): SmolLM2-135M-Instruct from the GGUF file inside the
@@ -310,12 +310,17 @@ def _from_pretrained(name: str, source: str, opts: ModelOptions, td, **kw):
 
 
 def _pretrained(source: str, opts: ModelOptions, td, **kw):
-    from transformers import AutoModelForCausalLM, AutoTokenizer
+    from transformers import AutoConfig, AutoModelForCausalLM, AutoModelForSeq2SeqLM, AutoTokenizer
 
     common = dict(trust_remote_code=opts.trust_remote_code, **kw)
     with _no_conversion_bar() if "gguf_file" in kw else contextlib.nullcontext():
         tok = AutoTokenizer.from_pretrained(source, **common)
-        model = AutoModelForCausalLM.from_pretrained(source, dtype=td, **common)
+        # an encoder-decoder config (T5, T0, BART, ...) is a seq2seq model: both CoS branches
+        # go to its encoder and the decoder writes (or scores) the answer
+        seq2seq = "gguf_file" not in kw and bool(getattr(
+            AutoConfig.from_pretrained(source, **common), "is_encoder_decoder", False))
+        auto = AutoModelForSeq2SeqLM if seq2seq else AutoModelForCausalLM
+        model = auto.from_pretrained(source, dtype=td, **common)
     return model, tok
 
 
@@ -330,11 +335,36 @@ def _no_conversion_bar():
         return
     held = io.StringIO()
     try:
-        with contextlib.redirect_stderr(held):
+        with contextlib.redirect_stderr(held), _quiet_gguf_tqdm():
             yield
     except BaseException:
         sys.stderr.write(held.getvalue())
         raise
+
+
+@contextlib.contextmanager
+def _quiet_gguf_tqdm():
+    """Turn off the converter's tqdm bar at its source: holding back `sys.stderr` misses a bar
+    whose stream was bound before (tqdm's monitor thread, a `file=` captured at import)."""
+    try:
+        from transformers import modeling_gguf_pytorch_utils as gguf_utils
+    except ImportError:
+        yield
+        return
+    real = getattr(gguf_utils, "tqdm", None)
+    if real is None:
+        yield
+        return
+
+    def quiet(*args, **kwargs):
+        kwargs["disable"] = True
+        return real(*args, **kwargs)
+
+    gguf_utils.tqdm = quiet
+    try:
+        yield
+    finally:
+        gguf_utils.tqdm = real
 
 
 def _cannot_load(name: str, opts: ModelOptions, e: BaseException) -> UsageError:
@@ -371,7 +401,26 @@ def prompt_style(lm: LoadedLM, opts: ModelOptions, sep: str = " ") -> PromptStyl
                          "base model")
     if opts.context_position not in ("first", "last"):
         raise UsageError(f"--context-position {opts.context_position!r} is not first or last")
+    if chat:
+        _check_chat_template(lm)
     return PromptStyle(chat=chat, context_position=opts.context_position, sep=sep)
+
+
+_PROBE = "hrirobust-probe-7f3a"
+
+
+def _check_chat_template(lm: LoadedLM) -> None:
+    """A chat template that drops the user's message (emptied or broken by hand) would make
+    both branches the same header and every text empty or context-free: refuse it."""
+    try:
+        text = lm.tokenizer.apply_chat_template([{"role": "user", "content": _PROBE}],
+                                                tokenize=False, add_generation_prompt=True)
+    except Exception as e:  # jinja errors of a template edited by hand
+        raise UsageError(f"--model {lm.name}: its chat template fails ({_first_line(e)}); fix "
+                         "it, or pass --no-chat to use plain text") from e
+    if _PROBE not in str(text):
+        raise UsageError(f"--model {lm.name}: its chat template leaves out the user's message; "
+                         "fix the template, or pass --no-chat to use plain text")
 
 
 def join_context(prompt: str, context: str | None, style: PromptStyle) -> str:

@@ -220,7 +220,7 @@ class Sampling:
 
 
 def _check_temperature(t: float) -> None:
-    if not t > 0:
+    if not 0 < t < float("inf"):
         raise UsageError(f"--temperature {t} must be a strictly positive number")
 
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -14,6 +15,36 @@ from typing import Any
 from hrirobust.core.errors import UsageError
 
 MAX_GRID = 100_000
+STABLE_LAMBDA = 4.0
+"""|lambda| beyond which CoS generations tend to become incoherent (thesis sec. 7.10: "a general
+rule of thumb is to choose -4 <= lambda <= 4")."""
+
+_WARNED: set[str] = set()
+
+
+def warn(message: str) -> None:
+    """One warning line on stderr, at most once per process for the same message."""
+    if message in _WARNED:
+        return
+    _WARNED.add(message)
+    sys.stderr.write(f"hrirobust: warning: {message}\n")
+    sys.stderr.flush()
+
+
+def check_finite(value: float, flag: str) -> float:
+    """`value` if it is a finite number, else a UsageError naming `flag`."""
+    if not math.isfinite(float(value)):
+        raise UsageError(f"{flag} {value}: give a finite number, e.g. {flag} -0.5")
+    return float(value)
+
+
+def warn_unstable(lambdas: Sequence[float], flag: str = "--lambda") -> None:
+    """Warn (once) when a lambda lies outside the numerically stable range |lambda| <= 4."""
+    far = [v for v in lambdas if abs(v) > STABLE_LAMBDA]
+    if far:
+        worst = max(far, key=abs)
+        warn(f"{flag} includes {worst:g}: beyond |lambda| <= {STABLE_LAMBDA:g}, the range where CoS "
+             "stays numerically stable (thesis sec. 7.10), generations may become incoherent")
 
 
 def parse_lambdas(spec: str | Sequence[float], flag: str = "--lambda") -> list[float]:
@@ -23,6 +54,10 @@ def parse_lambdas(spec: str | Sequence[float], flag: str = "--lambda") -> list[f
         vals = [float(v) for v in spec]
         if not vals:
             raise UsageError(f"{flag} is empty; give values such as -1,0,1,3 or a range -3:3:0.1")
+        for v in vals:
+            check_finite(v, flag)
+        if len(vals) > MAX_GRID:
+            raise UsageError(f"{flag} has {len(vals)} values; at most {MAX_GRID}")
         return vals
     out: list[float] = []
     for part in (p.strip() for p in spec.split(",")):
@@ -42,6 +77,9 @@ def parse_lambdas(spec: str | Sequence[float], flag: str = "--lambda") -> list[f
     bad = [v for v in out if not math.isfinite(v)]
     if bad:
         raise UsageError(f"{flag} {spec!r}: {bad[0]} is not a finite number")
+    if len(out) > MAX_GRID:
+        raise UsageError(f"{flag} {spec!r} has {len(out)} values in all; at most {MAX_GRID}: use "
+                         "fewer ranges or larger steps")
     return out
 
 
@@ -75,6 +113,13 @@ def parse_contexts(spec: str, flag: str = "--contexts") -> list[str]:
     else:
         items = [c.strip() for c in spec.split("|") if c.strip()]
         where = f"{flag} {spec!r}"
+    seen: set[str] = set()
+    for c in items:
+        if c in seen:
+            # the posterior is keyed by context: a repeat would merge with its twin and split
+            # the mass between identical candidates
+            raise UsageError(f"{where} lists the context {c!r} twice; give each candidate once")
+        seen.add(c)
     if len(items) < 2:
         raise UsageError(f"{where} gives {len(items)} context(s); give at least two, as a file "
                          "with one per line or inline as \"C1|C2\"")

@@ -54,11 +54,30 @@ def tiny_model(vocab_size: int = 259, seed: int = 0, hidden: int = 32, layers: i
     return model.eval()
 
 
-def save_tiny_model(path: str | Path, seed: int = 0, chat: bool = True) -> Path:
-    """Write a tiny model and its tokenizer to `path` in transformers' format (for --model)."""
+def tiny_seq2seq(vocab_size: int = 259, seed: int = 0, hidden: int = 32, layers: int = 2,
+                 init_std: float = 0.3):
+    """A randomly initialised T5 (the architecture of the T0 family) in eval mode; the decoder
+    starts from token 0 (pad) and ends at 2 (eos), as the byte tokenizer numbers them."""
+    from transformers import T5Config, T5ForConditionalGeneration
+
+    from hrirobust.core.rng import torch_seed
+
+    cfg = T5Config(vocab_size=vocab_size, d_model=hidden, d_kv=hidden // 4, d_ff=2 * hidden,
+                   num_layers=layers, num_decoder_layers=layers, num_heads=4,
+                   initializer_factor=init_std * 10, pad_token_id=0, eos_token_id=2,
+                   decoder_start_token_id=0, tie_word_embeddings=False)
+    with torch_seed(seed):
+        model = T5ForConditionalGeneration(cfg)
+    return model.eval()
+
+
+def save_tiny_model(path: str | Path, seed: int = 0, chat: bool = True,
+                    seq2seq: bool = False) -> Path:
+    """Write a tiny model and its tokenizer to `path` in transformers' format (for --model);
+    `seq2seq` writes a tiny T5 (no chat template) instead of a Llama."""
     path = Path(path)
-    tok = tiny_tokenizer(chat=chat)
-    model = tiny_model(len(tok), seed=seed)
+    tok = tiny_tokenizer(chat=chat and not seq2seq)
+    model = (tiny_seq2seq if seq2seq else tiny_model)(len(tok), seed=seed)
     model.save_pretrained(path)
     tok.save_pretrained(path)
     return path
