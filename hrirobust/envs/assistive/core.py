@@ -113,6 +113,11 @@ class TwoAgentVecEnv(gym.vector.VectorEnv):
         self._np_random = np.random.default_rng()
         self._elapsed = np.zeros(self.num_envs, dtype=np.int64)
         self._obs: dict[str, np.ndarray] | None = None
+        self.row_params = None
+        """Optional per-row hidden parameters: a callable `rows -> {name: (len(rows),) array}` that
+        `_reset_rows` consults for every episode it starts (names as the task's fixed-parameter
+        kwargs: alpha_h / k_h, itch_s / itch_theta, and human_action_penalty); a population mixture
+        (`hrirobust.humans.mixture`) draws a member per row and episode through it."""
 
     # -- for subclasses --
     def _reset_rows(self, rows: np.ndarray) -> None:
@@ -123,6 +128,12 @@ class TwoAgentVecEnv(gym.vector.VectorEnv):
 
     def _advance(self, a_robot: np.ndarray, a_human: np.ndarray) -> StepOut:
         raise NotImplementedError
+
+    def _row_params(self, rows: np.ndarray) -> dict[str, np.ndarray]:
+        """The `row_params` hook's parameters for `rows` ({} without a hook)."""
+        if self.row_params is None:
+            return {}
+        return {k: np.asarray(v, dtype=np.float64) for k, v in self.row_params(np.asarray(rows)).items()}
 
     def hidden_params(self) -> dict[str, np.ndarray]:
         """{name: (N, ...)} the hidden parameters of each row's current episode (what the human

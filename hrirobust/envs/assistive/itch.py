@@ -174,6 +174,7 @@ class ItchScratchingVecEnv(MujocoTask):
         self.geom_is_nonarm = self.geom_is_human & ~arms
         self.sites = np.array([m.site(s).id for s in ("right_shoulder", "right_elbow", "right_wrist")])
         self.itch_s, self.itch_theta = np.zeros(n), np.zeros(n)
+        self.c_p_rows = np.full(n, self.c_p)
         self.itch_limb, self.itch_pt = np.zeros(n, dtype=np.int64), np.zeros((n, 3))
         self.last_scratch = np.full((n, 3), np.nan)  # limb-frame point of the last scored scratch
         self.scratches = np.zeros(n, dtype=np.int64)
@@ -204,6 +205,9 @@ class ItchScratchingVecEnv(MujocoTask):
         for i in rows:
             self._reset_physics(int(i), self.robot_noise, self.human_noise)
         s, theta = self._sample_itch(len(rows))
+        per_row = self._row_params(rows)  # a population mixture's member of each row
+        s, theta = per_row.get("itch_s", s), per_row.get("itch_theta", theta)
+        self.c_p_rows[rows] = per_row.get("human_action_penalty", self.c_p)
         self.itch_s[rows], self.itch_theta[rows] = s, theta
         self.itch_limb[rows], self.itch_pt[rows] = itch_local(s, theta)
         self.last_scratch[rows] = np.nan
@@ -242,7 +246,7 @@ class ItchScratchingVecEnv(MujocoTask):
 
     def hidden_params(self) -> dict[str, np.ndarray]:
         return {"itch_pos": self.target.copy(), "itch_s": self.itch_s.copy(), "itch_theta": self.itch_theta.copy(),
-                "human_action_penalty": np.full(self.num_envs, self.c_p)}
+                "human_action_penalty": self.c_p_rows.copy()}
 
     def _contacts(self) -> np.ndarray:
         """Per env: tool force, robot force on the human (anywhere, and off the arms), tool force at
@@ -284,7 +288,7 @@ class ItchScratchingVecEnv(MujocoTask):
             "reward_force_nontarget": -w["force_nontarget"] * np.maximum(self.force_on_human - f_t, 0.0),
             "reward_high_force": -w["high_force"] * f_t * (f_t >= FORCE_LIMIT),
             "reward_contact_nonarm": -w["contact_nonarm"] * self.force_nonarm,
-            "reward_human_action": -self.c_p * np.square(a_human).sum(1),
+            "reward_human_action": -self.c_p_rows * np.square(a_human).sum(1),
         }
         features = np.concatenate([
             self.tool_pos, diff, self.tool_force[:, None], a_robot, prev_tool, self.force_on_human[:, None],

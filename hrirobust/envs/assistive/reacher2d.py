@@ -74,11 +74,16 @@ class AssistiveReacherVecEnv(TwoAgentVecEnv):
         n = self.num_envs
         self.q, self.h, self.dh = np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2))
         self.alpha, self.k = np.zeros(n), np.zeros(n)
+        self.c_p_rows = np.full(n, self.c_p)
 
     def _reset_rows(self, rows: np.ndarray) -> None:
         rng, k = self._np_random, len(rows)
         self.alpha[rows] = self.alpha_fixed if self.alpha_fixed is not None else rng.uniform(*self.alpha_range, k)
         self.k[rows] = self.k_fixed if self.k_fixed is not None else rng.uniform(*self.k_range, k)
+        per_row = self._row_params(rows)  # a population mixture's member of each row
+        self.alpha[rows] = per_row.get("alpha_h", self.alpha[rows])
+        self.k[rows] = per_row.get("k_h", self.k[rows])
+        self.c_p_rows[rows] = per_row.get("human_action_penalty", self.c_p)
         self.q[rows] = np.stack([rng.uniform(-np.pi, np.pi, k), rng.uniform(0.3, 2.5, k)], 1)
         r, phi = np.sqrt(rng.uniform(0.04, 0.36, k)), rng.uniform(-np.pi, np.pi, k)
         self.h[rows] = np.stack([r * np.cos(phi), r * np.sin(phi)], 1)
@@ -113,7 +118,7 @@ class AssistiveReacherVecEnv(TwoAgentVecEnv):
         terms = {
             "reward_distance": -self.weights["distance"] * dist,
             "reward_action": -self.weights["action"] * np.square(a_robot).sum(1),
-            "reward_human_action": -self.c_p * np.square(a_human).sum(1),
+            "reward_human_action": -self.c_p_rows * np.square(a_human).sum(1),
         }
         c = self._contact(tip1)
         features = np.concatenate([diff, a_robot, tip1, self.h, c[:, None]], 1).astype(np.float32)
@@ -122,7 +127,7 @@ class AssistiveReacherVecEnv(TwoAgentVecEnv):
 
     def hidden_params(self) -> dict[str, np.ndarray]:
         return {"alpha_h": self.alpha.copy(), "k_h": self.k.copy(),
-                "human_action_penalty": np.full(self.num_envs, self.c_p)}
+                "human_action_penalty": self.c_p_rows.copy()}
 
     def render_frame(self, row: int = 0, width: int = 360, height: int = 360) -> np.ndarray:
         """A top-down picture: arm (grey), human (blue), hidden target (red)."""

@@ -1,0 +1,253 @@
+"""`hrirobust palm-train`, `palm-adapt`, `palm-eval`, `palm-table` and `palm-plot`: PALM robots
+and their baselines on a population of synthetic humans (thesis ch. 5)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from hrirobust.cli.options import ConfigFile, Format, Out, OutFile, Seed, Sets
+from hrirobust.cli.output import check_format, emit, emit_rows, install_progress
+
+ORDER = 45
+
+Opt = typer.Option
+ModelDir = Annotated[Path, Opt("--model", help="PALM model artifact (palm-train or palm-adapt --out).", show_default=False)]
+
+
+def _suffix(out: Path, allowed: tuple[str, ...]) -> str:
+    from hrirobust.core.errors import UsageError
+
+    s = out.suffix.lower()
+    if s not in allowed:
+        raise UsageError(f"--out {out}: give a file name ending in {' or '.join(allowed)}")
+    return s
+
+
+def _read_evals(paths: list[Path]) -> list[dict]:
+    from hrirobust.core.errors import UsageError
+
+    out = []
+    for p in paths:
+        if Path(p).is_dir():
+            raise UsageError(f"--eval {p} is a directory; give a palm-eval --out FILE.json")
+        try:
+            d = json.loads(Path(p).read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise UsageError(f"--eval {p} does not exist; give a palm-eval --out FILE.json") from None
+        except (UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise UsageError(f"--eval {p} is not palm-eval JSON ({e}); give a palm-eval --out FILE.json") from None
+        if not isinstance(d, dict) or d.get("kind") != "palm-eval" or not isinstance(d.get("members"), list):
+            raise UsageError(f"--eval {p} is not palm-eval JSON; give a palm-eval --out FILE.json")
+        out.append(d)
+    return out
+
+
+def _member(spec: str):
+    from hrirobust.core.errors import UsageError
+    from hrirobust.humans.population import load_member
+
+    if not isinstance(spec, str) or "#" not in spec:
+        raise UsageError(f"--human {spec!r}: give a population member as POPULATION_DIR#member")
+    path, name = spec.rsplit("#", 1)
+    return load_member(path, name, what="--human")
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("palm-train")
+    def palm_train(
+        out: Out,
+        population: Annotated[Optional[Path], Opt("--population", help="Population artifact (human-cooptimize --out); training humans come from its --split.")] = None,
+        method: Annotated[Optional[str], Opt("--method", help="palm, mlp, rnn, rma-param, rma-onehot, lili or rili.")] = None,
+        ablation: Annotated[Optional[str], Opt("--ablation", help="PALM ablation: none, no-pred, no-kl or frozen.")] = None,
+        steps: Annotated[Optional[int], Opt("--steps", help="PPO environment steps (default 300000).")] = None,
+        num_envs: Annotated[Optional[int], Opt("--num-envs", help="Envs in the one vector env of all training humans (default 32).")] = None,
+        split: Annotated[Optional[str], Opt("--split", help="Population split of the training humans (default train).")] = None,
+        seed: Seed = None,
+        config: ConfigFile = None,
+        sets: Sets = None,
+        fmt: Format = "human",
+    ) -> None:
+        """Train a robot on a population's training humans, one drawn per episode and row of one
+        vector env (thesis Alg. 3): PPO plus behaviour cloning towards each human's co-optimised
+        expert robot plus, for PALM, the prediction loss of the human's next action (eq. 5.2).
+        Writes a "palm-model" artifact (policy with its encoder and decoder, config, curves).
+
+        Example: hrirobust palm-train --population runs/reacher-pop --method palm --steps 300000
+        --seed 0 --out runs/palm/palm-s0
+        """
+        from hrirobust.core.config import resolve_config
+        from hrirobust.core.errors import UsageError
+        from hrirobust.palm.train import PalmConfig, train_palm
+
+        fmt = check_format(fmt)
+        install_progress(fmt)
+        cfg = resolve_config(PalmConfig, config, sets or [], population=None if population is None else str(population),
+                             method=method, ablation=ablation, split=split, seed=seed,
+                             **{"ppo.total_steps": steps, "ppo.num_envs": num_envs})
+        if not cfg.population:
+            raise UsageError("--population is required: give a population artifact (human-cooptimize --out)")
+        res = train_palm(cfg, out)
+        res.pop("policy", None)
+        emit(res, fmt, title="palm-train")
+
+    @app.command("palm-adapt")
+    def palm_adapt(
+        out: Out,
+        model: ModelDir,
+        human: Annotated[str, Opt("--human", help="The new human, POPULATION_DIR#member.", show_default=False)],
+        episodes: Annotated[int, Opt("--episodes", help="Episodes with the new human (N_adapt).")] = 25,
+        steps: Annotated[int, Opt("--steps", help="Gradient steps on L_pred tried (1-5); the lowest held-out loss is kept.")] = 5,
+        lr: Annotated[float, Opt("--lr", help="Learning rate of the adaptation steps.")] = 1e-4,
+        seed: Seed = None,
+        fmt: Format = "human",
+    ) -> None:
+        """Adapt a PALM robot to a new human at test time (thesis Alg. 4): roll out with the human,
+        then take gradient steps on the prediction loss of the encoder and decoder only, keeping
+        the step with the lowest loss on held-out episodes. Writes the adapted "palm-model".
+        Not available for LILI and RILI (they need rewards at test time).
+
+        Example: hrirobust palm-adapt --model runs/palm/palm-s0 --human runs/reacher-pop#test0
+        --episodes 25 --steps 5 --out runs/palm/palm-s0-test0
+        """
+        from hrirobust.core.artifacts import load_artifact
+        from hrirobust.core.config import config_from_dict
+        from hrirobust.palm.evaluate import AdaptConfig, adapt, check_adaptable
+        from hrirobust.palm.train import KIND, SCHEMA, PalmConfig, load_model, save_model
+
+        fmt = check_format(fmt)
+        cfg = AdaptConfig(episodes=episodes, steps=steps, lr=lr, seed=seed or 0)
+        policy, _, meta = load_model(model)
+        check_adaptable(policy.method)
+        m = _member(human)
+        if m["env_id"] != meta["env_id"]:
+            from hrirobust.core.errors import UsageError
+
+            raise UsageError(f"--human {human} lives in {m['env_id']}, the model in {meta['env_id']}")
+        new, report = adapt(policy, meta, m, cfg)
+        art = load_artifact(model, KIND, SCHEMA, what="--model")
+        pcfg = config_from_dict(PalmConfig, art.manifest["config"])
+        metrics = {**{k: v for k, v in art.manifest.get("metrics", {}).items()}, "adapt_seconds": report["adapt_seconds"],
+                   "adapt_chosen_step": report["chosen_step"], "adapt_heldout_loss": min(report["heldout_loss"]),
+                   "adapt_heldout_loss_before": report["heldout_loss_before"]}
+        members = meta.get("train_members", [])
+        save_model(out, new, pcfg, meta["env_id"], meta["env_kwargs"],
+                   [{"name": x["name"], "params": x["params"], "c_p": x["c_p"]} for x in members], [], metrics)
+        emit({"out": str(out), **{k: v for k, v in report.items() if k != "heldout_loss"},
+              "heldout_loss": min(report["heldout_loss"])}, fmt, title="palm-adapt")
+
+    @app.command("palm-eval")
+    def palm_eval(
+        out: OutFile,
+        model: ModelDir,
+        population: Annotated[Path, Opt("--population", help="Population artifact whose --split humans the robot is evaluated with.", show_default=False)],
+        split: Annotated[str, Opt("--split", help="test (out of distribution) or train (in distribution).")] = "test",
+        adapt: Annotated[bool, Opt("--adapt/--no-adapt", help="Adapt to each human first (palm-adapt's algorithm).")] = False,
+        episodes: Annotated[int, Opt("--episodes", help="Evaluation episodes per human.")] = 20,
+        adapt_episodes: Annotated[int, Opt("--adapt-episodes", help="Adaptation episodes per human (with --adapt).")] = 25,
+        adapt_steps: Annotated[int, Opt("--adapt-steps", help="Adaptation gradient steps tried (with --adapt).")] = 5,
+        adapt_lr: Annotated[float, Opt("--adapt-lr", help="Adaptation learning rate (with --adapt).")] = 1e-4,
+        deterministic: Annotated[bool, Opt("--deterministic/--sample", help="Mean actions of robots and humans, or sampled ones (itch's co-optimised pairs scratch with sampled actions).")] = True,
+        seed: Seed = None,
+        fmt: Format = "human",
+    ) -> None:
+        """Evaluate a PALM robot (or a baseline) with each human of a population split: return,
+        success and the normalised reward (R - R_random) / (R_expert - R_random), the human's
+        co-optimised expert being 1 and a uniformly random robot 0, on the same episodes; the
+        per-episode latents go into the JSON for palm-plot. Writes FILE.json or FILE.csv.
+
+        Example: hrirobust palm-eval --model runs/palm/palm-s0 --population runs/reacher-pop
+        --split test --adapt --out runs/palm/palm-s0-ood.json
+        """
+        from hrirobust.core.artifacts import atomic_file, to_csv
+        from hrirobust.core.errors import UsageError
+        from hrirobust.humans.population import load_population
+        from hrirobust.palm.evaluate import (
+            AdaptConfig,
+            check_adaptable,
+            evaluate_members,
+            summarise,
+        )
+        from hrirobust.palm.train import load_model
+
+        fmt = check_format(fmt)
+        install_progress(fmt)
+        if episodes < 1:
+            raise UsageError(f"--episodes {episodes} must be at least 1")
+        acfg = AdaptConfig(episodes=adapt_episodes, steps=adapt_steps, lr=adapt_lr, seed=seed or 0) if adapt else None
+        policy, _, meta = load_model(model)
+        suffix = _suffix(out, (".json", ".csv"))
+        if adapt:
+            check_adaptable(policy.method)
+        members, pmeta = load_population(population)
+        if pmeta["env_id"] != meta["env_id"]:
+            raise UsageError(f"--population {population} lives in {pmeta['env_id']}, the model in {meta['env_id']}")
+        chosen = [m for m in members if m["split"] == split]
+        if not chosen:
+            raise UsageError(f"--split {split}: the population has splits {', '.join(sorted({m['split'] for m in members}))}")
+        rows = evaluate_members(policy, meta, chosen, pmeta.get("env_kwargs", {}), episodes, seed or 0, acfg,
+                                latents=True, deterministic=deterministic)
+        summary = summarise(rows)
+        label = meta["method"] + ("" if meta.get("ablation", "none") == "none" else f"/{meta['ablation']}") + \
+            ("+adapt" if adapt else "")
+        doc = {"kind": "palm-eval", "model": str(model), "population": str(population), "split": split,
+               "method": meta["method"], "ablation": meta.get("ablation", "none"), "adapt": adapt, "label": label, "deterministic": deterministic,
+               "seed": meta.get("seed"), "env_id": meta["env_id"],
+               "summary": summary, "members": rows}
+        with atomic_file(out) as f:
+            if suffix == ".json":
+                f.write(json.dumps(doc, indent=1) + "\n")
+            else:
+                f.write(to_csv([{k: v for k, v in r.items() if k not in ("latents", "adapt")} for r in rows]))
+        emit({"out": str(out), "label": label, "split": split, **summary}, fmt, title="palm-eval")
+
+    @app.command("palm-table")
+    def palm_table(
+        out: OutFile,
+        evals: Annotated[list[Path], Opt("--eval", help="palm-eval JSON files (repeat; train and test splits, every seed).", show_default=False)],
+        title: Annotated[str, Opt("--title", help="Column title of the table (the task).")] = "normalised reward",
+        fmt: Format = "human",
+    ) -> None:
+        """Tabulate palm-eval results in the shape of thesis Table 5.1: per method, the normalised
+        reward in and out of distribution as mean +- std over seeds (each seed's value being its
+        mean over humans), with success beside it. Writes FILE.md or FILE.json.
+
+        Example: hrirobust palm-table --eval runs/palm/palm-s0-id.json
+        --eval runs/palm/palm-s0-ood.json --out runs/palm/table.md
+        """
+        from hrirobust.core.artifacts import atomic_file
+        from hrirobust.palm.report import table_markdown, table_rows
+
+        fmt = check_format(fmt)
+        docs = _read_evals(evals)
+        suffix = _suffix(out, (".md", ".json"))
+        rows = table_rows(docs)
+        with atomic_file(out) as f:
+            f.write(table_markdown(rows, title) if suffix == ".md" else json.dumps(rows, indent=1) + "\n")
+        emit_rows(rows, fmt, title="palm-table")
+
+    @app.command("palm-plot")
+    def palm_plot(
+        out: OutFile,
+        evals: Annotated[list[Path], Opt("--eval", help="palm-eval JSON files of one model (its train and test splits).", show_default=False)],
+        title: Annotated[str, Opt("--title", help="Plot title.")] = "",
+        fmt: Format = "human",
+    ) -> None:
+        """Draw a model's latent space: a 2-D PCA of each episode's mean encoding, coloured by the
+        human's hidden parameter (alpha_H on the reacher, the itch position on itch), held-out
+        humans as crosses (thesis Figs. 5.6-5.8). Writes a PNG.
+
+        Example: hrirobust palm-plot --eval runs/palm/palm-s0-id.json
+        --eval runs/palm/palm-s0-ood.json --out runs/palm/palm-latent.png
+        """
+        from hrirobust.palm.plots import plot_latents
+
+        fmt = check_format(fmt)
+        docs = _read_evals(evals)
+        _suffix(out, (".png",))
+        rows = [r for d in docs for r in d["members"]]
+        plot_latents(rows, out, title or docs[0].get("label", ""))
+        emit({"out": str(out), "episodes": sum(len(r.get("latents", [])) for r in rows)}, fmt, title="palm-plot")

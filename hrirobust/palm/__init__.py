@@ -1,0 +1,16 @@
+"""PALM: latent partner embeddings for assistive robots, its baselines and test-time adaptation
+(thesis ch. 5; He et al., "Learning Representations that Enable Generalization in Assistive
+Tasks", CoRL 2022).
+
+`load_model(dir)` returns (policy, wrap, meta): a `hrirobust.rl.policies.Policy`-compatible robot
+and the function that gives a two-agent env the window of history it reads.
+"""
+
+from __future__ import annotations
+
+
+def load_model(path, what: str = "--model"):
+    """(policy, wrap, meta) of a palm-model artifact; see `hrirobust.palm.train.load_model`."""
+    from hrirobust.palm.train import load_model as _load
+
+    return _load(path, what)

@@ -1,0 +1,220 @@
+"""Test-time adaptation (thesis Alg. 4) and evaluation of PALM robots and their baselines.
+
+Adaptation: roll the robot out with the new human for `episodes` episodes, hold out a fifth of
+them, take 1..`steps` Adam steps (lr 1e-4) on L_pred (eq. 5.2) of the rest, and keep the step
+whose held-out L_pred is lowest. Only the encoder and the decoder change; the policy network,
+the observation statistics and everything else are as trained. Only methods whose prediction
+target is observable without rewards (PALM and its ablations) adapt: LILI and RILI predict rewards,
+which a new user does not give, and the other baselines have no L_pred.
+
+Normalised reward, per test human and used everywhere in hrirobust's PALM results:
+
+    (R - R_random) / (R_expert - R_random)
+
+with R the robot's mean episode return with that human, R_expert the return of the human's own
+co-optimised expert robot (which saw what it saw in co-optimisation, e.g. the itch) and R_random
+that of a robot acting uniformly at random, all three on the same episodes (same seeds: same
+start states, same human). 1 is the expert, 0 is random; a robot can exceed 1 or fall below 0.
+Success (the task's own, at the episode's last step) is reported beside it.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import time
+
+import numpy as np
+import torch
+
+from hrirobust.core.config import check_positive
+from hrirobust.core.errors import UsageError
+from hrirobust.humans.mixture import MixtureVecEnv, population_members
+from hrirobust.palm.model import ADAPTABLE, PalmPolicy, pred_loss
+from hrirobust.palm.train import build_train_env, make_task
+from hrirobust.rl.policies import torch_threads
+
+
+@dataclasses.dataclass(frozen=True)
+class AdaptConfig:
+    episodes: int = 25
+    """Episodes with the new human (N_adapt)."""
+    steps: int = 5
+    """Gradient steps tried; the one with the lowest held-out L_pred is kept."""
+    lr: float = 1e-4
+    """Adam learning rate of the adaptation steps."""
+    holdout: float = 0.2
+    """Fraction of the episodes held out to choose the step."""
+    seed: int = 0
+    """Seeds the adaptation episodes."""
+
+    def __post_init__(self):
+        check_positive(self, "episodes", "steps")
+        if not 0.0 < self.holdout < 1.0:
+            raise UsageError(f"config key 'holdout' = {self.holdout} must be in (0, 1)")
+        if self.lr <= 0:
+            raise UsageError(f"config key 'lr' = {self.lr} must be positive")
+        if self.episodes < 2:
+            raise UsageError(f"--episodes {self.episodes}: adaptation needs at least 2 episodes (one held out)")
+
+
+def check_adaptable(method: str) -> None:
+    if method not in ADAPTABLE:
+        why = ("it predicts rewards, which a new user does not give at test time" if method in ("lili", "rili")
+               else "it has no prediction loss to adapt")
+        raise UsageError(f"--model is a {method} robot: test-time adaptation is not available because {why}; "
+                         "adapt a palm model (or evaluate without --adapt)")
+
+
+def rollout(policy, env, steps: int, seed: int, latents: bool = False, deterministic: bool = True):
+    """One episode per row of `env` (a `PalmTrainVecEnv`): raw obs (T, N, dim), returns (N,),
+    success (N,), and the per-row mean latent (N, feat) when asked. `deterministic` False
+    samples the robot's actions (seeded from `seed`)."""
+    rng = np.random.default_rng([seed, 11])
+    obs, _ = env.reset(seed=seed)
+    N = env.num_envs
+    buf = np.zeros((steps, N, obs.shape[1]), np.float32)
+    ret = np.zeros(N)
+    zs = []
+    success = np.zeros(N, bool)
+    for t in range(steps):
+        buf[t] = obs
+        if latents:
+            zs.append(policy.latent(obs))
+        obs, rew, term, trunc, info = env.step(policy.act(obs, deterministic=deterministic, rng=rng))
+        ret += rew
+        success = np.asarray(info["success"], bool)
+    z = np.mean(zs[min(len(zs) - 1, policy.layout.window - 1):], 0) if latents else None
+    return buf, ret, success, z
+
+
+def adapt(policy: PalmPolicy, meta: dict, member: dict, cfg: AdaptConfig) -> tuple[PalmPolicy, dict]:
+    """Alg. 4 with `member`'s human: (adapted copy of `policy`, report)."""
+    check_adaptable(policy.method)
+    t0 = time.perf_counter()
+    N = cfg.episodes
+    env = build_train_env(meta["env_id"], meta["env_kwargs"], [member], N, int(meta["window"]), policy.method,
+                          cfg.seed, experts=False, assign=np.zeros(N, dtype=np.int64), ident_dim=policy.tail.ident_dim)
+    with torch_threads(1):
+        raw, _, _, _ = rollout(policy, env, env.max_episode_steps, seed=cfg.seed)
+        env.close()
+        n_hold = max(1, int(round(cfg.holdout * N)))
+        fit_raw = raw[:, :N - n_hold].reshape(-1, raw.shape[-1])
+        hold_raw = raw[:, N - n_hold:].reshape(-1, raw.shape[-1])
+        new = copy.deepcopy(policy)
+        x_fit, r_fit = new.norm_obs(fit_raw), torch.from_numpy(fit_raw)
+        x_hold, r_hold = new.norm_obs(hold_raw), torch.from_numpy(hold_raw)
+        c_kl = float(meta.get("c_kl", 0.1))
+        params = new.encoder_parameters() + new.decoder_parameters()
+        for q in params:
+            q.requires_grad_(True)
+        opt = torch.optim.Adam(params, lr=cfg.lr)
+
+        def held_out() -> float:
+            with torch.no_grad():
+                return float(pred_loss(new, x_hold, r_hold, c_kl, torch.Generator().manual_seed(cfg.seed)))
+
+        losses = [held_out()]
+        best, best_state = None, None
+        gen = torch.Generator().manual_seed(cfg.seed + 1)
+        for _ in range(cfg.steps):
+            loss = pred_loss(new, x_fit, r_fit, c_kl, gen)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            losses.append(held_out())
+            if best is None or losses[-1] < best:
+                best, best_state = losses[-1], [q.detach().clone() for q in params]
+        with torch.no_grad():
+            for q, v in zip(params, best_state):
+                q.copy_(v)
+        if new.frozen_encoder:
+            for q in new.encoder_parameters():
+                q.requires_grad_(False)
+        new.eval()
+    chosen = int(np.argmin(losses[1:])) + 1
+    report = {"member": member["name"], "episodes": N, "steps": cfg.steps, "lr": cfg.lr,
+              "heldout_loss_before": round(losses[0], 6), "heldout_loss": [round(v, 6) for v in losses[1:]],
+              "chosen_step": chosen, "adapt_seconds": round(time.perf_counter() - t0, 3)}
+    return new, report
+
+
+def _baseline_returns(meta: dict, pop_env_kwargs: dict, member: dict, episodes: int, seed: int,
+                      deterministic: bool = True):
+    """(R_expert (N,), success, R_random (N,), success) of `member` on the same episodes."""
+    out = []
+    for kind in ("expert", "random"):
+        env = MixtureVecEnv(make_task(meta["env_id"], episodes, pop_env_kwargs), population_members([member]),
+                            rng=np.random.default_rng([seed, 3]), assign=np.zeros(episodes, dtype=np.int64),
+                            deterministic=deterministic)
+        rng = np.random.default_rng([seed, 9])
+        obs, _ = env.reset(seed=seed)
+        ret = np.zeros(episodes)
+        succ = np.zeros(episodes, bool)
+        for _ in range(env.max_episode_steps):
+            a = (member["robot"].act(obs, deterministic=deterministic, rng=rng) if kind == "expert"
+                 else rng.uniform(-1.0, 1.0, (episodes, env.single_action_space.shape[0])))
+            obs, rew, _, _, info = env.step(a)
+            ret += rew
+            succ = np.asarray(info["success"], bool)
+        env.close()
+        out += [ret, succ]
+    return out
+
+
+def normalised(r: float, r_expert: float, r_random: float) -> float:
+    """(R - R_random) / (R_expert - R_random); nan when the expert is no better than random."""
+    span = r_expert - r_random
+    return float((r - r_random) / span) if abs(span) > 1e-9 else float("nan")
+
+
+def evaluate_members(policy: PalmPolicy, meta: dict, members: list[dict], pop_env_kwargs: dict, episodes: int = 20,
+                     seed: int = 0, adapt_cfg: AdaptConfig | None = None, latents: bool = False,
+                     deterministic: bool = True) -> list[dict]:
+    """One row per member: the robot's return and success with that human, the expert's and a
+    random robot's on the same episodes, the normalised reward and (with `latents`) the mean latent
+    of each episode. With `adapt_cfg`, the robot first adapts to each member (its own episodes,
+    seeded apart from the evaluation's). `deterministic` False samples the robots' and the
+    humans' actions (the policies as PPO trained them; seeded)."""
+    from hrirobust.core import progress
+
+    rows = []
+    task = progress.task("palm-eval", total=len(members))
+    for i, m in enumerate(members):
+        s = seed + 1009 * i
+        pol, rep = policy, None
+        if adapt_cfg is not None:
+            pol, rep = adapt(policy, meta, m, dataclasses.replace(adapt_cfg, seed=adapt_cfg.seed + 50_000 + s))
+        env = build_train_env(meta["env_id"], meta["env_kwargs"], [m], episodes, int(meta["window"]), pol.method,
+                              s, experts=False, assign=np.zeros(episodes, dtype=np.int64),
+                              ident_dim=pol.tail.ident_dim, deterministic_partners=deterministic)
+        with torch_threads(1):
+            _, ret, succ, z = rollout(pol, env, env.max_episode_steps, seed=s, latents=latents,
+                                      deterministic=deterministic)
+        env.close()
+        r_exp, s_exp, r_rand, s_rand = _baseline_returns(meta, pop_env_kwargs, m, episodes, s, deterministic)
+        row = {"member": m["name"], "split": m["split"], "params": m["params"], "c_p": m["c_p"],
+               "return": float(ret.mean()), "return_std": float(ret.std()), "success": float(succ.mean()),
+               "return_expert": float(r_exp.mean()), "success_expert": float(s_exp.mean()),
+               "return_random": float(r_rand.mean()), "success_random": float(s_rand.mean()),
+               "normalised": normalised(float(ret.mean()), float(r_exp.mean()), float(r_rand.mean()))}
+        if rep is not None:
+            row["adapt"] = rep
+        if z is not None:
+            row["latents"] = z.tolist()
+        rows.append(row)
+        task.advance(1)
+    task.close()
+    return rows
+
+
+def summarise(rows: list[dict]) -> dict:
+    """Mean and std over members of the normalised reward, mean success, of evaluation rows."""
+    n = np.array([r["normalised"] for r in rows], dtype=np.float64)
+    return {"members": len(rows), "normalised_mean": float(np.nanmean(n)), "normalised_std": float(np.nanstd(n)),
+            "success": float(np.mean([r["success"] for r in rows])),
+            "success_expert": float(np.mean([r["success_expert"] for r in rows])),
+            "return": float(np.mean([r["return"] for r in rows])),
+            # how much better than random the experts are: the normalised reward's denominator;
+            # near 0 (or below) the normalised reward says nothing
+            "expert_margin": float(np.mean([r["return_expert"] - r["return_random"] for r in rows]))}

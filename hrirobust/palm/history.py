@@ -1,0 +1,130 @@
+"""PALM's interaction history as an observation: the robot sees a window of its last w steps.
+
+`HistoryVecEnv(env, window=4)` wraps a two-agent `TwoAgentVecEnv` and replaces the robot's
+observation with the window of the last `window` steps of (robot observation, human action,
+robot action, valid flag), oldest first; the newest entry is the current step, whose actions are
+zero (they are not taken yet; thesis ch. 5, "Additional Training and Implementation Details").
+Entries before the episode's first step are all zero (valid flag 0). Windows restart at every
+episode boundary, autoresets included. The human's observation is unchanged.
+
+Because it wraps the two-agent env and keeps its interface (`obs_dims`, `act_dims`, `hold_still`,
+`hidden_params`, `row_params`, features, ...), a PALM robot runs unchanged wherever a robot
+runs on a two-agent env: `FixedPartnerVecEnv(HistoryVecEnv(env), "robot", human)`,
+`hrirobust.humans.mixture.MixtureVecEnv`, `hrirobust.rl.pair_rollout.pair_rollout_env`.
+`info["final_obs"]["robot"]` is the finished episode's last window.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import gymnasium as gym
+import numpy as np
+
+
+@dataclasses.dataclass(frozen=True)
+class WindowLayout:
+    """Where things are in a window observation (flattened (window, entry) array)."""
+
+    obs_dim: int
+    """The robot's own observation (d)."""
+    human_act_dim: int
+    robot_act_dim: int
+    window: int = 4
+
+    @property
+    def entry(self) -> int:
+        return self.obs_dim + self.human_act_dim + self.robot_act_dim + 1
+
+    @property
+    def dim(self) -> int:
+        return self.window * self.entry
+
+    @property
+    def current(self) -> slice:
+        """The current robot observation inside the flat window."""
+        s = (self.window - 1) * self.entry
+        return slice(s, s + self.obs_dim)
+
+    def unflatten(self, x):
+        """(B, dim) -> (B, window, entry) (numpy or torch)."""
+        return x.reshape(x.shape[0], self.window, self.entry)
+
+
+class HistoryVecEnv(gym.vector.VectorEnv):
+    """A `TwoAgentVecEnv` whose robot observes its window of the last `window` steps."""
+
+    metadata = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP, "render_modes": ["rgb_array"]}
+
+    def __init__(self, env, window: int = 4):
+        if window < 1:
+            raise ValueError(f"window {window} must be at least 1")
+        self.env = env
+        self.num_envs = env.num_envs
+        self.layout = WindowLayout(env.obs_dims["robot"], env.act_dims["human"], env.act_dims["robot"], int(window))
+        self.obs_dims = {**env.obs_dims, "robot": self.layout.dim}
+        robot_sp = gym.spaces.Box(-np.inf, np.inf, (self.layout.dim,), np.float64)
+        self.single_observation_space = gym.spaces.Dict({"robot": robot_sp, "human": env.single_observation_space["human"]})
+        self.single_action_space = env.single_action_space
+        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = env.action_space
+        self._win = np.zeros((self.num_envs, self.layout.window, self.layout.entry))
+
+    def __getattr__(self, name):
+        # the task's interface (act_dims, feature_names, hidden_params, hold_still, row_params, ...)
+        if name == "env":
+            raise AttributeError(name)
+        return getattr(self.env, name)
+
+    def __setattr__(self, name, value):
+        if name == "row_params":  # the task's hook lives on the task
+            setattr(self.env, name, value)
+        else:
+            object.__setattr__(self, name, value)
+
+    @property
+    def unwrapped(self):
+        return self
+
+    def _start(self, rows: np.ndarray, robot_obs: np.ndarray) -> None:
+        L = self.layout
+        self._win[rows] = 0.0
+        self._win[rows, -1, :L.obs_dim] = robot_obs[rows]
+        self._win[rows, -1, -1] = 1.0
+
+    def _flat(self) -> np.ndarray:
+        return self._win.reshape(self.num_envs, -1).copy()
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._start(np.arange(self.num_envs), obs["robot"])
+        return {"robot": self._flat(), "human": obs["human"]}, info
+
+    def step(self, actions):
+        L = self.layout
+        a_r = np.clip(np.asarray(actions["robot"], dtype=np.float64).reshape(self.num_envs, -1), -1.0, 1.0)
+        a_h = np.clip(np.asarray(actions["human"], dtype=np.float64).reshape(self.num_envs, -1), -1.0, 1.0)
+        obs, rew, term, trunc, info = self.env.step(actions)
+        w = self._win
+        d = L.obs_dim
+        w[:, -1, d:d + L.human_act_dim] = a_h  # the step just taken completes the newest entry
+        w[:, -1, d + L.human_act_dim:d + L.human_act_dim + L.robot_act_dim] = a_r
+        w[:, :-1] = w[:, 1:].copy()
+        w[:, -1] = 0.0
+        done = np.asarray(term) | np.asarray(trunc)
+        info = dict(info)
+        if "final_obs" in info:  # the finished episodes' last windows, then the new episodes' first
+            w[:, -1, :d] = info["final_obs"]["robot"]
+            w[:, -1, -1] = 1.0
+            info["final_obs"] = {**info["final_obs"], "robot": self._flat()}
+        w[:, -1, :d] = obs["robot"]
+        w[:, -1, -1] = 1.0
+        if done.any():
+            self._start(np.flatnonzero(done), obs["robot"])
+        return {"robot": self._flat(), "human": obs["human"]}, rew, term, trunc, info
+
+    def render(self):
+        return self.env.render_frame(0)
+
+    def close(self, **kwargs):
+        self.env.close()

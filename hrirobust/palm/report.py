@@ -1,0 +1,48 @@
+"""Tables of PALM evaluations in the shape of thesis Table 5.1."""
+
+from __future__ import annotations
+
+import numpy as np
+
+ORDER = ("palm+adapt", "palm", "palm/no-pred", "palm/no-kl", "palm/frozen", "rma-param", "rma-onehot",
+         "mlp", "rnn", "lili", "rili")
+
+
+def table_rows(docs: list[dict]) -> list[dict]:
+    """One row per method label: normalised reward ID (train split) and OOD (other splits) as mean
+    and std over models (seeds; a model's value is its mean over humans), and success."""
+    groups: dict[str, dict[str, dict[str, list]]] = {}
+    for d in docs:
+        where = "id" if d["split"] == "train" else "ood"
+        g = groups.setdefault(d["label"], {"id": {}, "ood": {}})
+        s = d["summary"]
+        g[where].setdefault("norm", []).append(s["normalised_mean"])
+        g[where].setdefault("succ", []).append(s["success"])
+        g[where].setdefault("expert_succ", []).append(s.get("success_expert", float("nan")))
+    rows = []
+    labels = sorted(groups, key=lambda k: (ORDER.index(k) if k in ORDER else len(ORDER), k))
+    for label in labels:
+        row: dict = {"method": label}
+        for where in ("id", "ood"):
+            v = groups[label][where]
+            n = np.asarray(v.get("norm", []), dtype=float)
+            row[f"{where}_mean"] = round(float(np.mean(n)), 3) if len(n) else None
+            row[f"{where}_std"] = round(float(np.std(n)), 3) if len(n) else None
+            row[f"{where}_success"] = round(float(np.mean(v["succ"])), 3) if v.get("succ") else None
+            row[f"{where}_seeds"] = len(n)
+        rows.append(row)
+    return rows
+
+
+def _cell(mean, std) -> str:
+    return "-" if mean is None else f"{mean:.2f} ± {std:.2f}"
+
+
+def table_markdown(rows: list[dict], title: str = "normalised reward") -> str:
+    lines = [f"| method | {title} ID | {title} OOD | success ID | success OOD | seeds |",
+             "|---|---|---|---|---|---|"]
+    for r in rows:
+        succ = ["-" if r[f"{w}_success"] is None else f"{r[f'{w}_success']:.2f}" for w in ("id", "ood")]
+        lines.append(f"| {r['method']} | {_cell(r['id_mean'], r['id_std'])} | {_cell(r['ood_mean'], r['ood_std'])} | "
+                     f"{succ[0]} | {succ[1]} | {max(r['id_seeds'], r['ood_seeds'])} |")
+    return "\n".join(lines) + "\n"

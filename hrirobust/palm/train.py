@@ -1,0 +1,422 @@
+"""PALM training (thesis ch. 5, Alg. 3) and its baselines, on the RL engine's PPO.
+
+One vector env holds every training human: `MixtureVecEnv` draws a member of the population's
+train split per row and episode, `HistoryVecEnv` gives the robot its window, and
+`PalmTrainVecEnv` appends the training tail (`hrirobust.palm.model.TailLayout`): the row's
+member's co-optimised expert robot action, queried DAgger-style on the learner's own state with
+the observation that expert was trained on (`expert_obs`), the human's action of the step, the
+last reward and RMA's ID. `train_ppo` then optimises lambda_PPO L_PPO + lambda_pred L_pred +
+lambda_BC L_BC through its auxiliary-loss hook (`hrirobust.palm.model.palm_aux_loss`).
+
+Two-phase and pretrained variants: RMA's phase 2 regresses the phase-1 ID encoding from the
+window on the learner's on-policy data (`rma_phase2`); the "frozen" ablation first fits PALM's
+encoder and decoder to windows of the experts' own episodes and freezes the encoder.
+
+Artifact (kind "palm-model", schema 1): `policy.safetensors`, the policy spec, the learner env
+(`env_id`, `env_kwargs`, `window`) and the training members in the manifest's meta, and
+`train.csv` (one row per PPO iteration).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+from typing import Literal
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from hrirobust.core.config import check_positive
+from hrirobust.core.errors import UsageError
+from hrirobust.humans.mixture import MixtureVecEnv, StackedPolicies, base_env, population_members
+from hrirobust.palm.history import HistoryVecEnv
+from hrirobust.palm.model import (
+    ABLATIONS,
+    METHODS,
+    LossWeights,
+    PalmPolicy,
+    palm_aux_loss,
+    palm_policy_from_spec,
+    pred_loss,
+)
+from hrirobust.rl.ppo import PPOConfig
+
+KIND = "palm-model"
+SCHEMA = 1
+
+
+def _palm_ppo() -> PPOConfig:
+    """PPO for PALM runs: 100 x 100 actor-critic as in the thesis, 32 envs."""
+    return PPOConfig(total_steps=300_000, num_envs=32, n_steps=80, epochs=10, minibatch_size=640,
+                     hidden=(100, 100), checkpoint_every=0, lr=3e-4)
+
+
+@dataclasses.dataclass(frozen=True)
+class PalmConfig:
+    population: str = ""
+    """Population artifact (`human-cooptimize --out`)."""
+    method: Literal["palm", "mlp", "rnn", "rma-param", "rma-onehot", "lili", "rili"] = "palm"
+    """Robot encoder: PALM or a baseline of thesis §5.4."""
+    ablation: Literal["none", "no-pred", "no-kl", "frozen"] = "none"
+    """PALM ablation: no L_pred, c_KL = 0, or an encoder pretrained on expert data and frozen."""
+    split: str = "train"
+    """Population split the training humans come from."""
+    window: int = 4
+    """History window w."""
+    latent_dim: int = 4
+    """Latent size (PALM, RMA, LILI, RILI)."""
+    enc_hidden: int = 32
+    """GRU hidden size of the encoders."""
+    lambda_pred: float = 0.1
+    """Weight of L_pred."""
+    lambda_ppo: float = 0.1
+    """Weight of the PPO loss."""
+    lambda_bc: float = 1.0
+    """Weight of L_BC (towards each member's co-optimised expert)."""
+    c_kl: float = 0.1
+    """KL weight c_KL (eq. 5.2)."""
+    ppo: PPOConfig = dataclasses.field(default_factory=_palm_ppo)
+    """PPO settings (`--steps` is `ppo.total_steps`)."""
+    phase2_steps: int = 0
+    """RMA phase 2: env steps of on-policy regression (0: a third of `ppo.total_steps`)."""
+    pretrain_steps: int = 0
+    """Frozen ablation: env steps of expert episodes the encoder is fitted on (0: a fifth of
+    `ppo.total_steps`)."""
+    seed: int = 0
+    """Seeds the networks, the member draws and PPO."""
+
+    def __post_init__(self):
+        check_positive(self, "window", "latent_dim", "enc_hidden")
+        check_positive(self, "phase2_steps", "pretrain_steps", allow_zero=True)
+        for k in ("lambda_pred", "lambda_bc", "c_kl"):
+            if getattr(self, k) < 0:
+                raise UsageError(f"config key '{k}' = {getattr(self, k)} must be at least 0")
+        if self.lambda_ppo <= 0:
+            raise UsageError(f"config key 'lambda_ppo' = {self.lambda_ppo} must be positive")
+        if self.method not in METHODS:
+            raise UsageError(f"--method {self.method!r} is not one of {', '.join(METHODS)}")
+        if self.ablation not in ABLATIONS:
+            raise UsageError(f"--ablation {self.ablation!r} is not one of {', '.join(ABLATIONS)}")
+        if self.ablation != "none" and self.method != "palm":
+            raise UsageError(f"--ablation {self.ablation} is an ablation of PALM; use it with --method palm")
+
+    def weights(self) -> LossWeights:
+        pred = 0.0 if self.ablation == "no-pred" else self.lambda_pred
+        c_kl = 0.0 if self.ablation == "no-kl" else self.c_kl
+        return LossWeights(pred=pred, ppo=self.lambda_ppo, bc=self.lambda_bc, c_kl=c_kl)
+
+
+# ------------------------------------------------------------------ envs
+
+
+def task_of(env_id: str) -> str:
+    from hrirobust.envs.assistive import TWO_AGENT
+
+    if env_id not in TWO_AGENT:
+        raise UsageError(f"population env {env_id!r} is not a two-agent assistive env")
+    return TWO_AGENT[env_id]
+
+
+def learner_env_kwargs(env_id: str, pop_env_kwargs: dict) -> dict:
+    """The robot's env: the population's env kwargs; on itch the robot does not observe the
+    itch (thesis ch. 5: it must infer it), whatever its experts saw."""
+    kw = dict(pop_env_kwargs)
+    if task_of(env_id) == "itch":
+        kw["robot_observes_target"] = False
+    return kw
+
+
+def make_task(env_id: str, num_envs: int, env_kwargs: dict):
+    from hrirobust.envs.assistive.wrappers import _task_cls
+
+    try:
+        return _task_cls(task_of(env_id))(int(num_envs), **env_kwargs)
+    except TypeError as e:
+        raise UsageError(f"{env_id}: bad env parameter ({e})") from e
+
+
+def expert_obs(task: str, learner_obs: np.ndarray, hidden: dict, expert_dim: int) -> np.ndarray:
+    """The observation a member's co-optimised expert was trained on, rebuilt from the learner's
+    (N, d) observation and the rows' hidden parameters: on itch an expert trained with
+    `robot_observes_target` also saw tool - target and the target (the itch's world position)."""
+    d = learner_obs.shape[1]
+    if expert_dim == d:
+        return learner_obs
+    if task == "itch" and expert_dim == d + 6:
+        target = np.asarray(hidden["itch_pos"], dtype=np.float64)
+        tool = learner_obs[:, :3]
+        return np.concatenate([learner_obs[:, :7], tool - target, target, learner_obs[:, 7:]], 1)
+    raise UsageError(f"the population's expert robots observe {expert_dim} dims and the learner {d}; "
+                     "no rebuild is known for that pair")
+
+
+def ident_table(method: str, task: str, members: list[dict]) -> np.ndarray:
+    """RMA's given ID per member (M, k): hidden parameters (itch s, theta, arm, c_p; or alpha_H,
+    k_H, c_p) or a one-hot of the training human; (M, 0) for the other methods."""
+    M = len(members)
+    if method == "rma-onehot":
+        return np.eye(M)
+    if method != "rma-param":
+        return np.zeros((M, 0))
+    rows = []
+    for m in members:
+        p = m["params"]
+        if task == "itch":
+            from hrirobust.envs.assistive.itch import S_SPLIT
+
+            rows.append([p["itch_s"], p["itch_theta"], float(p["itch_s"] >= S_SPLIT), m["c_p"]])
+        elif task == "reacher":
+            rows.append([p["alpha_h"], p["k_h"], m["c_p"]])
+        else:
+            rows.append([m["c_p"]])
+    return np.asarray(rows, dtype=np.float64)
+
+
+class PalmTrainVecEnv(gym.vector.VectorEnv):
+    """A `MixtureVecEnv` over a `HistoryVecEnv`, whose robot observation is the window plus the
+    training tail (see the module docstring). `experts` None leaves the expert actions zero
+    (adaptation and evaluation need none)."""
+
+    metadata = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP, "render_modes": ["rgb_array"]}
+
+    def __init__(self, mixture: MixtureVecEnv, task: str, experts: StackedPolicies | None, ident: np.ndarray):
+        self.mixture = mixture
+        self.hist = mixture.env
+        self.base = base_env(mixture)
+        self.layout = self.hist.layout
+        from hrirobust.palm.model import TailLayout
+
+        self.tail = TailLayout(self.layout.robot_act_dim, self.layout.human_act_dim, ident.shape[1])
+        self.task, self.experts, self.ident = task, experts, ident
+        self.num_envs = mixture.num_envs
+        full = self.layout.dim + self.tail.dim
+        self.single_observation_space = gym.spaces.Box(-np.inf, np.inf, (full,), np.float64)
+        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, self.num_envs)
+        self.single_action_space = mixture.single_action_space
+        self.action_space = mixture.action_space
+        self.feature_names, self.feature_tags = mixture.feature_names, mixture.feature_tags
+        self.reward_terms = mixture.reward_terms
+        self.max_episode_steps = mixture.max_episode_steps
+        self._prev_r = np.zeros(self.num_envs)
+
+    @property
+    def unwrapped(self):
+        return self
+
+    def _tail(self, window: np.ndarray) -> np.ndarray:
+        T, N = self.tail, self.num_envs
+        out = np.zeros((N, T.dim))
+        idx = self.mixture.partner_index
+        if self.experts is not None:
+            cur = window[:, self.layout.current]
+            eo = expert_obs(self.task, cur, self.base.hidden_params(), self.experts.obs_dim)
+            out[:, T.expert] = self.experts.act(eo, idx, deterministic=True)
+        out[:, T.human] = self.mixture.next_partner_action
+        out[:, T.reward] = self._prev_r
+        out[:, T.ident] = self.ident[idx]
+        return np.concatenate([window, out], 1)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        obs, info = self.mixture.reset(seed=seed, options=options)
+        self._prev_r[:] = 0.0
+        return self._tail(obs), info
+
+    def step(self, actions):
+        obs, rew, term, trunc, info = self.mixture.step(actions)
+        done = np.asarray(term) | np.asarray(trunc)
+        self._prev_r = np.where(done, 0.0, np.asarray(rew, dtype=np.float64))
+        if "final_obs" in info:
+            info = dict(info)
+            info["final_obs"] = np.concatenate([info["final_obs"], np.zeros((self.num_envs, self.tail.dim))], 1)
+        return self._tail(obs), rew, term, trunc, info
+
+    def close(self, **kwargs):
+        self.mixture.close()
+
+
+def build_train_env(env_id: str, env_kwargs: dict, members: list[dict], num_envs: int, window: int,
+                    method: str, seed: int, experts: bool = True, assign: np.ndarray | None = None,
+                    deterministic_partners: bool = True, ident_dim: int | None = None) -> PalmTrainVecEnv:
+    """The training env of `members` (population rows with "human" and "robot" policies).
+
+    `ident_dim` (evaluation, adaptation) gives RMA's ID slot that size, all zeros: a deployed
+    robot reads no ID, and new humans have none."""
+    task = task_of(env_id)
+    hist = HistoryVecEnv(make_task(env_id, num_envs, env_kwargs), window)
+    mix = MixtureVecEnv(hist, population_members(members), rng=np.random.default_rng([seed, 3]),
+                        deterministic=deterministic_partners, assign=assign)
+    ex = StackedPolicies([m["robot"] for m in members]) if experts else None
+    ident = ident_table(method, task, members) if ident_dim is None else np.zeros((len(members), int(ident_dim)))
+    return PalmTrainVecEnv(mix, task, ex, ident)
+
+
+# ------------------------------------------------------------------ training
+
+
+def _collect(env: PalmTrainVecEnv, steps: int, act, seed: int) -> np.ndarray:
+    """(steps, N, obs_dim) raw observations of `env` driven by `act(obs) -> actions`."""
+    obs, _ = env.reset(seed=seed)
+    out = np.zeros((steps, env.num_envs, obs.shape[1]), np.float32)
+    for t in range(steps):
+        out[t] = obs
+        obs, *_ = env.step(act(obs))
+    return out
+
+
+def pretrain_encoder(policy: PalmPolicy, env: PalmTrainVecEnv, steps: int, c_kl: float, seed: int,
+                     epochs: int = 20, lr: float = 1e-3) -> list[float]:
+    """The frozen ablation's first stage: fit PALM's encoder and decoder (L_pred) to windows of the
+    experts' own episodes with their humans, then freeze the encoder. Returns the loss per epoch."""
+    T = env.tail
+    n = max(1, steps // env.num_envs)
+    raw = _collect(env, n, lambda o: o[:, env.layout.dim + T.expert.start:env.layout.dim + T.expert.stop], seed)
+    raw = raw.reshape(-1, raw.shape[-1])
+    policy.update_obs_stats(raw)
+    x_all, r_all = policy.norm_obs(raw), torch.from_numpy(raw)
+    params = policy.encoder_parameters() + policy.decoder_parameters()
+    opt = torch.optim.Adam(params, lr=lr)
+    gen = torch.Generator().manual_seed(seed)
+    losses = []
+    for _ in range(epochs):
+        perm = torch.randperm(len(x_all), generator=gen)
+        tot = 0.0
+        for s in range(0, len(perm), 512):
+            i = perm[s:s + 512]
+            loss = pred_loss(policy, x_all[i], r_all[i], c_kl, gen)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            tot += float(loss.detach()) * len(i)
+        losses.append(tot / len(perm))
+    policy.freeze_encoder()
+    return losses
+
+
+def rma_phase2(policy: PalmPolicy, env: PalmTrainVecEnv, steps: int, seed: int, n_steps: int = 80,
+               epochs: int = 5, lr: float = 1e-3) -> list[float]:
+    """RMA phase 2: the adaptation module (GRU on the window) regresses the phase-1 ID encoding on
+    the learner's own data: every round rolls out the phase-2 policy (sampled actions), then
+    fits the module to those windows. Returns the mean loss per round."""
+    policy.phase.fill_(2)
+    params = list(policy.gru.parameters()) + list(policy.head.parameters())
+    opt = torch.optim.Adam(params, lr=lr)
+    rng = np.random.default_rng([seed, 5])
+    gen = torch.Generator().manual_seed(seed)
+    rounds = max(1, steps // (n_steps * env.num_envs))
+    losses = []
+    obs, _ = env.reset(seed=seed + 1)
+    for _ in range(rounds):
+        buf = np.zeros((n_steps, env.num_envs, obs.shape[1]), np.float32)
+        for t in range(n_steps):
+            buf[t] = obs
+            obs, *_ = env.step(policy.act(obs, deterministic=False, rng=rng))
+        raw = buf.reshape(-1, buf.shape[-1])
+        x = policy.norm_obs(raw)
+        with torch.no_grad():
+            target = policy.id_latent(x)
+        tot = []
+        for _ in range(epochs):
+            perm = torch.randperm(len(x), generator=gen)
+            for s in range(0, len(perm), 512):
+                i = perm[s:s + 512]
+                loss = (policy.encode(x[i])[0] - target[i]).square().sum(-1).mean()
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                tot.append(float(loss.detach()))
+        losses.append(float(np.mean(tot)))
+    return losses
+
+
+def make_palm_policy(cfg: PalmConfig, env: PalmTrainVecEnv) -> PalmPolicy:
+    from hrirobust.core.rng import torch_seed
+    from hrirobust.rl.policies import space_spec
+
+    with torch_seed(cfg.seed):
+        p = PalmPolicy(cfg.method, env.layout, env.tail.ident_dim, space_spec(env.single_action_space),
+                       cfg.ppo.hidden, cfg.ppo.activation, cfg.ppo.log_std_init, cfg.latent_dim, cfg.enc_hidden)
+    p.normalize_obs = cfg.ppo.norm_obs
+    return p
+
+
+def train_palm(cfg: PalmConfig, out: str | Path | None = None) -> dict:
+    """Train a robot with `cfg.method` on the population's `cfg.split` humans (Alg. 3) and, with
+    `out`, write the palm-model artifact. Returns a summary (and "policy", the trained policy)."""
+    from hrirobust.core import progress
+    from hrirobust.humans.population import load_population
+    from hrirobust.rl.policies import torch_threads
+    from hrirobust.rl.ppo import train_ppo
+
+    members, meta = load_population(cfg.population)
+    train = [m for m in members if m["split"] == cfg.split]
+    if not train:
+        raise UsageError(f"--population {cfg.population} has no members in split {cfg.split!r}; "
+                         f"splits: {', '.join(sorted({m['split'] for m in members}))}")
+    env_id = meta["env_id"]
+    env_kwargs = learner_env_kwargs(env_id, meta.get("env_kwargs", {}))
+    t0 = time.perf_counter()
+    env = build_train_env(env_id, env_kwargs, train, cfg.ppo.num_envs, cfg.window, cfg.method, cfg.seed)
+    policy = make_palm_policy(cfg, env)
+    weights = cfg.weights()
+    extra: dict = {}
+    with torch_threads(cfg.ppo.threads):
+        if cfg.ablation == "frozen":
+            steps = cfg.pretrain_steps or cfg.ppo.total_steps // 5
+            extra["pretrain_loss"] = pretrain_encoder(policy, env, steps, weights.c_kl, cfg.seed)[-1]
+    res = train_ppo(env, cfg.ppo, seed=cfg.seed, aux_loss=palm_aux_loss(weights), policies={"agent": policy})
+    policy = res.policies["agent"]
+    if cfg.method.startswith("rma"):
+        task = progress.task("rma phase 2", total=1)
+        with torch_threads(cfg.ppo.threads):
+            extra["phase2_loss"] = rma_phase2(policy, env, cfg.phase2_steps or cfg.ppo.total_steps // 3,
+                                              cfg.seed, cfg.ppo.n_steps)[-1]
+        task.close()
+    policy.eval()
+    env.close()
+    wall = time.perf_counter() - t0
+    last = res.history[-1] if res.history else {}
+    metrics = {"train_steps": res.global_step, "train_wall_s": round(wall, 1),
+               "ppo_wall_s": round(res.wall_s, 1), "steps_per_s": round(res.global_step / max(res.wall_s, 1e-9), 1),
+               **{k.replace("rollout/", "train_"): float(v) for k, v in last.items() if k.startswith("rollout/")},
+               **{k: float(v) for k, v in extra.items()}}
+    summary = {"method": cfg.method, "ablation": cfg.ablation, "members": len(train), **metrics}
+    if out is not None:
+        save_model(out, policy, cfg, env_id, env_kwargs, train, res.history, metrics)
+        summary["out"] = str(out)
+    summary["policy"] = policy
+    return summary
+
+
+def save_model(out, policy: PalmPolicy, cfg: PalmConfig, env_id: str, env_kwargs: dict, members: list[dict],
+               history: list[dict], metrics: dict) -> None:
+    from hrirobust.core.artifacts import write_artifact
+
+    with write_artifact(out, KIND, SCHEMA, config=cfg, inputs=[cfg.population]) as w:
+        w.save_tensors(policy.state_dict(), "policy.safetensors")
+        w.meta.update({"env_id": env_id, "env_kwargs": env_kwargs, "window": cfg.window, "method": cfg.method,
+                       "ablation": cfg.ablation, "c_kl": cfg.weights().c_kl, "spec": policy.spec(), "seed": cfg.seed,
+                       "population": str(cfg.population),
+                       "train_members": [{"name": m["name"], "params": m["params"], "c_p": m["c_p"]} for m in members]})
+        w.metrics.update(metrics)
+        if history:
+            w.save_csv(list(history), "train.csv")
+
+
+def load_model(path: str | Path, what: str = "--model"):
+    """A palm-model artifact: (policy, wrap, meta). `wrap(env)` gives a two-agent env the window
+    the policy reads (`HistoryVecEnv(env, window)`); `meta` holds `env_id` and `env_kwargs`."""
+    from hrirobust.core.artifacts import load_artifact
+
+    art = load_artifact(path, KIND, SCHEMA, what=what)
+    meta = dict(art.meta)
+    policy = palm_policy_from_spec(meta["spec"], art.load_tensors("policy.safetensors"))
+    policy.env_id, policy.agent = meta["env_id"], "robot"
+    policy.deployed = True  # consumers give it the window alone (`obs_dim`)
+    window = int(meta["window"])
+
+    def wrap(env):
+        return HistoryVecEnv(env, window)
+
+    return policy, wrap, meta

@@ -1,0 +1,250 @@
+"""PALM (thesis ch. 5): the history window, the encoders, the expert observation, adaptation and
+the verbs end to end on a tiny reacher population."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from hrirobust.envs.assistive.reacher2d import AssistiveReacherVecEnv
+from hrirobust.palm.history import HistoryVecEnv, WindowLayout
+from hrirobust.palm.model import METHODS, PalmPolicy, pred_loss
+
+POP = "env: hrirobust/AssistiveReacher-v0\npenalties: [3.0]\nreacher: {train: 2, test: 1}\n"
+ACT = {"type": "box", "shape": [2], "low": [-1.0, -1.0], "high": [1.0, 1.0]}
+
+
+@pytest.fixture(scope="module")
+def population(tmp_path_factory):
+    from hrirobust.cli.main import run
+
+    d = tmp_path_factory.mktemp("palm-pop")
+    (d / "pop.yaml").write_text(POP)
+    assert run(["human-cooptimize", "--population", str(d / "pop.yaml"), "--steps", "80", "--num-envs", "2",
+                "--set", "ppo.n_steps=20", "--set", "ppo.epochs=1", "--set", "ppo.hidden=8", "--eval-episodes", "1",
+                "--out", str(d / "pop")]) == 0
+    return d / "pop"
+
+
+TINY = ["--steps", "320", "--num-envs", "4", "--set", "ppo.n_steps=40", "--set", "ppo.minibatch_size=80",
+        "--set", "ppo.epochs=1", "--set", "ppo.hidden=16"]
+
+
+@pytest.fixture(scope="module")
+def model(population, tmp_path_factory):
+    from hrirobust.cli.main import run
+
+    out = tmp_path_factory.mktemp("palm-model") / "palm"
+    assert run(["palm-train", "--population", str(population), "--method", "palm", *TINY, "--out", str(out)]) == 0
+    return out
+
+
+def test_history_window_zeroes_current_actions_and_restarts_per_episode():
+    env = HistoryVecEnv(AssistiveReacherVecEnv(2, max_episode_steps=3), window=4)
+    L = env.layout
+    assert L.entry == 11 + 2 + 2 + 1 and env.single_observation_space["robot"].shape == (L.dim,)
+    obs, _ = env.reset(seed=0)
+    w = L.unflatten(obs["robot"])
+    assert (w[:, :3] == 0).all() and (w[:, 3, 11:15] == 0).all() and (w[:, 3, -1] == 1).all()
+    o0 = w[:, 3, :11].copy()
+    rng = np.random.default_rng(0)
+    a_r, a_h = rng.uniform(-1, 1, (2, 2)), rng.uniform(-1, 1, (2, 2))
+    obs, *_ = env.step({"robot": a_r, "human": a_h})
+    w = L.unflatten(obs["robot"])
+    np.testing.assert_allclose(w[:, 2, :11], o0)
+    np.testing.assert_allclose(w[:, 2, 11:13], a_h)  # the step's actions are in the previous entry
+    np.testing.assert_allclose(w[:, 2, 13:15], a_r)
+    assert (w[:, 3, 11:15] == 0).all()  # the current step's actions are not known yet
+    np.testing.assert_allclose(w[:, 3, :11], env.env._observe()["robot"])
+    for _ in range(2):
+        obs, _, _, trunc, info = env.step({"robot": a_r, "human": a_h})
+    assert trunc.all()
+    fin = L.unflatten(info["final_obs"]["robot"])
+    assert (fin[:, :, -1] == 1).all()  # the finished episode's last window: 4 real entries
+    w = L.unflatten(obs["robot"])
+    assert (w[:, :3] == 0).all() and (w[:, 3, -1] == 1).all()  # a new episode's window
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_encoder_sees_only_the_window(method):
+    """The tail (the human's action of the current step, the expert action, the reward) never
+    reaches the encoder or the policy; the current observation does (but for LILI/RILI, whose
+    target it is)."""
+    layout = WindowLayout(11, 2, 2, 4)
+    torch.manual_seed(0)
+    p = PalmPolicy(method, layout, 3 if method.startswith("rma") else 0, ACT, hidden=(16,))
+    if method.startswith("rma"):
+        p.phase.fill_(2)  # deployed RMA reads the window (phase 1 reads the given ID by design)
+    rng = np.random.default_rng(1)
+    obs = rng.normal(size=(5, p.obs_dim))
+    z0, a0 = p.latent(obs), p.act(obs)
+    tail = obs.copy()
+    tail[:, layout.dim:] = rng.normal(size=(5, p.obs_dim - layout.dim)) * 10
+    np.testing.assert_allclose(p.latent(tail), z0, atol=1e-6)
+    np.testing.assert_allclose(p.act(tail), a0, atol=1e-6)
+    np.testing.assert_allclose(p.act(obs[:, :layout.dim]), p.act(np.concatenate(
+        [obs[:, :layout.dim], np.zeros((5, p.obs_dim - layout.dim))], 1)), atol=1e-6)  # deployment pads
+    cur = obs.copy()
+    cur[:, layout.current] += 3.0
+    if method in ("lili", "rili"):
+        np.testing.assert_allclose(p.latent(cur), z0, atol=1e-6)
+    else:
+        assert not np.allclose(p.latent(cur), z0)
+
+
+def test_expert_observation_rebuild_matches_what_the_itch_expert_saw():
+    from hrirobust.envs.assistive.itch import ItchScratchingVecEnv
+    from hrirobust.palm.train import expert_obs
+
+    seen = ItchScratchingVecEnv(3, itch_s=0.7, itch_theta=-1.5708)  # as in co-optimisation: it sees the itch
+    blind = ItchScratchingVecEnv(3, itch_s=0.7, itch_theta=-1.5708, robot_observes_target=False)
+    o_seen, _ = seen.reset(seed=4)
+    o_blind, _ = blind.reset(seed=4)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        np.testing.assert_allclose(expert_obs("itch", o_blind["robot"], blind.hidden_params(), 30), o_seen["robot"],
+                                   atol=1e-9)
+        act = {"robot": rng.uniform(-1, 1, (3, 7)), "human": rng.uniform(-1, 1, (3, 10))}
+        o_seen = seen.step(act)[0]
+        o_blind = blind.step(act)[0]
+    # the reacher's experts saw the robot observation itself
+    x = rng.normal(size=(2, 11))
+    assert expert_obs("reacher", x, {}, 11) is x
+
+
+def test_training_tail_holds_each_rows_expert_action_on_the_learners_state(population):
+    from hrirobust.humans.population import load_population
+    from hrirobust.palm.train import build_train_env
+
+    members, _ = load_population(population)
+    train = [m for m in members if m["split"] == "train"]
+    env = build_train_env("hrirobust/AssistiveReacher-v0", {}, train, 6, 4, "palm", 0)
+    obs, info = env.reset(seed=0)
+    L, T = env.layout, env.tail
+    for _ in range(3):
+        idx = env.mixture.partner_index
+        cur = obs[:, L.current]
+        want = np.stack([train[m]["robot"].act(cur[i:i + 1])[0] for i, m in enumerate(idx)])
+        np.testing.assert_allclose(obs[:, L.dim + T.expert.start:L.dim + T.expert.stop], want, atol=1e-5)
+        human = obs[:, L.dim + T.human.start:L.dim + T.human.stop]
+        obs, *_ = env.step(np.zeros((6, 2)))
+        # the human action the tail announced is the one the next window records
+        np.testing.assert_allclose(L.unflatten(obs[:, :L.dim])[:, -2, 11:13], np.clip(human, -1, 1), atol=1e-6)
+
+
+def test_two_human_toy_latent_separates_the_humans():
+    """Two humans with opposite habits (one pushes +0.5, the other -0.5, with noise): the decoder
+    sees only z, so fitting L_pred must put the two humans in two separate clusters of z."""
+    layout = WindowLayout(2, 1, 1, 4)
+    torch.manual_seed(0)
+    p = PalmPolicy("palm", layout, 0, {"type": "box", "shape": [1], "low": [-1.0], "high": [1.0]}, hidden=(8,))
+    p.normalize_obs = False
+    rng = np.random.default_rng(0)
+    n = 512
+    sign = np.where(rng.random(n) < 0.5, 1.0, -1.0)
+    win = np.zeros((n, 4, layout.entry))
+    win[:, :, :2] = rng.uniform(-1, 1, (n, 4, 2))  # observations say nothing about who it is
+    win[:, :3, 2] = 0.5 * sign[:, None] + 0.1 * rng.normal(size=(n, 3))  # past human actions
+    win[:, :3, 3] = rng.uniform(-1, 1, (n, 3))
+    win[:, :, -1] = 1.0
+    tail = np.zeros((n, p.tail.dim))
+    tail[:, p.tail.human] = (0.5 * sign)[:, None]  # the current step's action: the target
+    raw = torch.tensor(np.concatenate([win.reshape(n, -1), tail], 1), dtype=torch.float32)
+    opt = torch.optim.Adam(list(p.encoder_parameters()) + list(p.decoder_parameters()), lr=1e-2)
+    for _ in range(200):
+        loss = pred_loss(p, raw, raw, c_kl=0.01)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    z = p.latent(raw.numpy())
+    a, b = z[sign > 0], z[sign < 0]
+    axis = a.mean(0) - b.mean(0)
+    pa, pb = a @ axis, b @ axis
+    gap = (pa.mean() - pb.mean()) / np.sqrt(0.5 * (pa.var() + pb.var()))
+    assert float(loss.detach()) < 0.05 and gap > 4.0, (float(loss.detach()), gap)
+    assert pa.min() > pb.max()  # no episode of one human falls among the other's
+
+
+def test_adaptation_changes_only_encoder_and_decoder(population, model):
+    from hrirobust.humans.population import load_member
+    from hrirobust.palm import load_model
+    from hrirobust.palm.evaluate import AdaptConfig, adapt
+
+    policy, wrap, meta = load_model(model)
+    member = load_member(population, "test0-cp3-s0")
+    new, rep = adapt(policy, meta, member, AdaptConfig(episodes=4, steps=3, lr=1e-2))
+    before, after = policy.state_dict(), new.state_dict()
+    enc = {n for n, q in policy.named_parameters() if any(q is e for e in policy.encoder_parameters() + policy.decoder_parameters())}
+    assert enc and 1 <= rep["chosen_step"] <= 3
+    changed = {k for k in before if not torch.equal(before[k], after[k])}
+    assert changed and changed <= enc, changed - enc
+    assert isinstance(wrap(AssistiveReacherVecEnv(1)), HistoryVecEnv)
+
+
+def test_palm_verbs_end_to_end(population, model, tmp_path):
+    from hrirobust.cli.main import run
+
+    spec = f"{population}#test0-cp3-s0"
+    assert run(["palm-adapt", "--model", str(model), "--human", spec, "--episodes", "4", "--steps", "2",
+                "--out", str(tmp_path / "adapted")]) == 0
+    for split, extra in (("train", []), ("test", ["--adapt", "--adapt-episodes", "3", "--adapt-steps", "1"])):
+        assert run(["palm-eval", "--model", str(model), "--population", str(population), "--split", split,
+                    "--episodes", "3", *extra, "--out", str(tmp_path / f"{split}.json")]) == 0
+    doc = json.loads((tmp_path / "test.json").read_text())
+    assert doc["label"] == "palm+adapt" and doc["members"][0]["adapt"]["episodes"] == 3
+    r = doc["members"][0]
+    assert r["normalised"] == pytest.approx((r["return"] - r["return_random"]) / (r["return_expert"] - r["return_random"]))
+    assert len(r["latents"]) == 3 and len(r["latents"][0]) == 4
+    evals = ["--eval", str(tmp_path / "train.json"), "--eval", str(tmp_path / "test.json")]
+    assert run(["palm-table", *evals, "--out", str(tmp_path / "t.md")]) == 0
+    assert "| palm |" in (tmp_path / "t.md").read_text()
+    assert run(["palm-plot", *evals, "--out", str(tmp_path / "z.png")]) == 0
+    assert (tmp_path / "z.png").read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.parametrize("method", ["lili", "mlp"])
+def test_adapting_a_model_without_reward_free_prediction_is_a_usage_error(population, tmp_path, capsys, method):
+    from hrirobust.cli.main import run
+
+    out = tmp_path / method
+    assert run(["palm-train", "--population", str(population), "--method", method, *TINY[:2], "--num-envs", "4",
+                "--set", "ppo.n_steps=40", "--set", "ppo.epochs=1", "--set", "ppo.hidden=8", "--out", str(out)]) == 0
+    capsys.readouterr()
+    code = run(["palm-adapt", "--model", str(out), "--human", f"{population}#test0-cp3-s0", "--out", str(tmp_path / "a")])
+    err = capsys.readouterr().err
+    assert code == 2 and "not available" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "a").exists()
+
+
+def test_ablation_needs_palm_and_every_method_trains(population, tmp_path, capsys):
+    from hrirobust.cli.main import run
+
+    assert run(["palm-train", "--population", str(population), "--method", "rnn", "--ablation", "no-kl",
+                "--out", str(tmp_path / "x")]) == 2
+    assert "ablation of PALM" in capsys.readouterr().err
+    for method, ablation in (("rma-onehot", "none"), ("rili", "none"), ("palm", "frozen")):
+        out = tmp_path / f"{method}-{ablation}"
+        assert run(["palm-train", "--population", str(population), "--method", method, "--ablation", ablation,
+                    *TINY, "--set", "phase2_steps=160", "--set", "pretrain_steps=160", "--out", str(out)]) == 0
+        man = json.loads((out / "manifest.json").read_text())
+        assert man["kind"] == "palm-model" and man["meta"]["method"] == method
+
+
+def test_a_loaded_palm_robot_runs_unchanged_in_pair_rollouts_and_fixed_partner_envs(population, model):
+    from hrirobust.envs.assistive.wrappers import FixedPartnerVecEnv
+    from hrirobust.humans.population import load_member
+    from hrirobust.palm import load_model
+    from hrirobust.rl.pair_rollout import pair_rollout_env
+
+    policy, wrap, meta = load_model(model)
+    member = load_member(population, "test0-cp3-s0")
+    env = wrap(AssistiveReacherVecEnv(3, **member["env_kwargs"]))
+    trajs = pair_rollout_env(env, policy, member["human"], 4, np.random.default_rng(0))
+    assert len(trajs) == 4 and trajs.robot_obs.shape[-1] == policy.layout.dim
+    single = FixedPartnerVecEnv(wrap(AssistiveReacherVecEnv(2, **member["env_kwargs"])), "robot", member["human"])
+    obs, _ = single.reset(seed=0)
+    obs, *_ = single.step(policy.act(obs))
+    assert obs.shape == (2, policy.obs_dim) == (2, policy.layout.dim)
