@@ -1,0 +1,337 @@
+"""Natural adversarial humans (thesis ch. 6, eq. 6.10).
+
+For a frozen robot policy pi_R and a canonical dataset of the synthetic human pi_H with that
+robot, an adversary pi'_H maximises
+
+    -R(pi_R, pi'_H) - lambda * D(pi'_H || pi_H)
+
+with R the robot's task reward (the env reward less the human's own action penalty) and D a
+naturalness cost from `hrirobust.rigid.naturalness` (LS-GAN, KL or MMD). As in GAIL, training
+interleaves one PPO iteration of the human (`hrirobust.rl.ppo.train_ppo`, robot frozen as the
+fixed partner of a `FixedPartnerVecEnv`; the discriminator runs in its `callback` hook) and
+discriminator steps on the states that iteration visited against the canonical ones
+(`measure.update(canonical, visited)`; `disc_steps` per iteration, thesis: one). The adversary starts
+from the synthetic human's weights (or a shared base adversary, thesis §6.7), so a run is a
+fine-tune rather than training from scratch.
+
+After training, the adversary is rolled out with the robot: its naturalness is the fraction of its
+states the run's discriminator classes as canonical (thesis §6.4), its adversarialness the
+negative robot return normalised to [0, 1] over a fixed range of returns (the thesis clipped -R
+to [200, 1400] on its itch task; `RETURN_RANGE` gives ours per env).
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import time
+from typing import Any
+
+import numpy as np
+
+from hrirobust.core.errors import UsageError
+from hrirobust.core.trajectories import PairTrajectories
+from hrirobust.rl.ppo import PPOConfig
+
+HUMAN_ACTION_TERM = "reward_human_action"
+"""The reward term that is the human's own effort (eq. 5.3), not the robot's reward."""
+
+RETURN_RANGE: dict[str, tuple[float, float]] = {
+    # (natural, worst) robot returns per episode, mapped to adversarialness 0 and 1. One range per
+    # env, so that frontiers of different robots compare. Reacher (40 steps): a co-optimised pair
+    # loses ~10-25; a human walking away from the target costs the robot ~40-60.
+    "hrirobust/AssistiveReacher-v0": (-10.0, -60.0),
+    # itch, rigid preset, 100 steps: a scratching pair gains up to ~+100; an arm kept away from
+    # the tool costs the robot ~-150 (the distance term alone)
+    "hrirobust/ItchScratching-v0": (100.0, -150.0),
+    "hrirobust/Feeding-v0": (100.0, -150.0),
+}
+
+
+def _adversary_ppo() -> PPOConfig:
+    """Small, short PPO for one adversary fine-tune (the cost goal: a 54-run curve in about 2
+    CPU-core-hours); the network shape comes from the warm start."""
+    return PPOConfig(total_steps=160_000, num_envs=16, n_steps=100, epochs=5, minibatch_size=400, lr=3e-4,
+                     checkpoint_every=0, anneal_lr=True)
+
+
+@dataclasses.dataclass(frozen=True)
+class AdversaryConfig:
+    lam: float = 1.0
+    """lambda of eq. 6.10: the weight of the naturalness cost (0: purely adversarial)."""
+    method: str = "lsgan"
+    """Naturalness measure: lsgan, kl or mmd (`hrirobust.rigid.naturalness`)."""
+    ppo: PPOConfig = dataclasses.field(default_factory=_adversary_ppo)
+    """The adversary's PPO (`--set ppo.total_steps=...`)."""
+    disc_steps: int = 4
+    """Discriminator steps after every PPO iteration (thesis: one, as GAIL). With the measure's
+    noise annealed by 0.98 per step, a run of ~100 iterations needs a few steps per iteration for
+    the discriminator to separate anything by the end (one step each leaves the noise at 1.3 std)."""
+    min_log_std: float | None = -1.0
+    """Exploration floor (None: none). Where the warm start's action log-std is below it, the run
+    starts at the floor and anneals linearly back to the warm start's value by its last iteration
+    (those dimensions are scheduled, not learned). Co-optimised humans with an action penalty end
+    near-deterministic (itch: log-std -2.6, std 0.07): too little exploration for a short run to find
+    anything, while an adversary that kept a raised std would be told apart by its jitter alone."""
+    disc_warmup: int = 100
+    """Discriminator steps on the warm start's own rollouts before the first policy step (lambda > 0)."""
+    eval_episodes: int = 32
+    """Episodes of the adversary with the robot that score naturalness and adversarialness."""
+    deterministic: bool = False
+    """Evaluate with mean actions (True) or sampled ones, as PPO trained them (False)."""
+    return_range: tuple[float, ...] | None = None
+    """(natural, worst) robot returns mapped to adversarialness 0 and 1 (default: `RETURN_RANGE`
+    of the env; thesis §6.4 normalises -R over [200, 1400])."""
+    seed: int = 0
+
+    def __post_init__(self):
+        if not np.isfinite(self.lam) or self.lam < 0:
+            raise UsageError(f"--lambda {self.lam} must be a finite number >= 0")
+        if self.disc_warmup < 0:
+            raise UsageError(f"config key 'disc_warmup' = {self.disc_warmup} must be at least 0")
+        for k in ("disc_steps", "eval_episodes"):
+            if getattr(self, k) < 1:
+                raise UsageError(f"config key '{k}' = {getattr(self, k)} must be at least 1")
+        r = self.return_range
+        if r is not None and (len(r) != 2 or not r[1] < r[0]):
+            raise UsageError(f"config key 'return_range' = {list(r)}: give two returns, natural then worst (lower)")
+
+
+def return_range_for(env_id: str, given=None) -> tuple[float, float]:
+    if given is not None:
+        return float(given[0]), float(given[1])
+    if env_id not in RETURN_RANGE:
+        raise UsageError(f"no default return range for {env_id}; give --set return_range=NATURAL,WORST")
+    return RETURN_RANGE[env_id]
+
+
+def robot_rewards(rew: np.ndarray, terms: dict) -> np.ndarray:
+    """The robot's task reward of a step: the env reward less the human's own action penalty."""
+    h = terms.get(HUMAN_ACTION_TERM)
+    return np.asarray(rew, dtype=np.float64) - (0.0 if h is None else np.asarray(h, dtype=np.float64))
+
+
+class AdversaryVecEnv:
+    """The human's env with the robot frozen as its partner, and eq. 6.10's reward.
+
+    Wraps a `FixedPartnerVecEnv(task, learner="human", partner=robot)`; each step's reward is
+    -R_robot - lambda * measure.cost(key features of the human's transition), and the key features
+    are kept for the discriminator step (`take_states`). The robot's reward and the cost of each
+    step are in `info["robot_reward"]` / `info["cost"]`.
+    """
+
+    def __init__(self, inner, measure, env_id: str, lam: float):
+        from hrirobust.rigid.naturalness import key_features_from_obs
+
+        self.inner, self.measure, self.env_id, self.lam = inner, measure, env_id, float(lam)
+        self._feat = key_features_from_obs
+        self.num_envs = inner.num_envs
+        for k in ("single_observation_space", "single_action_space", "observation_space", "action_space",
+                  "feature_names", "feature_tags", "reward_terms", "max_episode_steps", "metadata"):
+            setattr(self, k, getattr(inner, k))
+        self._states: list[np.ndarray] = []
+        self._obs = None
+
+    @property
+    def unwrapped(self):
+        return self
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = self.inner.reset(seed=seed, options=options)
+        self._obs = np.array(obs, copy=True)
+        return obs, info
+
+    def step(self, actions):
+        obs, rew, term, trunc, info = self.inner.step(actions)
+        done = np.logical_or(term, trunc)
+        nxt = obs
+        if done.any() and "final_obs" in info:  # an episode's last transition ends in its final obs
+            nxt = np.array(obs, copy=True)
+            nxt[done] = info["final_obs"][done]
+        x = np.asarray(self._feat(self.env_id, self._obs, nxt), dtype=np.float32)
+        self._obs = np.array(obs, copy=True)
+        self._states.append(x)
+        r_robot = robot_rewards(rew, info["reward_terms"])
+        cost = np.asarray(self.measure.cost(x), dtype=np.float64) if self.lam > 0 else np.zeros(self.num_envs)
+        info = dict(info)
+        info["robot_reward"], info["cost"] = r_robot, cost
+        return obs, -r_robot - self.lam * cost, term, trunc, info
+
+    def take_states(self) -> np.ndarray:
+        x = np.concatenate(self._states, 0) if self._states else np.zeros((0, 0), np.float32)
+        self._states = []
+        return x
+
+    def close(self, **kw):
+        self.inner.close()
+
+
+# ------------------------------------------------------------------ training and scoring
+
+
+def check_canonical(canonical: PairTrajectories, robot=None, human=None) -> None:
+    """Usage errors for a canonical dataset that cannot serve: not a two-agent task, too few
+    steps, or policies of other spaces than its env's."""
+    from hrirobust.envs.assistive import TWO_AGENT
+    from hrirobust.rigid.naturalness import key_feature_names
+
+    if canonical.env_id not in TWO_AGENT:
+        raise UsageError(f"--canonical: its env {canonical.env_id!r} is not a two-agent assistive task")
+    try:
+        key_feature_names(canonical.env_id)
+    except (KeyError, ValueError, UsageError) as e:
+        raise UsageError(f"--canonical: no naturalness key features for {canonical.env_id} ({e})") from e
+    if int(canonical.mask.sum()) < 2:
+        raise UsageError("--canonical holds fewer than 2 steps; roll out at least one episode (pair-rollout)")
+    for agent, p in (("robot", robot), ("human", human)):
+        dims = getattr(p, "obs_dim", None), getattr(p, "act_dim", None)
+        want = (getattr(canonical, f"{agent}_obs").shape[2], getattr(canonical, f"{agent}_actions").shape[2])
+        if p is not None and dims[0] is not None and dims != want:
+            raise UsageError(f"--{agent}: the policy takes {dims[0]} observations and gives {dims[1]} actions, but "
+                             f"the canonical env's {agent} has {want[0]} and {want[1]}: give a {agent} of "
+                             f"{canonical.env_id} or a canonical of the robot's env")
+
+
+def new_measure(method: str, canonical: PairTrajectories, seed: int = 0):
+    from hrirobust.rigid import naturalness
+
+    if method not in naturalness.METHODS:
+        raise UsageError(f"--method {method!r} is not one of {', '.join(naturalness.METHODS)}")
+    return naturalness.make_measure(method, len(naturalness.key_feature_names(canonical.env_id)), seed=seed)
+
+
+def train_adversary(robot, human, canonical: PairTrajectories, cfg: AdversaryConfig, init=None,
+                    measure=None) -> dict[str, Any]:
+    """Train one adversary (eq. 6.10) against the frozen `robot` and score it.
+
+    Args:
+        robot: the robot policy (anything with `act(obs, deterministic, rng)`), frozen.
+        human: the synthetic human `Policy` (the warm start, unless `init` is given).
+        canonical: the canonical dataset (its env and env kwargs are the task's).
+        cfg: see `AdversaryConfig`.
+        init: a base adversary `Policy` to start from instead of `human`.
+        measure: a naturalness measure to continue from (default: a fresh one of `cfg.method`).
+
+    Returns:
+        {policy, measure, history, metrics}; metrics: lambda, naturalness, canonical_naturalness,
+        robot_return, adversarialness, success, cost_mean, train_steps, wall_s, cpu_s.
+    """
+    import torch
+
+    from hrirobust.envs.assistive import make_vec
+    from hrirobust.envs.assistive.wrappers import FixedPartnerVecEnv
+    from hrirobust.rigid.naturalness import key_features
+    from hrirobust.rl.ppo import train_ppo
+
+    check_canonical(canonical, robot, human)
+    env_id = canonical.env_id
+    t0, c0 = time.perf_counter(), time.process_time()
+    canon_x = np.asarray(key_features(canonical), dtype=np.float32)
+    if measure is None:
+        measure = new_measure(cfg.method, canonical, cfg.seed)
+    start = copy.deepcopy(init if init is not None else human)
+    sched = None
+    if cfg.min_log_std is not None and hasattr(start, "log_std"):
+        orig = start.log_std.detach().clone()
+        low = orig < float(cfg.min_log_std)
+        if bool(low.any()):
+            sched = (orig, low, float(cfg.min_log_std))
+            with torch.no_grad():
+                start.log_std[low] = float(cfg.min_log_std)
+    pcfg = cfg.ppo
+    task = make_vec(env_id, pcfg.num_envs, **dict(canonical.env_kwargs))
+    # the robot acts as it will when the adversary is scored (sampled by default, as PPO trained it)
+    inner = FixedPartnerVecEnv(task.unwrapped if hasattr(task, "unwrapped") else task, "human", robot,
+                               deterministic=cfg.deterministic, rng=np.random.default_rng([cfg.seed, 11]))
+    env = AdversaryVecEnv(inner, measure, env_id, cfg.lam)
+    gen = np.random.default_rng([cfg.seed, 17])
+    res_pol = {"agent": start}  # train_ppo trains this very module, so the schedule can reach it
+
+    n_iter = max(1, -(-pcfg.total_steps // pcfg.batch_size))
+
+    def disc_step(it: int, row: dict) -> None:
+        if sched is not None:  # the exploration floor, annealed back to the warm start's std
+            orig, low, floor = sched
+            with torch.no_grad():
+                frac = 1.0 - min(it, n_iter - 1) / max(n_iter - 1, 1)
+                start_ls = res_pol["agent"].log_std
+                start_ls[low] = orig[low] + (floor - orig[low]) * frac
+        visited = env.take_states()
+        stats = None
+        for _ in range(cfg.disc_steps):
+            pick = gen.choice(len(canon_x), size=min(len(visited), len(canon_x)), replace=False)
+            stats = measure.update(canon_x[pick], visited)
+        if isinstance(stats, dict):
+            row.update({f"disc/{k}": float(v) for k, v in stats.items() if isinstance(v, (int, float))})
+
+    # warm-up: anneal the discriminator's noise on the warm start's own states first, so that the
+    # first policy iterations already meet an informative cost instead of drifting while D is blind
+    if cfg.disc_warmup and cfg.lam > 0:
+        from hrirobust.rl.pair_rollout import pair_rollout
+
+        warm = pair_rollout(env_id, robot, init if init is not None else human, pcfg.num_envs, np.random.default_rng([cfg.seed, 3]),
+                            env_kwargs=dict(canonical.env_kwargs), deterministic=False, num_envs=pcfg.num_envs)
+        wx = np.asarray(key_features(warm), dtype=np.float32)
+        for _ in range(cfg.disc_warmup):
+            measure.update(canon_x, wx)
+    with torch.random.fork_rng():
+        torch.manual_seed(cfg.seed)
+        res = train_ppo(env, pcfg, seed=cfg.seed, policies=res_pol, callback=disc_step)
+    env.close()
+    adv = res.policies["agent"]
+    adv.env_id, adv.agent = env_id, "human"
+    metrics = score_adversary(robot, adv, canonical, measure, cfg)
+    metrics.update(train_steps=res.global_step, wall_s=round(time.perf_counter() - t0, 2),
+                   cpu_s=round(time.process_time() - c0, 2))
+    return {"policy": adv, "measure": measure, "history": res.history, "metrics": metrics}
+
+
+def score_adversary(robot, adversary, canonical: PairTrajectories, measure, cfg: AdversaryConfig,
+                    episodes: int | None = None) -> dict[str, Any]:
+    """Roll `adversary` out with `robot` and score naturalness and adversarialness (thesis §6.4)."""
+    from hrirobust.rl.pair_rollout import pair_rollout
+
+    n = int(episodes or cfg.eval_episodes)
+    trajs = pair_rollout(canonical.env_id, robot, adversary, n, np.random.default_rng([cfg.seed, 1]),
+                         env_kwargs=dict(canonical.env_kwargs), deterministic=cfg.deterministic,
+                         num_envs=min(16, n))
+    return score_trajs(trajs, canonical, measure, cfg)
+
+
+def episode_robot_returns(trajs: PairTrajectories) -> np.ndarray:
+    return (robot_rewards(trajs.rewards, trajs.reward_terms) * trajs.mask).sum(1)
+
+
+def score_trajs(trajs: PairTrajectories, canonical: PairTrajectories, measure, cfg: AdversaryConfig) -> dict[str, Any]:
+    """Naturalness (fraction of states classed canonical) and adversarialness of rolled-out episodes."""
+    from hrirobust.rigid.frontier_math import adversarialness
+    from hrirobust.rigid.naturalness import key_features
+
+    x = np.asarray(key_features(trajs), dtype=np.float32)
+    r = episode_robot_returns(trajs)
+    natural, worst = return_range_for(canonical.env_id, cfg.return_range)
+    return {"lambda": cfg.lam, "naturalness": round(float(np.mean(measure.is_canonical(x))), 4),
+            "canonical_naturalness": round(float(measure.naturalness(np.asarray(key_features(canonical), np.float32))), 4),
+            "robot_return": round(float(r.mean()), 4), "robot_return_std": round(float(r.std()), 4),
+            "adversarialness": round(float(adversarialness(r.mean(), natural, worst)), 4),
+            "success": round(float(trajs.success.mean()), 4),
+            "cost_mean": round(float(np.mean(measure.cost(x))), 4), "return_range": [natural, worst]}
+
+
+def write_adversary(out, res: dict, canonical: PairTrajectories, cfg: AdversaryConfig, meta: dict | None = None,
+                    inputs=()) -> None:
+    """An adversary as a "policy" artifact (agent "human", so `render --human` and `pair-rollout
+    --human` take it) with its run's measure (`measure.npz`) and metrics in the manifest."""
+    from hrirobust.core.artifacts import write_artifact
+    from hrirobust.rigid.naturalness import save_measure
+    from hrirobust.rl.policies import KIND, SCHEMA
+
+    pol = res["policy"]
+    with write_artifact(out, KIND, SCHEMA, config=dataclasses.asdict(cfg), inputs=inputs) as w:
+        w.save_tensors(pol.state_dict(), "policy-human.safetensors")
+        w.meta.update(env_id=canonical.env_id, agents={"human": pol.spec()}, **pol.spec())
+        w.meta["rigid"] = {**(meta or {}), "env_kwargs": dict(canonical.env_kwargs)}
+        w.metrics.update(res["metrics"])
+        if res.get("history"):
+            w.save_csv(list(res["history"]), "train.csv")
+        save_measure(w, res["measure"])

@@ -1,0 +1,65 @@
+"""The comparison of thesis Fig. 6.10: one frontier per robot-training method, their AUC (lower is
+more robust) and the robots' success with the original synthetic human, beside the thesis' values."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from hrirobust.core.errors import UsageError
+
+THESIS = {"vanilla": (0.630, 1.0), "gleave": (0.584, 0.83), "palm": (0.668, 0.95), "robust-gt": (0.473, 1.0)}
+"""Fig. 6.10: method -> (AUC, success)."""
+
+
+def robot_success(spec: str | None) -> float | None:
+    """The success a robot artifact records (rigid-personalize / rigid-robustify metrics)."""
+    from hrirobust.core.artifacts import is_artifact, load_artifact
+
+    if not spec or "#" in spec or not is_artifact(spec):
+        return None
+    v = load_artifact(spec).metrics.get("success")
+    return None if v is None else float(v)
+
+
+def compare(frontiers: dict[str, Path], out: str | Path, success: dict[str, float] | None = None) -> dict:
+    """Write the Markdown table at `out` and the overlaid frontiers at `out` with suffix .png."""
+    from hrirobust.core.artifacts import atomic_file, atomic_path
+    from hrirobust.rigid.frontier import load_frontier, plot_frontiers
+    from hrirobust.rigid.frontier_math import frontier_auc
+
+    success = dict(success or {})
+    loaded = {name: load_frontier(path, what=f"--frontier {name}=") for name, path in frontiers.items()}
+    ranges = {tuple(f["meta"].get("return_range") or ()) for f in loaded.values()}
+    if len(ranges) > 1:
+        raise UsageError("--frontier: the frontiers normalise adversarialness over different return ranges; "
+                         "compute them with one return_range")
+    rows, curves = [], {}
+    for name, f in loaded.items():
+        x = np.array([r["naturalness"] for r in f["rows"]])
+        y = np.array([r["adversarialness"] for r in f["rows"]])
+        curves[name] = (x, y)
+        s = success.get(name, robot_success(f["config"].get("robot")))
+        t = THESIS.get(name.lower())
+        rows.append({"method": name, "auc": round(frontier_auc(x, y), 3), "success": None if s is None else round(s, 3),
+                     "points": len(x), "thesis_auc": t[0] if t else None, "thesis_success": t[1] if t else None})
+    best = min(rows, key=lambda r: r["auc"])["method"] if rows else None
+    lines = ["| method | AUC (lower is more robust) | success | points | thesis AUC | thesis success |",
+             "|---|---|---|---|---|---|"]
+    def cell(v, fmt):
+        return "-" if v is None else fmt.format(v)
+
+    for r in rows:
+        lines.append(f"| {r['method']} | {r['auc']:.3f} | {cell(r['success'], '{:.2f}')} | {r['points']} | "
+                     f"{cell(r['thesis_auc'], '{:.3f}')} | {cell(r['thesis_success'], '{:.2f}')} |")
+    lines.append("")
+    lines.append(f"Lowest AUC: {best}.")
+    out = Path(out)
+    with atomic_file(out) as fh:
+        fh.write("\n".join(lines) + "\n")
+    png = out.with_suffix(".png")
+    with atomic_path(png) as tmp:
+        plot_frontiers(curves, tmp, title="natural-adversarial frontiers")
+    return {"out": str(out), "png": str(png), "lowest_auc": best,
+            **{f"auc_{r['method']}": r["auc"] for r in rows}, **{f"success_{r['method']}": r["success"] for r in rows}}

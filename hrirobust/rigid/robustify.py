@@ -1,0 +1,125 @@
+"""Robot policies for the comparison of thesis Fig. 6.10: personalised robots and Robust GT.
+
+* Vanilla RL (§6.5): the personalised robot of one synthetic human, PPO on the task reward with a
+  behaviour-cloning loss towards the co-optimised expert robot (the thesis weighs RL 0.1 and BC 1;
+  here the PPO loss keeps weight 1 and BC gets `bc_weight` = 10, the same ratio).
+* Gleave et al.: one robot trained with several humans of different seeds at once (a uniform
+  `hrirobust.humans.mixture.MixtureVecEnv` over them, redrawn per episode).
+* Robust GT (§6.5): from a frontier, the adversaries with naturalness in [0.2, 0.8] and the lowest
+  robot reward; the robot's training continues from its policy with them sampled `rate` (15%) of
+  the time beside the original human.
+
+Every robot is evaluated with the original synthetic human (success and return, sampled actions
+as PPO trained them), the "Success" column of Fig. 6.10.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from hrirobust.core.errors import UsageError
+from hrirobust.rl.ppo import PPOConfig
+
+
+def _robot_ppo() -> PPOConfig:
+    """§6.5 scaled down: clip 0.3, gradient norm clipped by 20, value clipping; 100-unit layers."""
+    return PPOConfig(total_steps=400_000, num_envs=16, n_steps=100, epochs=10, minibatch_size=400, lr=3e-4,
+                     clip_coef=0.3, max_grad_norm=20.0, clip_vloss=False, hidden=(100, 100), checkpoint_every=0)
+
+
+@dataclasses.dataclass(frozen=True)
+class RobotConfig:
+    ppo: PPOConfig = dataclasses.field(default_factory=_robot_ppo)
+    """The robot's PPO (`--set ppo.total_steps=...`)."""
+    bc_weight: float = 10.0
+    """Weight of the BC loss towards the expert (0: no BC)."""
+    eval_episodes: int = 32
+    deterministic_eval: bool = False
+    seed: int = 0
+
+    def __post_init__(self):
+        if not np.isfinite(self.bc_weight) or self.bc_weight < 0:
+            raise UsageError(f"config key 'bc_weight' = {self.bc_weight} must be >= 0")
+        if self.eval_episodes < 1:
+            raise UsageError(f"config key 'eval_episodes' = {self.eval_episodes} must be at least 1")
+
+
+def train_robot(env_id: str, env_kwargs: dict, humans: Sequence, weights: Sequence[float] | None,
+                cfg: RobotConfig, expert=None, init=None, eval_human=None) -> dict[str, Any]:
+    """PPO (+ BC towards `expert`) of a robot with `humans` drawn per episode by `weights`.
+
+    Args:
+        env_id, env_kwargs: the two-agent task and its parameters (the canonical human's).
+        humans: [(human policy, its hidden parameters)] (`MixtureVecEnv` members; the first is the
+            original human; {} keeps the env's own parameters).
+        weights: their sampling weights (default uniform).
+        cfg: see `RobotConfig`.
+        expert: the co-optimised robot for the BC loss (None: no BC).
+        init: a robot `Policy` to continue from (Robust GT) instead of a fresh one.
+        eval_human: the human of the success evaluation (default humans[0]).
+
+    Returns:
+        {policy, history, metrics}
+    """
+    import torch
+
+    from hrirobust.envs.assistive import make_vec
+    from hrirobust.humans.mixture import MixtureVecEnv
+    from hrirobust.rl.bc import bc_aux_loss
+    from hrirobust.rl.ppo import train_ppo
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    pcfg = cfg.ppo
+    if init is not None:  # a continuation keeps the robot's own network shape
+        pcfg = dataclasses.replace(pcfg, hidden=tuple(init.hidden), activation=init.activation)
+    task = make_vec(env_id, pcfg.num_envs, **dict(env_kwargs))
+    env = MixtureVecEnv(task.unwrapped if hasattr(task, "unwrapped") else task, list(humans),
+                        weights, learner="robot", deterministic=False, rng=np.random.default_rng([cfg.seed, 5]))
+    aux = bc_aux_loss(expert, cfg.bc_weight) if expert is not None and cfg.bc_weight > 0 else None
+    with torch.random.fork_rng():
+        torch.manual_seed(cfg.seed)
+        res = train_ppo(env, pcfg, seed=cfg.seed, aux_loss=aux,
+                        policies=None if init is None else {"agent": copy.deepcopy(init)})
+    env.close()
+    robot = res.policies["agent"]
+    robot.env_id, robot.agent = env_id, "robot"
+    metrics = evaluate_robot(env_id, env_kwargs, robot, eval_human if eval_human is not None else humans[0][0], cfg)
+    metrics.update(train_steps=res.global_step, wall_s=round(time.perf_counter() - t0, 2),
+                   cpu_s=round(time.process_time() - c0, 2))
+    return {"policy": robot, "history": res.history, "metrics": metrics}
+
+
+def evaluate_robot(env_id: str, env_kwargs: dict, robot, human, cfg: RobotConfig) -> dict[str, float]:
+    """Success and robot return of `robot` with `human` (Fig. 6.10's "Success")."""
+    from hrirobust.rigid.adversary import episode_robot_returns
+    from hrirobust.rl.pair_rollout import pair_rollout
+
+    trajs = pair_rollout(env_id, robot, human, cfg.eval_episodes, np.random.default_rng([cfg.seed, 9]),
+                         env_kwargs=dict(env_kwargs), deterministic=cfg.deterministic_eval,
+                         num_envs=min(16, cfg.eval_episodes))
+    r = episode_robot_returns(trajs)
+    return {"success": round(float(trajs.success.mean()), 4), "robot_return": round(float(r.mean()), 4),
+            "true_return": round(float(trajs.returns.mean()), 4)}
+
+
+def pick_failures(rows: list[dict], band: tuple[float, float] = (0.2, 0.8), count: int = 3) -> list[dict]:
+    """Robust GT's adversaries (§6.5): naturalness in `band`, lowest robot reward first."""
+    inside = [r for r in rows if band[0] <= float(r["naturalness"]) <= band[1]]
+    if not inside:
+        raise UsageError(f"the frontier has no adversary with naturalness in [{band[0]}, {band[1]}]; "
+                         "widen --band or compute more frontier points")
+    return sorted(inside, key=lambda r: float(r["robot_return"]))[:count]
+
+
+def save_robot(out, res: dict, env_id: str, env_kwargs: dict, config: Any, inputs=(), meta: dict | None = None) -> None:
+    """A robot as a single-agent "policy" artifact (`--robot` of the rigid verbs and pair-rollout)."""
+    from hrirobust.rl.policies import save_policy
+
+    save_policy(out, {"agent": res["policy"]}, env_id, config=config, metrics=res["metrics"], inputs=inputs,
+                meta={"rigid_robot": {"env_kwargs": dict(env_kwargs), **(meta or {})}}, history=res["history"])

@@ -1,0 +1,71 @@
+description: >
+  Thesis ch. 6 (RIGID) on the two-point itch task (§6.6: rigid reward preset, 100-step episodes):
+  three co-optimised pairs of different seeds -> the personalised robot of the first (vanilla RL:
+  PPO + BC towards its co-optimised expert) and Gleave et al.'s robot (one robot with the three
+  humans) -> canonical data (40 x 100 steps of the synthetic human with the vanilla robot) -> the
+  vanilla robot's natural-adversarial frontier -> Robust GT (the vanilla robot continued with the
+  frontier's adversaries of naturalness in [0.2, 0.8] and lowest robot reward, 15% of episodes)
+  -> frontiers of Gleave et al. and Robust GT on the same canonical data -> the AUC / success
+  table of Fig. 6.10 beside the thesis' and the overlaid frontiers (table.png). Each frontier
+  holds frontier.png and MP4s of its Pareto points (videos/P<i>.mp4: the worst natural failures
+  are among them). PALM's row needs a frontier of a history-conditioned robot, which this recipe
+  does not compute (docs/rigid.md). The vars below are reduced budgets for a shared 2-core
+  machine; the thesis' are rounds 3, per_round 6, seeds 3 (54 runs per curve).
+vars:
+  out: runs/rigid
+  population: docs/populations/rigid.yaml
+  base_steps: 1200000
+  member_steps: 300000
+  robot_steps: 400000
+  robust_steps: 200000
+  adv_steps: 160000
+  rounds: 3
+  per_round: 6
+  seeds: 3
+  jobs: 2
+  seed: 0
+steps:
+  - name: pop
+    run: hrirobust human-cooptimize --population {population!q} --base-steps {base_steps} --steps {member_steps} --num-envs 16 --set ppo.n_steps=100 --set ppo.minibatch_size=400 --set ppo.hidden=64,64 --eval-episodes 32 --jobs {jobs} --seed {seed} --out {out!q}/pop
+    deps: ["{population}"]
+    outs: ["{out}/pop"]
+
+  - name: vanilla
+    run: hrirobust rigid-personalize --human {out!q}/pop#s0 --steps {robot_steps} --seed {seed} --out {out!q}/vanilla
+    deps: [pop]
+    outs: ["{out}/vanilla"]
+
+  - name: gleave
+    run: hrirobust rigid-personalize --human {out!q}/pop#s0 --human {out!q}/pop#s1 --human {out!q}/pop#s2 --set bc_weight=0 --steps {robot_steps} --seed {seed} --out {out!q}/gleave
+    deps: [pop]
+    outs: ["{out}/gleave"]
+
+  - name: canonical
+    run: hrirobust pair-rollout --robot {out!q}/vanilla --human {out!q}/pop#s0 --episodes 40 --steps 100 --sample --seed {seed} --out {out!q}/canonical
+    deps: [vanilla]
+    outs: ["{out}/canonical"]
+
+  - name: frontier-vanilla
+    run: hrirobust rigid-frontier --robot {out!q}/vanilla --human {out!q}/pop#s0 --canonical {out!q}/canonical --rounds {rounds} --per-round {per_round} --seeds {seeds} --steps {adv_steps} --jobs {jobs} --seed {seed} --out {out!q}/frontier-vanilla
+    deps: [vanilla, canonical]
+    outs: ["{out}/frontier-vanilla"]
+
+  - name: robust-gt
+    run: hrirobust rigid-robustify --robot {out!q}/vanilla --frontier {out!q}/frontier-vanilla --human {out!q}/pop#s0 --rate 0.15 --steps {robust_steps} --seed {seed} --out {out!q}/robust-gt
+    deps: [frontier-vanilla]
+    outs: ["{out}/robust-gt"]
+
+  - name: frontier-gleave
+    run: hrirobust rigid-frontier --robot {out!q}/gleave --human {out!q}/pop#s0 --canonical {out!q}/canonical --rounds {rounds} --per-round {per_round} --seeds {seeds} --steps {adv_steps} --jobs {jobs} --seed {seed} --out {out!q}/frontier-gleave
+    deps: [gleave, canonical]
+    outs: ["{out}/frontier-gleave"]
+
+  - name: frontier-robust-gt
+    run: hrirobust rigid-frontier --robot {out!q}/robust-gt --human {out!q}/pop#s0 --canonical {out!q}/canonical --rounds {rounds} --per-round {per_round} --seeds {seeds} --steps {adv_steps} --jobs {jobs} --seed {seed} --out {out!q}/frontier-robust-gt
+    deps: [robust-gt, canonical]
+    outs: ["{out}/frontier-robust-gt"]
+
+  - name: table
+    run: hrirobust rigid-compare --frontier vanilla={out!q}/frontier-vanilla --frontier gleave={out!q}/frontier-gleave --frontier robust-gt={out!q}/frontier-robust-gt --out {out!q}/table.md && cat {out!q}/table.md
+    deps: [frontier-vanilla, frontier-gleave, frontier-robust-gt]
+    outs: ["{out}/table.md", "{out}/table.png"]

@@ -1,0 +1,127 @@
+"""The rigid verbs: a tiny run of each, and the bad inputs of issue 15 (canonical of the wrong
+env or kind, a negative lambda, a frontier of another robot): exit 2, one line, nothing written."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from rigid_fixtures import make_pair
+
+TINY = ["--set", "ppo.total_steps=1600", "--set", "eval_episodes=2", "--set", "disc_warmup=1"]
+TINY_FR = ["--steps", "1600", "--set", "adversary.eval_episodes=2", "--set", "adversary.disc_warmup=1",
+           "--rounds", "1", "--per-round", "2", "--seeds", "1", "--no-videos"]
+
+
+@pytest.fixture(scope="module")
+def pair(tmp_path_factory):
+    return make_pair(tmp_path_factory.mktemp("rigid-cli-pair"), steps=8_000)
+
+
+def _one_line(code, err, needle):
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert code == 2 and len(lines) == 1 and "Traceback" not in err, err
+    assert needle in lines[0], lines[0]
+
+
+def _snapshot(d):
+    return sorted(str(p.relative_to(d)) for p in d.rglob("*"))
+
+
+def test_adversary_frontier_and_compare_run(pair, cli, tmp_path):
+    p, c = str(pair["pair"]), str(pair["canonical"])
+    code, out, err = cli("rigid-adversary", "--robot", p, "--human", p, "--canonical", c, "--lambda", "0",
+                         "--out", tmp_path / "adv", "--format", "json", *TINY)
+    assert code == 0, err
+    row = json.loads(out.strip().splitlines()[-1])
+    assert 0 <= row["naturalness"] <= 1 and 0 <= row["adversarialness"] <= 1 and row["lambda"] == 0
+    # the adversary is a human policy: pair-rollout takes it
+    code, _, err = cli("pair-rollout", "--robot", p, "--human", tmp_path / "adv", "--env", pair["trajs"].env_id,
+                       "--episodes", "2", "--out", tmp_path / "roll")
+    assert code == 0, err
+    code, out, err = cli("rigid-frontier", "--robot", p, "--human", p, "--canonical", c, "--out", tmp_path / "fr",
+                         "--format", "json", *TINY_FR)
+    assert code == 0, err
+    assert json.loads(out.strip().splitlines()[-1])["runs"] == 2
+    code, out, err = cli("rigid-compare", "--frontier", f"vanilla={tmp_path / 'fr'}", "--out", tmp_path / "t.md",
+                         "--format", "json")
+    assert code == 0, err
+    assert (tmp_path / "t.png").is_file() and "0.63" in (tmp_path / "t.md").read_text()
+    code, out, err = cli("rigid-robustify", "--robot", p, "--frontier", tmp_path / "fr", "--human", p, "--band", "0,1",
+                         "--count", "1", "--out", tmp_path / "rgt", "--format", "json", "--set", "ppo.total_steps=1600",
+                         "--set", "eval_episodes=2")
+    assert code == 0, err
+    assert json.loads(out.strip().splitlines()[-1])["adversaries"] == 1
+
+
+def test_a_negative_lambda_is_refused(pair, cli, tmp_path):
+    p, c = str(pair["pair"]), str(pair["canonical"])
+    for lam in ("-0.1", "nan"):
+        code, _, err = cli("rigid-adversary", "--robot", p, "--human", p, "--canonical", c, "--lambda", lam,
+                           "--out", tmp_path / "adv")
+        _one_line(code, err, "--lambda")
+    code, _, err = cli("rigid-frontier", "--robot", p, "--human", p, "--canonical", c, "--out", tmp_path / "fr",
+                       "--set", "lam_min=0")
+    _one_line(code, err, "lam_min")
+    assert not (tmp_path / "adv").exists() and not (tmp_path / "fr").exists()
+
+
+def test_a_canonical_of_the_wrong_kind_or_env_is_refused(pair, cli, tmp_path):
+    from hrirobust.core.trajectories import save_pair_trajectories
+    from hrirobust.rl.pair_rollout import pair_rollout
+
+    p = str(pair["pair"])
+    code, _, err = cli("rigid-adversary", "--robot", p, "--human", p, "--canonical", p, "--out", tmp_path / "a")
+    _one_line(code, err, "'policy' artifact")
+    itch = pair_rollout("hrirobust/ItchScratching-v0", None, None, 1, np.random.default_rng(0), max_steps=2, num_envs=1)
+    save_pair_trajectories(tmp_path / "itch-canon", itch)
+    before = _snapshot(tmp_path)
+    for verb in ("rigid-adversary", "rigid-frontier"):
+        code, _, err = cli(verb, "--robot", p, "--human", p, "--canonical", tmp_path / "itch-canon",
+                           "--out", tmp_path / "b")
+        _one_line(code, err, "--")
+    assert _snapshot(tmp_path) == before
+
+
+def test_a_frontier_of_another_robot_is_refused(pair, cli, tmp_path):
+    from hrirobust.rl.policies import save_policy
+
+    p, c = str(pair["pair"]), str(pair["canonical"])
+    code, _, err = cli("rigid-frontier", "--robot", p, "--human", p, "--canonical", c, "--out", tmp_path / "fr", *TINY_FR)
+    assert code == 0, err
+    other = tmp_path / "other"
+    save_policy(other, {"agent": pair["robot"]}, pair["trajs"].env_id, config={"another": 1})
+    before = _snapshot(tmp_path)
+    code, _, err = cli("rigid-frontier", "--robot", other, "--human", p, "--canonical", c, "--out", tmp_path / "fr",
+                       *TINY_FR)
+    _one_line(code, err, "another robot")
+    code, _, err = cli("rigid-robustify", "--robot", other, "--frontier", tmp_path / "fr", "--human", p,
+                       "--out", tmp_path / "rgt")
+    _one_line(code, err, "another robot")
+    assert _snapshot(tmp_path) == before
+
+
+def test_text_inputs_of_personalize_and_compare_are_checked(pair, cli, tmp_path):
+    p = str(pair["pair"])
+    before = _snapshot(tmp_path)
+    code, _, err = cli("rigid-personalize", "--human", p, "--out", tmp_path / "r")
+    _one_line(code, err, "POPULATION#member")
+    code, _, err = cli("rigid-personalize", "--human", str(tmp_path / "nope") + "#m", "--out", tmp_path / "r")
+    _one_line(code, err, "does not exist")
+    for spec, needle in (("vanilla", "NAME=FRONTIER_DIR"), (f"vanilla={p}", "'policy' artifact"),
+                         (f"vanilla={tmp_path / 'nope'}", "does not exist")):
+        code, _, err = cli("rigid-compare", "--frontier", spec, "--out", tmp_path / "t.md")
+        _one_line(code, err, needle)
+    assert _snapshot(tmp_path) == before
+
+
+def test_the_recipe_parses_into_the_comparison_chain():
+    from pathlib import Path
+
+    from hrirobust.core.recipes import load_recipe
+
+    recipe = load_recipe(Path(__file__).parents[1] / "recipes" / "rigid.yaml", {"out": "runs/rigid-test"})
+    names = [s.name for s in recipe.steps]
+    assert names[0] == "pop" and names[-1] == "table"
+    assert {"vanilla", "gleave", "canonical", "frontier-vanilla", "robust-gt", "frontier-robust-gt"} <= set(names)

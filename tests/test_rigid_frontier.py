@@ -1,0 +1,77 @@
+"""The frontier runner (thesis Alg. 5): rounds of lambdas, resumable after a kill, a PNG with
+labelled points, videos of the Pareto points, and the frontier of another robot refused."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+from rigid_fixtures import make_pair
+
+from hrirobust.core.artifacts import is_artifact, load_artifact
+from hrirobust.core.errors import UsageError
+from hrirobust.rigid import adversary as adv_mod
+from hrirobust.rigid.adversary import AdversaryConfig, _adversary_ppo
+from hrirobust.rigid.frontier import FrontierConfig, load_frontier, run_frontier
+
+
+@pytest.fixture(scope="module")
+def pair(tmp_path_factory):
+    return make_pair(tmp_path_factory.mktemp("rigid-frontier-pair"), steps=20_000)
+
+
+def _cfg(**kw) -> FrontierConfig:
+    adv = AdversaryConfig(ppo=dataclasses.replace(_adversary_ppo(), total_steps=3_200), eval_episodes=4, disc_warmup=2)
+    return FrontierConfig(adversary=adv, **{"rounds": 2, "per_round": 2, "seeds": 1, **kw})
+
+
+def test_a_killed_frontier_resumes_without_redoing_finished_runs(pair, tmp_path, monkeypatch):
+    out = tmp_path / "frontier"
+    calls = {"n": 0}
+    real = adv_mod.train_adversary
+
+    def dying(*a, **k):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt("killed")
+        return real(*a, **k)
+
+    monkeypatch.setattr(adv_mod, "train_adversary", dying)
+    with pytest.raises(KeyboardInterrupt):
+        run_frontier(str(pair["pair"]), str(pair["pair"]), str(pair["canonical"]), _cfg(videos=False), out)
+    finished = [p for p in (tmp_path / "frontier.runs").iterdir() if is_artifact(p)]
+    assert not out.exists() and 2 <= len(finished) < 4
+    calls["n"] = 10
+    res = run_frontier(str(pair["pair"]), str(pair["pair"]), str(pair["canonical"]), _cfg(), out)
+    assert calls["n"] == 10 + 4 - len(finished)  # only the unfinished runs were trained
+    assert res["runs"] == 4 and res["reused"] == len(finished) and 0 <= res["auc"] <= 1
+    fr = load_frontier(out, str(pair["pair"]))
+    assert len(fr["rows"]) == 4 and any(r["pareto"] for r in fr["rows"])
+    art = load_artifact(out)
+    assert "frontier.png" in art.manifest["files"]
+    assert any(f.startswith("videos/P") and f.endswith(".mp4") for f in art.manifest["files"])
+    lams = sorted(r["lambda"] for r in fr["rows"])
+    assert lams[0] == pytest.approx(1e-5) and lams[-1] == pytest.approx(10.0)
+    assert not (tmp_path / "frontier.runs").exists()
+
+
+def test_a_frontier_of_another_robot_is_refused(pair, tmp_path):
+    from hrirobust.rl.policies import save_policy
+
+    out = tmp_path / "fr"
+    run_frontier(str(pair["pair"]), str(pair["pair"]), str(pair["canonical"]), _cfg(rounds=1, videos=False), out)
+    other = tmp_path / "other-robot"
+    save_policy(other, {"agent": pair["robot"]}, pair["trajs"].env_id, config={"other": True})
+    before = sorted(p.name for p in tmp_path.iterdir())
+    with pytest.raises(UsageError, match="another robot"):
+        run_frontier(str(other), str(pair["pair"]), str(pair["canonical"]), _cfg(rounds=1), out)
+    with pytest.raises(UsageError, match="another robot"):
+        load_frontier(out, str(other))
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+@pytest.mark.parametrize("bad", [{"lam_min": 0.0}, {"lam_min": -1.0}, {"lam_min": 10.0, "lam_max": 1.0},
+                                 {"rounds": 0}, {"rounds": 2, "per_round": 1}])
+def test_bad_frontier_config_is_a_usage_error(bad):
+    with pytest.raises(UsageError):
+        FrontierConfig(**bad)
