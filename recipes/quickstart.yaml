@@ -48,6 +48,29 @@ steps:
     run: 'hrirobust render --env hrirobust/AssistiveReacher-v0 --robot {out!q}/reacher-pop#train0-cp0-s0 --human {out!q}/reacher-pop#train0-cp0-s0 --out {out!q}/reacher.gif'
     deps: [assistive-population]
     outs: ["{out}/reacher.gif"]
+  # PALM (ch. 5): a PALM robot on that population's training human, evaluated and adapted
+  - name: palm-train
+    run: hrirobust palm-train --population {out!q}/reacher-pop --method palm --steps 3200 --num-envs 8 --set ppo.n_steps=40 --set ppo.minibatch_size=80 --seed 0 --out {out!q}/palm
+    deps: [assistive-population]
+    outs: ["{out}/palm"]
+  - name: palm-eval
+    run: hrirobust palm-eval --model {out!q}/palm --population {out!q}/reacher-pop --split test --adapt --episodes 4 --seed 0 --out {out!q}/palm-eval.json
+    deps: [palm-train, assistive-population]
+    outs: ["{out}/palm-eval.json"]
+
+  # RIGID (ch. 6): canonical data of the co-optimised pair, a naturalness measure, one adversary
+  - name: rigid-canonical
+    run: 'hrirobust pair-rollout --robot {out!q}/reacher-pop#train0-cp0-s0 --human {out!q}/reacher-pop#train0-cp0-s0 --episodes 16 --seed 0 --out {out!q}/canonical'
+    deps: [assistive-population]
+    outs: ["{out}/canonical"]
+  - name: rigid-naturalness
+    run: hrirobust rigid-naturalness --canonical {out!q}/canonical --method lsgan --steps 200 --seed 0 --out {out!q}/naturalness
+    deps: [rigid-canonical]
+    outs: ["{out}/naturalness"]
+  - name: rigid-adversary
+    run: 'hrirobust rigid-adversary --robot {out!q}/reacher-pop#train0-cp0-s0 --human {out!q}/reacher-pop#train0-cp0-s0 --canonical {out!q}/canonical --lambda 0.1 --set ppo.total_steps=3200 --set ppo.num_envs=8 --set ppo.n_steps=40 --set ppo.minibatch_size=80 --set eval_episodes=8 --seed 0 --out {out!q}/adversary'
+    deps: [rigid-canonical]
+    outs: ["{out}/adversary"]
   - name: bench-envs
     run: hrirobust bench envs --quick --json > {out!q}/bench-envs.json
     outs: ["{out}/bench-envs.json"]

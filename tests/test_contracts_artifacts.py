@@ -318,6 +318,15 @@ def _reward_eval(d: Path, get):
          "--out", d / "art")
 
 
+def _reward_iterate(d: Path, get):
+    _run("prefs-generate", "--policy", get("policy"), "--size", "4", "--val", "2", "--test", "2", "--epsilons", "0,1",
+         "--max-steps", "5", "--out", d / "prefs")
+    _run("reward-fit", "--prefs", d / "prefs", "--hidden", "8", "--max-epochs", "1", "--out", d / "rew")
+    _run("reward-iterate", "--prefs", d / "prefs", "--reward", d / "rew", "--policy", get("policy"), "--rounds", "1",
+         "--new", "2", "--reward-epochs", "1", "--policy-iterations", "1", "--out", d / "it")
+    shutil.copytree(d / "it" / "summary", d / "art")  # the verb's artifact is OUT/summary
+
+
 def _load_reward_evals(p):
     from hrirobust.reward.report import find_evals
 
@@ -343,6 +352,56 @@ def _cos_mcq(d: Path, get):
     _run("cos-mcq", "--model", _tiny_model(d), "--input", d / "two.jsonl", "--lambda", "0", "--out", d / "art")
 
 
+def _rigid_naturalness(d: Path, get):
+    _run("rigid-naturalness", "--canonical", get("pair-trajectories"), "--method", "mmd", "--out", d / "art")
+
+
+def _load_rigid_naturalness(p):
+    from hrirobust.rigid.naturalness import KIND, SCHEMA, load_measure
+
+    return load_measure(p, kind=KIND, schema=SCHEMA)
+
+
+def _rigid_frontier(d: Path, get):
+    import gymnasium as gym
+
+    from hrirobust.rl.policies import Policy, save_policy, space_spec
+
+    box = lambda n, lim: gym.spaces.Box(-lim, lim, (n,), np.float32)  # noqa: E731
+    save_policy(d / "pair", {"robot": Policy(space_spec(box(11, np.inf)), space_spec(box(2, 1.0)), (8,)),
+                             "human": Policy(space_spec(box(7, np.inf)), space_spec(box(2, 1.0)), (8,))},
+                "hrirobust/AssistiveReacher-v0")
+    _run("rigid-frontier", "--robot", d / "pair", "--human", d / "pair", "--canonical", get("pair-trajectories"),
+         "--rounds", "1", "--per-round", "2", "--seeds", "1", "--no-videos", "--steps", "8",
+         "--set", "adversary.ppo.num_envs=2", "--set", "adversary.ppo.n_steps=4", "--set", "adversary.ppo.minibatch_size=8",
+         "--set", "adversary.ppo.epochs=1", "--set", "adversary.eval_episodes=1", "--set", "adversary.disc_warmup=1",
+         "--out", d / "art")
+
+
+def _load_rigid_frontier(p):
+    from hrirobust.rigid.frontier import load_frontier
+
+    return load_frontier(p)
+
+
+def _palm_model(d: Path, get):
+    _run("palm-train", "--population", get("human-population"), "--steps", "16", "--num-envs", "2",
+         "--set", "ppo.n_steps=8", "--set", "ppo.epochs=1", "--set", "ppo.minibatch_size=16",
+         "--set", "ppo.hidden=8", "--out", d / "art")
+    return "palm"
+
+
+def _load_palm_model(p):
+    from hrirobust.palm import load_model
+
+    return load_model(p)
+
+
+def _same_palm_model(loaded, written):
+    policy, wrap, meta = loaded
+    assert policy.method == written == meta["method"] and callable(wrap)
+
+
 def _loader_of(kind: str) -> Callable[[Path], Any]:
     """Kinds that no library function reads back (reports for people) are read as any verb would."""
     return lambda p: load_artifact(p, kind, KINDS[kind])
@@ -357,10 +416,14 @@ KNOWN: dict[str, Kind] = {
     "ppo-checkpoint": Kind(_ppo_checkpoint, _resume_ppo, _same_resume),
     "human-population": Kind(_population, _load_population, _same_population),
     "reward-eval": Kind(_reward_eval, _load_reward_evals),
+    "reward-iterate": Kind(_reward_iterate, _loader_of("reward-iterate")),
     "ird-proposal": Kind(_ird_proposal, _loader_of("ird-proposal")),
     "ird-experiment": Kind(_ird_experiment, _loader_of("ird-experiment")),
     "cos-lambda-posterior": Kind(_cos_posterior, _loader_of("cos-lambda-posterior")),
     "cos-mcq": Kind(_cos_mcq, _loader_of("cos-mcq")),
+    "rigid-naturalness": Kind(_rigid_naturalness, _load_rigid_naturalness),
+    "palm-model": Kind(_palm_model, _load_palm_model, _same_palm_model),
+    "rigid-frontier": Kind(_rigid_frontier, _load_rigid_frontier),
 }
 
 # loaders that do not yet refuse a newer schema (each a contract failure for its owner to fix)

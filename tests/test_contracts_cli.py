@@ -81,7 +81,8 @@ def _input_path(verb: str):
 
 
 RECIPE = "vars: {x: '1'}\nsteps:\n  - {name: a, run: 'echo {x}'}\n"
-SAMPLE = {"mode": "kl", "name": "ppo", "file": "{recipe}", "robot": "static", "human": "static"}
+SAMPLE = {"mode": "kl", "name": "ppo", "file": "{recipe}", "robot": "static", "human": "static",
+          "frontier": "vanilla={recipe}.missing"}
 """Values of required parameters that are not paths (paths get a missing file under tmp)."""
 PATH_PARAM = {"reward-eval": "trajectories", "policy-train": "init", "render": "robot", "pair-rollout": "robot"}
 """The input path to test where the first Path parameter is not read in the sampled mode, or
@@ -188,6 +189,16 @@ def inputs(tmp_path_factory):
     def text(name, body):
         return lambda: (d / name).write_text(body)
 
+    def rigid_pair():  # an untrained robot and human of the 2-D assistive reacher
+        import gymnasium as gym
+
+        from hrirobust.rl.policies import Policy, save_policy, space_spec
+
+        box = lambda n, lim: gym.spaces.Box(-lim, lim, (n,), np.float32)  # noqa: E731
+        save_policy(d / "rigid-pair", {"robot": Policy(space_spec(box(11, np.inf)), space_spec(box(2, 1.0)), (8,)),
+                                       "human": Policy(space_spec(box(7, np.inf)), space_spec(box(2, 1.0)), (8,))},
+                    "hrirobust/AssistiveReacher-v0")
+
     def model():
         from hrirobust.cos.testing import save_tiny_model
 
@@ -207,6 +218,18 @@ def inputs(tmp_path_factory):
         "pop.yaml": text("pop.yaml", "env: hrirobust/AssistiveReacher-v0\nreacher: {train: 1}\n"),
         "proposal": ["ird-propose", "--history", "{design.yaml}", *TINY_DESIGN, "--out", d / "proposal"],
         "model": model,
+        "pairs": ["pair-rollout", "--env", "hrirobust/AssistiveReacher-v0", "--robot", "static", "--human", "static",
+                  "--episodes", "3", "--steps", "4", "--out", d / "pairs"],
+        "palm-pop.yaml": text("palm-pop.yaml", "env: hrirobust/AssistiveReacher-v0\nreacher: {train: 1, test: 1}\n"),
+        "palm-pop": ["human-cooptimize", "--population", "{palm-pop.yaml}", "--steps", "16", "--num-envs", "2",
+                     "--set", "ppo.n_steps=8", "--set", "ppo.epochs=1", "--set", "ppo.minibatch_size=16",
+                     "--set", "ppo.hidden=8", "--eval-episodes", "1", "--out", d / "palm-pop"],
+        "palm-model": ["palm-train", "--population", "{palm-pop}", *TINY_PALM, "--out", d / "palm-model"],
+        "palm-eval.json": ["palm-eval", "--model", "{palm-model}", "--population", "{palm-pop}", "--episodes", "1",
+                           "--out", d / "palm-eval.json"],
+        "rigid-pair": rigid_pair,
+        "rigid-frontier": ["rigid-frontier", "--robot", "{rigid-pair}", "--human", "{rigid-pair}", "--canonical",
+                           "{pairs}", *TINY_RIGID_FR, "--out", d / "rigid-frontier"],
     }
 
     def get(name: str) -> Path:
@@ -227,6 +250,13 @@ def inputs(tmp_path_factory):
 
 TINY_DESIGN = ["--particles", "4", "--candidates", "2", "--set", "plan_iterations=2", "--set", "normalizers=2",
                "--set", "mcmc_steps=2"]
+TINY_PALM = ["--steps", "16", "--num-envs", "2", "--set", "ppo.n_steps=8", "--set", "ppo.epochs=1",
+             "--set", "ppo.minibatch_size=16", "--set", "ppo.hidden=8"]
+TINY_RIGID = ["--set", "ppo.total_steps=8", "--set", "ppo.num_envs=2", "--set", "ppo.n_steps=4",
+              "--set", "ppo.minibatch_size=8", "--set", "ppo.epochs=1"]
+TINY_RIGID_FR = ["--rounds", "1", "--per-round", "2", "--seeds", "1", "--no-videos",
+                 *[a.replace("ppo.", "adversary.ppo.") for a in TINY_RIGID],
+                 "--set", "adversary.eval_episodes=1", "--set", "adversary.disc_warmup=1"]
 TINY_PPO = ["--set", "n_steps=8", "--set", "epochs=1", "--set", "minibatch_size=16", "--set", "hidden=8"]
 
 JSON_RUNS = {
@@ -243,6 +273,9 @@ JSON_RUNS = {
     "reward-fit": lambda i, t: ["--prefs", i("prefs"), "--hidden", "8", "--max-epochs", "2", "--out", t / "r"],
     "reward-eval": lambda i, t: ["accuracy", "--reward", i("reward"), "--prefs", i("prefs"), "--split", "all"],
     "reward-table": lambda i, t: ["--eval", i("eval")],
+    "reward-iterate": lambda i, t: ["--prefs", i("prefs"), "--reward", i("reward"), "--policy", i("policy"),
+                                    "--rounds", "1", "--new", "2", "--reward-epochs", "1", "--policy-iterations", "1",
+                                    "--out", t / "it"],
     "ird-propose": lambda i, t: ["--history", i("design.yaml"), *TINY_DESIGN, "--out", t / "p"],
     "ird-render": lambda i, t: ["--env", i("proposal") / "proposal.yaml", "--out", t / "e.png"],
     "ird-experiment": lambda i, t: ["--methods", "random", "--mode", "joint", "--iterations", "0", "--seeds", "1",
@@ -264,8 +297,27 @@ JSON_RUNS = {
                                "--grid", "-1:1:1"],
     "cos-classify": lambda i, t: ["--model", i("model"), "--contexts", "a|b", "--prompt", "p", "--text", "x"],
     "cos-mcq": lambda i, t: ["--model", i("model"), "--input", _two_bbq(t), "--lambda", "0"],
+    "rigid-naturalness": lambda i, t: ["--canonical", i("pairs"), "--steps", "2", "--out", t / "n"],
+    "palm-train": lambda i, t: ["--population", i("palm-pop"), *TINY_PALM, "--out", t / "m"],
+    "palm-adapt": lambda i, t: ["--model", i("palm-model"), "--human", f"{i('palm-pop')}#test0-cp0-s0",
+                                "--episodes", "2", "--steps", "1", "--out", t / "a"],
+    "palm-eval": lambda i, t: ["--model", i("palm-model"), "--population", i("palm-pop"), "--episodes", "1",
+                               "--out", t / "e.json"],
+    "palm-table": lambda i, t: ["--eval", i("palm-eval.json"), "--out", t / "t.md"],
+    "palm-plot": lambda i, t: ["--eval", i("palm-eval.json"), "--out", t / "z.png"],
+    "rigid-adversary": lambda i, t: ["--robot", i("rigid-pair"), "--human", i("rigid-pair"), "--canonical", i("pairs"),
+                                     "--lambda", "0.1", *TINY_RIGID, "--set", "eval_episodes=1",
+                                     "--set", "disc_warmup=1", "--out", t / "a"],
+    "rigid-frontier": lambda i, t: ["--robot", i("rigid-pair"), "--human", i("rigid-pair"), "--canonical", i("pairs"),
+                                    *TINY_RIGID_FR, "--out", t / "f"],
+    "rigid-personalize": lambda i, t: ["--human", f"{i('palm-pop')}#train0-cp0-s0", *TINY_RIGID,
+                                       "--set", "ppo.hidden=8", "--set", "eval_episodes=1", "--out", t / "r"],
+    "rigid-compare": lambda i, t: ["--frontier", f"vanilla={i('rigid-frontier')}", "--out", t / "t.md"],
 }
-NOT_RUN: dict[str, str] = {}
+NOT_RUN: dict[str, str] = {
+    "rigid-robustify": "needs a frontier with an adversary of naturalness in [0.2, 0.8], which a tiny run does "
+                       "not guarantee; tests/test_rigid_cli.py runs it",
+}
 """Verbs with --format json that this file does not run, and why."""
 
 

@@ -44,14 +44,14 @@ NOT_APPLICABLE: dict[str, dict[str, str]] = {
     "manifest_types": {"info": NO_INPUT, "ird-experiment": NO_INPUT, "bench": NO_INPUT},
     "non_utf8": {"info": NO_INPUT, "ird-experiment": NO_INPUT, "bench": NO_INPUT},
     "nan": {"info": NO_NUMBER, "inspect": NO_NUMBER, "recipe show": NO_NUMBER, "reward-table": NO_NUMBER,
-            "bench": NO_NUMBER},
+            "bench": NO_NUMBER, "palm-table": NO_NUMBER, "palm-plot": NO_NUMBER},
     "negative": {"info": NO_NUMBER, "inspect": NO_NUMBER, "recipe show": NO_NUMBER, "reward-table": NO_NUMBER,
-                 "bench": NO_NUMBER, "ird-render": "its numbers are weights, which may be negative",
+                 "bench": NO_NUMBER, "palm-table": NO_NUMBER, "palm-plot": NO_NUMBER,
+                 "ird-render": "its numbers are weights, which may be negative",
                  "cos-infer": "its only integer flag is --batch-rows (see zero)",
-                 "cos-classify": "its only integer flag is --batch-rows (see zero)",
-                 "cos-mcq": "its only integer flag is --batch-rows (see zero)"},
+                 "cos-classify": "its only integer flag is --batch-rows (see zero)"},
     "zero": {"info": NO_NUMBER, "inspect": NO_NUMBER, "recipe show": NO_NUMBER, "reward-table": NO_NUMBER,
-             "bench": NO_NUMBER, "ird-render": NO_NUMBER},
+             "bench": NO_NUMBER, "ird-render": NO_NUMBER, "palm-table": NO_NUMBER, "palm-plot": NO_NUMBER},
     "readonly_out": {"info": NO_OUT, "inspect": NO_OUT, "recipe show": NO_OUT, "recipe run": NO_OUT,
                      "bench": NO_OUT},
     "out_is_input": {"info": NO_OUT, "inspect": NO_OUT, "recipe show": NO_OUT, "recipe run": NO_OUT,
@@ -65,6 +65,15 @@ CASES = ["missing", "wrong_kind", "corrupt_manifest", "manifest_types", "non_utf
          "non_utf8_config"]
 NOT_APPLICABLE["inf"] = NOT_APPLICABLE["nan"]
 NOT_APPLICABLE["missing"] = {v: NO_INPUT for v in ("info", "ird-experiment", "bench")}
+for _case in ("missing", "wrong_kind", "corrupt_manifest", "manifest_types", "non_utf8"):
+    NOT_APPLICABLE[_case].update({"rigid-personalize": "its inputs are POPULATION#member specs (text), checked by "
+                                                       "tests/test_rigid_cli.py",
+                                  "rigid-compare": "its inputs are NAME=FRONTIER_DIR specs (text), checked by "
+                                                   "tests/test_rigid_cli.py"})
+NOT_APPLICABLE["out_is_input"].update({"rigid-personalize": "its inputs are POPULATION#member specs (text)",
+                                       "rigid-compare": "its inputs are NAME=FRONTIER_DIR specs (text)"})
+for _case in ("nan", "negative", "zero"):  # "inf" is the same dict as "nan"
+    NOT_APPLICABLE[_case]["rigid-compare"] = NO_NUMBER
 
 
 def _numeric(verb: str, kinds: tuple[type, ...]):
