@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from hrirobust.envs.assistive.core import TwoAgentVecEnv
-from hrirobust.envs.assistive.wrappers import _other
+from hrirobust.envs.assistive.wrappers import _other, adopt_learner_view
 from hrirobust.rl.policies import Policy
 
 
@@ -170,14 +170,7 @@ class MixtureVecEnv(gym.vector.VectorEnv):
         self.weights = w / w.sum()
         self.deterministic = deterministic
         self.rng = rng if rng is not None else np.random.default_rng(0)
-        self.num_envs = env.num_envs
-        self.single_observation_space = env.single_observation_space[learner]
-        self.single_action_space = env.single_action_space[learner]
-        self.observation_space = env.observation_space[learner]
-        self.action_space = env.action_space[learner]
-        self.feature_names, self.feature_tags = env.feature_names, env.feature_tags
-        self.reward_terms = env.reward_terms
-        self.max_episode_steps = env.max_episode_steps
+        adopt_learner_view(self, env, learner)
         self._act = batched_partners(self.partners, self.base.act_dims[self.partner_name])
         self.partner_index = np.zeros(self.num_envs, dtype=np.int64)
         self.assign = None if assign is None else np.asarray(assign, dtype=np.int64)

@@ -31,6 +31,18 @@ def _other(agent: str) -> str:
     return AGENTS[1 - AGENTS.index(agent)]
 
 
+def adopt_learner_view(wrapper, env: TwoAgentVecEnv, learner: str) -> None:
+    """Give a single-agent wrapper of `env` the learner's spaces and the env's feature/reward names."""
+    wrapper.num_envs = env.num_envs
+    wrapper.single_observation_space = env.single_observation_space[learner]
+    wrapper.single_action_space = env.single_action_space[learner]
+    wrapper.observation_space = env.observation_space[learner]
+    wrapper.action_space = env.action_space[learner]
+    wrapper.feature_names, wrapper.feature_tags = env.feature_names, env.feature_tags
+    wrapper.reward_terms = env.reward_terms
+    wrapper.max_episode_steps = env.max_episode_steps
+
+
 class FixedPartnerVecEnv(gym.vector.VectorEnv):
     """A `TwoAgentVecEnv` seen by one agent; the other acts with a fixed policy (or stays still)."""
 
@@ -45,14 +57,7 @@ class FixedPartnerVecEnv(gym.vector.VectorEnv):
             env.hold_still(self.partner_name)
         self.deterministic = deterministic
         self.rng = rng if rng is not None else np.random.default_rng(0)
-        self.num_envs = env.num_envs
-        self.single_observation_space = env.single_observation_space[learner]
-        self.single_action_space = env.single_action_space[learner]
-        self.observation_space = env.observation_space[learner]
-        self.action_space = env.action_space[learner]
-        self.feature_names, self.feature_tags = env.feature_names, env.feature_tags
-        self.reward_terms = env.reward_terms
-        self.max_episode_steps = env.max_episode_steps
+        adopt_learner_view(self, env, learner)
         self._partner_obs = None
 
     @property
