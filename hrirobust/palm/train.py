@@ -90,11 +90,8 @@ class PalmConfig:
     def __post_init__(self):
         check_positive(self, "window", "latent_dim", "enc_hidden")
         check_positive(self, "phase2_steps", "pretrain_steps", allow_zero=True)
-        for k in ("lambda_pred", "lambda_bc", "c_kl"):
-            if getattr(self, k) < 0:
-                raise UsageError(f"config key '{k}' = {getattr(self, k)} must be at least 0")
-        if self.lambda_ppo <= 0:
-            raise UsageError(f"config key 'lambda_ppo' = {self.lambda_ppo} must be positive")
+        check_positive(self, "lambda_pred", "lambda_bc", "c_kl", allow_zero=True)
+        check_positive(self, "lambda_ppo")
         if self.method not in METHODS:
             raise UsageError(f"--method {self.method!r} is not one of {', '.join(METHODS)}")
         if self.ablation not in ABLATIONS:

@@ -26,6 +26,7 @@ import torch
 
 from hrirobust.core import progress
 from hrirobust.core.artifacts import atomic_file
+from hrirobust.core.config import check_positive
 from hrirobust.core.errors import UsageError
 from hrirobust.core.trajectories import Trajectories
 from hrirobust.prefs.dataset import PairSet, PreferenceDataset, label_pairs
@@ -60,13 +61,10 @@ class IterateConfig:
     """Seeds sampling, labelling and the fits."""
 
     def __post_init__(self):
-        for k in ("rounds", "new", "reward_epochs", "policy_iterations", "queries", "ensemble"):
-            if getattr(self, k) < 1:
-                raise UsageError(f"--set {k}={getattr(self, k)} must be at least 1")
+        check_positive(self, "rounds", "new", "reward_epochs", "policy_iterations", "queries", "ensemble",
+                       "eval_episodes")
         if self.acquisition not in ACQUISITIONS:
             raise UsageError(f"--acquisition {self.acquisition!r}: use one of {', '.join(ACQUISITIONS)}")
-        if self.eval_episodes < 1:
-            raise UsageError(f"--set eval_episodes={self.eval_episodes} must be at least 1")
 
 
 def new_pairs(train_index: np.ndarray, new_index: np.ndarray) -> np.ndarray:

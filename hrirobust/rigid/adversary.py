@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from hrirobust.core.config import check_positive
 from hrirobust.core.errors import UsageError
 from hrirobust.core.trajectories import PairTrajectories
 from hrirobust.rl.ppo import PPOConfig
@@ -87,11 +88,8 @@ class AdversaryConfig:
     def __post_init__(self):
         if not np.isfinite(self.lam) or self.lam < 0:
             raise UsageError(f"--lambda {self.lam} must be a finite number >= 0")
-        if self.disc_warmup < 0:
-            raise UsageError(f"config key 'disc_warmup' = {self.disc_warmup} must be at least 0")
-        for k in ("disc_steps", "eval_episodes"):
-            if getattr(self, k) < 1:
-                raise UsageError(f"config key '{k}' = {getattr(self, k)} must be at least 1")
+        check_positive(self, "disc_warmup", allow_zero=True)
+        check_positive(self, "disc_steps", "eval_episodes")
         r = self.return_range
         if r is not None and (len(r) != 2 or not r[1] < r[0]):
             raise UsageError(f"config key 'return_range' = {list(r)}: give two returns, natural then worst (lower)")

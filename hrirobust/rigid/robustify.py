@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from hrirobust.core.config import check_positive
 from hrirobust.core.errors import UsageError
 from hrirobust.rl.ppo import PPOConfig
 
@@ -46,8 +47,7 @@ class RobotConfig:
     def __post_init__(self):
         if not np.isfinite(self.bc_weight) or self.bc_weight < 0:
             raise UsageError(f"config key 'bc_weight' = {self.bc_weight} must be >= 0")
-        if self.eval_episodes < 1:
-            raise UsageError(f"config key 'eval_episodes' = {self.eval_episodes} must be at least 1")
+        check_positive(self, "eval_episodes")
 
 
 def train_robot(env_id: str, env_kwargs: dict, humans: Sequence, weights: Sequence[float] | None,
