@@ -66,24 +66,36 @@ def check_adaptable(method: str) -> None:
                          "adapt a palm model (or evaluate without --adapt)")
 
 
+def run_episodes(env, act, steps: int, seed: int, on_obs=None) -> tuple[np.ndarray, np.ndarray]:
+    """One episode per row of `env`, the robot acting by `act(obs)`: returns (N,) and the last
+    step's success (N,). `on_obs(t, obs)` sees each step's observation before the action."""
+    obs, _ = env.reset(seed=seed)
+    ret = np.zeros(env.num_envs)
+    success = np.zeros(env.num_envs, bool)
+    for t in range(steps):
+        if on_obs is not None:
+            on_obs(t, obs)
+        obs, rew, _, _, info = env.step(act(obs))
+        ret += rew
+        success = np.asarray(info["success"], bool)
+    return ret, success
+
+
 def rollout(policy, env, steps: int, seed: int, latents: bool = False, deterministic: bool = True):
     """One episode per row of `env` (a `PalmTrainVecEnv`): raw obs (T, N, dim), returns (N,),
     success (N,), and the per-row mean latent (N, feat) when asked. `deterministic` False
     samples the robot's actions (seeded from `seed`)."""
     rng = np.random.default_rng([seed, 11])
-    obs, _ = env.reset(seed=seed)
-    N = env.num_envs
-    buf = np.zeros((steps, N, obs.shape[1]), np.float32)
-    ret = np.zeros(N)
+    buf = np.zeros((steps, env.num_envs, env.single_observation_space.shape[0]), np.float32)
     zs = []
-    success = np.zeros(N, bool)
-    for t in range(steps):
+
+    def record(t, obs):
         buf[t] = obs
         if latents:
             zs.append(policy.latent(obs))
-        obs, rew, term, trunc, info = env.step(policy.act(obs, deterministic=deterministic, rng=rng))
-        ret += rew
-        success = np.asarray(info["success"], bool)
+
+    ret, success = run_episodes(env, lambda o: policy.act(o, deterministic=deterministic, rng=rng), steps, seed,
+                                record)
     z = np.mean(zs[min(len(zs) - 1, policy.layout.window - 1):], 0) if latents else None
     return buf, ret, success, z
 
@@ -148,15 +160,10 @@ def _baseline_returns(meta: dict, pop_env_kwargs: dict, member: dict, episodes: 
                             rng=np.random.default_rng([seed, 3]), assign=np.zeros(episodes, dtype=np.int64),
                             deterministic=deterministic)
         rng = np.random.default_rng([seed, 9])
-        obs, _ = env.reset(seed=seed)
-        ret = np.zeros(episodes)
-        succ = np.zeros(episodes, bool)
-        for _ in range(env.max_episode_steps):
-            a = (member["robot"].act(obs, deterministic=deterministic, rng=rng) if kind == "expert"
-                 else rng.uniform(-1.0, 1.0, (episodes, env.single_action_space.shape[0])))
-            obs, rew, _, _, info = env.step(a)
-            ret += rew
-            succ = np.asarray(info["success"], bool)
+        dim = env.single_action_space.shape[0]
+        act = ((lambda o, rng=rng: member["robot"].act(o, deterministic=deterministic, rng=rng)) if kind == "expert"
+               else (lambda o, rng=rng, dim=dim: rng.uniform(-1.0, 1.0, (episodes, dim))))
+        ret, succ = run_episodes(env, act, env.max_episode_steps, seed)
         env.close()
         out += [ret, succ]
     return out
