@@ -283,10 +283,10 @@ def score_units(model, units: Sequence[Unit], pad_id: int, max_rows: int = 48):
     """Teacher-forced log-probabilities of each unit's answers in both branches, computing
     each shared prefix once.
 
-    A causal LM runs passes over a KV cache per chunk of units: (0) the tokens all of the
-    chunk's prompts share, (1) the tokens a prompt's two branches share (everything before
-    the equalising context), one row per unit; (2) each branch's own remainder, the cache
-    expanded to two rows per unit; (3) the answers, the cache expanded to six rows. The token sequences are exactly those of scoring each
+    A transformers causal LM with eager or SDPA attention scores each unit as one packed row
+    (its shared tokens, each branch's own tokens and the answers once, under a 4-D mask that lets
+    each token see only its own prefix: `_score_chunk_packed`); other causal LMs run four passes
+    over a KV cache (`_score_chunk_causal`). Either way the scores are those of scoring each
     (branch, answer) row alone. A seq2seq model encodes each branch once and decodes the three
     answers from copies of that encoding.
 
