@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import time
 
-import mujoco
 import numpy as np
 
 NAME = "envs"
@@ -27,7 +26,6 @@ DESCRIPTION = "steps/s of each assistive task, single env vs vectorised vs raw M
 TASKS = ("hrirobust/ItchScratching-v0", "hrirobust/Feeding-v0", "hrirobust/AssistiveReacher-v0")
 SHORT = {"ItchScratching": "itch", "Feeding": "feeding"}
 REPEATS = 3
-_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 
 
 def _single(env_id: str, steps: int, rng: np.random.Generator) -> float:
@@ -65,6 +63,7 @@ def _vector(env_id: str, num_envs: int, steps: int, rng: np.random.Generator, th
 def _vector_and_raw(env_id: str, num_envs: int, steps: int, rng: np.random.Generator, threads: int,
                     loop: bool) -> dict[str, float]:
     """Best steps/s of the vector env and of raw MuJoCo doing its physics (module docstring)."""
+    import mujoco  # here, not at module level: `hrirobust --help` lists benches without MuJoCo
     from mujoco.batch import Batch
 
     from hrirobust.envs.assistive import make_vec
@@ -83,7 +82,7 @@ def _vector_and_raw(env_id: str, num_envs: int, steps: int, rng: np.random.Gener
 
     physics.step = recording_step
     model = mujoco.MjModel.from_xml_path(str(ASSETS / env.scene))
-    assert mujoco.mj_stateSize(model, _STATE) == physics.batch.nstate
+    assert mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_INTEGRATION) == physics.batch.nstate
     raw = Batch(model, num_envs, nthread=threads)
     raw_ctrl = raw.bind("ctrl")
     datas = [mujoco.MjData(model) for _ in range(num_envs)]
@@ -112,7 +111,7 @@ def _vector_and_raw(env_id: str, num_envs: int, steps: int, rng: np.random.Gener
             t = time.perf_counter()
             for s, c in zip(states, ctrls):
                 for d, si, ci in zip(datas, s, c):
-                    set_state(model, d, si, _STATE)
+                    set_state(model, d, si, mujoco.mjtState.mjSTATE_INTEGRATION)
                     d.ctrl[:] = ci
                     mj_step(model, d, nstep=env.substeps)
             best["raw_loop"] = max(best["raw_loop"], n / (time.perf_counter() - t))

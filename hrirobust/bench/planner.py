@@ -13,7 +13,6 @@ import os
 import time
 
 import numpy as np
-import torch
 
 NAME = "planner"
 DESCRIPTION = "driving MPC trajectories/s at batch 1, 500, 32000 (compiled vs eager) and one ird-propose step"
@@ -43,6 +42,8 @@ def _rate(n: int, mode: str, rng: np.random.Generator) -> tuple[float, float, fl
 
 
 def run(quick: bool = False) -> dict:
+    import torch  # here, not at module level: `hrirobust --help` lists benches without torch
+
     from hrirobust.envs.driving import core
     from hrirobust.envs.driving.distributions import M_DEVEL
     from hrirobust.ird.history import Design, History
