@@ -12,7 +12,7 @@ STAMP := $(VENV)/.hrirobust-installed
 # this machine's pip.conf names local indexes that may be absent; drop those warnings
 QUIET := 2> >(grep -v "is ignored: it is neither a file nor a directory" >&2)
 
-.PHONY: all install demo test test-slow man lint clean
+.PHONY: all install browser demo test test-slow man lint clean
 
 all: test
 
@@ -28,7 +28,19 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/hrirobust recipe run recipes/quickstart.yaml
 
-test: $(STAMP)
+# headless Chromium + chromedriver (Debian) for tests/test_ird_serve_browser.py, which is skipped
+# with its reason where they are missing; this target never fails the build
+browser:
+	@command -v chromium >/dev/null && command -v chromedriver >/dev/null || { \
+	  if ! command -v apt-get >/dev/null; then echo "browser: no apt-get; the browser test will be skipped"; \
+	  elif [ "$$(id -u)" = 0 ]; then SUDO=; \
+	  elif command -v sudo >/dev/null && sudo -n true 2>/dev/null; then SUDO="sudo -n"; \
+	  else echo "browser: not root and no sudo; the browser test will be skipped"; exit 0; fi; \
+	  command -v apt-get >/dev/null || exit 0; \
+	  { $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq chromium chromium-driver; } \
+	    >/dev/null 2>&1 || echo "browser: apt-get could not install chromium; the browser test will be skipped"; }
+
+test: $(STAMP) browser
 	$(PY) -m pytest
 
 test-slow: $(STAMP)

@@ -1,0 +1,147 @@
+"""`hrirobust ird-serve`: assisted reward design at a local web page (thesis §4.4)."""
+
+from __future__ import annotations
+
+import ipaddress
+import os
+import signal
+import socket
+import sys
+import threading
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from hrirobust.cli.ird import Candidates, Method, Particles
+from hrirobust.cli.options import ConfigFile, Seed, Sets
+from hrirobust.core.config import resolve_config
+from hrirobust.core.errors import UsageError
+
+ORDER = 31
+LOOPBACK_NAMES = ("localhost",)
+
+
+def _is_loopback(host: str) -> bool:
+    if host in LOOPBACK_NAMES:
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
+def bind(host: str, port: int) -> socket.socket:
+    """A listening socket on host:port, or a UsageError saying why it cannot be had."""
+    if not 0 <= port <= 65535:
+        raise UsageError(f"--port {port}: a port is a number from 1 to 65535 (0: any free port)")
+    try:
+        infos = socket.getaddrinfo(host.strip("[]"), port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)
+    except socket.gaierror as e:
+        raise UsageError(f"--host {host!r} is not an address of this machine ({e.strerror}); "
+                         "the default 127.0.0.1 serves this machine only") from None
+    family, kind, proto, _, addr = infos[0]
+    sock = socket.socket(family, kind, proto)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind(addr)
+        sock.listen(64)
+    except OSError as e:
+        sock.close()
+        if e.errno == 98:  # EADDRINUSE
+            raise UsageError(f"--port {port} on {host} is in use by another program; choose another "
+                             "--port (0 picks a free one)") from None
+        raise UsageError(f"cannot listen on {host}:{port}: {e.strerror}; choose another --host or --port") from None
+    return sock
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("ird-serve")
+    def ird_serve(
+        history: Annotated[Path, typer.Option("--history", help="Design history YAML (mode, designs: env + weights); every accepted answer is appended to it.")],
+        out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Output artifact directory of the latest proposal (default: the history's name with .proposal); every round is kept in OUT.rounds/.")] = None,
+        method: Method = None,
+        port: Annotated[int, typer.Option("--port", help="TCP port (0: any free port).")] = 8000,
+        host: Annotated[str, typer.Option("--host", help="Address to listen on; the default serves this machine only.")] = "127.0.0.1",
+        particles: Particles = None,
+        candidates: Candidates = None,
+        seed: Seed = None,
+        config: ConfigFile = None,
+        sets: Sets = None,
+    ) -> None:
+        """Serve a web page that runs the design loop of `ird-propose --interactive` on the
+        history file: it draws the proposed environment with the car's plan under your weights
+        (sliders re-plan it at once), the posterior samples whose plans disagree most there and
+        the earlier environments replanned (joint mode); Accept appends your weights to the
+        history and proposes the next environment, Undo takes the last answer back. Runs until
+        Ctrl-C.
+
+        Example: hrirobust ird-serve --history design.yaml --method infogain --port 8000
+        """
+        from hrirobust.cli._preflight import _check_output
+        from hrirobust.core.locks import writer_lock
+        from hrirobust.ird.acquisition import check_method
+        from hrirobust.ird.history import load_history
+        from hrirobust.ird.loop import DesignConfig
+
+        method = check_method(method or "infogain")
+        cfg = resolve_config(DesignConfig, config, sets or [], particles=particles, candidates=candidates)
+        load_history(history)  # every entry checked now: the page never meets a bad file
+        where = history.resolve().parent
+        if not (os.access(history, os.W_OK) and os.access(where, os.W_OK | os.X_OK)):
+            raise UsageError(f"--history {history} is not writable (nor is it replaceable in {where}): "
+                             "ird-serve appends every accepted answer to it; copy it somewhere writable")
+        if out is None:
+            out = history.with_suffix(".proposal")
+            _check_output("--out", out, True)
+        if out.resolve() == history.resolve():
+            raise UsageError(f"--out {out} is the --history file; give the proposal its own path")
+        sock = bind(host, port)
+        try:
+            with writer_lock(history, "--history"), writer_lock(out, "--out"):
+                _serve(sock, history, out, cfg, method, seed if seed is not None else 0, host)
+        finally:
+            sock.close()
+
+
+def _serve(sock: socket.socket, history: Path, out: Path, cfg, method: str, seed: int, host: str) -> None:
+    import uvicorn
+
+    from hrirobust.ird.serve import DesignSession, create_app
+
+    bound_host, bound_port = sock.getsockname()[:2]
+    local = _is_loopback(host)
+    allowed = ["localhost", "127.0.0.1", "[::1]", "::1", host] if local else None
+    session = DesignSession(history, cfg, method, out, seed)
+    url_host = "localhost" if host in LOOPBACK_NAMES else (f"[{bound_host}]" if ":" in bound_host else bound_host)
+    print(f"ird-serve: http://{url_host}:{bound_port}/", flush=True)
+    if local:
+        print(f"  listening on {bound_host} only: this machine can open the page, others cannot "
+              "(--host 0.0.0.0 shares it on the network)", flush=True)
+    else:
+        print(f"  listening on {bound_host}: anyone who can reach this machine can open the page and "
+              "change the history", file=sys.stderr, flush=True)
+    print(f"  accepted answers go to {history}; rounds are kept in {session.rounds_dir}; Ctrl-C stops",
+          flush=True)
+    server = uvicorn.Server(uvicorn.Config(create_app(session, allowed), log_level="warning",
+                                           lifespan="on", access_log=False))
+    # uvicorn shuts down gracefully on SIGINT/SIGTERM, then raises the signal again with the
+    # handlers it found: make SIGTERM, like Ctrl-C, end here, so the locks are released
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _stopped) if main else None
+    try:
+        server.run(sockets=[sock])
+    except (KeyboardInterrupt, _Stopped):
+        pass
+    finally:
+        if main:
+            signal.signal(signal.SIGTERM, previous)
+    print(f"ird-serve: stopped; {history} is as last accepted", flush=True)
+
+
+class _Stopped(Exception):
+    """SIGTERM after uvicorn's graceful shutdown."""
+
+
+def _stopped(signum, frame):
+    raise _Stopped

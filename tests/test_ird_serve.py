@@ -1,0 +1,310 @@
+"""ird-serve's HTTP API on tiny budgets: proposal, replanning, accept, undo and refusals.
+
+The page's requests go through starlette's TestClient against the real app and design loop;
+every refusal is checked to leave the history file byte for byte as it was.
+"""
+
+from __future__ import annotations
+
+import socket
+
+import pytest
+import yaml
+
+pytest.importorskip("starlette")
+pytest.importorskip("httpx")
+
+from starlette.testclient import TestClient  # noqa: E402
+
+from hrirobust.core.artifacts import load_artifact  # noqa: E402
+from hrirobust.envs.driving import core  # noqa: E402
+from hrirobust.ird.history import load_history  # noqa: E402
+from hrirobust.ird.loop import DesignConfig  # noqa: E402
+from hrirobust.ird.serve import DesignSession, create_app, most_divergent  # noqa: E402
+
+ENV = {"car0": [0.0, 0.75], "car1": [-0.13, 1.0], "cone0": [0.13, 0.5], "cone1": [-0.13, 1.5]}
+TINY = DesignConfig(particles=6, candidates=2, normalizers=3, mcmc_steps=2, plan_iterations=6)
+TINY_ARGS = ["--particles", "4", "--candidates", "2", "--set", "plan_iterations=3", "--set", "normalizers=3",
+             "--set", "mcmc_steps=2"]
+
+
+@pytest.fixture(autouse=True)
+def _eager(monkeypatch):
+    monkeypatch.setenv("HRIROBUST_NO_COMPILE", "1")  # tiny plans: compiling would dominate
+
+
+def _history(tmp_path, designs, mode="joint"):
+    p = tmp_path / "design.yaml"
+    p.write_text(yaml.safe_dump({"mode": mode, "designs": designs}, sort_keys=False))
+    return p
+
+
+@pytest.fixture
+def served(tmp_path):
+    """(client, session, history path) of a running app on a one-design joint history."""
+    hist = _history(tmp_path, [{"env": ENV, "weights": dict(core.TRUE_WEIGHTS)}])
+    session = DesignSession(hist, TINY, "infogain", tmp_path / "design.proposal", seed=0)
+    with TestClient(create_app(session, ["testserver"])) as client:
+        session.wait_open(0, timeout=120)
+        yield client, session, hist
+
+
+def _state(client):
+    r = client.get("/api/state")
+    assert r.status_code == 200
+    return r.json()
+
+
+def test_the_page_and_its_files_are_served(served):
+    client, _, _ = served
+    page = client.get("/")
+    assert page.status_code == 200 and "/static/app.js" in page.text
+    assert client.get("/static/app.js").status_code == 200
+    assert client.get("/static/style.css").status_code == 200
+    assert client.get("/api/world").json()["features"] == list(core.FEATURES)
+
+
+def test_a_request_for_another_host_is_refused(served):
+    client, _, _ = served  # DNS rebinding: a page of another site reaching the loopback server
+    assert client.get("/api/state", headers={"host": "evil.example"}).status_code == 400
+
+
+def test_the_first_proposal_opens_a_round(served):
+    client, _, _ = served
+    st = _state(client)
+    assert st["round"] == 1 and not st["busy"] and st["phase"] == "waiting"
+    assert st["names"] == list(core.FEATURES) and st["unit"] == "car"
+    assert len(st["envs"]) == 2 and st["envs"][0] == ENV  # joint: the earlier environment too
+    assert set(st["start"]) == set(core.FEATURES) and st["start"]["car"] == 1.0
+    lo, hi = st["range"]
+    assert lo < 1e-6 and hi > 1e6
+
+
+def test_plan_follows_the_weights(served):
+    client, _, _ = served
+    st = _state(client)
+    plans = {}
+    for speed in (1e-6, 1.0, 1e6):
+        r = client.post("/api/plan", json={"round": st["round"], "weights": {**st["start"], "speed": speed}})
+        assert r.status_code == 200, r.text
+        p = r.json()
+        assert len(p["plans"]) == 2 and len(p["plans"][1]["ego"]) == 11
+        assert p["plans"][1]["env"] == st["env"]
+        w = {**st["start"], "speed": speed}
+        f = p["plans"][1]["features"]
+        assert p["plans"][1]["reward"] == pytest.approx(sum(w[n] * f[n] for n in core.FEATURES), rel=1e-3, abs=1e-3)
+        plans[speed] = p["hash"]
+    assert len(set(plans.values())) > 1  # the plan changes with the weights
+
+
+def test_why_shows_divergent_samples(served):
+    client, _, _ = served
+    st = _state(client)
+    r = client.get(f"/api/why?round={st['round']}")
+    assert r.status_code == 200, r.text
+    why = r.json()
+    assert 1 <= len(why["samples"]) <= 3 and why["samples"][0]["map"]
+    assert set(why["samples"][0]["weights"]) == set(core.FEATURES)
+    assert client.get("/api/why?round=99").status_code == 409
+
+
+def test_most_divergent_picks_the_extremes():
+    import torch
+
+    xy = torch.tensor([0.0, 0.1, 5.0, -5.0, 0.2])[:, None, None].expand(5, 4, 2)
+    assert sorted(most_divergent(xy, 3)) == [0, 2, 3]
+
+
+def test_accept_appends_one_entry_and_proposes_again(served, tmp_path):
+    client, session, hist = served
+    st = _state(client)
+    w = {**st["start"], "speed": 3.5, "fence": 0.25}
+    r = client.post("/api/accept", json={"round": st["round"], "weights": w})
+    assert r.status_code == 200, r.text
+    h = load_history(hist)  # the existing loader reads it, at once
+    assert len(h.designs) == 2
+    assert h.designs[1].weights == pytest.approx(w)
+    assert [round(x, 6) for x in h.designs[1].env.tolist()] == [x for k in ENV for x in st["env"][k]]
+    nxt = session.wait_open(st["round"], timeout=120)
+    assert nxt["round"] == st["round"] + 1 and nxt["designs"] == 2 and len(nxt["envs"]) == 3
+    rounds = sorted(p.name for p in (tmp_path / "design.proposal.rounds").iterdir())
+    assert rounds == ["round001", "round002"]
+    art = load_artifact(tmp_path / "design.proposal.rounds" / "round002", kind="ird-proposal")
+    assert art.file("proposal.png").read_bytes()[:4] == b"\x89PNG" and art.meta["designs"] == 2
+    assert load_artifact(tmp_path / "design.proposal", kind="ird-proposal").meta["designs"] == 2
+
+
+def test_a_stale_round_is_refused_and_changes_nothing(served):
+    client, session, hist = served
+    st = _state(client)
+    ok = client.post("/api/accept", json={"round": st["round"], "weights": st["start"]})
+    assert ok.status_code == 200
+    after = hist.read_bytes()
+    again = client.post("/api/accept", json={"round": st["round"], "weights": st["start"]})  # a second tab
+    assert again.status_code == 409 and "round 1" in again.json()["error"]
+    session.wait_open(st["round"], timeout=120)
+    stale = client.post("/api/accept", json={"round": st["round"], "weights": st["start"]})
+    assert stale.status_code == 409 and "no longer open" in stale.json()["error"]
+    assert client.post("/api/plan", json={"round": st["round"], "weights": st["start"]}).status_code == 409
+    assert client.post("/api/undo", json={"round": st["round"]}).status_code == 409
+    assert hist.read_bytes() == after and len(load_history(hist).designs) == 2
+
+
+@pytest.mark.parametrize("weights, needle", [
+    ({"speed": 1e9}, "outside the prior's range"),
+    ({"speed": -1.0}, "positive"),
+    ({"speed": "fast"}, "is not a number"),
+    ({"speed": None}, "no weight given for speed"),
+    ({"sped": 2.0}, "unknown feature"),
+    ({"car": 2.0}, "car is the unit weight"),
+])
+def test_bad_weights_are_refused_with_a_message(served, weights, needle):
+    client, _, hist = served
+    st = _state(client)
+    before = hist.read_bytes()
+    for path in ("/api/plan", "/api/accept"):
+        r = client.post(path, json={"round": st["round"], "weights": {**st["start"], **weights}})
+        assert r.status_code == 400 and needle in r.json()["error"], r.text
+    assert hist.read_bytes() == before
+    assert _state(client)["round"] == st["round"]  # still open
+
+
+def test_malformed_requests_are_refused(served):
+    client, _, hist = served
+    before = hist.read_bytes()
+    assert client.post("/api/accept", content=b"{", headers={"content-type": "application/json"}).status_code == 400
+    assert client.post("/api/accept", content=b'{"round": 1}', headers={"content-type": "text/plain"}).status_code == 415
+    assert client.post("/api/accept", json=[1, 2]).status_code == 400
+    assert client.post("/api/accept", json={"round": "one", "weights": {}}).status_code == 400
+    assert hist.read_bytes() == before
+
+
+def test_undo_takes_the_answer_back_and_asks_again(served):
+    client, session, hist = served
+    original = hist.read_bytes()
+    st = _state(client)
+    w = {**st["start"], "lane": 7.0}
+    assert client.post("/api/accept", json={"round": st["round"], "weights": w}).status_code == 200
+    nxt = session.wait_open(st["round"], timeout=120)
+    assert nxt["can_undo"]
+    r = client.post("/api/undo", json={"round": nxt["round"]})
+    assert r.status_code == 200, r.text
+    assert len(load_history(hist).designs) == 1
+    back = session.wait_open(nxt["round"], timeout=120)
+    assert back["env"] == st["env"] and back["start"]["lane"] == pytest.approx(7.0)
+    assert back["designs"] == 1 and back["envs"] == st["envs"]
+    # undo a design that came from the file: the belief is rebuilt without it
+    assert client.post("/api/undo", json={"round": back["round"]}).status_code == 200
+    first = session.wait_open(back["round"], timeout=120)
+    assert first["designs"] == 0 and first["env"] == ENV and first["reasked"]
+    assert first["start"] == pytest.approx(core.TRUE_WEIGHTS)
+    assert load_history(hist).designs == ()
+    nothing = client.post("/api/undo", json={"round": first["round"]})
+    assert nothing.status_code == 409 and "nothing to undo" in nothing.json()["error"]
+    assert original != hist.read_bytes()
+
+
+def test_a_history_changed_outside_is_not_overwritten(served):
+    client, _, hist = served
+    st = _state(client)
+    hist.write_text(hist.read_text() + "# edited by hand\n")
+    edited = hist.read_bytes()
+    r = client.post("/api/accept", json={"round": st["round"], "weights": st["start"]})
+    assert r.status_code == 409 and "changed outside ird-serve" in r.json()["error"]
+    assert hist.read_bytes() == edited
+
+
+# --------------------------------------------------------------------------- the CLI's checks
+
+
+def _snapshot(root):
+    return {str(p.relative_to(root)): (p.read_bytes() if p.is_file() else "dir") for p in sorted(root.rglob("*"))}
+
+
+def _one_line_2(code, err, needle):
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert code == 2 and len(lines) == 1 and lines[0].startswith("hrirobust: error: "), err
+    assert needle in lines[0], lines[0]
+
+
+@pytest.fixture
+def busy_port():
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    s.listen(1)
+    yield s.getsockname()[1]
+    s.close()
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--port", "70000"], "--port 70000"),
+    (["--port", "{busy}"], "in use"),
+    (["--method", "best"], "unknown acquisition method 'best'"),
+    (["--host", "192.0.2.1"], "cannot listen on 192.0.2.1"),  # an address of another machine
+    (["--particles", "1"], "particles"),
+    (["--set", "bogus=1"], "bogus"),
+])
+def test_bad_cli_input_exits_2_before_serving(tmp_path, cli, monkeypatch, busy_port, args, needle):
+    monkeypatch.chdir(tmp_path)
+    hist = _history(tmp_path, [])
+    before = _snapshot(tmp_path)
+    args = [a.format(busy=busy_port) for a in args]
+    code, _, err = cli("ird-serve", "--history", hist, *TINY_ARGS, *args)  # the case last: it wins
+    _one_line_2(code, err, needle)
+    assert _snapshot(tmp_path) == before
+
+
+def test_missing_or_bad_history_exits_2(tmp_path, cli):
+    code, _, err = cli("ird-serve", "--history", tmp_path / "none.yaml")
+    _one_line_2(code, err, "none.yaml")
+    bad = _history(tmp_path, [{"env": ENV, "weights": {"speed": -1.0}}])
+    code, _, err = cli("ird-serve", "--history", bad)
+    _one_line_2(code, err, "weights.speed must be a positive")
+    code, _, err = cli("ird-serve", "--history", bad, "--out", bad)
+    assert code == 2
+
+
+def test_an_empty_independent_history_starts_from_the_prior(tmp_path):
+    hist = _history(tmp_path, [], mode="independent")
+    session = DesignSession(hist, TINY, "random", tmp_path / "p", seed=1)
+    with TestClient(create_app(session)) as client:
+        st = session.wait_open(0, timeout=120)
+        assert st["designs"] == 0 and len(st["envs"]) == 1 and not st["can_undo"]
+        assert client.post("/api/accept", json={"round": st["round"], "weights": st["start"]}).status_code == 200
+        nxt = session.wait_open(st["round"], timeout=120)
+        assert len(nxt["envs"]) == 1 and nxt["designs"] == 1  # independent: the new one only
+    h = load_history(hist)
+    assert h.mode == "independent" and len(h.designs) == 1
+
+
+def test_the_verb_serves_on_loopback_and_says_so(tmp_path):
+    import json
+    import os
+    import subprocess
+    import sys
+    import time
+    import urllib.request
+
+    hist = _history(tmp_path, [{"env": ENV, "weights": dict(core.TRUE_WEIGHTS)}])
+    proc = subprocess.Popen([sys.executable, "-c", "from hrirobust.cli.main import main; main()", "ird-serve",
+                             "--history", str(hist), "--port", "0", *TINY_ARGS], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+                            env={**os.environ, "HRIROBUST_NO_COMPILE": "1", "PYTHONUNBUFFERED": "1"})
+    try:
+        first, second = proc.stdout.readline(), proc.stdout.readline()
+        assert first.startswith("ird-serve: http://127.0.0.1:"), first + proc.stderr.read()
+        assert "listening on 127.0.0.1 only" in second
+        url = first.split(": ", 1)[1].strip()
+        deadline = time.monotonic() + 120
+        while True:
+            st = json.loads(urllib.request.urlopen(url + "api/state", timeout=10).read())
+            if not st["busy"] or time.monotonic() > deadline:
+                break
+            time.sleep(0.2)
+        assert st["round"] == 1 and st["names"] == list(core.FEATURES)
+        assert (tmp_path / "design.proposal.rounds" / "round001" / "proposal.png").exists()
+    finally:
+        proc.terminate()
+        proc.wait(30)
+    assert proc.returncode == 0
+    assert not (tmp_path / ".design.yaml.lock").exists()  # the history's writer lock is released
