@@ -1,19 +1,23 @@
 description: >
-  Thesis ch. 5, Table 5.1 (assistive reacher column) and Fig. 5.7: a population of co-optimised
-  reacher humans (36 train with alpha_H in [-pi, pi/2], 12 held-out with alpha_H in [pi/2, pi],
-  k_H in [0.5, 1.5], c_p {c_p}) -> PALM, its ablations (no L_pred, c_KL = 0, frozen encoder) and the
-  baselines of thesis §5.4 (RMA-Param, RMA-Onehot, MLP, RNN, LILI, RILI), {steps} PPO steps each
-  (thesis: 200 iterations x 19,200), 3 seeds -> in-distribution (train humans) and
-  out-of-distribution (test humans) normalised reward (R - R_random) / (R_expert - R_random),
-  PALM also after test-time adaptation (Alg. 4: {adapt_episodes} episodes, {adapt_steps} steps,
-  lr {adapt_lr}) -> table.md in the shape of Table 5.1 and latent-*.png (Fig. 5.7). Every
-  (method, seed) is its own step, so --jobs N / --executor ray fan them out.
-  Smaller run: --set n_train=12 --set n_test=4 --set steps=40000 --set episodes=10.
+  Thesis ch. 5, Table 5.1 (assistive reacher column) and Fig. 5.7: a population of reacher humans
+  (36 train with alpha_H in [-pi, pi/2], 12 held-out with alpha_H in [pi/2, pi], k_H in [0.5,
+  1.5]), scripted as in thesis §5.4 (dynamics hold, human_step 0: the human does not walk, it
+  pushes once held, so c_p {c_p} and the human policy have no effect), each with its own expert
+  robot (human-cooptimize: a shared base pair, then a fine-tune per member) -> PALM, its ablations
+  (no L_pred, c_KL = 0, frozen encoder) and the baselines of thesis §5.4 (RMA-Param, RMA-Onehot,
+  MLP, RNN, LILI, RILI), {steps} PPO steps each (gamma {gamma}; thesis: 200 iterations x 19,200),
+  3 seeds -> in-distribution (train humans) and out-of-distribution (test humans) normalised
+  reward (R - R_random) / (R_expert - R_random), PALM also after test-time adaptation (Alg. 4:
+  {adapt_episodes} episodes, {adapt_steps} steps, lr {adapt_lr}) -> table.md in the shape of Table
+  5.1 and latent-*.png (Fig. 5.7). Every (method, seed) is its own step, so --jobs N / --executor
+  ray fan them out. Smaller run (docs/palm.md): --set n_train=12 --set n_test=4 --set
+  pop_base_steps=500000 --set pop_steps=200000 --set steps=100000 --set episodes=10.
 vars:
   out: runs/palm-reacher
   n_train: 36
   n_test: 12
-  c_p: 3.0
+  c_p: 0.0
+  gamma: 0.95
   pop_base_steps: 1000000
   pop_steps: 200000
   steps: 300000
@@ -27,15 +31,15 @@ steps:
   - name: population
     run: >-
       mkdir -p {out!q} &&
-      printf '%s\n' 'env: hrirobust/AssistiveReacher-v0' 'penalties: [{c_p}]' 'seeds: [0]' 'reacher:'
+      printf '%s\n' 'env: hrirobust/AssistiveReacher-v0' 'env_kwargs: {{dynamics: hold, human_step: 0.0}}' 'penalties: [{c_p}]' 'seeds: [0]' 'reacher:'
       '  train: {n_train}' '  test: {n_test}' > {out!q}/pop.yaml &&
       hrirobust human-cooptimize --population {out!q}/pop.yaml --base-steps {pop_base_steps} --steps {pop_steps}
-      --num-envs 16 --set ppo.minibatch_size=800 --eval-episodes 50 --jobs 1 --format json --out {out!q}/pop
+      --num-envs 16 --set ppo.n_steps=80 --set ppo.minibatch_size=320 --set ppo.gamma={gamma} --eval-episodes 50 --jobs 1 --format json --out {out!q}/pop
     outs: ["{out}/pop.yaml", "{out}/pop"]
   - name: train-palm-s0
     run: >-
       hrirobust palm-train --population {out!q}/pop --method palm --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 0 --format json --out {out!q}/models/palm-s0
+      --steps {steps} --num-envs {num_envs} --set ppo.gamma={gamma} --seed 0 --format json --out {out!q}/models/palm-s0
     deps: [population]
     outs: ["{out}/models/palm-s0"]
   - name: eval-palm-s0
@@ -48,7 +52,7 @@ steps:
   - name: train-palm-no-pred-s0
     run: >-
       hrirobust palm-train --population {out!q}/pop --method palm --ablation no-pred
-      --steps {steps} --num-envs {num_envs} --seed 0 --format json --out {out!q}/models/palm-no-pred-s0
+      --steps {steps} --num-envs {num_envs} --set ppo.gamma={gamma} --seed 0 --format json --out {out!q}/models/palm-no-pred-s0
     deps: [population]
     outs: ["{out}/models/palm-no-pred-s0"]
   - name: eval-palm-no-pred-s0
@@ -60,7 +64,7 @@ steps:
   - name: train-palm-no-kl-s0
     run: >-
       hrirobust palm-train --population {out!q}/pop --method palm --ablation no-kl
-      --steps {steps} --num-envs {num_envs} --seed 0 --format json --out {out!q}/models/palm-no-kl-s0
+      --steps {steps} --num-envs {num_envs} --set ppo.gamma={gamma} --seed 0 --format json --out {out!q}/models/palm-no-kl-s0
     deps: [population]
     outs: ["{out}/models/palm-no-kl-s0"]
   - name: eval-palm-no-kl-s0
@@ -72,7 +76,7 @@ steps:
   - name: train-palm-frozen-s0
     run: >-
       hrirobust palm-train --population {out!q}/pop --method palm --ablation frozen
-      --steps {steps} --num-envs {num_envs} --seed 0 --format json --out {out!q}/models/palm-frozen-s0
+      --steps {steps} --num-envs {num_envs} --set ppo.gamma={gamma} --seed 0 --format json --out {out!q}/models/palm-frozen-s0
     deps: [population]
     outs: ["{out}/models/palm-frozen-s0"]
   - name: eval-palm-frozen-s0
@@ -84,7 +88,7 @@ steps:
   - name: train-rma-param-s0
     run: >-
       hrirobust palm-train --population {out!q}/pop --method rma-param --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 0 --format json --out {out!q}/models/rma-param-s0
+      --steps {steps} --num-envs {num_envs} --set ppo.gamma={gamma} --seed 0 --format json --out {out!q}/models/rma-param-s0
     deps: [population]
     outs: ["{out}/models/rma-param-s0"]
   - name: eval-rma-param-s0
@@ -96,7 +100,7 @@ steps:
   - name: train-rma-onehot-s0
     run: >-
       hrirobust palm-train --population {out!q}/pop --method rma-onehot --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 0 --format json --out {out!q}/models/rma-onehot-s0
+      --steps {steps} --num-envs {num_envs} --set ppo.gamma={gamma} --seed 0 --format json --out {out!q}/models/rma-onehot-s0
     deps: [population]
     outs: ["{out}/models/rma-onehot-s0"]
   - name: eval-rma-onehot-s0
@@ -108,7 +112,7 @@ steps:
   - name: train-mlp-s0
     run: >-
       hrirobust palm-train --population {out!q}/pop --method mlp --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 0 --format json --out {out!q}/models/mlp-s0
+      --steps {steps} --num-envs {num_envs} --set ppo.gamma={gamma} --seed 0 --format json --out {out!q}/models/mlp-s0
     deps: [population]
     outs: ["{out}/models/mlp-s0"]
   - name: eval-mlp-s0
@@ -120,7 +124,7 @@ steps:
   - name: train-rnn-s0
     run: >-
       hrirobust palm-train --population {out!q}/pop --method rnn --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 0 --format json --out {out!q}/models/rnn-s0
+      --steps {steps} --num-envs {num_envs} --set ppo.gamma={gamma} --seed 0 --format json --out {out!q}/models/rnn-s0
     deps: [population]
     outs: ["{out}/models/rnn-s0"]
   - name: eval-rnn-s0
@@ -132,7 +136,7 @@ steps:
   - name: train-lili-s0
     run: >-
       hrirobust palm-train --population {out!q}/pop --method lili --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 0 --format json --out {out!q}/models/lili-s0
+      --steps {steps} --num-envs {num_envs} --set ppo.gamma={gamma} --seed 0 --format json --out {out!q}/models/lili-s0
     deps: [population]
     outs: ["{out}/models/lili-s0"]
   - name: eval-lili-s0
@@ -144,7 +148,7 @@ steps:
   - name: train-rili-s0
     run: >-
       hrirobust palm-train --population {out!q}/pop --method rili --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 0 --format json --out {out!q}/models/rili-s0
+      --steps {steps} --num-envs {num_envs} --set ppo.gamma={gamma} --seed 0 --format json --out {out!q}/models/rili-s0
     deps: [population]
     outs: ["{out}/models/rili-s0"]
   - name: eval-rili-s0
@@ -156,7 +160,7 @@ steps:
   - name: train-palm-s1
     run: >-
       hrirobust palm-train --population {out!q}/pop --method palm --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 1 --format json --out {out!q}/models/palm-s1
+      --steps {steps} --num-envs {num_envs} --set ppo.gamma={gamma} --seed 1 --format json --out {out!q}/models/palm-s1
     deps: [population]
     outs: ["{out}/models/palm-s1"]
   - name: eval-palm-s1
@@ -169,7 +173,7 @@ steps:
   - name: train-palm-no-pred-s1
     run: >-
       hrirobust palm-train --population {out!q}/pop --method palm --ablation no-pred
-      --steps {steps} --num-envs {num_envs} --seed 1 --format json --out {out!q}/models/palm-no-pred-s1
+      --steps {steps} --num-envs {num_envs} --set ppo.gamma={gamma} --seed 1 --format json --out {out!q}/models/palm-no-pred-s1
     deps: [population]
     outs: ["{out}/models/palm-no-pred-s1"]
   - name: eval-palm-no-pred-s1
@@ -181,7 +185,7 @@ steps:
   - name: train-palm-no-kl-s1
     run: >-
       hrirobust palm-train --population {out!q}/pop --method palm --ablation no-kl
-      --steps {steps} --num-envs {num_envs} --seed 1 --format json --out {out!q}/models/palm-no-kl-s1
+      --steps {steps} --num-envs {num_envs} --set ppo.gamma={gamma} --seed 1 --format json --out {out!q}/models/palm-no-kl-s1
     deps: [population]
     outs: ["{out}/models/palm-no-kl-s1"]
   - name: eval-palm-no-kl-s1
@@ -193,7 +197,7 @@ steps:
   - name: train-palm-frozen-s1
     run: >-
       hrirobust palm-train --population {out!q}/pop --method palm --ablation frozen
-      --steps {steps} --num-envs {num_envs} --seed 1 --format json --out {out!q}/models/palm-frozen-s1
+      --steps {steps} --num-envs {num_envs} --set ppo.gamma={gamma} --seed 1 --format json --out {out!q}/models/palm-frozen-s1
     deps: [population]
     outs: ["{out}/models/palm-frozen-s1"]
   - name: eval-palm-frozen-s1
@@ -205,7 +209,7 @@ steps:
   - name: train-rma-param-s1
     run: >-
       hrirobust palm-train --population {out!q}/pop --method rma-param --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 1 --format json --out {out!q}/models/rma-param-s1
+      --steps {steps} --num-envs {num_envs} --set ppo.gamma={gamma} --seed 1 --format json --out {out!q}/models/rma-param-s1
     deps: [population]
     outs: ["{out}/models/rma-param-s1"]
   - name: eval-rma-param-s1
@@ -217,7 +221,7 @@ steps:
   - name: train-rma-onehot-s1
     run: >-
       hrirobust palm-train --population {out!q}/pop --method rma-onehot --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 1 --format json --out {out!q}/models/rma-onehot-s1
+      --steps {steps} --num-envs {num_envs} --set ppo.gamma={gamma} --seed 1 --format json --out {out!q}/models/rma-onehot-s1
     deps: [population]
     outs: ["{out}/models/rma-onehot-s1"]
   - name: eval-rma-onehot-s1
@@ -229,7 +233,7 @@ steps:
   - name: train-mlp-s1
     run: >-
       hrirobust palm-train --population {out!q}/pop --method mlp --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 1 --format json --out {out!q}/models/mlp-s1
+      --steps {steps} --num-envs {num_envs} --set ppo.gamma={gamma} --seed 1 --format json --out {out!q}/models/mlp-s1
     deps: [population]
     outs: ["{out}/models/mlp-s1"]
   - name: eval-mlp-s1
@@ -241,7 +245,7 @@ steps:
   - name: train-rnn-s1
     run: >-
       hrirobust palm-train --population {out!q}/pop --method rnn --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 1 --format json --out {out!q}/models/rnn-s1
+      --steps {steps} --num-envs {num_envs} --set ppo.gamma={gamma} --seed 1 --format json --out {out!q}/models/rnn-s1
     deps: [population]
     outs: ["{out}/models/rnn-s1"]
   - name: eval-rnn-s1
@@ -253,7 +257,7 @@ steps:
   - name: train-lili-s1
     run: >-
       hrirobust palm-train --population {out!q}/pop --method lili --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 1 --format json --out {out!q}/models/lili-s1
+      --steps {steps} --num-envs {num_envs} --set ppo.gamma={gamma} --seed 1 --format json --out {out!q}/models/lili-s1
     deps: [population]
     outs: ["{out}/models/lili-s1"]
   - name: eval-lili-s1
@@ -265,7 +269,7 @@ steps:
   - name: train-rili-s1
     run: >-
       hrirobust palm-train --population {out!q}/pop --method rili --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 1 --format json --out {out!q}/models/rili-s1
+      --steps {steps} --num-envs {num_envs} --set ppo.gamma={gamma} --seed 1 --format json --out {out!q}/models/rili-s1
     deps: [population]
     outs: ["{out}/models/rili-s1"]
   - name: eval-rili-s1
@@ -277,7 +281,7 @@ steps:
   - name: train-palm-s2
     run: >-
       hrirobust palm-train --population {out!q}/pop --method palm --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 2 --format json --out {out!q}/models/palm-s2
+      --steps {steps} --num-envs {num_envs} --set ppo.gamma={gamma} --seed 2 --format json --out {out!q}/models/palm-s2
     deps: [population]
     outs: ["{out}/models/palm-s2"]
   - name: eval-palm-s2
@@ -290,7 +294,7 @@ steps:
   - name: train-palm-no-pred-s2
     run: >-
       hrirobust palm-train --population {out!q}/pop --method palm --ablation no-pred
-      --steps {steps} --num-envs {num_envs} --seed 2 --format json --out {out!q}/models/palm-no-pred-s2
+      --steps {steps} --num-envs {num_envs} --set ppo.gamma={gamma} --seed 2 --format json --out {out!q}/models/palm-no-pred-s2
     deps: [population]
     outs: ["{out}/models/palm-no-pred-s2"]
   - name: eval-palm-no-pred-s2
@@ -302,7 +306,7 @@ steps:
   - name: train-palm-no-kl-s2
     run: >-
       hrirobust palm-train --population {out!q}/pop --method palm --ablation no-kl
-      --steps {steps} --num-envs {num_envs} --seed 2 --format json --out {out!q}/models/palm-no-kl-s2
+      --steps {steps} --num-envs {num_envs} --set ppo.gamma={gamma} --seed 2 --format json --out {out!q}/models/palm-no-kl-s2
     deps: [population]
     outs: ["{out}/models/palm-no-kl-s2"]
   - name: eval-palm-no-kl-s2
@@ -314,7 +318,7 @@ steps:
   - name: train-palm-frozen-s2
     run: >-
       hrirobust palm-train --population {out!q}/pop --method palm --ablation frozen
-      --steps {steps} --num-envs {num_envs} --seed 2 --format json --out {out!q}/models/palm-frozen-s2
+      --steps {steps} --num-envs {num_envs} --set ppo.gamma={gamma} --seed 2 --format json --out {out!q}/models/palm-frozen-s2
     deps: [population]
     outs: ["{out}/models/palm-frozen-s2"]
   - name: eval-palm-frozen-s2
@@ -326,7 +330,7 @@ steps:
   - name: train-rma-param-s2
     run: >-
       hrirobust palm-train --population {out!q}/pop --method rma-param --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 2 --format json --out {out!q}/models/rma-param-s2
+      --steps {steps} --num-envs {num_envs} --set ppo.gamma={gamma} --seed 2 --format json --out {out!q}/models/rma-param-s2
     deps: [population]
     outs: ["{out}/models/rma-param-s2"]
   - name: eval-rma-param-s2
@@ -338,7 +342,7 @@ steps:
   - name: train-rma-onehot-s2
     run: >-
       hrirobust palm-train --population {out!q}/pop --method rma-onehot --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 2 --format json --out {out!q}/models/rma-onehot-s2
+      --steps {steps} --num-envs {num_envs} --set ppo.gamma={gamma} --seed 2 --format json --out {out!q}/models/rma-onehot-s2
     deps: [population]
     outs: ["{out}/models/rma-onehot-s2"]
   - name: eval-rma-onehot-s2
@@ -350,7 +354,7 @@ steps:
   - name: train-mlp-s2
     run: >-
       hrirobust palm-train --population {out!q}/pop --method mlp --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 2 --format json --out {out!q}/models/mlp-s2
+      --steps {steps} --num-envs {num_envs} --set ppo.gamma={gamma} --seed 2 --format json --out {out!q}/models/mlp-s2
     deps: [population]
     outs: ["{out}/models/mlp-s2"]
   - name: eval-mlp-s2
@@ -362,7 +366,7 @@ steps:
   - name: train-rnn-s2
     run: >-
       hrirobust palm-train --population {out!q}/pop --method rnn --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 2 --format json --out {out!q}/models/rnn-s2
+      --steps {steps} --num-envs {num_envs} --set ppo.gamma={gamma} --seed 2 --format json --out {out!q}/models/rnn-s2
     deps: [population]
     outs: ["{out}/models/rnn-s2"]
   - name: eval-rnn-s2
@@ -374,7 +378,7 @@ steps:
   - name: train-lili-s2
     run: >-
       hrirobust palm-train --population {out!q}/pop --method lili --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 2 --format json --out {out!q}/models/lili-s2
+      --steps {steps} --num-envs {num_envs} --set ppo.gamma={gamma} --seed 2 --format json --out {out!q}/models/lili-s2
     deps: [population]
     outs: ["{out}/models/lili-s2"]
   - name: eval-lili-s2
@@ -386,7 +390,7 @@ steps:
   - name: train-rili-s2
     run: >-
       hrirobust palm-train --population {out!q}/pop --method rili --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 2 --format json --out {out!q}/models/rili-s2
+      --steps {steps} --num-envs {num_envs} --set ppo.gamma={gamma} --seed 2 --format json --out {out!q}/models/rili-s2
     deps: [population]
     outs: ["{out}/models/rili-s2"]
   - name: eval-rili-s2

@@ -248,3 +248,25 @@ def test_a_loaded_palm_robot_runs_unchanged_in_pair_rollouts_and_fixed_partner_e
     obs, _ = single.reset(seed=0)
     obs, *_ = single.step(policy.act(obs))
     assert obs.shape == (2, policy.obs_dim) == (2, policy.layout.dim)
+
+
+def test_a_scripted_humans_push_is_the_prediction_target_and_what_the_window_records(population):
+    """Reacher with human_step 0 (thesis §5.4): L_pred's target is the push the held human will
+    apply (not the partner policy's action, which moves nothing), and the next window records it."""
+    from hrirobust.envs.assistive.reacher2d import fingertip
+    from hrirobust.humans.population import load_population
+    from hrirobust.palm.train import build_train_env
+
+    members, _ = load_population(population)
+    train = [m for m in members if m["split"] == "train"]
+    env = build_train_env("hrirobust/AssistiveReacher-v0", {"human_step": 0.0, "dynamics": "hold"}, train, 6, 4, "palm", 0)
+    env.reset(seed=0)
+    env.base.h[:] = fingertip(env.base.q)  # every row holds its human
+    obs, *_ = env.step(np.zeros((6, 2)))
+    L, T = env.layout, env.tail
+    for _ in range(2):
+        human = obs[:, L.dim + T.human.start:L.dim + T.human.stop]
+        np.testing.assert_allclose(human, env.base.human_force())
+        assert np.linalg.norm(human, axis=1).min() >= 0.5  # k_H >= 0.5 while held
+        obs, *_ = env.step(np.zeros((6, 2)))
+        np.testing.assert_allclose(L.unflatten(obs[:, :L.dim])[:, -2, 11:13], human, atol=1e-6)

@@ -5,7 +5,10 @@ observation with the window of the last `window` steps of (robot observation, hu
 robot action, valid flag), oldest first; the newest entry is the current step, whose actions are
 zero (they are not taken yet; thesis ch. 5, "Additional Training and Implementation Details").
 Entries before the episode's first step are all zero (valid flag 0). Windows restart at every
-episode boundary, autoresets included. The human's observation is unchanged.
+episode boundary, autoresets included. The human's observation is unchanged. Where the task's
+human is scripted (`env.scripted_human`: the assistive reacher with `human_step=0`, whose partner
+policy's action moves nothing), the human action recorded is the one the task applied,
+`info["human_force"]` (the push of thesis §5.4), not what the partner policy sent.
 
 Because it wraps the two-agent env and keeps its interface (`obs_dims`, `act_dims`, `hold_still`,
 `hidden_params`, `row_params`, features, ...), a PALM robot runs unchanged wherever a robot
@@ -105,6 +108,8 @@ class HistoryVecEnv(gym.vector.VectorEnv):
         a_r = np.clip(np.asarray(actions["robot"], dtype=np.float64).reshape(self.num_envs, -1), -1.0, 1.0)
         a_h = np.clip(np.asarray(actions["human"], dtype=np.float64).reshape(self.num_envs, -1), -1.0, 1.0)
         obs, rew, term, trunc, info = self.env.step(actions)
+        if getattr(self.env, "scripted_human", False):
+            a_h = np.asarray(info["human_force"], dtype=np.float64)  # the human's effective action
         w = self._win
         d = L.obs_dim
         w[:, -1, d:d + L.human_act_dim] = a_h  # the step just taken completes the newest entry

@@ -4,7 +4,8 @@ One vector env holds every training human: `MixtureVecEnv` draws a member of the
 train split per row and episode, `HistoryVecEnv` gives the robot its window, and
 `PalmTrainVecEnv` appends the training tail (`hrirobust.palm.model.TailLayout`): the row's
 member's co-optimised expert robot action, queried DAgger-style on the learner's own state with
-the observation that expert was trained on (`expert_obs`), the human's action of the step, the
+the observation that expert was trained on (`expert_obs`), the human's action of the step (a
+scripted human's, e.g. the reacher's push, is the task's `human_force()`), the
 last reward and RMA's ID. `train_ppo` then optimises lambda_PPO L_PPO + lambda_pred L_pred +
 lambda_BC L_BC through its auxiliary-loss hook (`hrirobust.palm.model.palm_aux_loss`).
 
@@ -210,7 +211,9 @@ class PalmTrainVecEnv(gym.vector.VectorEnv):
             cur = window[:, self.layout.current]
             eo = expert_obs(self.task, cur, self.base.hidden_params(), self.experts.obs_dim)
             out[:, T.expert] = self.experts.act(eo, idx, deterministic=True)
-        out[:, T.human] = self.mixture.next_partner_action
+        # L_pred's target: the human's next action; a scripted human's is the push it will apply
+        scripted = getattr(self.base, "scripted_human", False)
+        out[:, T.human] = self.base.human_force() if scripted else self.mixture.next_partner_action
         out[:, T.reward] = self._prev_r
         out[:, T.ident] = self.ident[idx]
         return np.concatenate([window, out], 1)

@@ -1,22 +1,45 @@
 """`hrirobust/AssistiveReacher-v0`: the 2-D assistive reacher of thesis §5.4, batched in numpy.
 
 A two-link robot arm (links 0.5 m, base at the origin) must move a point human to a hidden target
-at (d cos alpha_H, d sin alpha_H), d = 0.6. The human knows alpha_H; the robot does not. While the
-fingertip touches the human (closer than 0.06 m) the human is carried along with the fingertip
-and pushes with force k_H (cos(alpha_H + pi/2), sin(alpha_H + pi/2)), modelled kinematically as a
-displacement of 0.02 k_H m per step, so the push direction, 90 degrees from the target, is what
-reveals alpha_H (thesis Fig. 5.4). The human may also move themself by up to 0.01 m per step (their
-action, 0.01 a_human). 40 steps per episode.
+at (d cos alpha_H, d sin alpha_H), d = 0.6. The human knows alpha_H; the robot does not. Two
+dynamics: `dynamics="hold"` with `human_step=0` is thesis §5.4 as described below (PALM's
+populations, recipes/palm-reacher.yaml); `dynamics="carry"`, the default, is this env's first
+version, kept because RIGID's reacher pairs and results were made with it (see the end). Modelling
+choices of "hold", where the thesis (§5.4, Fig. 5.4) leaves them open:
+
+* The human is scripted, as in the thesis ("once the robot initiates contact, the human applies a
+  force k_H (cos(alpha_H + pi/2), sin(alpha_H + pi/2))"): with `human_step=0` it does not walk,
+  the partner policy's action has no effect on the motion, and c_p only scales a reward term the
+  policy can zero. The default, `human_step` 0.01, lets the human's action also move it by 0.01
+  a_human m per step: RIGID's adversarial humans (thesis ch. 6) need a policy that acts. The force
+  is the human's effective action: `human_force()` (N, 2) is the force of the coming step,
+  `info["human_force"]` that of the step just taken (zero out of contact), and `scripted_human` is
+  True when `human_step` is 0 (PALM's window and L_pred then use the force as the human's action).
+* Contact (fingertip closer than 0.06 m to the human) makes the robot hold the human: while held,
+  the human keeps its offset from the fingertip and moves with it, and the push acts on the
+  coupled pair: after the commanded joint step the arm yields so that its fingertip moves by 0.02
+  force m (inverse kinematics, elbow kept). The pair thus drifts by the push unless the robot's
+  command cancels it: the commanded tip motion plus the push is what the human does, so the robot
+  reads the push (and alpha_H, 90 degrees from it) off the drift and must counter it to carry the
+  human to the target. The hold cannot be lost while `human_step` is 0 (a walking human can step
+  out of it).
+* Reward terms, with weights from `reward_weights` (a mapping overriding `WEIGHTS`): distance -w
+  |human - target| (1); reach -w |fingertip - human| before contact (0.5; the distance term cannot
+  tell the robot where the human is, so without it PPO sees no signal until it touches the human
+  by chance); action -w |a_robot|^2 (0.01); human_action -c_p |a_human|^2 (thesis eq. 5.3, on the
+  human's action as the policy outputs it, clipped to [-1, 1]; c_p = `human_action_penalty`).
+  Success: the human is within 0.1 m of the target (the step's value; an episode's success is its
+  last step's).
+* Joint step 0.25 rad per unit action, 40 steps per episode (thesis). Arm and human start
+  uniformly at random (joint angles, human within 0.2-0.6 m of the base).
+
+`dynamics="carry"`: while touching, the human moves with the fingertip *plus* the push, 0.02 k_H m
+per step relative to it, so no command can cancel the push and contact is lost within a few steps;
+joint step 0.1 rad; no reach term (its weight defaults to 0).
 
 Hidden parameters: alpha_H in [-pi, pi], k_H in [0.5, 1.5] sampled per episode (`alpha_range`,
 `k_range`), or fixed with `alpha_h` / `k_h` for one human of a population; they and c_p are in
 `reset`'s and each step's `info` (`alpha_h`, `k_h`, `human_action_penalty`).
-
-Reward terms, with weights from `reward_weights` (a mapping overriding `WEIGHTS`): distance
--w |human - target| (1), action -w |a_robot|^2 (0.01), human_action -c_p |a_human|^2 (thesis
-eq. 5.3, on the human's action as the policy outputs it, clipped to [-1, 1]; c_p =
-`human_action_penalty`). Success: the human is within 0.1 m of the target (the step's value; an
-episode's success is its last step's).
 
 Observations. Robot (11): cos and sin of the 2 joint angles (4), fingertip (2), human position
 (2), the human's displacement over the last step (2), contact flag (1). Human (7): own position
@@ -27,17 +50,25 @@ from __future__ import annotations
 
 import numpy as np
 
+from hrirobust.core.errors import UsageError
 from hrirobust.envs.assistive.core import StepOut, TwoAgentEnv, TwoAgentVecEnv, resolve_weights
 
 LINK = 0.5
 TARGET_DIST = 0.6
 CONTACT = 0.06
 PUSH = 0.02
+"""Displacement (m) per step of a unit force."""
 HUMAN_STEP = 0.01
-ROBOT_STEP = 0.1
+"""Default `human_step` (m per unit human action); 0 is the thesis' human, who does not walk."""
+ROBOT_STEP = {"hold": 0.25, "carry": 0.1}
+"""Joint step (rad) per unit robot action, per `dynamics`."""
+DYNAMICS = ("carry", "hold")
+Q2_MAX = 2.8
+"""Elbow joint limit (rad)."""
 SUCCESS = 0.1
-REWARD_TERMS = ("reward_distance", "reward_action", "reward_human_action")
-WEIGHTS = {"distance": 1.0, "action": 0.01}
+REWARD_TERMS = ("reward_distance", "reward_reach", "reward_action", "reward_human_action")
+WEIGHTS = {"distance": 1.0, "reach": 0.5, "action": 0.01}
+CARRY_WEIGHTS = {**WEIGHTS, "reach": 0.0}
 FEATURES = (("human_minus_target_x", "causal"), ("human_minus_target_y", "causal"), ("action_0", "causal"),
             ("action_1", "causal"), ("fingertip_x", "distractor"), ("fingertip_y", "distractor"),
             ("human_x", "distractor"), ("human_y", "distractor"), ("contact", "indicator"))
@@ -47,6 +78,23 @@ def fingertip(q: np.ndarray) -> np.ndarray:
     """(N, 2) fingertip positions of joint angles (N, 2)."""
     a1, a12 = q[:, 0], q[:, 0] + q[:, 1]
     return LINK * np.stack([np.cos(a1) + np.cos(a12), np.sin(a1) + np.sin(a12)], 1)
+
+
+def inverse_kinematics(p: np.ndarray, elbow: np.ndarray) -> np.ndarray:
+    """(N, 2) joint angles that put the fingertip at p (N, 2), elbow bent the way `elbow` (N,)
+    says (its sign); p outside the reachable ring (joint 2 within +-Q2_MAX) goes to its edge."""
+    lo, hi = 2 * LINK * np.cos(Q2_MAX / 2), 2 * LINK - 1e-9
+    r = np.linalg.norm(p, axis=1)
+    rc = np.clip(r, lo, hi)
+    p = p * (rc / np.maximum(r, 1e-12))[:, None]
+    q2 = np.where(elbow < 0, -1.0, 1.0) * np.arccos(np.clip(rc ** 2 / (2 * LINK ** 2) - 1, -1.0, 1.0))
+    q1 = np.arctan2(p[:, 1], p[:, 0]) - np.arctan2(np.sin(q2), 1 + np.cos(q2))
+    return np.stack([(q1 + np.pi) % (2 * np.pi) - np.pi, q2], 1)
+
+
+def push_direction(alpha: np.ndarray) -> np.ndarray:
+    """(N, 2) unit direction of the human's push, 90 degrees from the target's (thesis Fig. 5.4)."""
+    return np.stack([np.cos(alpha + np.pi / 2), np.sin(alpha + np.pi / 2)], 1)
 
 
 class AssistiveReacherVecEnv(TwoAgentVecEnv):
@@ -65,16 +113,27 @@ class AssistiveReacherVecEnv(TwoAgentVecEnv):
                  render_mode: str | None = None, alpha_range: tuple[float, float] = (-np.pi, np.pi),
                  k_range: tuple[float, float] = (0.5, 1.5), alpha_h: float | None = None,
                  k_h: float | None = None, human_action_penalty: float = 0.0,
-                 reward_weights: str | dict | None = None):
+                 reward_weights: str | dict | None = None, human_step: float = HUMAN_STEP,
+                 dynamics: str = "carry"):
+        if dynamics not in DYNAMICS:
+            raise UsageError(f"dynamics {dynamics!r} is not one of {', '.join(DYNAMICS)}")
+        self.dynamics = dynamics
         self.alpha_range, self.k_range = tuple(map(float, alpha_range)), tuple(map(float, k_range))
         self.alpha_fixed, self.k_fixed = alpha_h, k_h
         self.c_p = float(human_action_penalty)
-        self.weights = resolve_weights(reward_weights, WEIGHTS, {"default": WEIGHTS})
+        self.human_step = float(human_step)
+        defaults = WEIGHTS if dynamics == "hold" else CARRY_WEIGHTS
+        self.weights = resolve_weights(reward_weights, defaults, {"default": defaults})
         super().__init__(num_envs, max_episode_steps, autoreset, render_mode)
         n = self.num_envs
         self.q, self.h, self.dh = np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2))
         self.alpha, self.k = np.zeros(n), np.zeros(n)
         self.c_p_rows = np.full(n, self.c_p)
+
+    @property
+    def scripted_human(self) -> bool:
+        """True when the human's policy cannot move it: its effective action is the push."""
+        return self.human_step == 0.0
 
     def _reset_rows(self, rows: np.ndarray) -> None:
         rng, k = self._np_random, len(rows)
@@ -96,6 +155,12 @@ class AssistiveReacherVecEnv(TwoAgentVecEnv):
     def _contact(self, tip: np.ndarray) -> np.ndarray:
         return np.linalg.norm(tip - self.h, axis=1) < CONTACT
 
+    def human_force(self) -> np.ndarray:
+        """(N, 2) the force the human applies in the coming step: k_H times the push direction
+        while the robot holds them, else zero."""
+        c = self._contact(fingertip(self.q))
+        return c[:, None] * self.k[:, None] * push_direction(self.alpha)
+
     def _observe(self) -> dict[str, np.ndarray]:
         tip = fingertip(self.q)
         c = self._contact(tip)[:, None].astype(float)
@@ -105,24 +170,34 @@ class AssistiveReacherVecEnv(TwoAgentVecEnv):
 
     def _advance(self, a_robot: np.ndarray, a_human: np.ndarray) -> StepOut:
         tip0 = fingertip(self.q)
-        touching = self._contact(tip0)
-        self.q[:, 0] = (self.q[:, 0] + ROBOT_STEP * a_robot[:, 0] + np.pi) % (2 * np.pi) - np.pi
-        self.q[:, 1] = np.clip(self.q[:, 1] + ROBOT_STEP * a_robot[:, 1], -2.8, 2.8)
-        tip1 = fingertip(self.q)
-        push = PUSH * self.k[:, None] * np.stack([np.cos(self.alpha + np.pi / 2), np.sin(self.alpha + np.pi / 2)], 1)
-        move = touching[:, None] * (tip1 - tip0 + push) + HUMAN_STEP * a_human
-        self.h = np.clip(self.h + move, -1.2, 1.2)
-        self.dh = move
+        held = self._contact(tip0)
+        force = held[:, None] * self.k[:, None] * push_direction(self.alpha)
+        step = ROBOT_STEP[self.dynamics]
+        self.q[:, 0] = (self.q[:, 0] + step * a_robot[:, 0] + np.pi) % (2 * np.pi) - np.pi
+        self.q[:, 1] = np.clip(self.q[:, 1] + step * a_robot[:, 1], -Q2_MAX, Q2_MAX)
+        h0 = self.h
+        if self.dynamics == "hold":
+            # the push moves the held pair: the arm yields, its fingertip displaced by the push
+            moved = inverse_kinematics(fingertip(self.q) + PUSH * force, self.q[:, 1])
+            self.q = np.where(held[:, None], moved, self.q)
+            tip1 = fingertip(self.q)
+            carried = np.where(held[:, None], tip1 + (h0 - tip0), h0)  # the offset to the tip is kept
+        else:  # carried along by the tip, pushed relative to it
+            tip1 = fingertip(self.q)
+            carried = h0 + held[:, None] * (tip1 - tip0 + PUSH * force)
+        self.h = np.clip(carried + self.human_step * a_human, -1.2, 1.2)
+        self.dh = self.h - h0
         diff = self.h - self.target
         dist = np.linalg.norm(diff, axis=1)
+        c = self._contact(tip1)
         terms = {
             "reward_distance": -self.weights["distance"] * dist,
+            "reward_reach": -self.weights["reach"] * (~c) * np.linalg.norm(tip1 - self.h, axis=1),
             "reward_action": -self.weights["action"] * np.square(a_robot).sum(1),
             "reward_human_action": -self.c_p_rows * np.square(a_human).sum(1),
         }
-        c = self._contact(tip1)
         features = np.concatenate([diff, a_robot, tip1, self.h, c[:, None]], 1).astype(np.float32)
-        extra = {"distance": dist, "contact": c}
+        extra = {"distance": dist, "contact": c, "human_force": force}
         return StepOut(self._observe(), terms, features, dist < SUCCESS, extra)
 
     def hidden_params(self) -> dict[str, np.ndarray]:
