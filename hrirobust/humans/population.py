@@ -71,7 +71,8 @@ class CooptimizeConfig:
     eval_episodes: int = 16
     """Evaluation episodes per member after training, run twice: with the policies' mean actions
     (`eval_*`) and with sampled actions (`eval_*_stochastic`, the policies as PPO trained them;
-    scratching needs the tool to keep moving, which the mean action of a young policy may not do)."""
+    scratching needs the tool to keep moving, which a pair's mean action does not do unless it was
+    fine-tuned with its noise capped, `ppo.max_log_std`)."""
     executor: Literal["local", "ray"] = "local"
     """local or ray: how members train in parallel."""
     jobs: int = 1
@@ -84,6 +85,12 @@ class CooptimizeConfig:
     """Train one shared base pair first, for this many steps, on the whole population (its hidden
     parameters drawn per episode from the spec's regions), and start every member from it; then
     `ppo.total_steps` is each member's fine-tuning budget. 0: every member starts from scratch."""
+    init_population: str | None = None
+    """Start every member from the member of the same name in this population artifact (its human
+    and robot) instead of a fresh or a base pair: `ppo.total_steps` of fine-tuning, e.g. with a
+    log-std ceiling (`ppo.max_log_std`) so that mean actions must do what exploration noise did.
+    The two populations' env and each member's parameters and c_p must match; members keep the
+    networks they had there (`ppo.hidden` does not apply). Excludes `base_steps`."""
     min_success: float | None = None
     """Success (mean actions, `eval_success`) a member must reach; a member below it is retrained
     with a new seed up to `retries` times. Every member is marked `passed` against it."""
@@ -101,6 +108,8 @@ class CooptimizeConfig:
                 raise UsageError(f"--min-success {self.min_success} must be in [0, 1]")
             if self.eval_episodes == 0:
                 raise UsageError("--min-success needs evaluation episodes; give --eval-episodes >= 1")
+        if self.init_population and self.base_steps:
+            raise UsageError("--base-steps and init_population both say where members start; give one of them")
 
 
 # ------------------------------------------------------------------ population spec
@@ -350,6 +359,9 @@ def cooptimize(cfg: CooptimizeConfig, out: str | Path) -> dict:
     cfg = dataclasses.replace(cfg, env=spec["env"])
     conf = dataclasses.asdict(cfg)
     jobs = [{"config": conf, "env": spec["env"], "env_kwargs": spec["env_kwargs"], **m} for m in spec["members"]]
+    if cfg.init_population:
+        inits = init_members(cfg.init_population, spec)
+        jobs = [{**j, "init": inits[j["name"]]} for j in jobs]
     t0 = time.perf_counter()
     task = progress.task("human-cooptimize", total=len(jobs) + bool(cfg.base_steps))
     results: list[dict | None] = [None] * len(jobs)
@@ -385,7 +397,8 @@ def cooptimize(cfg: CooptimizeConfig, out: str | Path) -> dict:
                            f"{cfg.retries} retries: {', '.join(failed)}; raise the training budget, or keep "
                            "them marked with --set on_fail=mark")
     rows = []
-    with write_artifact(out, KIND, SCHEMA, config=cfg) as w:
+    inputs = [cfg.init_population] if cfg.init_population else []
+    with write_artifact(out, KIND, SCHEMA, config=cfg, inputs=inputs) as w:
         for m, r, k in zip(spec["members"], results, attempts):
             for agent in ("human", "robot"):
                 w.save_tensors(r["states"][agent], f"{m['name']}-{agent}.safetensors")
@@ -402,6 +415,30 @@ def cooptimize(cfg: CooptimizeConfig, out: str | Path) -> dict:
             summary["members_below_min_success"] = len(failed)
         w.metrics.update({**summary, "wall_s": round(wall, 1), "members": len(rows)})
     return {"out": str(out), "members": len(rows), "wall_s": round(wall, 1), **summary}
+
+
+def init_members(path: str | Path, spec: dict) -> dict[str, dict]:
+    """{member name: {"specs", "states"}} of population `path` for the members of `spec` (a
+    `read_spec` result), checked to be the same people: env, parameters and c_p."""
+    from hrirobust.core.artifacts import load_artifact
+
+    what = "--set init_population"
+    art = load_artifact(path, KIND, SCHEMA, what=what)
+    if art.meta.get("env_id") != spec["env"]:
+        raise UsageError(f"{what} {path} is a population of {art.meta.get('env_id')}, not {spec['env']}")
+    rows = {r["name"]: r for r in art.load_jsonl("members.jsonl")}
+    out = {}
+    for m in spec["members"]:
+        r = rows.get(m["name"])
+        if r is None:
+            raise UsageError(f"{what} {path} has no member {m['name']!r}; give the population spec it was "
+                             "trained from")
+        if dict(r["params"]) != dict(m["params"]) or float(r["c_p"]) != float(m["c_p"]):
+            raise UsageError(f"{what} {path}: member {m['name']!r} there has params {r['params']} and c_p "
+                             f"{r['c_p']}, the spec gives {m['params']} and {m['c_p']}; use the same spec and --seed")
+        out[m["name"]] = {"specs": r["specs"], "states": {a: art.load_tensors(f"{m['name']}-{a}.safetensors")
+                                                          for a in ("robot", "human")}}
+    return out
 
 
 def _summary(rows: list[dict], splits: dict) -> dict:

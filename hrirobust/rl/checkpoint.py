@@ -87,6 +87,10 @@ def load_checkpoint(path: str | os.PathLike, cfg, pols: Mapping, opts: Mapping[s
     history). A checkpoint written with another config is a UsageError naming the keys that differ."""
     art = load_artifact(path, KIND, SCHEMA, what="checkpoint")
     saved, now = {k: v for k, v in art.config.items() if k not in NOT_IN_KEY}, config_key(cfg)
+    # a key added to the config after the checkpoint was written matches it at its default
+    defaults = json.loads(json.dumps({f.name: f.default for f in dataclasses.fields(cfg)
+                                      if f.default is not dataclasses.MISSING}))
+    saved = {**{k: defaults[k] for k in now if k not in saved and k in defaults}, **saved}
     if saved != now:
         diff = sorted(k for k in set(saved) | set(now) if saved.get(k) != now.get(k))
         raise UsageError(f"checkpoint {path} was written with a different config ({', '.join(diff)} differ); "

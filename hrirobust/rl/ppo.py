@@ -82,6 +82,19 @@ class PPOConfig:
     """tanh, relu or leaky_relu."""
     log_std_init: float = 0.0
     """Initial log std of Gaussian actions."""
+    max_log_std: float | None = None
+    """Ceiling on the trained agents' Gaussian action log std at the end of its schedule (None:
+    none). Before every iteration's rollout each log std above the ceiling is set to it; the ceiling
+    moves linearly from `max_log_std_start` at the first iteration to this value after a fraction
+    `max_log_std_frac` of the iterations, and stays there; the final policies are held to it. Below
+    the ceiling the log std is learned as usual. A task whose reward needs motion (the itch's scratch
+    rule) can otherwise be solved by the exploration noise alone, leaving a mean action that does
+    not move; with the noise capped, the mean must."""
+    max_log_std_start: float = 0.0
+    """The ceiling at the first iteration (`max_log_std` only); a warm start's log std above it is
+    set to it there."""
+    max_log_std_frac: float = 1.0
+    """Fraction of the iterations over which the ceiling reaches `max_log_std` (`max_log_std` only)."""
     target_kl: float | None = None
     """Stop an iteration's epochs when a minibatch's approximate KL exceeds 1.5 * target_kl."""
     reward_mode: Literal["shared", "per_agent"] = "shared"
@@ -112,6 +125,11 @@ class PPOConfig:
         for k in ("checkpoint_every", "clip_coef", "vf_coef", "ent_coef", "max_grad_norm"):
             if getattr(self, k) < 0:
                 raise UsageError(f"config key '{k}' = {getattr(self, k)} must be at least 0")
+        if self.max_log_std is not None and not (math.isfinite(self.max_log_std)
+                                                 and math.isfinite(self.max_log_std_start)):
+            raise UsageError("config keys 'max_log_std' and 'max_log_std_start' must be finite numbers")
+        if not 0 < self.max_log_std_frac <= 1:
+            raise UsageError(f"config key 'max_log_std_frac' = {self.max_log_std_frac} must be in (0, 1]")
 
     @property
     def batch_size(self) -> int:
@@ -174,9 +192,13 @@ def train_ppo(env, cfg: PPOConfig, seed: int = 0, *, reward_fn: RewardFn | Mappi
             for o in opts.values():
                 for g in o.param_groups:
                     g["lr"] = lr
+            if cfg.max_log_std is not None:
+                cap_log_std([pols[n] for n in trained], log_std_ceiling(cfg, it, n_iter))
             rollout = collector.collect(gen)
             t_rollout = time.perf_counter() - t_iter
             row: dict[str, float] = {"iteration": it + 1, "global_step": (it + 1) * cfg.batch_size, "train/lr": lr}
+            if cfg.max_log_std is not None:
+                row["train/max_log_std"] = log_std_ceiling(cfg, it, n_iter)
             with torch_threads(cfg.update_threads or cfg.threads):
                 for n in trained:
                     p, buf = pols[n], rollout[n]
@@ -197,6 +219,8 @@ def train_ppo(env, cfg: PPOConfig, seed: int = 0, *, reward_fn: RewardFn | Mappi
             if callback is not None:
                 callback(it + 1, row)
     task.close()
+    if cfg.max_log_std is not None:
+        cap_log_std([pols[n] for n in trained], log_std_ceiling(cfg, n_iter, n_iter))
     for p in pols.values():
         p.eval()
     return PPOResult(pols, history, n_iter * cfg.batch_size, time.perf_counter() - t_start, start_it)
@@ -209,6 +233,22 @@ def make_optimizer(policy: Policy, cfg: PPOConfig) -> torch.optim.Adam:
         return torch.optim.Adam(policy.parameters(), lr=cfg.lr, eps=1e-5, fused=True)
     except RuntimeError:  # torch < 2.4: fused Adam is CUDA-only
         return torch.optim.Adam(policy.parameters(), lr=cfg.lr, eps=1e-5)
+
+
+def log_std_ceiling(cfg: PPOConfig, it: int, n_iter: int) -> float:
+    """The `max_log_std` ceiling before iteration `it` (0-based) of `n_iter`; `it = n_iter` gives
+    the final one. A function of the config and the iteration only, so a resumed run follows it."""
+    t = min(1.0, it / max(1e-9, cfg.max_log_std_frac * n_iter))
+    return cfg.max_log_std_start + (cfg.max_log_std - cfg.max_log_std_start) * t
+
+
+def cap_log_std(policies, ceiling: float) -> None:
+    """Set every Gaussian action log std above `ceiling` to it, in place (policies without one are
+    left alone)."""
+    with torch.no_grad():
+        for p in policies:
+            if isinstance(getattr(p, "log_std", None), torch.Tensor):
+                p.log_std.clamp_(max=ceiling)
 
 
 def _per_agent(x, names, what):

@@ -16,7 +16,9 @@ lateral one faces the robot); `itch_region` keeps the points inside its regions.
 Scratch (Assistive Gym's scratch_itch.py): a step scores when the tool touches the skin within
 0.025 m of the itch point, the contact point has moved more than 0.01 m (on the skin, in the
 limb's frame) since the last scored scratch, and the tool's force at the target is below 10 N.
-Success: at least 25 scratches in the episode (`success_scratches`).
+Success: at least 25 scratches in the episode (`success_scratches`). Assistive Gym compares
+world positions of the contact point; the limb's frame counts skin sliding under the tool (either
+agent moving) and not a tool carried along by a moving arm.
 
 Reward terms (their sum is the reward), with weights w from `reward_weights` (`WEIGHTS`, the
 defaults, or a preset of `PRESETS`, or a mapping overriding the defaults):
