@@ -173,3 +173,58 @@ def test_experiment_end_to_end(tmp_path, cli):
 def test_parse_history_rejects_unknown_keys():
     with pytest.raises(UsageError, match="unknown key"):
         parse_history({"mode": "joint", "designz": []}, "h")
+
+
+
+def test_experiment_resumes_finished_seeds_after_a_kill(tmp_path, cli, monkeypatch):
+    from hrirobust.ird import experiment
+
+    def args(out):
+        return ["ird-experiment", "--methods", "infogain,random", "--mode", "joint", "--iterations", "1",
+                "--seeds", "2", "--deploy", "3", "--particles", "4", "--candidates", "2",
+                "--set", "design.plan_iterations=3", "--set", "design.normalizers=3", "--set", "designer_pool=4",
+                "--set", "ratio_particles=2", "--set", "ratio_deploy=2", "--out", out, "--format", "json"]
+
+    code, _, err = cli(*args(tmp_path / "whole"))
+    assert code == 0, err
+    real, ran = experiment.run_seed, []
+
+    def killed_at_seed_1(a):
+        ran.append(a[1])
+        if a[1] == 1:
+            raise KeyboardInterrupt  # the run dies after seed 0 finished
+        return real(a)
+
+    monkeypatch.setattr(experiment, "run_seed", killed_at_seed_1)
+    with pytest.raises(KeyboardInterrupt):
+        experiment.write_experiment(tmp_path / "exp", _cfg_from_cli(cli, tmp_path))
+    partial = tmp_path / ".exp.partial"
+    assert (partial / "seed0.jsonl").exists() and not (tmp_path / "exp").exists()
+    (partial / "seed1.jsonl").write_text('{"mode": "joint"', encoding="utf-8")  # cut off mid-line
+    ran.clear()
+    monkeypatch.setattr(experiment, "run_seed", lambda a: ran.append(a[1]) or real(a))
+    code, _, err = cli(*args(tmp_path / "exp"))
+    assert code == 0, err
+    assert ran == [1]  # seed 0 kept, seed 1 (unfinished) run again
+    art = load_artifact(tmp_path / "exp", kind="ird-experiment")
+    assert art.manifest["metrics"]["resumed_seeds"] == [0] and not partial.exists()
+    drop = lambda rows: [{k: v for k, v in r.items() if k != "seconds"} for r in rows]  # noqa: E731
+    whole = load_artifact(tmp_path / "whole", kind="ird-experiment").load_csv("results.csv")
+    assert drop(art.load_csv("results.csv")) == drop(whole)  # same rows as the run never killed
+    # another config does not reuse them
+    partial.mkdir()
+    (partial / "config.json").write_text("{}", encoding="utf-8")
+    (partial / "seed0.jsonl").write_text((tmp_path / "whole" / "results.csv").read_text(), encoding="utf-8")
+    assert experiment.resume_partial(partial, _cfg_from_cli(cli, tmp_path)) == {}
+    assert not (partial / "seed0.jsonl").exists()
+
+
+def _cfg_from_cli(cli, tmp_path):
+    """The ExperimentConfig the CLI builds for the small run above."""
+    from hrirobust.core.config import resolve_config
+    from hrirobust.ird.experiment import ExperimentConfig
+
+    return resolve_config(ExperimentConfig, None, ["design.plan_iterations=3", "design.normalizers=3", "designer_pool=4",
+                                                   "ratio_particles=2", "ratio_deploy=2"],
+                          methods=("infogain", "random"), modes=("joint",), iterations=1, seeds=2, deploy=3,
+                          seed=None, **{"design.particles": 4, "design.candidates": 2})

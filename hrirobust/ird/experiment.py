@@ -207,11 +207,56 @@ def _edge_case_ratio(w, nxt, deploy_regret, w_true, pcfg) -> float:
 
 
 def run_experiment(cfg: ExperimentConfig, executor: str = "local", jobs: int = 1,
-                   address: str | None = None, partial: str | None = None) -> list[dict]:
-    """Rows (one per mode, method, seed, iteration), seeds fanned out on the executor."""
-    rows = parallel_map(run_seed, [(cfg, k, partial) for k in range(cfg.seeds)],
-                        executor=executor, jobs=jobs, address=address)
-    return [r for part in rows for r in part]
+                   address: str | None = None, partial: str | None = None,
+                   done: dict[int, list[dict]] | None = None) -> list[dict]:
+    """Rows (one per mode, method, seed, iteration), seeds fanned out on the executor; seeds in
+    `done` (seed number -> its rows, from a run cut short) are not run again."""
+    done = done or {}
+    todo = [k for k in range(cfg.seeds) if k not in done]
+    parts = dict(zip(todo, parallel_map(run_seed, [(cfg, k, partial) for k in todo],
+                                        executor=executor, jobs=jobs, address=address)))
+    parts.update({k: v for k, v in done.items() if k < cfg.seeds})
+    return [r for k in sorted(parts) for r in parts[k]]
+
+
+def _fingerprint(cfg: ExperimentConfig) -> str:
+    """What a seed's rows depend on: the config without the number of seeds (seed k's own seed
+    is the k-th child of the root seed however many are spawned)."""
+    d = dataclasses.asdict(cfg)
+    d.pop("seeds")
+    return json.dumps(d, sort_keys=True, default=str)
+
+
+def resume_partial(partial: Path, cfg: ExperimentConfig) -> dict[int, list[dict]]:
+    """Seeds finished by an earlier run of the same config into `partial` (seed number -> rows).
+
+    The directory records the config it belongs to (`config.json`); files of another config, of
+    an unfinished seed or without a record are removed (the toolkit wrote them), so the seeds
+    they belong to run again.
+    """
+    partial.mkdir(parents=True, exist_ok=True)
+    record, fp = partial / "config.json", _fingerprint(cfg)
+    same = record.exists() and record.read_text(encoding="utf-8") == fp
+    expected = {(m, a) for m in cfg.modes for a in cfg.methods}
+    per_run = cfg.iterations + 1
+    done: dict[int, list[dict]] = {}
+    for f in sorted(partial.glob("seed*.jsonl")):
+        rows = []
+        if same:
+            try:
+                rows = [json.loads(line) for line in f.read_text(encoding="utf-8").splitlines() if line.strip()]
+            except (json.JSONDecodeError, UnicodeDecodeError):
+                rows = []
+        runs = {(r.get("mode"), r.get("method")) for r in rows}
+        k = f.stem[len("seed"):]
+        if rows and k.isdigit() and runs == expected and len(rows) == len(expected) * per_run:
+            done[int(k)] = rows
+        else:
+            f.unlink()
+    tmp = record.with_suffix(".tmp")
+    tmp.write_text(fp, encoding="utf-8")
+    os.replace(tmp, record)
+    return done
 
 
 def write_experiment(out: str | os.PathLike, cfg: ExperimentConfig, executor: str = "local",
@@ -221,15 +266,17 @@ def write_experiment(out: str | os.PathLike, cfg: ExperimentConfig, executor: st
     Files: results.csv (every row), summary.csv and summary.md (final-iteration regret),
     tests.csv (infogain against each baseline, with two or more seeds) and regret.png (the
     shape of Fig. 4.4). Rows of finished runs wait in `.OUT.partial/` until the artifact is
-    written. Returns the summary table, the tests and the seconds taken.
+    written; run again with the same config after a kill, it resumes: seeds finished there are
+    kept (`resume_partial`), the others run. Returns the summary table, the tests and the
+    seconds taken (of this run).
     """
     from hrirobust.ird.plots import plot_experiment
 
     out = Path(out)
     partial = out.parent / f".{out.name}.partial"
-    partial.mkdir(parents=True, exist_ok=True)
+    done = resume_partial(partial, cfg)
     t0 = time.perf_counter()
-    rows = run_experiment(cfg, executor=executor, jobs=jobs, address=address, partial=str(partial))
+    rows = run_experiment(cfg, executor=executor, jobs=jobs, address=address, partial=str(partial), done=done)
     seconds = time.perf_counter() - t0
     table, tests = summarise(rows)
     with write_artifact(out, KIND, SCHEMA, config=cfg) as w:
@@ -239,7 +286,8 @@ def write_experiment(out: str | os.PathLike, cfg: ExperimentConfig, executor: st
             w.save_csv(tests, "tests.csv")
         w.save_text(summary_markdown(table, tests), "summary.md")
         plot_experiment(rows, w.file("regret.png"))
-        w.metrics.update({"seconds": seconds, "runs": len({(r["mode"], r["method"], r["seed"]) for r in rows})})
+        w.metrics.update({"seconds": seconds, "runs": len({(r["mode"], r["method"], r["seed"]) for r in rows}),
+                          "resumed_seeds": sorted(k for k in done if k < cfg.seeds)})
     shutil.rmtree(partial, ignore_errors=True)
     return table, tests, seconds
 
