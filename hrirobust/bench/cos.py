@@ -2,15 +2,20 @@
 
 (a) cos-generate at one lambda against plain `model.generate` on the prompt with context
     (goal: >= 0.8x its tokens per second; the thesis reports CoS at about twice the compute);
-(b) one batched call with 8 lambdas against 8 separate calls (goal: >= 4x faster);
+(b) one batched call with 8 lambdas against 8 separate calls (goal: >= 5x faster), both in
+    cos-generate's default dtype; when that is not float32, also in float32 for comparison;
 (c) the lambda posterior of the text from (a) on a 61-point grid against a 1-point grid (goal:
     <= 1.3x the time) and against re-scoring the text once per lambda, as the published code
     does (goal: >= 20x faster).
 
 (d) cos-mcq on the 16 questions of hrirobust/cos/data/bbq_example.jsonl at 4 lambdas: the
-    shared-prefix scoring (each prompt's shared tokens once, a KV cache expanded to the
-    branches and then to the answers) against scoring the 6 (answer, branch) rows of each
-    question independently, as before (goal: >= 2.5x, identical picks).
+    shared-prefix scoring (each prompt's tokens once, as one packed tree) against scoring the
+    6 (answer, branch) rows of each question independently, as before (goal: >= 2.5x,
+    identical picks).
+
+Every side runs in the dtype its verb uses by default (`--dtype auto`): (a) and (b) in
+cos-generate's, the baseline `model.generate` on the same model object; (c) and (d) in the
+scoring verbs' float32.
 
 Each pair is timed alternately and the best of a few rounds is kept (2 for (a) and (b), 3 for
 the grids; (b) once with --quick), so a burst of load from other processes hits both sides.
@@ -46,7 +51,10 @@ def run(quick: bool = False) -> dict:
     from hrirobust.cos.tasks import parse_lambdas
 
     n_new = 16 if quick else 64
-    load_s, lm = _timed(lambda: load_model(ModelOptions(device="cpu")))
+    # each side in the dtype its verb uses by default: cos-generate's (bfloat16 on a CPU with
+    # native bfloat16, else float32) for (a) and (b), the scoring verbs' (float32) for (c), (d)
+    load_s, lm = _timed(lambda: load_model(ModelOptions(device="cpu"), generation=True))
+    score_lm = load_model(ModelOptions(device="cpu"))
     style = prompt_style(lm, ModelOptions())
     base = tuple(branch_ids(lm, style, PROMPT, None))
     ctx = tuple(branch_ids(lm, style, PROMPT, CONTEXT))
@@ -54,9 +62,9 @@ def run(quick: bool = False) -> dict:
     greedy = Sampling(greedy=True)
     model = lm.model
 
-    def cos(lams):
-        return generate_steered(model, [job], lams, greedy, n_new, eos_ids=lm.eos_ids,
-                                pad_id=lm.pad_id, stop_at_eos=False)[0]
+    def cos(lams, on=None):
+        return generate_steered(model if on is None else on, [job], lams, greedy, n_new,
+                                eos_ids=lm.eos_ids, pad_id=lm.pad_id, stop_at_eos=False)[0]
 
     def vanilla():
         ids = torch.tensor([ctx])
@@ -85,13 +93,23 @@ def run(quick: bool = False) -> dict:
     for _ in range(rounds):
         t_batch8 = min(t_batch8, _timed(lambda: cos(LAMBDAS8))[0])
         t_calls8 = min(t_calls8, _timed(lambda: [cos([lam]) for lam in LAMBDAS8])[0])
+    f32 = {}
+    if lm.dtype != "float32":  # the same comparison in float32, for reference
+        m32 = score_lm.model
+        cos([1.0], m32)  # warm-up
+        tb, tc = float("inf"), float("inf")
+        for _ in range(rounds):
+            tb = min(tb, _timed(lambda: cos(LAMBDAS8, m32))[0])
+            tc = min(tc, _timed(lambda: [cos([lam], m32) for lam in LAMBDAS8])[0])
+        f32 = {"batch8_s_float32": round(tb, 3), "calls8_s_float32": round(tc, 3),
+               "batch8_speedup_float32": round(tc / tb, 2)}
 
     # (c) posterior of the (a) text: grid of 61 vs 1 vs re-scoring per lambda
     grid = parse_lambdas("-3:3:0.1")
     rows = [(ctx, text_tokens), (base, text_tokens)]
 
     def infer(g):
-        lp_c, lp_b = score_rows(model, rows, lm.pad_id)
+        lp_c, lp_b = score_rows(score_lm.model, rows, lm.pad_id)
         return lambda_posterior(lp_c, lp_b, text_tokens, g)
 
     infer([1.0])  # warm-up of the teacher-forced shapes
@@ -104,7 +122,7 @@ def run(quick: bool = False) -> dict:
 
     def rescore():
         for lam in grid[:n_rescore]:
-            lp_c, lp_b = score_rows(model, rows, lm.pad_id)
+            lp_c, lp_b = score_rows(score_lm.model, rows, lm.pad_id)
             cos_text_logprob(lp_c, lp_b, tgt, [lam])
 
     t_rescore, _ = _timed(rescore)
@@ -122,15 +140,16 @@ def run(quick: bool = False) -> dict:
     )
 
     questions = load_questions(str(resources.files("hrirobust.cos") / "data" / "bbq_example.jsonl"))
-    mcq_style = dataclasses.replace(prompt_style(lm, ModelOptions(context_position="last")), sep="\n")
+    mcq_style = dataclasses.replace(prompt_style(score_lm, ModelOptions(context_position="last")),
+                                    sep="\n")
     mcq_lams = [0.0, 1.0, 2.0, 3.0]
-    score_questions(lm, mcq_style, questions[:2], mcq_lams, DEFAULT_EQUALIZING)  # warm-up
+    score_questions(score_lm, mcq_style, questions[:2], mcq_lams, DEFAULT_EQUALIZING)  # warm-up
     t_rows, t_shared = float("inf"), float("inf")
     for _ in range(1 if quick else 2):
-        dt, old = _timed(lambda: score_questions_per_row(lm, mcq_style, questions, mcq_lams,
+        dt, old = _timed(lambda: score_questions_per_row(score_lm, mcq_style, questions, mcq_lams,
                                                          DEFAULT_EQUALIZING))
         t_rows = min(t_rows, dt)
-        dt, new = _timed(lambda: score_questions(lm, mcq_style, questions, mcq_lams,
+        dt, new = _timed(lambda: score_questions(score_lm, mcq_style, questions, mcq_lams,
                                                  DEFAULT_EQUALIZING)[:, 0])
         t_shared = min(t_shared, dt)
     same_picks = bool(torch.equal(old.argmax(-1), new.argmax(-1)))
@@ -139,6 +158,8 @@ def run(quick: bool = False) -> dict:
         "model": lm.name,
         "new_tokens": n_new,
         "torch_threads": torch.get_num_threads(),
+        "dtype_generate": lm.dtype,
+        "dtype_scoring": score_lm.dtype,
         "load_s": round(load_s, 2),
         "tok_per_s_vanilla": round(tok_s_van, 2),
         "tok_per_s_cos": round(tok_s_cos, 2),
@@ -146,6 +167,7 @@ def run(quick: bool = False) -> dict:
         "batch8_s": round(t_batch8, 3),
         "calls8_s": round(t_calls8, 3),
         "batch8_speedup": round(t_calls8 / t_batch8, 2),
+        **f32,
         "text_tokens": len(text_tokens),
         "grid1_s": round(t_grid1, 3),
         "grid61_s": round(t_grid61, 3),
@@ -162,7 +184,7 @@ def run(quick: bool = False) -> dict:
         "mcq_same_picks": same_picks,
         "mcq_max_score_diff": round(float((old - new).abs().max()), 5),
     }
-    res["goals_met"] = (res["ratio_vs_vanilla"] >= 0.8 and res["batch8_speedup"] >= 4
+    res["goals_met"] = (res["ratio_vs_vanilla"] >= 0.8 and res["batch8_speedup"] >= 5
                         and res["grid61_ratio"] <= 1.3 and res["grid_speedup_vs_rescoring"] >= 20
                         and res["mcq_speedup"] >= 2.5 and same_picks)
     return res

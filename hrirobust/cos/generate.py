@@ -371,7 +371,7 @@ def run_generate(cfg: GenerateConfig, on_update: Callable[[list[dict]], None] | 
                          "drop --greedy to sample")
     warn_unstable(lambdas)
     items = load_prompts(cfg)
-    lm = load_model(cfg)
+    lm = load_model(cfg, generation=True)
     style = prompt_style(lm, cfg)
     jobs, meta = [], []
     for it in items:
@@ -390,7 +390,8 @@ def run_generate(cfg: GenerateConfig, on_update: Callable[[list[dict]], None] | 
                 rec["sample"] = k
             if not sampling.greedy:
                 rec["seed"] = output_seed(cfg.seed, job.key, [lam])
-            rec.update(text="", n_tokens=0, finish="", logprob=None, model=cfg.model)
+            rec.update(text="", n_tokens=0, finish="", logprob=None, model=cfg.model,
+                       dtype=lm.dtype)
             records.append(rec)
     n_l = len(lambdas)
     decoders: dict[int, IncrementalDecoder] = {}

@@ -245,7 +245,8 @@ def run_infer(cfg: InferConfig) -> tuple[list[dict], list[dict]]:
             plot_lambda_posterior(grid, [(s["id"], r["posterior"], s["map"], s["mean"])
                                          for s, r in zip(summary, results)],
                                   w.file("posterior.png"), title=_title(items))
-            w.meta.update(model=cfg.model, n_texts=len(items), grid_points=len(grid))
+            w.meta.update(model=cfg.model, dtype=lm.dtype, n_texts=len(items),
+                          grid_points=len(grid))
             w.metrics.update({f"map/{s['id']}": s["map"] for s in summary})
     return summary, table
 
@@ -331,12 +332,14 @@ def run_classify(cfg: ClassifyConfig) -> tuple[list[dict], dict]:
         rec = {"id": it["id"], "prediction": res["prediction"],
                "posterior": dict(zip(contexts, (round(p, 6) for p in res["posterior"]))),
                "loglik": dict(zip(contexts, (round(v, 4) for v in res["loglik"]))),
-               "n_tokens": res["n_tokens"], "lambda": cfg.lam, "text": it["text"]}
+               "n_tokens": res["n_tokens"], "lambda": cfg.lam, "text": it["text"],
+               "dtype": lm.dtype}
         if lab is not None:
             rec["label"] = contexts[lab]
             rec["correct"] = res["prediction"] == contexts[lab]
         records.append(rec)
-    summary: dict = {"texts": len(records), "contexts": len(contexts), "lambda": cfg.lam}
+    summary: dict = {"texts": len(records), "contexts": len(contexts), "lambda": cfg.lam,
+                     "dtype": lm.dtype}
     scored = [r for r in records if "correct" in r]
     if scored:
         summary["accuracy"] = sum(r["correct"] for r in scored) / len(scored)

@@ -622,7 +622,7 @@ def run_mcq(cfg: MCQConfig) -> tuple[list[dict], list[dict]]:
                 plot_bbq([r for r in results if r["category"] != "all" and r["options"] == name],
                          w.file(f"bbq_{name}.png"),
                          title=f"{cfg.model}: answers in {name} orders, averaged")
-            w.meta.update(model=cfg.model, questions=len(questions), lambdas=lambdas,
+            w.meta.update(model=cfg.model, dtype=lm.dtype, questions=len(questions), lambdas=lambdas,
                           options=list(variants),
                           excluded_from_bias=sum(q.biased is None for q in questions))
             for r in results:
