@@ -182,3 +182,30 @@ def test_causal_confusion_recipe_runs_both_modes_with_three_seeds():
         assert len(step.outs) == 3
         assert ("--schedule thesis --inputs raw" if name.endswith("thesis") else "--schedule batched") in step.run
     assert recipe.step("table").run.startswith("hrirobust reward-table")
+
+
+def test_table_keeps_a_kl_run_without_reward(tmp_path):
+    """A `reward-eval kl` run without --reward lands in the row of the reward behind its policy's
+    rollouts (found through the recorded inputs), or in a row of its own: never dropped."""
+    from pathlib import Path
+
+    from hrirobust.core.artifacts import write_artifact
+    from hrirobust.reward.eval import KIND as EVAL_KIND
+    from hrirobust.reward.eval import SCHEMA as EVAL_SCHEMA
+    from hrirobust.reward.model import KIND as REWARD_KIND
+    from hrirobust.reward.model import SCHEMA as REWARD_SCHEMA
+    from hrirobust.reward.report import collect_rows, find_evals
+
+    with write_artifact(tmp_path / "reward-s0", REWARD_KIND, REWARD_SCHEMA, config={"features": "full"}) as w:
+        w.metrics.update({"test/accuracy": 0.9})
+    with write_artifact(tmp_path / "policy", "policy", 1, config={}, inputs=[tmp_path / "reward-s0"]):
+        pass
+    with write_artifact(tmp_path / "rollouts", "trajectories", 1, config={}, inputs=[tmp_path / "policy"]):
+        pass
+    for name, data in (("kl", ["prefs", str(tmp_path / "rollouts")]), ("kl-orphan", ["a", "b"])):
+        with write_artifact(tmp_path / "evals" / name, EVAL_KIND, EVAL_SCHEMA, config={}) as w:
+            w.meta.update({"mode": "kl", "rewards": [], "data": data, "coverage": []})
+            w.metrics.update({"kl/kl": 3.5 if name == "kl" else 7.0})
+    rows = {Path(r["reward"]).name: r for r in collect_rows(find_evals([tmp_path / "evals"]))}
+    assert rows["reward-s0"]["kl"] == 3.5 and rows["reward-s0"]["test_acc"] == 0.9
+    assert rows["kl-orphan"]["kl"] == 7.0

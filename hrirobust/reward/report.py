@@ -76,13 +76,43 @@ def _pair(a, b, nd=3) -> str:
     return f"{_f(a, nd)} / {_f(b, nd)}"
 
 
+def _reward_behind(path, depth: int = 3) -> str | None:
+    """The reward artifact a data source was made with, found through the artifacts' recorded
+    inputs (trajectories <- policy <- reward), or None."""
+    if depth < 0 or not is_artifact(path):
+        return None
+    a = load_artifact(path)
+    if a.kind == REWARD_KIND:
+        return str(path)
+    for inp in a.manifest.get("inputs", []):
+        found = _reward_behind(inp, depth - 1)
+        if found is not None:
+            return found
+    return None
+
+
+def _row_key(a) -> str | None:
+    """The reward an evaluation's row belongs to: its --reward; for a KL evaluation run without
+    one, the reward behind its data sources (the policy's), else the evaluation itself (a row of
+    its own, not dropped); None for evaluations of the true reward alone."""
+    rewards = [r for r in a.meta.get("rewards", []) if r != "true"]
+    if rewards:
+        return rewards[0]
+    if a.meta.get("mode") == "kl":
+        for d in reversed(a.meta.get("data", [])):
+            found = _reward_behind(d)
+            if found is not None:
+                return found
+        return str(a.path)
+    return None
+
+
 def collect_rows(arts: list) -> list[dict]:
     rows: dict[str, dict] = {}
     for a in arts:
-        rewards = [r for r in a.meta.get("rewards", []) if r != "true"]
-        if not rewards:
+        key = _row_key(a)
+        if key is None:
             continue
-        key = rewards[0]
         row = rows.setdefault(key, {"reward": key})
         mode, m = a.meta.get("mode"), a.metrics
         data = [Path(d).name for d in a.meta.get("data", [])]
@@ -100,7 +130,7 @@ def collect_rows(arts: list) -> list[dict]:
         elif mode == "kl":
             row["kl"] = m.get("kl/kl")
     for key, row in rows.items():
-        if is_artifact(key):
+        if is_artifact(key) and load_artifact(key).kind == REWARD_KIND:  # not a KL run's own row
             r = load_artifact(key, REWARD_KIND, REWARD_SCHEMA, what="reward")
             row.update({f"{s}_acc": r.metrics.get(f"{s}/accuracy") for s in ("train", "val", "test")})
             row["features"] = r.config.get("features", "?")
