@@ -145,6 +145,9 @@ def test_bad_inputs_exit_2(work, cli, tmp_path):
     assert code == 2 and "unknown config key 'kl_hidden'" in err
     code, _, err = cli("reward-eval", "saliency", "--reward", work / "rew-full", "--trajectories", work / "pol")
     assert code == 2 and "--out" in err
+    code, _, err = cli("reward-eval", "epic", "--reward", work / "rew-full", "--coverage", work / "prefs",
+                       "--trajectories", work / "pol", "--out", tmp_path / "unused")
+    assert code == 2 and "does not read --trajectories" in err and not (tmp_path / "unused").exists()
     code, _, err = cli("reward-table", "--eval", tmp_path / "nothing")
     assert code == 2 and "--eval" in err
 

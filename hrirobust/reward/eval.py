@@ -67,7 +67,7 @@ def run_eval(mode: str, cfg: EvalConfig, *, rewards: Sequence[str] = (), prefs: 
         hint = "; the report is now `hrirobust reward-table --eval DIR`" if mode == "table" else ""
         raise UsageError(f"reward-eval {mode!r}: choose one of {', '.join(MODES)}{hint}")
     rewards, data, coverage = list(rewards), [str(t) for t in trajectories], [str(c) for c in coverage]
-    _check_inputs(mode, rewards, prefs, data, out)
+    _check_inputs(mode, rewards, prefs, data, out, coverage)
     rng = make_rng(cfg.seed)
     if out is None:
         return _run(mode, cfg, rng, rewards, prefs, coverage, data, None)
@@ -80,7 +80,18 @@ def run_eval(mode: str, cfg: EvalConfig, *, rewards: Sequence[str] = (), prefs: 
     return {"out": str(out), **result}
 
 
-def _check_inputs(mode, rewards, prefs, data, out) -> None:
+USES = {"accuracy": ("--reward", "--prefs"), "epic": ("--reward", "--coverage"),
+        "kl": ("--reward", "--trajectories"), "saliency": ("--reward", "--trajectories"),
+        "returns": ("--reward", "--trajectories")}
+"""The inputs each mode reads (kl's --reward only names the table row its KL belongs to)."""
+
+
+def _check_inputs(mode, rewards, prefs, data, out, coverage=()) -> None:
+    given = {"--reward": rewards, "--prefs": prefs is not None, "--coverage": coverage, "--trajectories": data}
+    unused = [opt for opt, v in given.items() if v and opt not in USES[mode]]
+    if unused:
+        raise UsageError(f"reward-eval {mode} does not read {' or '.join(unused)}; it reads "
+                         f"{' and '.join(USES[mode])} (drop the option or choose another mode)")
     if mode in ("accuracy", "saliency", "returns") and len(rewards) != 1:
         raise UsageError(f"reward-eval {mode} needs exactly one --reward; got {len(rewards)}")
     if mode == "accuracy" and prefs is None:
