@@ -179,3 +179,21 @@ def test_prefs_from_trajectories(cli, tmp_path):
     code, _, err = cli("prefs-generate", "--source", "trajectories", "--trajectories", tmp_path / "t",
                        "--size", "L", "--out", tmp_path / "p2")
     assert code == 2 and "needs 444" in err
+
+
+def test_prefs_generate_takes_the_policys_env_with_set(cli, tmp_path):
+    import gymnasium as gym
+
+    from hrirobust.rl.policies import Policy, save_policy, space_spec
+
+    obs = gym.spaces.Box(-np.inf, np.inf, (8,), np.float32)
+    save_policy(tmp_path / "lunar-pol", Policy(space_spec(obs), space_spec(gym.spaces.Discrete(4)), (8, 8)),
+                "hrirobust/LunarLander-v0")
+    code, _, err = cli("prefs-generate", "--policy", tmp_path / "lunar-pol", "--set", "seed=5", "--size", "4",
+                       "--val", "2", "--test", "2", "--max-steps", "20", "--out", tmp_path / "p")
+    assert code == 0, err
+    assert load_artifact(tmp_path / "p", "preferences").meta["env_id"] == "hrirobust/LunarLander-v0"
+    # an env named by --set wins over the policy's (and the mismatch is then the usual error)
+    code, _, err = cli("prefs-generate", "--policy", tmp_path / "lunar-pol", "--set", f"env={ENV}", "--size", "4",
+                       "--val", "2", "--test", "2", "--max-steps", "20", "--out", tmp_path / "q")
+    assert code == 2 and not (tmp_path / "q").exists()

@@ -59,7 +59,7 @@ def register(app: typer.Typer) -> None:
 
         fmt = check_format(fmt)
         install_progress(fmt)
-        if env is None and policy and (config is None and not sets):
+        if env is None and policy and not _config_sets_env(config, sets or []):
             from hrirobust.core.artifacts import load_artifact
 
             env = load_artifact(policy[0], "policy", what="--policy").meta.get("env_id")
@@ -94,3 +94,18 @@ def register(app: typer.Typer) -> None:
         r = ds.trajectories.returns
         result["true return mean/min/max"] = f"{r.mean():.2f} / {r.min():.2f} / {r.max():.2f}"
         emit(result, fmt)
+
+
+def _config_sets_env(config, sets: list[str]) -> bool:
+    """Whether --config or --set names the env (else prefs-generate takes the --policy's)."""
+    if any(item.split("=", 1)[0].strip() == "env" for item in sets):
+        return True
+    if config is None:
+        return False
+    import yaml
+
+    try:
+        data = yaml.safe_load(open(config, encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        return False  # resolve_config reports a bad file
+    return isinstance(data, dict) and "env" in data
