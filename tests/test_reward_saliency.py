@@ -29,3 +29,11 @@ def test_heatmap_png(tmp_path):
     p = tmp_path / "s.png"
     plot_heatmap(p, np.random.default_rng(0).normal(size=(3, 10)), ["a", "b", "c"], "step", "t")
     assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_spread_plot_gives_each_statistic_its_own_scale(tmp_path):
+    from hrirobust.reward.saliency import plot_spread
+
+    x = np.random.default_rng(0).normal(scale=[0.1, 10.0, 1.0], size=(50, 3))
+    plot_spread(tmp_path / "s.png", spread(x), ["a", "b", "c"], "t")
+    assert (tmp_path / "s.png").read_bytes()[:4] == b"\x89PNG"

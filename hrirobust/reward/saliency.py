@@ -36,7 +36,7 @@ def spread(x: np.ndarray) -> dict[str, np.ndarray]:
 
 
 def plot_heatmap(path, values: np.ndarray, row_names: Sequence[str], col_label: str, title: str,
-                 col_names: Sequence[str] | None = None, diverging: bool = True) -> None:
+                 col_names: Sequence[str] | None = None, diverging: bool = True, cbar_label: str = "") -> None:
     """A (rows, cols) heatmap with the row (feature) names on the y axis, written to `path`."""
     import matplotlib
 
@@ -59,7 +59,34 @@ def plot_heatmap(path, values: np.ndarray, row_names: Sequence[str], col_label: 
         ax.set_xticklabels(list(col_names), fontsize=8)
     ax.set_xlabel(col_label)
     ax.set_title(title, fontsize=10)
-    fig.colorbar(im, ax=ax)
+    fig.colorbar(im, ax=ax, label=cbar_label)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+
+
+def plot_spread(path, stats: dict[str, np.ndarray], row_names: Sequence[str], title: str) -> None:
+    """One heatmap column per statistic (std, variance, range), each on its own colour scale (a
+    variance is the square of a std: one shared scale would flatten the std column)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from hrirobust.core.artifacts import atomic_path
+
+    rows = len(row_names)
+    fig, axes = plt.subplots(1, len(stats), figsize=(3.2 * len(stats) + 1.5, 1 + 0.32 * rows), sharey=True)
+    for k, (ax, (name, v)) in enumerate(zip(np.atleast_1d(axes), stats.items())):
+        im = ax.imshow(np.asarray(v)[:, None], aspect="auto", cmap="viridis", interpolation="nearest")
+        ax.set_xticks([0])
+        ax.set_xticklabels([name], fontsize=8)
+        if k == 0:
+            ax.set_yticks(range(rows))
+            ax.set_yticklabels(list(row_names), fontsize=8)
+        fig.colorbar(im, ax=ax, label=f"{name} (feature units{'²' if name == 'variance' else ''})")
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=100)
@@ -83,12 +110,14 @@ def saliency_of_episode(reward: str | os.PathLike, data: str | os.PathLike, out_
     sp = spread(x)
     names = rew.view_names
     name = source_name(data)
-    plot_heatmap(out_dir / "saliency.png", grad.T, names, "timestep",
-                 f"d reward / d feature along episode {episode} of {name}")
-    stats = np.stack([sp["std"], sp["variance"], sp["range"]], axis=1)  # (F, 3)
-    plot_heatmap(out_dir / "spread.png", stats, names, "statistic over the episode",
-                 f"feature spread, episode {episode} of {name}",
-                 col_names=["std", "variance", "range"], diverging=False)
+    moving = sp["range"] > 0  # a feature constant over the episode has no saliency to show
+    hidden = int((~moving).sum())
+    shown = moving if moving.any() else np.ones_like(moving)
+    plot_heatmap(out_dir / "saliency.png", grad.T[shown], [n for n, k in zip(names, shown) if k], "timestep",
+                 f"d reward / d feature along episode {episode} of {name}"
+                 + (f" ({hidden} constant feature{'s' if hidden > 1 else ''} hidden)" if hidden and moving.any() else ""),
+                 cbar_label="d reward / d feature (reward per feature unit)")
+    plot_spread(out_dir / "spread.png", sp, names, f"feature spread, episode {episode} of {name}")
     np.savez_compressed(out_dir / "saliency.npz", saliency=grad, std=sp["std"], variance=sp["variance"],
                         range=sp["range"], features=x)
     mean_grad = grad.mean(axis=0)
