@@ -127,3 +127,10 @@ def test_dataset_splits_disjoint_and_roundtrip(tmp_path, rng):
     assert np.array_equal(back.trajectories.features, trajs.features)
     with pytest.raises(UsageError, match="LunarLander"):
         load_dataset(tmp_path / "p", env_id="hrirobust/LunarLander-v0")
+
+
+def test_a_composed_teacher_is_recorded_as_what_it_is():
+    assert make_teacher("oracle").name == "oracle"
+    assert make_teacher("oracle", beta=1.0).name == "stochastic (beta 1)"
+    assert make_teacher("mistakes", beta=2.0).name == "stochastic (beta 2) + mistakes (mistake_eps 0.1)"
+    assert make_teacher("myopic").name == "myopic (gamma 0.99)"

@@ -110,7 +110,7 @@ def build_dataset(trajs: Trajectories, n_val: int, n_test: int, teacher: Teacher
         label, oracle, keep = label_pairs(trajs, pairs, teacher, rng, mean_return)
         splits[name] = PairSet(index=idx, pairs=pairs[keep], label=label[keep], oracle=oracle[keep])
     return PreferenceDataset(trajectories=trajs, splits=splits,
-                             teacher=dataclasses.asdict(teacher) | {"mean_return": mean_return})
+                             teacher=dataclasses.asdict(teacher) | {"mean_return": mean_return, "name": teacher.name})
 
 
 def save_dataset(out: str | os.PathLike, ds: PreferenceDataset, config: Any = None,

@@ -71,6 +71,18 @@ class Teacher:
     def stochastic(self) -> bool:
         return math.isfinite(self.beta) or self.mistake_eps > 0
 
+    @property
+    def name(self) -> str:
+        """What the teacher is, from its parameters rather than the kind it was made from:
+        `--teacher oracle --beta 1` is "stochastic (beta 1)"; noise kinds combine with "+"."""
+        parts = [f"{k} ({p} {v:g})" for k, p, v, on in (
+            ("stochastic", "beta", self.beta, math.isfinite(self.beta)),
+            ("myopic", "gamma", self.gamma, self.gamma < 1),
+            ("skip", "skip_threshold", self.skip_threshold or 0.0, self.skip_threshold is not None),
+            ("mistakes", "mistake_eps", self.mistake_eps, self.mistake_eps > 0),
+            ("equal", "equal_threshold", self.equal_threshold, self.equal_threshold > 0)) if on]
+        return " + ".join(parts) or "oracle"
+
     def respond(self, rewards_a: np.ndarray, rewards_b: np.ndarray, mask_a: np.ndarray,
                 mask_b: np.ndarray, rng: np.random.Generator, mean_return: float = 0.0) -> Answer:
         """Label m pairs (a, b) from their per-step true rewards.

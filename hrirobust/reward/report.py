@@ -61,6 +61,8 @@ def _teacher(reward_art) -> str:
             a = load_artifact(inp)
             if a.kind == PREFS_KIND:
                 t = a.meta.get("teacher", {})
+                if t.get("name"):  # what the teacher was, composed kinds included
+                    return t["name"]
                 kind = t.get("kind", "?")
                 extra = {"stochastic": "beta", "myopic": "gamma", "mistakes": "mistake_eps",
                          "skip": "skip_threshold", "equal": "equal_threshold"}.get(kind)
