@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from hrirobust.cli.main import run
+from hrirobust.core import errors
 from hrirobust.core.errors import UsageError
 from hrirobust.cos import tasks
 from hrirobust.cos.mcq import (
@@ -57,7 +58,7 @@ def tiny_t5(tmp_path_factory):
 
 @pytest.fixture(autouse=True)
 def _fresh_warnings(monkeypatch):
-    monkeypatch.setattr(tasks, "_WARNED", set())
+    monkeypatch.setattr(errors, "_WARNED", set())
 
 
 def _json(capsys):
@@ -117,7 +118,7 @@ def test_lambda_beyond_the_stable_range_warns_once(tiny, capsys):
     assert err.count("warning") == 1 and "-9" in err and "|lambda| <= 4" in err
     assert run(argv) == 0
     assert "warning" not in capsys.readouterr().err  # once per process
-    tasks._WARNED.clear()
+    errors._WARNED.clear()
     assert run(["cos-generate", "--model", tiny, "--context", "c", "--prompt", "p", "--lambda",
                 "-1,4", "--max-new-tokens", "2", "--greedy"]) == 0
     assert "warning" not in capsys.readouterr().err  # |lambda| <= 4 is fine

@@ -134,3 +134,17 @@ def test_a_composed_teacher_is_recorded_as_what_it_is():
     assert make_teacher("oracle", beta=1.0).name == "stochastic (beta 1)"
     assert make_teacher("mistakes", beta=2.0).name == "stochastic (beta 2) + mistakes (mistake_eps 0.1)"
     assert make_teacher("myopic").name == "myopic (gamma 0.99)"
+
+
+
+def test_skip_with_negative_returns_warns(capsys, monkeypatch):
+    from hrirobust.core import errors
+
+    monkeypatch.setattr(errors, "_WARNED", set())
+    trajs = synthetic_trajectories(12, 5, np.random.default_rng(0))
+    assert trajs.returns.mean() < 0  # Reacher-like: distance penalties
+    build_dataset(trajs, 3, 3, make_teacher("skip"), np.random.default_rng(0))
+    err = capsys.readouterr().err
+    assert "skip: the mean true return is negative" in err and "above 1" in err
+    build_dataset(trajs, 3, 3, make_teacher("skip", skip_threshold=1.5), np.random.default_rng(0))
+    assert capsys.readouterr().err == ""

@@ -1,6 +1,9 @@
-"""The one error type the CLI turns into a one-line message and exit code 2."""
+"""The one error type the CLI turns into a one-line message and exit code 2, and `warn`, the one
+way library code warns the user."""
 
 from __future__ import annotations
+
+import sys
 
 
 class UsageError(Exception):
@@ -14,3 +17,16 @@ class UsageError(Exception):
 
     def __init__(self, message: str):
         super().__init__(" ".join(str(message).split()))
+
+
+_WARNED: set[str] = set()
+
+
+def warn(message: str) -> None:
+    """One warning line on stderr, at most once per process for the same message."""
+    message = " ".join(str(message).split())
+    if message in _WARNED:
+        return
+    _WARNED.add(message)
+    sys.stderr.write(f"hrirobust: warning: {message}\n")
+    sys.stderr.flush()

@@ -7,28 +7,17 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from hrirobust.core.errors import UsageError
+from hrirobust.core.errors import UsageError, warn  # noqa: F401  (warn: re-exported for cos)
 
 MAX_GRID = 100_000
 STABLE_LAMBDA = 4.0
 """|lambda| beyond which CoS generations tend to become incoherent (thesis sec. 7.10: "a general
 rule of thumb is to choose -4 <= lambda <= 4")."""
 
-_WARNED: set[str] = set()
-
-
-def warn(message: str) -> None:
-    """One warning line on stderr, at most once per process for the same message."""
-    if message in _WARNED:
-        return
-    _WARNED.add(message)
-    sys.stderr.write(f"hrirobust: warning: {message}\n")
-    sys.stderr.flush()
 
 
 def check_finite(value: float, flag: str) -> float:

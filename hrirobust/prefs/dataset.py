@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from hrirobust.core.artifacts import load_artifact, write_artifact
-from hrirobust.core.errors import UsageError
+from hrirobust.core.errors import UsageError, warn
 from hrirobust.core.trajectories import Trajectories
 from hrirobust.prefs.teachers import Teacher
 
@@ -109,6 +109,13 @@ def build_dataset(trajs: Trajectories, n_val: int, n_test: int, teacher: Teacher
         pairs = all_pairs(idx)
         label, oracle, keep = label_pairs(trajs, pairs, teacher, rng, mean_return)
         splits[name] = PairSet(index=idx, pairs=pairs[keep], label=label[keep], oracle=oracle[keep])
+    if teacher.skip_threshold is not None and mean_return < 0 and teacher.skip_threshold < 1:
+        n_pairs = sum(len(all_pairs(parts[name])) for name in SPLITS)
+        kept = sum(len(s) for s in splits.values())
+        warn(f"skip: the mean true return is negative ({mean_return:.3g}), so skip_threshold "
+             f"{teacher.skip_threshold:g} x mean = {teacher.skip_threshold * mean_return:.3g} keeps only pairs "
+             f"whose better return is above it ({kept} of {n_pairs} kept); B-Pref's tasks have positive "
+             "returns. To drop only the worst pairs here, use --skip-threshold above 1 (docs/prefs.md)")
     return PreferenceDataset(trajectories=trajs, splits=splits,
                              teacher=dataclasses.asdict(teacher) | {"mean_return": mean_return, "name": teacher.name})
 
