@@ -16,6 +16,8 @@ vars:
   population: docs/populations/rigid.yaml
   pop_steps: 1200000
   pop_log_std: -1.5
+  min_success: 0.8
+  retries: 3
   robot_steps: 400000
   robust_steps: 200000
   adv_steps: 160000
@@ -26,7 +28,7 @@ vars:
   seed: 0
 steps:
   - name: pop
-    run: hrirobust human-cooptimize --population {population!q} --steps {pop_steps} --num-envs 16 --set ppo.n_steps=100 --set ppo.minibatch_size=400 --set ppo.hidden=64,64 --set ppo.max_log_std_start={pop_log_std} --set ppo.max_log_std={pop_log_std} --eval-episodes 100 --jobs {jobs} --seed {seed} --out {out!q}/pop
+    run: hrirobust human-cooptimize --population {population!q} --steps {pop_steps} --num-envs 16 --set ppo.n_steps=100 --set ppo.minibatch_size=400 --set ppo.hidden=64,64 --set ppo.max_log_std_start={pop_log_std} --set ppo.max_log_std={pop_log_std} --eval-episodes 100 --min-success {min_success} --retries {retries} --jobs {jobs} --seed {seed} --out {out!q}/pop
     deps: ["{population}"]
     outs: ["{out}/pop"]
 
