@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import ipaddress
 import os
 import signal
@@ -48,7 +49,7 @@ def bind(host: str, port: int) -> socket.socket:
         sock.listen(64)
     except OSError as e:
         sock.close()
-        if e.errno == 98:  # EADDRINUSE
+        if e.errno == errno.EADDRINUSE:
             raise UsageError(f"--port {port} on {host} is in use by another program; choose another "
                              "--port (0 picks a free one)") from None
         raise UsageError(f"cannot listen on {host}:{port}: {e.strerror}; choose another --host or --port") from None

@@ -29,7 +29,7 @@ from typing import Optional
 
 import torch
 
-from hrirobust.core.errors import UsageError
+from hrirobust.core.errors import UsageError, warn
 from hrirobust.cos.batch import (
     decoder_start_id,
     encode,
@@ -43,7 +43,7 @@ from hrirobust.cos.batch import (
 )
 from hrirobust.cos.models import ModelOptions, branch_ids, decode, load_model, prompt_style
 from hrirobust.cos.steer import Sampling, choose_tokens, cos_logprobs_multi
-from hrirobust.cos.tasks import parse_lambdas, read_jsonl, warn, warn_unstable, write_jsonl
+from hrirobust.cos.tasks import parse_lambdas, read_jsonl, warn_unstable, write_jsonl
 
 
 @dataclasses.dataclass(frozen=True)

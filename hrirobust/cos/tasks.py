@@ -11,7 +11,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from hrirobust.core.errors import UsageError, warn  # noqa: F401  (warn: re-exported for cos)
+from hrirobust.core.errors import UsageError, warn
 
 MAX_GRID = 100_000
 STABLE_LAMBDA = 4.0
