@@ -129,7 +129,9 @@ def test_single_env_api_and_reward_is_sum_of_terms(env_id):
 
 def test_feature_layouts_follow_thesis():
     itch, feed = ItchScratchingVecEnv(1), FeedingVecEnv(1)
-    assert len(itch.feature_names) == 43 and itch.feature_tags.count("causal") == 19
+    # the thesis' 43 (19 causal) in its order, then the two forces the reward reads (EPIC's closed form)
+    assert len(itch.feature_names) == 45 and itch.feature_tags.count("causal") == 21
+    assert itch.feature_names[42] == "scratched" and itch.feature_names[43:] == ("force_at_target", "force_nonarm")
     assert itch.feature_tags.count("indicator") == 1 and "scratched" in itch.feature_names
     assert len(feed.feature_names) == 40 and feed.feature_tags.count("causal") == 19
     assert itch.obs_dims == {"robot": 30, "human": 34} and feed.obs_dims == {"robot": 25, "human": 10}

@@ -98,3 +98,72 @@ def test_feeding_true_reward_on_features_matches_the_env():
         _, rew, _, _, info = env.step(rng.uniform(-1, 1, (4, 7)))
         np.testing.assert_allclose(fn(info["features"]), rew, rtol=1e-5, atol=1e-4)
     env.close()
+
+
+ITCH = "hrirobust/ItchScratchingStaticHuman-v0"
+
+
+def test_itch_true_reward_on_features_matches_the_env():
+    """ItchScratchingStaticHuman's reward recomputed from each step's feature row equals the env's,
+    on random actions (distance, action, velocity terms) ..."""
+    from hrirobust.rl.vec import make_vec_env
+
+    env = make_vec_env(ITCH, 4)
+    fn = true_reward_on_features(ITCH, env.feature_names)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        _, rew, _, _, info = env.step(rng.uniform(-1, 1, (4, 7)))
+        np.testing.assert_allclose(fn(info["features"]), rew, rtol=1e-5, atol=1e-4)
+    env.close()
+
+
+@pytest.mark.parametrize("weights", [None, "rigid"])
+def test_itch_true_reward_on_features_matches_the_env_in_contact(weights):
+    """... and on steps in contact with the arm, with the env's weights: a touch at the itch that
+    scratches, pressing past 10 N (high_force), then pressing away from the itch (force_nontarget)."""
+    import mujoco
+
+    from hrirobust.envs.assistive.itch import ItchScratchingVecEnv, itch_local, place_tool
+
+    env = ItchScratchingVecEnv(1, itch_s=0.75, itch_theta=0.0, reward_weights=weights)
+    env.hold_still("human")  # the static person of the robot-only id
+    names = list(env.feature_names)
+    fn = true_reward_on_features(ITCH, names, reward_weights=weights)
+    env.reset(seed=0)
+    place_tool(env, 0, 0.01)
+    m, d = env.model, env.datas[0]
+    jdof = m.jnt_dofadr[m.actuator_trnid[env.r_act, 0]]
+    seen = dict.fromkeys(("reward_scratch", "reward_high_force", "reward_force_nontarget"), 0.0)
+    for k in range(10):
+        a = np.zeros(7)
+        if k:  # drive the tip into the skin along its normal
+            normal = env.limb_mat[0] @ np.array([np.cos(env.itch_theta[0]), np.sin(env.itch_theta[0]), 0.0])
+            jp = np.zeros((3, m.nv))
+            mujoco.mj_jacSite(m, d, jp, None, env.tool_site)
+            J = jp[:, jdof]
+            a = J.T @ np.linalg.solve(J @ J.T + 1e-4 * np.eye(3), -normal)
+            a = a / np.abs(a).max()
+        if k == 5:  # the itch moves 5 cm up the forearm: the contact is no longer at the target
+            env.itch_limb[0], env.itch_pt[0] = (v[0] for v in itch_local(np.array([0.65]), np.array([0.0])))
+        _, _, _, _, info = env.step({"robot": a[None], "human": np.zeros((1, env.act_dims["human"]))})
+        terms = info["reward_terms"]
+        for t in seen:
+            seen[t] = min(seen[t], -abs(terms[t][0]))
+        for f in ("force_at_target", "force_nonarm"):
+            assert info["features"][0, names.index(f)] == pytest.approx(info[f][0], rel=1e-6)
+        np.testing.assert_allclose(fn(info["features"]), sum(terms.values()), rtol=1e-5, atol=1e-4)
+    assert all(v < 0 for v in seen.values()), seen  # every force term was exercised
+    env.close()
+
+
+def test_itch_true_reward_needs_the_force_features():
+    from hrirobust.envs.assistive.itch import ItchScratchingVecEnv
+
+    names = [n for n in ItchScratchingVecEnv.feature_names if n not in ("force_at_target", "force_nonarm")]
+    with pytest.raises(UsageError, match="regenerate"):
+        true_reward_on_features(ITCH, names)
+    with pytest.raises(UsageError, match="reward_weights"):
+        true_reward_on_features(ITCH, ItchScratchingVecEnv.feature_names, reward_weights="nope")
+    with pytest.raises(UsageError, match="human's action"):
+        true_reward_on_features("hrirobust/ItchScratching-v0", ItchScratchingVecEnv.feature_names)

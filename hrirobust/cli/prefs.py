@@ -34,6 +34,8 @@ def register(app: typer.Typer) -> None:
         equal_threshold: Annotated[Optional[float], Opt("--equal-threshold", help="Equal teacher margin, fraction of |mean true return| (preset 0.1).")] = None,
         mistake_eps: Annotated[Optional[float], Opt("--mistake-eps", help="Mistakes teacher flip probability (preset 0.1).")] = None,
         max_steps: Annotated[Optional[int], Opt("--max-steps", help="Cut episodes at this many steps.")] = None,
+        heldout_labels: Annotated[Optional[str], Opt("--heldout-labels", help="Who labels val and test: oracle (default, as the papers) or teacher.")] = None,
+        heldout_from: Annotated[Optional[Path], Opt("--heldout-from", help="Take the val and test trajectories from this preference set (same env and features).")] = None,
         seed: Seed = None,
         config: ConfigFile = None,
         sets: Sets = None,
@@ -41,6 +43,10 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Roll an expert out with epsilon-greedy noise, hold out disjoint validation and test
         trajectories, and label all pairs in each set with a simulated teacher (B-Pref noise).
+
+        The held-out trajectories depend on the seed only, so S, M and L of one seed share one
+        test set; val and test are labelled by the oracle unless --heldout-labels teacher; every
+        split holds equal numbers of trajectories per noise level.
 
         Example: hrirobust prefs-generate --env hrirobust/Reacher-v0 --policy runs/expert
         --size L --teacher oracle --out runs/prefs-L
@@ -66,15 +72,21 @@ def register(app: typer.Typer) -> None:
         cfg = resolve_config(
             GenerateConfig, config, sets or [], env=env, source=source, size=size, epsilons=epsilons,
             val=val, test=test, teacher=teacher, beta=beta, gamma=gamma, skip_threshold=skip_threshold,
-            equal_threshold=equal_threshold, mistake_eps=mistake_eps, max_steps=max_steps, seed=seed,
+            equal_threshold=equal_threshold, mistake_eps=mistake_eps, max_steps=max_steps,
+            heldout_labels=heldout_labels, seed=seed,
         )
         rng = make_rng(cfg.seed)
-        inputs = list(policy or []) + list(trajectories or [])
+        inputs = list(policy or []) + list(trajectories or []) + ([heldout_from] if heldout_from else [])
+        held = None
+        if heldout_from is not None:
+            from hrirobust.prefs.dataset import load_dataset
+
+            held = load_dataset(heldout_from, "--heldout-from")
         if cfg.source == "trajectories":
             if not trajectories:
                 raise UsageError("--source trajectories needs at least one --trajectories artifact")
             trajs = Trajectories.concat([load_trajectories(t) for t in trajectories])
-            ds = from_trajectories(trajs, cfg, rng)
+            ds = from_trajectories(trajs, cfg, rng, held, str(heldout_from))
         else:
             from hrirobust.rl.policies import load_policy
 
@@ -85,12 +97,13 @@ def register(app: typer.Typer) -> None:
                 pol = load_policy(p)
                 check_policy(pol, str(p), cfg.env)
                 policies.append(pol)
-            ds = generate(policies, cfg, rng)
+            ds = generate(policies, cfg, rng, held, str(heldout_from))
         save_dataset(out, ds, config=cfg, inputs=inputs)
         result = {"out": str(out), "env": ds.env_id, "trajectories": len(ds.trajectories)}
         for name, s in ds.splits.items():
             result[f"{name} pairs"] = len(s)
         result["disagree with oracle (train)"] = round(ds.splits["train"].disagreement, 4)
+        result["held-out labels"] = ds.heldout_labels
         r = ds.trajectories.returns
         result["true return mean/min/max"] = f"{r.mean():.2f} / {r.min():.2f} / {r.max():.2f}"
         emit(result, fmt)

@@ -167,9 +167,21 @@ def on_features(f: Callable[[np.ndarray], np.ndarray]) -> RewardFn:
     return lambda obs, action, next_obs, features: f(features)
 
 
-def true_reward_on_features(env_id: str, feature_names: Sequence[str]) -> Callable[[np.ndarray], np.ndarray]:
-    """The env's true per-step reward as a function of feature rows, where it has a closed form."""
+ITCH_ROBOT_ONLY = "hrirobust/ItchScratchingStaticHuman-v0"
+
+
+def true_reward_on_features(env_id: str, feature_names: Sequence[str],
+                            reward_weights: str | dict | None = None) -> Callable[[np.ndarray], np.ndarray]:
+    """The env's true per-step reward as a function of feature rows, where it has a closed form.
+
+    `reward_weights` (itch only): the env's `reward_weights` argument (a preset name or a mapping);
+    None takes the weights the env id is registered with (the defaults for the static-human id).
+    """
     names = list(feature_names)
+    if env_id == ITCH_ROBOT_ONLY:
+        return _itch_true_reward(names, reward_weights if reward_weights is not None else _registered_weights(env_id))
+    if reward_weights is not None:
+        raise UsageError(f"--reward true: reward weights apply to {ITCH_ROBOT_ONLY} only, not {env_id}")
     if env_id == "hrirobust/Reacher-v0":
         from hrirobust.envs.reacher import reacher_reward_terms
 
@@ -183,10 +195,59 @@ def true_reward_on_features(env_id: str, feature_names: Sequence[str]) -> Callab
         return reacher
     if env_id == "hrirobust/FeedingStaticHuman-v0":
         return _feeding_true_reward(names)
+    if env_id == "hrirobust/ItchScratching-v0":
+        raise UsageError(
+            f"--reward true: {env_id}'s reward has the human's action term, which is not a feature; "
+            f"use the robot-only {ITCH_ROBOT_ONLY} (closed form) or compare two learned rewards"
+        )
     raise UsageError(
         f"--reward true: {env_id} has no closed-form true reward on its features (its reward "
         "depends on the previous state); compare two learned rewards instead"
     )
+
+
+def _registered_weights(env_id: str):
+    """The `reward_weights` an env id is registered with (None: the task's defaults)."""
+    import gymnasium as gym
+
+    from hrirobust.envs import register_envs
+
+    register_envs()
+    return (gym.spec(env_id).kwargs or {}).get("reward_weights")
+
+
+def _itch_true_reward(names: list[str], reward_weights) -> Callable[[np.ndarray], np.ndarray]:
+    """Itch Scratching's robot reward terms (`hrirobust.envs.assistive.itch`) recomputed from one
+    feature row, with the env's weights. The human's action term is zero for the static person
+    of ItchScratchingStaticHuman-v0 (zero actions), so it is left out."""
+    from hrirobust.envs.assistive.core import CONTROL_DT, resolve_weights
+    from hrirobust.envs.assistive.itch import FORCE_LIMIT, PRESETS, WEIGHTS
+
+    w = resolve_weights(reward_weights, WEIGHTS, PRESETS)
+    need = ("force_at_target", "force_nonarm", "scratched", "robot_force_on_human")
+    missing = [n for n in need if n not in names]
+    if missing:
+        raise UsageError(
+            f"--reward true: these {ITCH_ROBOT_ONLY} features lack {', '.join(missing)} (made before they "
+            "were features); regenerate the data (prefs-generate, or roll the policy out again)"
+        )
+    col = {n: i for i, n in enumerate(names)}
+    diff = [col[f"tool_minus_target_{c}"] for c in "xyz"]
+    act = [col[f"action_{i}"] for i in range(7)]
+    tool, prev = [col[f"tool_pos_{c}"] for c in "xyz"], [col[f"prev_tool_pos_{c}"] for c in "xyz"]
+
+    def itch(x: np.ndarray) -> np.ndarray:
+        x = x.astype(np.float64)
+        f_t, f_h = x[:, col["force_at_target"]], x[:, col["robot_force_on_human"]]
+        return (-w["distance"] * np.linalg.norm(x[:, diff], axis=1)
+                - w["action"] * np.linalg.norm(x[:, act], axis=1)
+                + w["scratch"] * x[:, col["scratched"]]
+                - w["velocity"] * np.linalg.norm(x[:, tool] - x[:, prev], axis=1) / CONTROL_DT
+                - w["force_nontarget"] * np.maximum(f_h - f_t, 0.0)
+                - w["high_force"] * f_t * (f_t >= FORCE_LIMIT)
+                - w["contact_nonarm"] * x[:, col["force_nonarm"]])
+
+    return itch
 
 
 def _feeding_true_reward(names: list[str]) -> Callable[[np.ndarray], np.ndarray]:

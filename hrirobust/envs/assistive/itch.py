@@ -39,6 +39,9 @@ w = 0.05 per N (the weight Assistive Gym gives high forces at the target); our c
 whole setting is `itch_mode="two_point", reward_weights="rigid", max_episode_steps=100,
 robot_observes_target=False`.
 
+Features (`FEATURES`, 45): the thesis' 43 in its order, then `force_at_target` and `force_nonarm`,
+so that every robot reward term is a function of one feature row (`reward.epic`'s true reward).
+
 Observations. Robot (30): tool position (3), tool orientation quaternion (4), tool - target (3),
 target (3), 7 joint angles, shoulder (3), elbow (3), wrist (3), tool force (1);
 `robot_observes_target=False` drops the two target entries (24 dims) for the thesis' ch. 5/6
@@ -103,7 +106,16 @@ FEATURES = (
     + [(f"robot_joint_{i}", "distractor") for i in range(7)]
     + [(n, "distractor") for n in _xyz("shoulder_pos") + _xyz("elbow_pos") + _xyz("wrist_pos")]
     + [("scratched", "indicator")]
+    # not in the thesis' 43: the two forces the reward reads that no other feature carries, so that
+    # the reward is a function of one feature row (EPIC to the true reward, `reward.epic`)
+    + [("force_at_target", "causal"), ("force_nonarm", "causal")]
 )
+"""Per-step features: the thesis' 43 (§3.6: 19 causal, 23 distractor, the `scratched` indicator)
+in its order, then `force_at_target` (the tool's force near the itch: force_nontarget and
+high_force) and `force_nonarm` (robot force on the person off the arms: contact_nonarm, weight 0
+but in the "rigid" preset). Every reward term of the robot (all but human_action) is a function of
+one row: distance of tool_minus_target, action of action_*, scratch of scratched, velocity of
+tool_pos - prev_tool_pos, the force terms of robot_force_on_human and the two forces."""
 
 
 def itch_local(s: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -295,7 +307,7 @@ class ItchScratchingVecEnv(MujocoTask):
         features = np.concatenate([
             self.tool_pos, diff, self.tool_force[:, None], a_robot, prev_tool, self.force_on_human[:, None],
             prev_force[:, None], self.tool_quat, self.target, self.qpos[:, self.r_qadr], self.joints.reshape(-1, 9),
-            scratched[:, None].astype(float)], 1).astype(np.float32)
+            scratched[:, None].astype(float), f_t[:, None], self.force_nonarm[:, None]], 1).astype(np.float32)
         self.prev_tool = self.tool_pos.copy()
         extra = {
             "scratched": scratched, "scratches": self.scratches.copy(), "tool_force": self.tool_force.copy(),
