@@ -34,6 +34,8 @@ seed, metrics, policy specs), `<name>-human.safetensors`, `<name>-robot.safetens
 
 from __future__ import annotations
 
+import concurrent.futures as cf
+
 import dataclasses
 import math
 import re
@@ -377,18 +379,18 @@ def cooptimize(cfg: CooptimizeConfig, out: str | Path) -> dict:
                 "seed": 0, "total_steps": cfg.base_steps}).result()
             task.advance(1)
             jobs = [{**j, "init": {"specs": base["specs"], "states": base["states"]}} for j in jobs]
-        todo = list(range(len(jobs)))
-        while todo:
-            futures = [(i, ex.submit(train_member, {**jobs[i], "attempt": attempts[i]})) for i in todo]
-            retry = []
-            for i, f in futures:
+        # a member below min_success is resubmitted as soon as it is known, so the workers stay busy
+        pending = {ex.submit(train_member, {**jobs[i], "attempt": 0}): i for i in range(len(jobs))}
+        while pending:
+            done, _ = cf.wait(list(pending), return_when=cf.FIRST_COMPLETED)
+            for f in done:
+                i = pending.pop(f)
                 results[i] = f.result()
                 attempts[i] += 1
                 if _passed(results[i]["metrics"], cfg.min_success) is False and attempts[i] <= cfg.retries:
-                    retry.append(i)
+                    pending[ex.submit(train_member, {**jobs[i], "attempt": attempts[i]})] = i
                 else:
                     task.advance(1)
-            todo = retry
     task.close()
     wall = time.perf_counter() - t0
     failed = [m["name"] for m, r in zip(spec["members"], results) if _passed(r["metrics"], cfg.min_success) is False]
