@@ -19,6 +19,7 @@ vars:
   min_success: 0.8
   retries: 3
   robot_steps: 400000
+  robot_log_std: -1.5
   robust_steps: 200000
   adv_steps: 160000
   rounds: 3
@@ -33,12 +34,12 @@ steps:
     outs: ["{out}/pop"]
 
   - name: vanilla
-    run: hrirobust rigid-personalize --human {out!q}/pop#s0 --steps {robot_steps} --seed {seed} --out {out!q}/vanilla
+    run: hrirobust rigid-personalize --human {out!q}/pop#s0 --steps {robot_steps} --set ppo.max_log_std_start={robot_log_std} --set ppo.max_log_std={robot_log_std} --seed {seed} --out {out!q}/vanilla
     deps: [pop]
     outs: ["{out}/vanilla"]
 
   - name: gleave
-    run: hrirobust rigid-personalize --human {out!q}/pop#s0 --human {out!q}/pop#s1 --human {out!q}/pop#s2 --set bc_weight=0 --steps {robot_steps} --seed {seed} --out {out!q}/gleave
+    run: hrirobust rigid-personalize --human {out!q}/pop#s0 --human {out!q}/pop#s1 --human {out!q}/pop#s2 --set bc_weight=0 --steps {robot_steps} --set ppo.max_log_std_start={robot_log_std} --set ppo.max_log_std={robot_log_std} --seed {seed} --out {out!q}/gleave
     deps: [pop]
     outs: ["{out}/gleave"]
 
@@ -53,7 +54,7 @@ steps:
     outs: ["{out}/frontier-vanilla"]
 
   - name: robust-gt
-    run: hrirobust rigid-robustify --robot {out!q}/vanilla --frontier {out!q}/frontier-vanilla --human {out!q}/pop#s0 --rate 0.15 --steps {robust_steps} --seed {seed} --out {out!q}/robust-gt
+    run: hrirobust rigid-robustify --robot {out!q}/vanilla --frontier {out!q}/frontier-vanilla --human {out!q}/pop#s0 --rate 0.15 --steps {robust_steps} --set ppo.max_log_std_start={robot_log_std} --set ppo.max_log_std={robot_log_std} --seed {seed} --out {out!q}/robust-gt
     deps: [frontier-vanilla]
     outs: ["{out}/robust-gt"]
 
