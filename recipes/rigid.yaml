@@ -20,6 +20,7 @@ vars:
   retries: 3
   robot_steps: 400000
   robot_log_std: -1.5
+  gleave_steps: 1200000
   robust_steps: 200000
   adv_steps: 160000
   rounds: 3
@@ -39,7 +40,7 @@ steps:
     outs: ["{out}/vanilla"]
 
   - name: gleave
-    run: hrirobust rigid-personalize --human {out!q}/pop#s0 --human {out!q}/pop#s1 --human {out!q}/pop#s2 --set bc_weight=0 --steps {robot_steps} --set ppo.max_log_std_start={robot_log_std} --set ppo.max_log_std={robot_log_std} --seed {seed} --out {out!q}/gleave
+    run: hrirobust rigid-personalize --human {out!q}/pop#s0 --human {out!q}/pop#s1 --human {out!q}/pop#s2 --set bc_weight=0 --steps {gleave_steps} --set ppo.max_log_std_start={robot_log_std} --set ppo.max_log_std={robot_log_std} --seed {seed} --out {out!q}/gleave
     deps: [pop]
     outs: ["{out}/gleave"]
 
