@@ -7,10 +7,14 @@ synthetic members drawn per row and episode (`MixtureVecEnv`), each row's window
 freshly initialised 100 x 100 policies (the speed does not depend on what they learned). PALM
 trains `PalmPolicy` with `palm_aux_loss` (L_pred with its GRU encoder and decoder, L_BC); plain PPO
 trains a `Policy` of the same actor-critic sizes on the same observation with no auxiliary loss
-(the engine's closed-form step where it applies). `cost_ratio_vs_ppo` is PALM's CPU seconds per
-env step over plain PPO's (CPU time is less sensitive to other jobs than wall time; the wall
-ratio is reported beside it). `adapt_seconds` is the wall time of `palm.evaluate.adapt`: 25
-episodes with a new human, then 5 gradient steps on L_pred with held-out selection.
+(the engine's closed-form step where it applies; PALM's is `hrirobust.palm.fast`). Both first
+train one untimed iteration, so that one-off costs (torch imports its compiler stack on the first
+optimiser it makes, about 1.5 CPU-s here) land on neither; then each trains its steps in `ROUNDS`
+parts, alternating with the other (ppo, palm, ppo, palm), so that a change of load on a shared
+machine weighs on both. `cost_ratio_vs_ppo` is PALM's CPU seconds per env step over plain PPO's
+(CPU time is less sensitive to other jobs than wall time; the wall ratio is reported beside it).
+`adapt_seconds` is the wall time of `palm.evaluate.adapt`: 25 episodes with a new human, then 5
+gradient steps on L_pred with held-out selection.
 """
 
 from __future__ import annotations
@@ -23,6 +27,8 @@ import numpy as np
 NAME = "palm"
 DESCRIPTION = "PALM training cost per env step vs plain PPO on the same population vector env; palm-adapt wall time"
 ENV_ID = "hrirobust/AssistiveReacher-v0"
+ROUNDS = 2
+"""Each training runs its steps in this many parts, alternating with the other's."""
 
 
 def _members(n: int, seed: int) -> list[dict]:
@@ -48,27 +54,42 @@ def run(quick: bool = False) -> dict:
     from hrirobust.palm.evaluate import AdaptConfig, adapt
     from hrirobust.palm.model import palm_aux_loss
     from hrirobust.palm.train import PalmConfig, _palm_ppo, build_train_env, make_palm_policy
+    from hrirobust.rl import ppo_fast
     from hrirobust.rl.policies import make_policies
-    from hrirobust.rl.ppo import train_ppo
+    from hrirobust.rl.ppo import PPOConfig, train_ppo
 
     torch.set_num_threads(1)
     ppo = dataclasses.replace(_palm_ppo(), total_steps=10_240 if quick else 51_200)
     cfg = PalmConfig(ppo=ppo)
     members = _members(12, 0)
-    out: dict = {"env": ENV_ID, "members": len(members), "steps": ppo.total_steps, "num_envs": ppo.num_envs,
-                 "n_steps": ppo.n_steps, "epochs": ppo.epochs, "minibatch_size": ppo.minibatch_size,
-                 "hidden": list(ppo.hidden), "torch_threads": 1}
-    runs = {}
-    for name in ("ppo", "palm"):
-        env = build_train_env(ENV_ID, {}, members, ppo.num_envs, cfg.window, "palm", 0)
+    out: dict = {"env": ENV_ID, "members": len(members), "steps": ppo.total_steps, "rounds": ROUNDS,
+                 "num_envs": ppo.num_envs, "n_steps": ppo.n_steps, "epochs": ppo.epochs,
+                 "minibatch_size": ppo.minibatch_size, "hidden": list(ppo.hidden), "torch_threads": 1}
+
+    def train(name: str, p: PPOConfig):
+        env = build_train_env(ENV_ID, {}, members, p.num_envs, cfg.window, "palm", 0)
         if name == "palm":
             pols, aux = {"agent": make_palm_policy(cfg, env)}, palm_aux_loss(cfg.weights())
         else:
-            pols, aux = make_policies(env, ppo, 0), None
+            pols, aux = make_policies(env, p, 0), None
         t0, c0 = time.perf_counter(), time.process_time()
-        res = train_ppo(env, ppo, seed=0, aux_loss=aux, policies=pols)
-        runs[name] = (time.perf_counter() - t0, time.process_time() - c0, res.global_step, res.policies["agent"])
+        res = train_ppo(env, p, seed=0, aux_loss=aux, policies=pols)
         env.close()
+        return time.perf_counter() - t0, time.process_time() - c0, res.global_step, res.policies["agent"]
+
+    # one untimed iteration of each first: one-off costs (imports torch makes on its first optimiser,
+    # first calls) would otherwise land on whichever training runs first; then each trains its
+    # steps in ROUNDS alternating parts (ppo, palm, ppo, palm), so that a change of the machine's
+    # load during the bench weighs on both
+    for name in ("ppo", "palm"):
+        train(name, dataclasses.replace(ppo, total_steps=ppo.batch_size))
+    part = dataclasses.replace(ppo, total_steps=ppo.total_steps // ROUNDS)
+    runs = {"ppo": [0.0, 0.0, 0, None], "palm": [0.0, 0.0, 0, None]}
+    for _ in range(ROUNDS):
+        for name in ("ppo", "palm"):
+            wall, cpu, steps, policy = train(name, part)
+            r = runs[name]
+            r[0], r[1], r[2], r[3] = r[0] + wall, r[1] + cpu, r[2] + steps, policy
     for name, (wall, cpu, steps, _) in runs.items():
         out[f"{name}_wall_s"] = round(wall, 2)
         out[f"{name}_cpu_s"] = round(cpu, 2)
@@ -76,6 +97,8 @@ def run(quick: bool = False) -> dict:
     out["cost_ratio_vs_ppo"] = round(runs["palm"][1] / runs["ppo"][1], 3)
     out["cost_ratio_wall"] = round(runs["palm"][0] / runs["ppo"][0], 3)
     policy = runs["palm"][3]
+    out["palm_fast_update"] = ppo_fast.applies(policy, ppo, palm_aux_loss(cfg.weights()))
+    out["ppo_fast_update"] = ppo_fast.applies(runs["ppo"][3], ppo)
     meta = {"env_id": ENV_ID, "env_kwargs": {}, "window": cfg.window, "c_kl": cfg.c_kl}
     new_human = _members(1, 99)[0]
     t0 = time.perf_counter()

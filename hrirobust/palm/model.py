@@ -72,6 +72,10 @@ class TailLayout:
         return slice(s, s + self.ident_dim)
 
 
+_GRU = getattr(torch, "gru", None)
+"""The op `nn.GRU.forward` calls after its checks (`torch._VF.gru`); acting calls it directly."""
+
+
 def _mlp(sizes, act=nn.Tanh, last_act=False) -> nn.Sequential:
     layers: list[nn.Module] = []
     for i in range(len(sizes) - 1):
@@ -247,12 +251,39 @@ class PalmPolicy(Policy):
         return self.id_enc(ident if ident.shape[1] else torch.zeros(x.shape[0], 1))
 
     def heads(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        return self._cached("heads", x, self._heads)
+        if self.training and torch.is_grad_enabled():
+            return self._cached("heads", x, self._heads)
+        return super().heads(torch.cat([x[:, self.layout.current], self._features(x)], 1))
+
+    def _features(self, x: torch.Tensor) -> torch.Tensor:
+        """`encode(x)[0]` without the parts acting does not need (PALM's log sigma, the module
+        call's checks): what rollouts and deployments read, for PALM and RNN."""
+        m = self.method
+        if m not in ("palm", "rnn") or _GRU is None:
+            return self.encode(x)[0]
+        g = self.gru
+        win = self.window(x)
+        h0 = torch.zeros(1, win.shape[0], g.hidden_size)
+        h = _GRU(win, h0, [g.weight_ih_l0, g.weight_hh_l0, g.bias_ih_l0, g.bias_hh_l0], True, 1, 0.0, False,
+                 False, True)[1][0]
+        f = nn.functional.linear(h, self.head.weight, self.head.bias)
+        return torch.tanh(f) if m == "rnn" else f
 
     def _heads(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         z, _ = self.encode(x)
         cur = x[:, self.layout.current]
         return super().heads(torch.cat([cur, z], 1))
+
+    # -- the engine's closed-form step (`hrirobust.rl.ppo_fast.applies`) --
+    def closed_form_applies(self, cfg, aux_loss) -> bool:
+        from hrirobust.palm import fast
+
+        return fast.applies(self, cfg, aux_loss)
+
+    def closed_form_stepper(self, opt, cfg, aux_loss):
+        from hrirobust.palm import fast
+
+        return fast.minibatch_stepper(self, opt, cfg, aux_loss)
 
     @torch.no_grad()
     def latent(self, obs: np.ndarray) -> np.ndarray:
@@ -333,21 +364,32 @@ def bc_loss(policy: PalmPolicy, x: torch.Tensor, raw: torch.Tensor) -> torch.Ten
     return (policy.actor(x) - expert).square().sum(-1).mean()
 
 
-def palm_aux_loss(weights: LossWeights, use_bc: bool = True):
-    """The `train_ppo` auxiliary loss of Alg. 3, (lambda_pred L_pred + lambda_BC L_BC) / lambda_PPO.
+@dataclasses.dataclass(frozen=True)
+class PalmAuxLoss:
+    """The `train_ppo` auxiliary loss of Alg. 3 (`palm_aux_loss`); `hrirobust.palm.fast` knows its
+    gradient in closed form."""
 
-    The engine's loss is L_PPO + aux; dividing the other terms by lambda_PPO gives
-    lambda_PPO L_PPO + lambda_pred L_pred + lambda_BC L_BC up to the overall factor lambda_PPO,
-    which Adam's step does not depend on (the gradient-norm clip then applies to the scaled sum)."""
+    weights: LossWeights
+    use_bc: bool = True
 
-    def aux(policy: PalmPolicy, mb: dict) -> torch.Tensor:
+    def __call__(self, policy: PalmPolicy, mb: dict) -> torch.Tensor:
+        weights = self.weights
         x, raw = mb["obs"], mb["raw_obs"]
         total = torch.zeros(())
         if weights.pred and policy.method in PRED_METHODS and not policy.frozen_encoder:
             total = total + weights.pred * pred_loss(policy, x, raw, weights.c_kl)
-        if use_bc and weights.bc:
+        if self.use_bc and weights.bc:
             total = total + weights.bc * bc_loss(policy, x, raw)
         policy.clear_cache()  # the next forward pass comes after this minibatch's update
         return total / weights.ppo
 
-    return aux
+
+def palm_aux_loss(weights: LossWeights, use_bc: bool = True) -> PalmAuxLoss:
+    """The `train_ppo` auxiliary loss of Alg. 3, (lambda_pred L_pred + lambda_BC L_BC) / lambda_PPO.
+
+    The engine's loss is L_PPO + aux; dividing the other terms by lambda_PPO gives
+    lambda_PPO L_PPO + lambda_pred L_pred + lambda_BC L_BC up to the overall factor lambda_PPO,
+    which Adam's step does not depend on (the gradient-norm clip then applies to the scaled sum).
+    For PALM and RNN robots the engine takes the closed-form step of this loss
+    (`hrirobust.palm.fast`; `PalmPolicy.closed_form_applies`), with the same gradients."""
+    return PalmAuxLoss(weights, use_bc)

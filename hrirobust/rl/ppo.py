@@ -4,7 +4,8 @@ Each iteration of `train_ppo` collects `n_steps` from a same-step-autoreset vect
 (`hrirobust.rl.collect.Collector`), computes GAE advantages (`compute_gae`), then runs `epochs` passes of
 minibatch updates of the clipped objective (`ppo_update`). The minibatch step, `minibatch_step`,
 is autograd on public torch APIs; where `hrirobust.rl.ppo_fast.applies` (plain MLP, no auxiliary
-loss, no value clipping, a checked torch) `ppo_fast` computes the same step in closed form.
+loss, no value clipping, a checked torch; or a policy that brings its own closed-form step for its
+auxiliary loss, as PALM's does) `ppo_fast` computes the same step in closed form.
 
 Hooks: `reward_fn` (`hrirobust.core.rewards.RewardFn`) replaces the env's reward, on the whole
 batch of envs at once; `aux_loss(policy, minibatch) -> scalar tensor` is added to every
@@ -286,8 +287,8 @@ def ppo_update(policy: Policy, opt: torch.optim.Optimizer, batch: dict, cfg: PPO
                aux_loss: AuxLoss | None = None, fast: bool = False) -> dict[str, float]:
     """`cfg.epochs` passes of clipped-objective minibatch updates over one flat batch (keys obs,
     actions, logp, values, adv, returns[, raw_obs]); returns the mean stats. `fast` takes
-    `ppo_fast`'s closed-form step, for a policy where `ppo_fast.applies`."""
-    step = (ppo_fast.minibatch_stepper(policy, opt, cfg) if fast
+    `ppo_fast`'s closed-form step (of L_PPO + `aux_loss`), for a policy where `ppo_fast.applies`."""
+    step = (ppo_fast.minibatch_stepper(policy, opt, cfg, aux_loss) if fast
             else functools.partial(minibatch_step, policy, opt, cfg=cfg, aux_loss=aux_loss))
     rows = []
     policy.train()

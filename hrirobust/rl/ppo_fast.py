@@ -39,29 +39,45 @@ def available() -> bool:
 
 
 def applies(policy: Policy, cfg, aux_loss=None) -> bool:
-    """Whether `policy`'s update under `cfg` (a `PPOConfig`) can take the fast path: a plain
-    `Policy` (a subclass may change the network) with tanh or relu, no auxiliary loss, no value
-    clipping, `cfg.fast_update`, and `available()`."""
-    return (cfg.fast_update and aux_loss is None and not cfg.clip_vloss and type(policy) is Policy
-            and policy.activation in ("tanh", "relu") and available())
+    """Whether `policy`'s update under `cfg` (a `PPOConfig`) can take a closed-form step:
+    `cfg.fast_update`, no value clipping, `available()`, and either a plain `Policy` (a subclass
+    may change the network) with tanh or relu and no auxiliary loss, or a policy with its own
+    closed-form step for `aux_loss` (`closed_form_applies(cfg, aux_loss)`, see `minibatch_stepper`)."""
+    if not (cfg.fast_update and not cfg.clip_vloss):
+        return False
+    if type(policy) is not Policy:
+        own = getattr(policy, "closed_form_applies", None)
+        return own is not None and available() and bool(own(cfg, aux_loss))
+    return aux_loss is None and policy.activation in ("tanh", "relu") and available()
 
 
-def minibatch_stepper(policy: Policy, opt: torch.optim.Optimizer, cfg) -> Callable[[dict], torch.Tensor]:
+def minibatch_stepper(policy: Policy, opt: torch.optim.Optimizer, cfg, aux_loss=None) -> Callable[[dict], torch.Tensor]:
     """A function that takes one minibatch step and returns its per-sample stats, (5, batch):
-    gradients in closed form, the global norm clipped to `cfg.max_grad_norm`, one Adam step."""
+    gradients in closed form, the global norm clipped to `cfg.max_grad_norm`, one Adam step.
+
+    A `Policy` subclass for which `applies` is true supplies its own step of L_PPO + `aux_loss`,
+    `policy.closed_form_stepper(opt, cfg, aux_loss)` (stats (6, batch) or (6,), the sixth the
+    auxiliary loss), built from this module's pieces (`forward`, `ppo_output_grads`, `backward`,
+    `clip_grads_`, `adam_stepper`); `hrirobust.palm.fast` is one."""
+    if type(policy) is not Policy:
+        return policy.closed_form_stepper(opt, cfg, aux_loss)
     params = list(policy.parameters())
     adam_step = adam_stepper(opt, params)
 
     def step(mb: dict) -> torch.Tensor:
         with torch.no_grad():
             stats = closed_form_grads(policy, mb, cfg)
-            grads = [q.grad for q in params if q.grad is not None]
-            norm = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
-            torch._foreach_mul_(grads, torch.clamp(cfg.max_grad_norm / (norm + 1e-6), max=1.0))
+            clip_grads_([q.grad for q in params if q.grad is not None], cfg.max_grad_norm)
         adam_step()
         return stats
 
     return step
+
+
+def clip_grads_(grads: list[torch.Tensor], max_norm: float) -> None:
+    """`nn.utils.clip_grad_norm_` on a list of gradients, with foreach kernels."""
+    norm = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
+    torch._foreach_mul_(grads, torch.clamp(max_norm / (norm + 1e-6), max=1.0))
 
 
 def adam_stepper(opt: torch.optim.Optimizer, params: list) -> Callable[[], None]:
@@ -95,16 +111,33 @@ def closed_form_grads(p: Policy, mb: dict, cfg) -> torch.Tensor:
     ent_coef * entropy) of one minibatch, written into the parameters' .grad. Returns the
     per-sample stats (pg_loss, v_loss, entropy, approx_kl, clipfrac), (5, batch), whose means
     are `ppo_loss`'s stats. Call under `torch.no_grad()`."""
-    x, adv = mb["obs"], mb["adv"]
-    B = x.shape[0]
-    W, b = p.layers()
+    layers = p.layers()
+    hs = forward(p, mb["obs"], layers)
+    d_out, stats = ppo_output_grads(p, hs[-1], mb, cfg)
+    backward(p, hs, d_out, layers=layers)
+    return stats
+
+
+def forward(p: Policy, x: torch.Tensor, layers=None) -> list[torch.Tensor]:
+    """The activations of `p`'s stacked actor / critic on normalised inputs `x` (B, in): a list
+    of (2, B, width) tensors, the input first and the outputs (actor output, value) last.
+    `layers`: `p.layers()`, where the caller has them."""
+    W, b = layers or p.layers()
     L = len(W)
     tanh = p.activation == "tanh"
-    hs = [x.unsqueeze(0).expand(2, *x.shape)]  # activations of the stacked actor / critic, (2, B, width)
+    hs = [x.unsqueeze(0).expand(2, *x.shape)]
     for i in range(L):
         z = torch.baddbmm(b[i], hs[-1], W[i])
         hs.append((torch.tanh(z) if tanh else torch.relu(z)) if i < L - 1 else z)
-    out, v = hs[-1][0], hs[-1][1, :, 0]
+    return hs
+
+
+def ppo_output_grads(p: Policy, out2: torch.Tensor, mb: dict, cfg) -> tuple[torch.Tensor, torch.Tensor]:
+    """(d loss / d outputs (2, B, width): actor output and value, per-sample stats (5, B)) of the
+    PPO loss at the outputs `out2` (`forward(...)[-1]`); writes `p.log_std.grad` (Box actions)."""
+    adv = mb["adv"]
+    B = adv.shape[0]
+    out, v = out2[0], out2[1, :, 0]
     acts = mb["actions"]
     if p.discrete:
         logp_all = torch.log_softmax(out, -1)
@@ -124,7 +157,7 @@ def closed_form_grads(p: Policy, mb: dict, cfg) -> torch.Tensor:
     # d loss / d logp: the unclipped branch's gradient, except where the clipped branch is larger
     # (then the ratio lies outside the clip range and the clamp has zero gradient)
     g_logp = torch.where(surr2 > surr1, 0.0, -adv) * ratio / B
-    d_out = torch.zeros_like(hs[-1])
+    d_out = torch.zeros_like(out2)
     if p.discrete:
         # d logp / d logits = onehot - p; d H / d logits = -p (log p + H)
         g = -g_logp[:, None] * probs
@@ -136,13 +169,26 @@ def closed_form_grads(p: Policy, mb: dict, cfg) -> torch.Tensor:
         # d logp / d log_std = z^2 - 1; the entropy's is 1
         p.log_std.grad = (g_logp[:, None] * (zq.square() - 1)).sum(0) - cfg.ent_coef
     d_out[1, :, 0] = (2 * cfg.vf_coef / B) * err
+    stats = torch.stack([torch.maximum(surr1, surr2), err.square(), ent, (ratio - 1) - log_ratio,
+                         ((ratio - 1).abs() > cfg.clip_coef).float()])
+    return d_out, stats
+
+
+def backward(p: Policy, hs: list[torch.Tensor], d_out: torch.Tensor, input_grad: bool = False,
+             layers=None) -> torch.Tensor | None:
+    """Backpropagate d loss / d outputs `d_out` through the layers of `forward`'s activations `hs`
+    into the weights' and biases' .grad; with `input_grad`, return d loss / d input (B, in), the
+    actor's and the critic's summed."""
+    W, b = layers or p.layers()
+    tanh = p.activation == "tanh"
     d = d_out
-    for i in reversed(range(L)):
+    for i in reversed(range(len(W))):
         W[i].grad = torch.bmm(hs[i].transpose(1, 2), d)
         b[i].grad = d.sum(1, keepdim=True)
         if i > 0:
             da = torch.bmm(d, W[i].transpose(1, 2))
             # fused activation backward: da * (1 - h^2) for tanh, da * (h > 0) for relu
             d = torch.ops.aten.tanh_backward(da, hs[i]) if tanh else torch.ops.aten.threshold_backward(da, hs[i], 0.0)
-    return torch.stack([torch.maximum(surr1, surr2), err.square(), ent, (ratio - 1) - log_ratio,
-                        ((ratio - 1).abs() > cfg.clip_coef).float()])
+    if input_grad:
+        return torch.addmm(d[0] @ W[0][0].t(), d[1], W[0][1].t())
+    return None
