@@ -5,7 +5,9 @@ description: >
   humans) -> canonical data (40 x 100 steps of the synthetic human with the vanilla robot) -> the
   vanilla robot's natural-adversarial frontier -> Robust GT (the vanilla robot continued with the
   frontier's adversaries of naturalness in [0.2, 0.8] and lowest robot reward, 15% of episodes)
-  -> frontiers of Gleave et al. and Robust GT on the same canonical data -> the AUC / success
+  -> the frontier of Robust GT on the same canonical data, and of Gleave et al. on canonical data
+  of its own robot with the synthetic human (the key features include the robot's pose: on the
+  vanilla robot's data every state of that robot is unnatural) -> the AUC / success
   table of Fig. 6.10 beside the thesis' and the overlaid frontiers (table.png). Each frontier
   holds frontier.png and MP4s of its Pareto points (videos/P<i>.mp4: the worst natural failures
   are among them). PALM's row needs a frontier of a history-conditioned robot, which this recipe
@@ -49,6 +51,11 @@ steps:
     deps: [vanilla]
     outs: ["{out}/canonical"]
 
+  - name: canonical-gleave
+    run: hrirobust pair-rollout --robot {out!q}/gleave --human {out!q}/pop#s0 --episodes 40 --steps 100 --sample --seed {seed} --out {out!q}/canonical-gleave
+    deps: [gleave]
+    outs: ["{out}/canonical-gleave"]
+
   - name: frontier-vanilla
     run: hrirobust rigid-frontier --robot {out!q}/vanilla --human {out!q}/pop#s0 --canonical {out!q}/canonical --rounds {rounds} --per-round {per_round} --seeds {seeds} --steps {adv_steps} --jobs {jobs} --seed {seed} --out {out!q}/frontier-vanilla
     deps: [vanilla, canonical]
@@ -60,8 +67,8 @@ steps:
     outs: ["{out}/robust-gt"]
 
   - name: frontier-gleave
-    run: hrirobust rigid-frontier --robot {out!q}/gleave --human {out!q}/pop#s0 --canonical {out!q}/canonical --rounds {rounds} --per-round {per_round} --seeds {seeds} --steps {adv_steps} --jobs {jobs} --seed {seed} --out {out!q}/frontier-gleave
-    deps: [gleave, canonical]
+    run: hrirobust rigid-frontier --robot {out!q}/gleave --human {out!q}/pop#s0 --canonical {out!q}/canonical-gleave --rounds {rounds} --per-round {per_round} --seeds {seeds} --steps {adv_steps} --jobs {jobs} --seed {seed} --out {out!q}/frontier-gleave
+    deps: [gleave, canonical-gleave]
     outs: ["{out}/frontier-gleave"]
 
   - name: frontier-robust-gt
