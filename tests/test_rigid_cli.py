@@ -47,7 +47,9 @@ def test_adversary_frontier_and_compare_run(pair, cli, tmp_path):
     code, out, err = cli("rigid-compare", "--frontier", f"vanilla={tmp_path / 'fr'}", "--out", tmp_path / "t.md",
                          "--format", "json")
     assert code == 0, err
-    assert (tmp_path / "t.png").is_file() and "0.63" in (tmp_path / "t.md").read_text()
+    table = (tmp_path / "t.md").read_text()
+    assert (tmp_path / "t.png").is_file() and "0.63" in table
+    assert "| PALM | not computed" in table  # the thesis' PALM row is named, not silently dropped
     code, out, err = cli("rigid-robustify", "--robot", p, "--frontier", tmp_path / "fr", "--human", p, "--band", "0,1",
                          "--count", "1", "--out", tmp_path / "rgt", "--format", "json", "--set", "ppo.total_steps=1600",
                          "--set", "eval_episodes=2")

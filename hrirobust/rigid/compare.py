@@ -53,6 +53,10 @@ def compare(frontiers: dict[str, Path], out: str | Path, success: dict[str, floa
     for r in rows:
         lines.append(f"| {r['method']} | {r['auc']:.3f} | {cell(r['success'], '{:.2f}')} | {r['points']} | "
                      f"{cell(r['thesis_auc'], '{:.3f}')} | {cell(r['thesis_success'], '{:.2f}')} |")
+    if "palm" not in {r["method"].lower() for r in rows}:
+        t = THESIS["palm"]
+        lines.append(f"| PALM | not computed: a history-conditioned robot has no frontier here yet (PALM, issue 14) "
+                     f"| - | - | {t[0]:.3f} | {t[1]:.2f} |")
     lines.append("")
     lines.append(f"Lowest AUC: {best}.")
     out = Path(out)
