@@ -86,12 +86,14 @@ def test_epic_config_is_checked():
         EpicConfig(samples=0)
 
 
-def test_feeding_true_reward_on_features_matches_the_env():
-    """FeedingStaticHuman's reward recomputed from each step's feature row equals the env's."""
+@pytest.mark.parametrize("env_id", ["hrirobust/FeedingStaticHuman-v0", "hrirobust/ItchScratchingStaticHuman-v0"])
+def test_true_reward_on_features_matches_the_env(env_id):
+    """The static-human envs' reward recomputed from each step's feature row equals the env's, on
+    random actions (for itch: the distance, action and velocity terms; contact terms below)."""
     from hrirobust.rl.vec import make_vec_env
 
-    env = make_vec_env("hrirobust/FeedingStaticHuman-v0", 4)
-    fn = true_reward_on_features("hrirobust/FeedingStaticHuman-v0", env.feature_names)
+    env = make_vec_env(env_id, 4)
+    fn = true_reward_on_features(env_id, env.feature_names)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     for _ in range(40):
@@ -101,21 +103,6 @@ def test_feeding_true_reward_on_features_matches_the_env():
 
 
 ITCH = "hrirobust/ItchScratchingStaticHuman-v0"
-
-
-def test_itch_true_reward_on_features_matches_the_env():
-    """ItchScratchingStaticHuman's reward recomputed from each step's feature row equals the env's,
-    on random actions (distance, action, velocity terms) ..."""
-    from hrirobust.rl.vec import make_vec_env
-
-    env = make_vec_env(ITCH, 4)
-    fn = true_reward_on_features(ITCH, env.feature_names)
-    env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    for _ in range(40):
-        _, rew, _, _, info = env.step(rng.uniform(-1, 1, (4, 7)))
-        np.testing.assert_allclose(fn(info["features"]), rew, rtol=1e-5, atol=1e-4)
-    env.close()
 
 
 @pytest.mark.parametrize("weights", [None, "rigid"])
