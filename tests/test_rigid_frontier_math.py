@@ -121,3 +121,13 @@ def test_adversarialness_range():
     assert np.allclose(adversarialness(np.array([100.0, 0.0]), 100.0, -100.0), [0.0, 0.5])
     with pytest.raises(ValueError):
         adversarialness(0.0, natural_return=-1.0, worst_return=1.0)
+
+
+def test_next_lambdas_when_naturalness_rises_nowhere_refines_next_to_the_collapsed_jump():
+    # a first round where naturalness only falls (the adversaries of a robot the canonical data
+    # does not describe): LARGEST-JUMP gives (10, 10); the next round lies between 0.63 and 10
+    lam = log_spaced(LAMBDA_MIN, LAMBDA_MAX, 6, endpoints=True)
+    s = [0.0044, 0.0028, 0.0016, 0.0016, 0.0013, 0.0]
+    assert largest_jump(s, lam) == (lam[-1], lam[-1])
+    nxt = next_lambdas(s, lam, k=6)
+    assert len(set(np.round(nxt, 12))) == 6 and (nxt > lam[-2]).all() and (nxt < lam[-1]).all()

@@ -123,6 +123,15 @@ def next_lambdas(naturalness: Sequence[float], lambdas: Sequence[float], k: int 
     if len(lambdas) == 1:
         raise ValueError("a history of one run has no jump to refine; run a full first round")
     lo, hi = largest_jump(naturalness, lambdas, window)
+    if lo == hi:
+        # naturalness rises nowhere (flat at its ends, or falling): LARGEST-JUMP's window collapses
+        # to one lambda, and the round would ask for it k times; refine next to it instead
+        lam = np.unique(np.asarray(lambdas, float))
+        below, above = lam[lam < lo], lam[lam > hi]
+        if below.size:
+            lo = float(below[-1])
+        elif above.size:
+            hi = float(above[0])
     return log_spaced(lo, hi, k, endpoints=endpoints)
 
 
