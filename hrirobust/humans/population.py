@@ -35,7 +35,6 @@ seed, metrics, policy specs), `<name>-human.safetensors`, `<name>-robot.safetens
 from __future__ import annotations
 
 import concurrent.futures as cf
-
 import dataclasses
 import math
 import re
