@@ -40,3 +40,63 @@ def test_ray_map():
 def test_spawn_seeds_deterministic_and_distinct():
     a, b = spawn_seeds(0, 5), spawn_seeds(0, 5)
     assert a == b and len(set(a)) == 5
+
+
+_ORPHAN_RUNNER = """
+import os, sys, time
+from hrirobust.core.executors import LocalExecutor
+
+def main():
+    ex = LocalExecutor(2)
+    futs = [ex.submit(time.sleep, 60) for _ in range(2)]
+    pool = ex._get_pool()
+    while len(pool._processes) < 2:
+        time.sleep(0.05)
+    print(" ".join(str(p) for p in pool._processes), flush=True)
+    time.sleep(60)
+
+if __name__ == "__main__":
+    main()
+"""
+
+
+def test_pool_workers_end_when_their_runner_is_killed(tmp_path):
+    """A runner killed with SIGKILL cannot shut its pool down: its workers must not stay on."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = tmp_path / "runner.py"
+    script.write_text(_ORPHAN_RUNNER)
+    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    try:
+        pids = [int(p) for p in proc.stdout.readline().split()]
+        assert len(pids) == 2
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(10)
+        deadline = time.time() + 10
+        alive = pids
+        while alive and time.time() < deadline:
+            time.sleep(0.2)
+            alive = [p for p in alive if _alive(p)]
+        assert not alive, f"pool workers {alive} outlived their killed runner"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
+def _alive(pid: int) -> bool:
+    import os
+
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # a zombie (exited, not yet reaped by init) counts as gone
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split()[2] != "Z"
+    except FileNotFoundError:
+        return False

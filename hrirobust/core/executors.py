@@ -68,7 +68,8 @@ class LocalExecutor(Executor):
             else:
                 import multiprocessing as mp
 
-                self._pool = cf.ProcessPoolExecutor(self.jobs, mp_context=mp.get_context("spawn"))
+                self._pool = cf.ProcessPoolExecutor(self.jobs, mp_context=mp.get_context("spawn"),
+                                                    initializer=exit_with_parent, initargs=(os.getpid(),))
         return self._pool
 
     def submit(self, fn: Callable, *args: Any, **kwargs: Any) -> cf.Future:
@@ -85,6 +86,25 @@ class LocalExecutor(Executor):
         if self._pool is not None:
             self._pool.shutdown(wait=True)
             self._pool = None
+
+
+def exit_with_parent(parent_pid: int, interval: float = 0.5) -> None:
+    """Pool-worker initializer: end this worker when the process that started it is gone.
+
+    A killed runner (SIGKILL, or SIGTERM to its pid alone, as `pkill -f rigid-frontier` sends)
+    cannot shut its pool down, and its workers would otherwise keep training, orphaned, on the
+    cores. A daemon thread polls the parent's pid and exits the worker (code 143, as SIGTERM) once
+    it changes; a finished run is not harmed, since its artifacts are written atomically."""
+    import threading
+    import time
+
+    def watch() -> None:
+        while True:
+            if os.getppid() != parent_pid:
+                os._exit(143)
+            time.sleep(interval)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
 class RayExecutor(Executor):
