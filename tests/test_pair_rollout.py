@@ -207,3 +207,23 @@ def test_load_partner_takes_a_single_agent_robot_only_when_asked(tmp_path):
     assert load_partner(str(tmp_path / "robot"), "robot", single_agent_ok=True).act(np.zeros((2, 30))).shape == (2, 7)
     with pytest.raises(UsageError, match="has no agent 'robot'"):
         load_partner(str(tmp_path / "robot"), "robot")
+
+
+def test_a_policy_artifact_that_recorded_its_env_is_rolled_out_there(population, tmp_path, cli):
+    """A RIGID adversary (a plain policy artifact) recorded the env it was trained in
+    (`meta.rigid.env_kwargs`); `pair-rollout --human ADV` must use it, not the env's defaults."""
+    from hrirobust.humans.partners import load_partner, recorded_env
+    from hrirobust.humans.population import load_member
+    from hrirobust.rl.policies import save_policy
+
+    m = load_member(population, MEMBER)
+    kwargs = {**m["env_kwargs"], "max_episode_steps": 7}
+    human = load_partner(f"{population}#{MEMBER}", "human")
+    save_policy(tmp_path / "adv", {"human": human}, ITCH, meta={"rigid": {"env_kwargs": kwargs}})
+    assert recorded_env(str(tmp_path / "adv")) == (ITCH, kwargs)
+    assert recorded_env("static") is None and recorded_env(str(tmp_path / "missing")) is None
+    code, _, err = cli("pair-rollout", "--robot", f"{population}#{MEMBER}", "--human", tmp_path / "adv",
+                       "--episodes", "2", "--sample", "--out", tmp_path / "roll")
+    assert code == 0, err
+    t = load_pair_trajectories(tmp_path / "roll")
+    assert t.env_kwargs == kwargs and t.rewards.shape == (2, 7)

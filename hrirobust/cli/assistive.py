@@ -84,11 +84,12 @@ def register(app: typer.Typer) -> None:
         fmt = check_format(fmt)
         if width < 16 or height < 16:
             raise UsageError(f"--width {width} / --height {height}: frames need at least 16 pixels a side")
-        from hrirobust.humans.partners import member_env
+        from hrirobust.humans.partners import recorded_env
 
         r, h = _policy(robot, "robot"), _policy(human, "human")
-        # a population member is a person: render it in its own env (hidden parameters, c_p, length)
-        member = member_env(human) or member_env(robot)
+        # a population member is a person: render it in its own env (hidden parameters, c_p, length);
+        # so is a policy trained in a non-default env (a RIGID adversary or robot)
+        member = recorded_env(human) or recorded_env(robot)
         env_kwargs = None
         if member is not None:
             if member[0] != env:
@@ -123,7 +124,7 @@ def register(app: typer.Typer) -> None:
         from hrirobust.core.errors import UsageError
         from hrirobust.core.trajectories import save_pair_trajectories
         from hrirobust.envs.assistive import TWO_AGENT
-        from hrirobust.humans.partners import member_env
+        from hrirobust.humans.partners import recorded_env
         from hrirobust.rl.pair_rollout import pair_rollout as roll
 
         fmt = check_format(fmt)
@@ -134,7 +135,8 @@ def register(app: typer.Typer) -> None:
         specs = {"robot": robot, "human": human}
         policies = {a: _policy(s, a, single_agent_ok=True) for a, s in specs.items()}
         # a member is a person: the human's env wins, a robot member must come from the same env
-        members = {a: member_env(s) for a, s in specs.items()}
+        # (or an artifact trained in a non-default env, e.g. a RIGID adversary or robot)
+        members = {a: recorded_env(s) for a, s in specs.items()}
         member = members["human"] or members["robot"]
         env_kwargs: dict = {}
         if member is not None:

@@ -46,10 +46,34 @@ def member_env(spec: str | None) -> tuple[str, dict] | None:
     return m["env_id"], m["env_kwargs"]
 
 
+def recorded_env(spec: str | None) -> tuple[str, dict] | None:
+    """(env_id, env_kwargs) an agent spec carries: a population member's (`member_env`), or those a
+    policy artifact recorded when it was trained in a non-default env (a RIGID adversary's
+    `meta.rigid.env_kwargs`, a RIGID robot's `meta.rigid_robot.env_kwargs`); None otherwise."""
+    env = member_env(spec)
+    if env is not None or not isinstance(spec, str) or spec == "static":
+        return env
+    import json
+    from pathlib import Path
+
+    from hrirobust.core.artifacts import MANIFEST
+
+    try:
+        meta = json.loads((Path(spec) / MANIFEST).read_text()).get("meta") or {}
+    except (OSError, ValueError):
+        return None
+    for key in ("rigid", "rigid_robot"):
+        rec = meta.get(key)
+        if isinstance(rec, dict) and isinstance(rec.get("env_kwargs"), dict) and meta.get("env_id"):
+            return meta["env_id"], dict(rec["env_kwargs"])
+    return None
+
+
 def _task_kwargs(task: str, human, kwargs: dict) -> dict:
     """kwargs for the robot env of `task`; a population member's own env parameters win over
-    the registration's defaults (e.g. the static-human id's `itch_mode`)."""
-    env = member_env(human)
+    the registration's defaults (e.g. the static-human id's `itch_mode`), and so do the env
+    parameters a policy artifact recorded (a RIGID adversary's)."""
+    env = recorded_env(human)
     if env is None:
         return kwargs
     from hrirobust.envs.assistive import TWO_AGENT
