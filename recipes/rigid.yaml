@@ -12,7 +12,9 @@ description: >
   holds frontier.png and MP4s of its Pareto points (videos/P<i>.mp4: the worst natural failures
   are among them). PALM's row needs a frontier of a history-conditioned robot, which this recipe
   does not compute (docs/rigid.md). The vars below are reduced budgets for a shared 2-core
-  machine; the thesis' are rounds 3, per_round 6, seeds 3 (54 runs per curve).
+  machine; the thesis' are rounds 3, per_round 6, seeds 3 (54 runs per curve). The lambdas span
+  [1e-5, lam_max = 1000] instead of the thesis' [1e-5, 10]: on this reward scale lambda = 10
+  adversaries still cost the robot most of its return (docs/rigid.md).
 vars:
   out: runs/rigid
   population: docs/populations/rigid.yaml
@@ -25,6 +27,7 @@ vars:
   gleave_steps: 1200000
   robust_steps: 200000
   adv_steps: 160000
+  lam_max: 1000
   rounds: 3
   per_round: 6
   seeds: 3
@@ -57,7 +60,7 @@ steps:
     outs: ["{out}/canonical-gleave"]
 
   - name: frontier-vanilla
-    run: hrirobust rigid-frontier --robot {out!q}/vanilla --human {out!q}/pop#s0 --canonical {out!q}/canonical --rounds {rounds} --per-round {per_round} --seeds {seeds} --steps {adv_steps} --jobs {jobs} --seed {seed} --out {out!q}/frontier-vanilla
+    run: hrirobust rigid-frontier --robot {out!q}/vanilla --human {out!q}/pop#s0 --canonical {out!q}/canonical --rounds {rounds} --per-round {per_round} --seeds {seeds} --steps {adv_steps} --set lam_max={lam_max} --jobs {jobs} --seed {seed} --out {out!q}/frontier-vanilla
     deps: [vanilla, canonical]
     outs: ["{out}/frontier-vanilla"]
 
@@ -67,12 +70,12 @@ steps:
     outs: ["{out}/robust-gt"]
 
   - name: frontier-gleave
-    run: hrirobust rigid-frontier --robot {out!q}/gleave --human {out!q}/pop#s0 --canonical {out!q}/canonical-gleave --rounds {rounds} --per-round {per_round} --seeds {seeds} --steps {adv_steps} --jobs {jobs} --seed {seed} --out {out!q}/frontier-gleave
+    run: hrirobust rigid-frontier --robot {out!q}/gleave --human {out!q}/pop#s0 --canonical {out!q}/canonical-gleave --rounds {rounds} --per-round {per_round} --seeds {seeds} --steps {adv_steps} --set lam_max={lam_max} --jobs {jobs} --seed {seed} --out {out!q}/frontier-gleave
     deps: [gleave, canonical-gleave]
     outs: ["{out}/frontier-gleave"]
 
   - name: frontier-robust-gt
-    run: hrirobust rigid-frontier --robot {out!q}/robust-gt --human {out!q}/pop#s0 --canonical {out!q}/canonical --rounds {rounds} --per-round {per_round} --seeds {seeds} --steps {adv_steps} --jobs {jobs} --seed {seed} --out {out!q}/frontier-robust-gt
+    run: hrirobust rigid-frontier --robot {out!q}/robust-gt --human {out!q}/pop#s0 --canonical {out!q}/canonical --rounds {rounds} --per-round {per_round} --seeds {seeds} --steps {adv_steps} --set lam_max={lam_max} --jobs {jobs} --seed {seed} --out {out!q}/frontier-robust-gt
     deps: [robust-gt, canonical]
     outs: ["{out}/frontier-robust-gt"]
 

@@ -42,9 +42,10 @@ RETURN_RANGE: dict[str, tuple[float, float]] = {
     # env, so that frontiers of different robots compare. Reacher (40 steps): a co-optimised pair
     # loses ~10-25; a human walking away from the target costs the robot ~40-60.
     "hrirobust/AssistiveReacher-v0": (-10.0, -60.0),
-    # itch, rigid preset, 100 steps: a scratching pair gains up to ~+100; an arm kept away from
-    # the tool costs the robot ~-150 (the distance term alone)
-    "hrirobust/ItchScratching-v0": (100.0, -150.0),
+    # itch, rigid preset, 100 steps: a scratching pair gains up to ~+200 (the two-point pairs of
+    # recipes/rigid.yaml with their vanilla robot: 181 +- 25); an arm kept away from the tool costs
+    # the robot ~-150 (the distance term alone)
+    "hrirobust/ItchScratching-v0": (200.0, -150.0),
     "hrirobust/Feeding-v0": (100.0, -150.0),
 }
 
