@@ -13,8 +13,14 @@ vars:
   per_region: 12
   penalties: "3.0"
   pop_seeds: "0"
-  pop_base_steps: 1500000
-  pop_steps: 150000
+  # the population as docs/assistive.md measured it (48 members, one call, 53 min on 2 cores; every
+  # member 0.96-1.00 with mean actions): a shared 2 M-step base pair, 120 k steps per member, both
+  # agents' action log std held at -1.5
+  pop_base_steps: 2000000
+  pop_steps: 120000
+  pop_log_std: -1.5
+  pop_eval_episodes: 100
+  pop_jobs: 2
   steps: 300000
   num_envs: 32
   episodes: 10
@@ -22,7 +28,7 @@ vars:
   adapt_steps: 5
   adapt_lr: 1e-4
   title: itch
-  # the itch population's pairs scratch with sampled actions (their mean actions mostly do not)
+  # sampled actions, as PPO trained the robots (and as Assistive Gym evaluates)
   eval_actions: --sample
 steps:
   - name: population
@@ -33,7 +39,9 @@ steps:
       'itch: {{mode: {itch_mode}, per_region: {per_region}, regions: [q1, q2, q3, q4]}}'
       'splits: {{train: [q1, q2, q3], test: [q4]}}' > {out!q}/pop.yaml &&
       hrirobust human-cooptimize --population {out!q}/pop.yaml --base-steps {pop_base_steps} --steps {pop_steps}
-      --num-envs 16 --eval-episodes 16 --jobs 1 --format json --out {out!q}/pop
+      --num-envs 16 --set ppo.n_steps=200 --set ppo.minibatch_size=512 --set ppo.hidden=64,64
+      --set ppo.max_log_std_start={pop_log_std} --set ppo.max_log_std={pop_log_std}
+      --eval-episodes {pop_eval_episodes} --jobs {pop_jobs} --format json --out {out!q}/pop
     outs: ["{out}/pop.yaml", "{out}/pop"]
   - name: train-palm-s0
     run: >-
