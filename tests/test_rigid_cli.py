@@ -50,6 +50,9 @@ def test_adversary_frontier_and_compare_run(pair, cli, tmp_path):
     table = (tmp_path / "t.md").read_text()
     assert (tmp_path / "t.png").is_file() and "0.63" in table
     assert "| PALM | not computed" in table  # the thesis' PALM row is named, not silently dropped
+    res = json.loads(out.strip().splitlines()[-1])
+    assert res["lowest_auc_common"] == "vanilla" and 0 <= res["common_naturalness"] <= 1
+    assert res["auc_common_vanilla"] <= res["auc_vanilla"] + 1e-9 and "max naturalness" in table
     code, out, err = cli("rigid-robustify", "--robot", p, "--frontier", tmp_path / "fr", "--human", p, "--band", "0,1",
                          "--count", "1", "--out", tmp_path / "rgt", "--format", "json", "--set", "ppo.total_steps=1600",
                          "--set", "eval_episodes=2")

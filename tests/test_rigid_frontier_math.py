@@ -101,6 +101,11 @@ def test_frontier_auc_by_hand():
     assert frontier_auc(x, y, kind="linear") == pytest.approx(0.53)
     assert frontier_auc([], []) == 0.0
     assert frontier_auc([1.0], [1.0]) == pytest.approx(1.0)
+    # over naturalness [0, 0.3] only: 0.2 * 0.9 + (0.3 - 0.2) * 0.5; beyond the last point, as without
+    assert frontier_auc(x, y, upto=0.3) == pytest.approx(0.23)
+    assert frontier_auc(x, y, upto=1.0) == pytest.approx(0.41)
+    with pytest.raises(ValueError, match="staircase"):
+        frontier_auc(x, y, kind="linear", upto=0.5)
     assert frontier_auc([0.3], [0.7]) == pytest.approx(0.21)
     # a dominated point changes nothing; a dominating one never lowers the area
     assert frontier_auc(np.append(x, 0.3), np.append(y, 0.3)) == pytest.approx(0.41)

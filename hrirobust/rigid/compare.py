@@ -43,27 +43,39 @@ def compare(frontiers: dict[str, Path], out: str | Path, success: dict[str, floa
         s = success.get(name, robot_success(f["config"].get("robot")))
         t = THESIS.get(name.lower())
         rows.append({"method": name, "auc": round(frontier_auc(x, y), 3), "success": None if s is None else round(s, 3),
-                     "points": len(x), "thesis_auc": t[0] if t else None, "thesis_success": t[1] if t else None})
+                     "points": len(x), "thesis_auc": t[0] if t else None, "thesis_success": t[1] if t else None,
+                     "max_naturalness": round(float(x.max()), 3) if len(x) else 0.0})
+    # the staircase counts 0 beyond a frontier's most natural point: compare also over the
+    # naturalness range every frontier reaches
+    common = min((r["max_naturalness"] for r in rows), default=0.0)
+    for r in rows:
+        x, y = curves[r["method"]]
+        r["auc_common"] = round(frontier_auc(x, y, upto=common), 3)
     best = min(rows, key=lambda r: r["auc"])["method"] if rows else None
-    lines = ["| method | AUC (lower is more robust) | success | points | thesis AUC | thesis success |",
-             "|---|---|---|---|---|---|"]
+    best_common = min(rows, key=lambda r: r["auc_common"])["method"] if rows else None
+    lines = ["| method | AUC (lower is more robust) | success | points | max naturalness | "
+             f"AUC over naturalness [0, {common:.2f}] | thesis AUC | thesis success |",
+             "|---|---|---|---|---|---|---|---|"]
     def cell(v, fmt):
         return "-" if v is None else fmt.format(v)
 
     for r in rows:
         lines.append(f"| {r['method']} | {r['auc']:.3f} | {cell(r['success'], '{:.2f}')} | {r['points']} | "
+                     f"{r['max_naturalness']:.2f} | {r['auc_common']:.3f} | "
                      f"{cell(r['thesis_auc'], '{:.3f}')} | {cell(r['thesis_success'], '{:.2f}')} |")
     if "palm" not in {r["method"].lower() for r in rows}:
         t = THESIS["palm"]
         lines.append(f"| PALM | not computed: a history-conditioned robot has no frontier here yet (PALM, issue 14) "
-                     f"| - | - | {t[0]:.3f} | {t[1]:.2f} |")
+                     f"| - | - | - | - | {t[0]:.3f} | {t[1]:.2f} |")
     lines.append("")
-    lines.append(f"Lowest AUC: {best}.")
+    lines.append(f"Lowest AUC: {best}. Lowest AUC over naturalness [0, {common:.2f}] (the range every frontier "
+                 f"reaches): {best_common}.")
     out = Path(out)
     with atomic_file(out) as fh:
         fh.write("\n".join(lines) + "\n")
     png = out.with_suffix(".png")
     with atomic_path(png) as tmp:
         plot_frontiers(curves, tmp, title="natural-adversarial frontiers")
-    return {"out": str(out), "png": str(png), "lowest_auc": best,
+    return {"out": str(out), "png": str(png), "lowest_auc": best, "lowest_auc_common": best_common,
+            "common_naturalness": common, **{f"auc_common_{r['method']}": r["auc_common"] for r in rows},
             **{f"auc_{r['method']}": r["auc"] for r in rows}, **{f"success_{r['method']}": r["success"] for r in rows}}

@@ -163,13 +163,16 @@ def pareto_front(x: Sequence[float], y: Sequence[float]) -> tuple[np.ndarray, np
     return pts[:, 0], pts[:, 1]
 
 
-def frontier_auc(x: Sequence[float], y: Sequence[float], kind: str = "staircase") -> float:
+def frontier_auc(x: Sequence[float], y: Sequence[float], kind: str = "staircase",
+                 upto: float | None = None) -> float:
     """Area under the natural-adversarial frontier over naturalness in [0, 1] (module docstring).
 
     Args:
         x: (n,) naturalness in [0, 1] (values outside are clipped).
         y: (n,) adversarialness in [0, 1] (clipped).
         kind: "staircase" (hypervolume of the points w.r.t. (0, 0)) or "linear".
+        upto: staircase only: the area over naturalness in [0, upto] alone, so that frontiers
+            that stop at different naturalness compare over a range they all reach.
 
     Returns:
         The area in [0, 1]; 0 for no points.
@@ -179,7 +182,12 @@ def frontier_auc(x: Sequence[float], y: Sequence[float], kind: str = "staircase"
         return 0.0
     xs, ys = pareto_front(np.clip(x, 0, 1), np.clip(y, 0, 1))
     # left of every point the staircase is the largest y; between x_{i-1} and x_i it is y_i
-    widths = np.diff(np.concatenate([[0.0], xs]))
+    edges = np.concatenate([[0.0], xs])
+    if upto is not None:
+        if kind != "staircase":
+            raise ValueError("upto applies to the staircase AUC only")
+        edges = np.minimum(edges, float(upto))
+    widths = np.diff(edges)
     stair = float((widths * ys).sum())
     if kind == "staircase":
         return stair
