@@ -53,15 +53,11 @@ def recorded_env(spec: str | None) -> tuple[str, dict] | None:
     env = member_env(spec)
     if env is not None or not isinstance(spec, str) or spec == "static":
         return env
-    import json
-    from pathlib import Path
+    from hrirobust.core.artifacts import is_artifact, load_artifact
 
-    from hrirobust.core.artifacts import MANIFEST
-
-    try:
-        meta = json.loads((Path(spec) / MANIFEST).read_text()).get("meta") or {}
-    except (OSError, ValueError):
+    if not is_artifact(spec):
         return None
+    meta = load_artifact(spec).meta or {}
     for key in ("rigid", "rigid_robot"):
         rec = meta.get(key)
         if isinstance(rec, dict) and isinstance(rec.get("env_kwargs"), dict) and meta.get("env_id"):
