@@ -6,7 +6,8 @@ description: >
   baselines as in palm-reacher.yaml, {steps} PPO steps each, 3 seeds -> table.md and latent-*.png.
   The robot does not observe the itch; each member's co-optimised expert did, and is queried with
   its observation rebuilt from the itch position (hrirobust.palm.train.expert_obs).
-  Reduced budget: --set steps=100000 --set episodes=5 --set num_envs=16.
+  Reduced budget: --set steps=100000 --set episodes=5 --set num_envs=16. Reuse a population built
+  before: --set pop_from=DIR (copied, not co-optimised again).
 vars:
   out: runs/palm-itch
   itch_mode: line
@@ -21,6 +22,9 @@ vars:
   pop_log_std: -1.5
   pop_eval_episodes: 100
   pop_jobs: 2
+  # a population built before (a human-cooptimize artifact, e.g. of this recipe's spec): copied to
+  # {out}/pop instead of co-optimising again (the 48-member one takes ~54 min on 2 cores)
+  pop_from: ""
   steps: 300000
   num_envs: 32
   episodes: 10
@@ -38,10 +42,15 @@ steps:
       'penalties: [{penalties}]' 'seeds: [{pop_seeds}]'
       'itch: {{mode: {itch_mode}, per_region: {per_region}, regions: [q1, q2, q3, q4]}}'
       'splits: {{train: [q1, q2, q3], test: [q4]}}' > {out!q}/pop.yaml &&
+      if [ -n {pop_from!q} ]; then
+      hrirobust inspect {pop_from!q} --format json > /dev/null && rm -rf {out!q}/pop.tmp &&
+      cp -r {pop_from!q} {out!q}/pop.tmp && rm -rf {out!q}/pop && mv {out!q}/pop.tmp {out!q}/pop;
+      else
       hrirobust human-cooptimize --population {out!q}/pop.yaml --base-steps {pop_base_steps} --steps {pop_steps}
       --num-envs 16 --set ppo.n_steps=200 --set ppo.minibatch_size=512 --set ppo.hidden=64,64
       --set ppo.max_log_std_start={pop_log_std} --set ppo.max_log_std={pop_log_std}
-      --eval-episodes {pop_eval_episodes} --jobs {pop_jobs} --format json --out {out!q}/pop
+      --eval-episodes {pop_eval_episodes} --jobs {pop_jobs} --format json --out {out!q}/pop;
+      fi
     outs: ["{out}/pop.yaml", "{out}/pop"]
   - name: train-palm-s0
     run: >-

@@ -20,6 +20,7 @@ vars:
   gamma: 0.95
   pop_base_steps: 1000000
   pop_steps: 200000
+  pop_jobs: 2
   steps: 300000
   num_envs: 32
   episodes: 20
@@ -34,7 +35,7 @@ steps:
       printf '%s\n' 'env: hrirobust/AssistiveReacher-v0' 'env_kwargs: {{dynamics: hold, human_step: 0.0}}' 'penalties: [{c_p}]' 'seeds: [0]' 'reacher:'
       '  train: {n_train}' '  test: {n_test}' > {out!q}/pop.yaml &&
       hrirobust human-cooptimize --population {out!q}/pop.yaml --base-steps {pop_base_steps} --steps {pop_steps}
-      --num-envs 16 --set ppo.n_steps=80 --set ppo.minibatch_size=320 --set ppo.gamma={gamma} --eval-episodes 50 --jobs 1 --format json --out {out!q}/pop
+      --num-envs 16 --set ppo.n_steps=80 --set ppo.minibatch_size=320 --set ppo.gamma={gamma} --eval-episodes 50 --jobs {pop_jobs} --format json --out {out!q}/pop
     outs: ["{out}/pop.yaml", "{out}/pop"]
   - name: train-palm-s0
     run: >-

@@ -270,3 +270,33 @@ def test_a_scripted_humans_push_is_the_prediction_target_and_what_the_window_rec
         assert np.linalg.norm(human, axis=1).min() >= 0.5  # k_H >= 0.5 while held
         obs, *_ = env.step(np.zeros((6, 2)))
         np.testing.assert_allclose(L.unflatten(obs[:, :L.dim])[:, -2, 11:13], human, atol=1e-6)
+
+
+def test_palm_recipes_cover_every_method_ablation_and_seed_and_itch_reuses_a_population(population, tmp_path,
+                                                                                         monkeypatch):
+    """Both PALM recipes train and evaluate every method (and PALM's ablations) for seeds 0-2; the itch
+    recipe's population step copies a population built before (pop_from) instead of co-optimising."""
+    import os
+    import sys
+    from pathlib import Path
+
+    from hrirobust.core.recipes import load_recipe, run_recipe, topological_order
+
+    root = Path(__file__).parents[1] / "recipes"
+    labels = ["palm", "palm-no-pred", "palm-no-kl", "palm-frozen"] + [m for m in METHODS if m != "palm"]
+    for name in ("palm-reacher.yaml", "palm-itch.yaml"):
+        recipe = load_recipe(root / name, {"out": "runs/palm-test"})
+        topological_order(recipe)
+        steps = {s.name for s in recipe.steps}
+        for label in labels:
+            for seed in range(3):
+                assert {f"train-{label}-s{seed}", f"eval-{label}-s{seed}"} <= steps, (name, label, seed)
+        assert "--adapt" in recipe.step("eval-palm-s0").run
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("PATH", str(Path(sys.executable).parent) + os.pathsep + os.environ["PATH"])
+    recipe = load_recipe(root / "palm-itch.yaml", {"out": "it", "pop_from": str(population)})
+    [result] = run_recipe(recipe, only="population")
+    assert result.status == "ran", result
+    assert json.loads((tmp_path / "it/pop/manifest.json").read_text()) == json.loads(
+        (population / "manifest.json").read_text())
