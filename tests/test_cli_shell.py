@@ -117,6 +117,24 @@ def test_recipe_acceptance_through_cli(cli, tmp_path, monkeypatch):
         "one": "up to date", "two": "ran", "three": "ran"}
 
 
+def test_recipe_log_shows_brackets_in_commands_as_written(cli, tmp_path, monkeypatch):
+    """The human log prints each step's command literally: YAML lists such as [q1, q2] are not
+    taken for rich markup and dropped."""
+    monkeypatch.chdir(tmp_path)
+    f = tmp_path / "r.yaml"
+    f.write_text(textwrap.dedent("""
+        steps:
+          - name: s
+            run: >-
+              printf '%s\\n' 'regions: [q1, q2]' > o.txt
+            outs: [o.txt]
+    """))
+    code, _, err = cli("recipe", "run", f)
+    assert code == 0, err
+    assert "regions: [q1, q2]" in err
+    assert (tmp_path / "o.txt").read_text() == "regions: [q1, q2]\n"
+
+
 def test_console_script_exit_code(tmp_path):
     """The installed entry point (not just the in-process runner) exits 2 on bad input."""
     proc = subprocess.run([sys.executable, "-m", "hrirobust.cli.main", "recipe", "run", str(tmp_path / "x.yaml")],

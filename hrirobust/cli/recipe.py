@@ -44,6 +44,8 @@ def register(app: typer.Typer) -> None:
 
         Example: hrirobust recipe run recipes/quickstart.yaml --set out=runs/qs --jobs 2
         """
+        from rich.markup import escape
+
         from hrirobust.core.recipes import Interrupted, load_recipe, run_recipe
 
         fmt = check_format(fmt)
@@ -59,17 +61,17 @@ def register(app: typer.Typer) -> None:
             if not human:
                 return
             if kind == "start":
-                err.print(f"[bold cyan]▶ {step.name}[/] ({result.detail}): {step.run}")
+                err.print(f"[bold cyan]▶ {escape(step.name)}[/] ({escape(result.detail)}): {escape(step.run)}")
             elif result.status == "ran":
                 if result.detail:
                     sys.stderr.write(result.detail.rstrip() + "\n")
-                err.print(f"[green]✓ {step.name}[/] {result.seconds:.1f}s")
+                err.print(f"[green]✓ {escape(step.name)}[/] {result.seconds:.1f}s")
             elif result.status == "up to date":
-                err.print(f"[dim]- {step.name}: up to date[/]")
+                err.print(f"[dim]- {escape(step.name)}: up to date[/]")
             elif result.status == "failed":
-                err.print(f"[bold red]✗ {step.name} failed[/] ({result.seconds:.1f}s): {result.detail}")
+                err.print(f"[bold red]✗ {escape(step.name)} failed[/] ({result.seconds:.1f}s): {escape(result.detail)}")
             elif result.status == "blocked":
-                err.print(f"[yellow]⊘ {step.name}: not run, {result.detail}[/]")
+                err.print(f"[yellow]⊘ {escape(step.name)}: not run, {escape(result.detail)}[/]")
 
         try:
             results = run_recipe(recipe, force=force, dry_run=dry_run, only=only, jobs=jobs,
@@ -83,7 +85,7 @@ def register(app: typer.Typer) -> None:
         failed = [r.name for r in results if r.status in ("failed", "blocked")]
         if failed:
             if human:
-                err.print(f"[bold red]{len(failed)} step(s) did not complete: {', '.join(failed)}[/]")
+                err.print(f"[bold red]{len(failed)} step(s) did not complete: {escape(', '.join(failed))}[/]")
             raise typer.Exit(1)
 
     @group.command("show")
