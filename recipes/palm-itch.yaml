@@ -32,8 +32,10 @@ vars:
   adapt_steps: 5
   adapt_lr: 1e-4
   title: itch
-  # sampled actions, as PPO trained the robots (and as Assistive Gym evaluates)
-  eval_actions: --sample
+  # mean actions (as palm-reacher.yaml): the population's experts scratch with them (success
+  # 0.99-1.00, their action log std held at -1.5), while a PALM learner's std is not held, so
+  # sampling scored learners on noise (docs/palm.md); --set eval_actions=--sample samples both
+  eval_actions: ""
 steps:
   - name: population
     run: >-
