@@ -36,6 +36,10 @@ vars:
   # 0.99-1.00, their action log std held at -1.5), while a PALM learner's std is not held, so
   # sampling scored learners on noise (docs/palm.md); --set eval_actions=--sample samples both
   eval_actions: ""
+  # more palm-train options for every training, e.g. the population's log-std ceiling for the
+  # learner too: --set "train_args=--set ppo.max_log_std_start=-1.5 --set ppo.max_log_std=-1.5"
+  # (docs/palm.md: at 100 k steps it takes PALM's success from 0.00 to 0.43 in distribution)
+  train_args: ""
 steps:
   - name: population
     run: >-
@@ -57,7 +61,7 @@ steps:
   - name: train-palm-s0
     run: >-
       hrirobust palm-train --population {out!q}/pop --method palm --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 0 --format json --out {out!q}/models/palm-s0
+      --steps {steps} --num-envs {num_envs} --seed 0 {train_args} --format json --out {out!q}/models/palm-s0
     deps: [population]
     outs: ["{out}/models/palm-s0"]
   - name: eval-palm-s0
@@ -70,7 +74,7 @@ steps:
   - name: train-palm-no-pred-s0
     run: >-
       hrirobust palm-train --population {out!q}/pop --method palm --ablation no-pred
-      --steps {steps} --num-envs {num_envs} --seed 0 --format json --out {out!q}/models/palm-no-pred-s0
+      --steps {steps} --num-envs {num_envs} --seed 0 {train_args} --format json --out {out!q}/models/palm-no-pred-s0
     deps: [population]
     outs: ["{out}/models/palm-no-pred-s0"]
   - name: eval-palm-no-pred-s0
@@ -82,7 +86,7 @@ steps:
   - name: train-palm-no-kl-s0
     run: >-
       hrirobust palm-train --population {out!q}/pop --method palm --ablation no-kl
-      --steps {steps} --num-envs {num_envs} --seed 0 --format json --out {out!q}/models/palm-no-kl-s0
+      --steps {steps} --num-envs {num_envs} --seed 0 {train_args} --format json --out {out!q}/models/palm-no-kl-s0
     deps: [population]
     outs: ["{out}/models/palm-no-kl-s0"]
   - name: eval-palm-no-kl-s0
@@ -94,7 +98,7 @@ steps:
   - name: train-palm-frozen-s0
     run: >-
       hrirobust palm-train --population {out!q}/pop --method palm --ablation frozen
-      --steps {steps} --num-envs {num_envs} --seed 0 --format json --out {out!q}/models/palm-frozen-s0
+      --steps {steps} --num-envs {num_envs} --seed 0 {train_args} --format json --out {out!q}/models/palm-frozen-s0
     deps: [population]
     outs: ["{out}/models/palm-frozen-s0"]
   - name: eval-palm-frozen-s0
@@ -106,7 +110,7 @@ steps:
   - name: train-rma-param-s0
     run: >-
       hrirobust palm-train --population {out!q}/pop --method rma-param --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 0 --format json --out {out!q}/models/rma-param-s0
+      --steps {steps} --num-envs {num_envs} --seed 0 {train_args} --format json --out {out!q}/models/rma-param-s0
     deps: [population]
     outs: ["{out}/models/rma-param-s0"]
   - name: eval-rma-param-s0
@@ -118,7 +122,7 @@ steps:
   - name: train-rma-onehot-s0
     run: >-
       hrirobust palm-train --population {out!q}/pop --method rma-onehot --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 0 --format json --out {out!q}/models/rma-onehot-s0
+      --steps {steps} --num-envs {num_envs} --seed 0 {train_args} --format json --out {out!q}/models/rma-onehot-s0
     deps: [population]
     outs: ["{out}/models/rma-onehot-s0"]
   - name: eval-rma-onehot-s0
@@ -130,7 +134,7 @@ steps:
   - name: train-mlp-s0
     run: >-
       hrirobust palm-train --population {out!q}/pop --method mlp --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 0 --format json --out {out!q}/models/mlp-s0
+      --steps {steps} --num-envs {num_envs} --seed 0 {train_args} --format json --out {out!q}/models/mlp-s0
     deps: [population]
     outs: ["{out}/models/mlp-s0"]
   - name: eval-mlp-s0
@@ -142,7 +146,7 @@ steps:
   - name: train-rnn-s0
     run: >-
       hrirobust palm-train --population {out!q}/pop --method rnn --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 0 --format json --out {out!q}/models/rnn-s0
+      --steps {steps} --num-envs {num_envs} --seed 0 {train_args} --format json --out {out!q}/models/rnn-s0
     deps: [population]
     outs: ["{out}/models/rnn-s0"]
   - name: eval-rnn-s0
@@ -154,7 +158,7 @@ steps:
   - name: train-lili-s0
     run: >-
       hrirobust palm-train --population {out!q}/pop --method lili --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 0 --format json --out {out!q}/models/lili-s0
+      --steps {steps} --num-envs {num_envs} --seed 0 {train_args} --format json --out {out!q}/models/lili-s0
     deps: [population]
     outs: ["{out}/models/lili-s0"]
   - name: eval-lili-s0
@@ -166,7 +170,7 @@ steps:
   - name: train-rili-s0
     run: >-
       hrirobust palm-train --population {out!q}/pop --method rili --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 0 --format json --out {out!q}/models/rili-s0
+      --steps {steps} --num-envs {num_envs} --seed 0 {train_args} --format json --out {out!q}/models/rili-s0
     deps: [population]
     outs: ["{out}/models/rili-s0"]
   - name: eval-rili-s0
@@ -178,7 +182,7 @@ steps:
   - name: train-palm-s1
     run: >-
       hrirobust palm-train --population {out!q}/pop --method palm --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 1 --format json --out {out!q}/models/palm-s1
+      --steps {steps} --num-envs {num_envs} --seed 1 {train_args} --format json --out {out!q}/models/palm-s1
     deps: [population]
     outs: ["{out}/models/palm-s1"]
   - name: eval-palm-s1
@@ -191,7 +195,7 @@ steps:
   - name: train-palm-no-pred-s1
     run: >-
       hrirobust palm-train --population {out!q}/pop --method palm --ablation no-pred
-      --steps {steps} --num-envs {num_envs} --seed 1 --format json --out {out!q}/models/palm-no-pred-s1
+      --steps {steps} --num-envs {num_envs} --seed 1 {train_args} --format json --out {out!q}/models/palm-no-pred-s1
     deps: [population]
     outs: ["{out}/models/palm-no-pred-s1"]
   - name: eval-palm-no-pred-s1
@@ -203,7 +207,7 @@ steps:
   - name: train-palm-no-kl-s1
     run: >-
       hrirobust palm-train --population {out!q}/pop --method palm --ablation no-kl
-      --steps {steps} --num-envs {num_envs} --seed 1 --format json --out {out!q}/models/palm-no-kl-s1
+      --steps {steps} --num-envs {num_envs} --seed 1 {train_args} --format json --out {out!q}/models/palm-no-kl-s1
     deps: [population]
     outs: ["{out}/models/palm-no-kl-s1"]
   - name: eval-palm-no-kl-s1
@@ -215,7 +219,7 @@ steps:
   - name: train-palm-frozen-s1
     run: >-
       hrirobust palm-train --population {out!q}/pop --method palm --ablation frozen
-      --steps {steps} --num-envs {num_envs} --seed 1 --format json --out {out!q}/models/palm-frozen-s1
+      --steps {steps} --num-envs {num_envs} --seed 1 {train_args} --format json --out {out!q}/models/palm-frozen-s1
     deps: [population]
     outs: ["{out}/models/palm-frozen-s1"]
   - name: eval-palm-frozen-s1
@@ -227,7 +231,7 @@ steps:
   - name: train-rma-param-s1
     run: >-
       hrirobust palm-train --population {out!q}/pop --method rma-param --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 1 --format json --out {out!q}/models/rma-param-s1
+      --steps {steps} --num-envs {num_envs} --seed 1 {train_args} --format json --out {out!q}/models/rma-param-s1
     deps: [population]
     outs: ["{out}/models/rma-param-s1"]
   - name: eval-rma-param-s1
@@ -239,7 +243,7 @@ steps:
   - name: train-rma-onehot-s1
     run: >-
       hrirobust palm-train --population {out!q}/pop --method rma-onehot --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 1 --format json --out {out!q}/models/rma-onehot-s1
+      --steps {steps} --num-envs {num_envs} --seed 1 {train_args} --format json --out {out!q}/models/rma-onehot-s1
     deps: [population]
     outs: ["{out}/models/rma-onehot-s1"]
   - name: eval-rma-onehot-s1
@@ -251,7 +255,7 @@ steps:
   - name: train-mlp-s1
     run: >-
       hrirobust palm-train --population {out!q}/pop --method mlp --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 1 --format json --out {out!q}/models/mlp-s1
+      --steps {steps} --num-envs {num_envs} --seed 1 {train_args} --format json --out {out!q}/models/mlp-s1
     deps: [population]
     outs: ["{out}/models/mlp-s1"]
   - name: eval-mlp-s1
@@ -263,7 +267,7 @@ steps:
   - name: train-rnn-s1
     run: >-
       hrirobust palm-train --population {out!q}/pop --method rnn --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 1 --format json --out {out!q}/models/rnn-s1
+      --steps {steps} --num-envs {num_envs} --seed 1 {train_args} --format json --out {out!q}/models/rnn-s1
     deps: [population]
     outs: ["{out}/models/rnn-s1"]
   - name: eval-rnn-s1
@@ -275,7 +279,7 @@ steps:
   - name: train-lili-s1
     run: >-
       hrirobust palm-train --population {out!q}/pop --method lili --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 1 --format json --out {out!q}/models/lili-s1
+      --steps {steps} --num-envs {num_envs} --seed 1 {train_args} --format json --out {out!q}/models/lili-s1
     deps: [population]
     outs: ["{out}/models/lili-s1"]
   - name: eval-lili-s1
@@ -287,7 +291,7 @@ steps:
   - name: train-rili-s1
     run: >-
       hrirobust palm-train --population {out!q}/pop --method rili --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 1 --format json --out {out!q}/models/rili-s1
+      --steps {steps} --num-envs {num_envs} --seed 1 {train_args} --format json --out {out!q}/models/rili-s1
     deps: [population]
     outs: ["{out}/models/rili-s1"]
   - name: eval-rili-s1
@@ -299,7 +303,7 @@ steps:
   - name: train-palm-s2
     run: >-
       hrirobust palm-train --population {out!q}/pop --method palm --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 2 --format json --out {out!q}/models/palm-s2
+      --steps {steps} --num-envs {num_envs} --seed 2 {train_args} --format json --out {out!q}/models/palm-s2
     deps: [population]
     outs: ["{out}/models/palm-s2"]
   - name: eval-palm-s2
@@ -312,7 +316,7 @@ steps:
   - name: train-palm-no-pred-s2
     run: >-
       hrirobust palm-train --population {out!q}/pop --method palm --ablation no-pred
-      --steps {steps} --num-envs {num_envs} --seed 2 --format json --out {out!q}/models/palm-no-pred-s2
+      --steps {steps} --num-envs {num_envs} --seed 2 {train_args} --format json --out {out!q}/models/palm-no-pred-s2
     deps: [population]
     outs: ["{out}/models/palm-no-pred-s2"]
   - name: eval-palm-no-pred-s2
@@ -324,7 +328,7 @@ steps:
   - name: train-palm-no-kl-s2
     run: >-
       hrirobust palm-train --population {out!q}/pop --method palm --ablation no-kl
-      --steps {steps} --num-envs {num_envs} --seed 2 --format json --out {out!q}/models/palm-no-kl-s2
+      --steps {steps} --num-envs {num_envs} --seed 2 {train_args} --format json --out {out!q}/models/palm-no-kl-s2
     deps: [population]
     outs: ["{out}/models/palm-no-kl-s2"]
   - name: eval-palm-no-kl-s2
@@ -336,7 +340,7 @@ steps:
   - name: train-palm-frozen-s2
     run: >-
       hrirobust palm-train --population {out!q}/pop --method palm --ablation frozen
-      --steps {steps} --num-envs {num_envs} --seed 2 --format json --out {out!q}/models/palm-frozen-s2
+      --steps {steps} --num-envs {num_envs} --seed 2 {train_args} --format json --out {out!q}/models/palm-frozen-s2
     deps: [population]
     outs: ["{out}/models/palm-frozen-s2"]
   - name: eval-palm-frozen-s2
@@ -348,7 +352,7 @@ steps:
   - name: train-rma-param-s2
     run: >-
       hrirobust palm-train --population {out!q}/pop --method rma-param --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 2 --format json --out {out!q}/models/rma-param-s2
+      --steps {steps} --num-envs {num_envs} --seed 2 {train_args} --format json --out {out!q}/models/rma-param-s2
     deps: [population]
     outs: ["{out}/models/rma-param-s2"]
   - name: eval-rma-param-s2
@@ -360,7 +364,7 @@ steps:
   - name: train-rma-onehot-s2
     run: >-
       hrirobust palm-train --population {out!q}/pop --method rma-onehot --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 2 --format json --out {out!q}/models/rma-onehot-s2
+      --steps {steps} --num-envs {num_envs} --seed 2 {train_args} --format json --out {out!q}/models/rma-onehot-s2
     deps: [population]
     outs: ["{out}/models/rma-onehot-s2"]
   - name: eval-rma-onehot-s2
@@ -372,7 +376,7 @@ steps:
   - name: train-mlp-s2
     run: >-
       hrirobust palm-train --population {out!q}/pop --method mlp --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 2 --format json --out {out!q}/models/mlp-s2
+      --steps {steps} --num-envs {num_envs} --seed 2 {train_args} --format json --out {out!q}/models/mlp-s2
     deps: [population]
     outs: ["{out}/models/mlp-s2"]
   - name: eval-mlp-s2
@@ -384,7 +388,7 @@ steps:
   - name: train-rnn-s2
     run: >-
       hrirobust palm-train --population {out!q}/pop --method rnn --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 2 --format json --out {out!q}/models/rnn-s2
+      --steps {steps} --num-envs {num_envs} --seed 2 {train_args} --format json --out {out!q}/models/rnn-s2
     deps: [population]
     outs: ["{out}/models/rnn-s2"]
   - name: eval-rnn-s2
@@ -396,7 +400,7 @@ steps:
   - name: train-lili-s2
     run: >-
       hrirobust palm-train --population {out!q}/pop --method lili --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 2 --format json --out {out!q}/models/lili-s2
+      --steps {steps} --num-envs {num_envs} --seed 2 {train_args} --format json --out {out!q}/models/lili-s2
     deps: [population]
     outs: ["{out}/models/lili-s2"]
   - name: eval-lili-s2
@@ -408,7 +412,7 @@ steps:
   - name: train-rili-s2
     run: >-
       hrirobust palm-train --population {out!q}/pop --method rili --ablation none
-      --steps {steps} --num-envs {num_envs} --seed 2 --format json --out {out!q}/models/rili-s2
+      --steps {steps} --num-envs {num_envs} --seed 2 {train_args} --format json --out {out!q}/models/rili-s2
     deps: [population]
     outs: ["{out}/models/rili-s2"]
   - name: eval-rili-s2
