@@ -3,25 +3,20 @@
     .venv/bin/python docs/scripts/palm_seeds.py runs/palm-reacher            # reacher: alpha_H
     .venv/bin/python docs/scripts/palm_seeds.py runs/palm-itch itch_s,c_p    # itch: parameters named
 
-One line per method: the normalised reward in and out of distribution for seeds 0, 1, 2 (success
-in brackets), and the R^2 of a least-squares read-out of the hidden parameter ((cos, sin) of
-alpha_H, or the parameters named) from each training human's mean latent, in-sample on the
-training humans and applied unchanged to the held-out humans (negative: worse than their mean),
-mean ± std over seeds (docs/palm.md).
+One line per method label (every palm-eval JSON in RUN/eval, in palm-table's order): the
+normalised reward in and out of distribution per seed (success in brackets), and the R^2 of a
+least-squares read-out of the hidden parameter ((cos, sin) of alpha_H, or the parameters named)
+from each training human's mean latent, in-sample on the training humans and applied unchanged
+to the held-out humans (negative: worse than their mean), mean ± std over seeds (docs/palm.md).
 """
 
+import glob
 import json
-import os
 import sys
 
 import numpy as np
 
-LABELS = ["palm", "palm+adapt", "palm-no-pred", "palm-no-kl", "palm-frozen", "rma-param",
-          "rma-onehot", "mlp", "rnn", "lili", "rili"]
-
-
-def _load(path):
-    return json.load(open(path)) if os.path.exists(path) else None
+from hrirobust.palm.report import ORDER
 
 
 def _target(member, param):
@@ -42,31 +37,33 @@ def _r2(pred, y):
 
 
 def main(root, param="alpha_h"):
-    for label in LABELS:
+    runs: dict = {}  # label -> split ("id"/"ood") -> seed -> palm-eval document
+    for path in sorted(glob.glob(f"{root}/eval/*.json")):
+        d = json.load(open(path))
+        split = "id" if d["split"] == "train" else "ood"
+        runs.setdefault(d["label"], {}).setdefault(split, {})[d["seed"]] = d
+    for label in sorted(runs, key=lambda k: (ORDER.index(k) if k in ORDER else len(ORDER), k)):
         parts = []
         for split in ("id", "ood"):
-            runs = [_load(f"{root}/eval/{label}-s{s}-{split}.json") for s in range(3)]
-            runs = [r["summary"] for r in runs if r]
-            if runs:
-                parts.append(f"{split} " + " / ".join(f"{r['normalised_mean']:.2f}" for r in runs)
-                             + " (success " + " / ".join(f"{r['success']:.2f}" for r in runs) + ")")
+            docs = [runs[label][split][s]["summary"] for s in sorted(runs[label].get(split, {}))]
+            if docs:
+                parts.append(f"{split} " + " / ".join(f"{r['normalised_mean']:.2f}" for r in docs)
+                             + " (success " + " / ".join(f"{r['success']:.2f}" for r in docs) + ")")
         r2, r2_test = [], []
-        for s in range(3):
-            train = _load(f"{root}/eval/{label}-s{s}-id.json")
-            test = _load(f"{root}/eval/{label}-s{s}-ood.json")
-            if not train or not train["members"][0].get("latents"):
+        for seed, train in sorted(runs[label].get("id", {}).items()):
+            if not train["members"][0].get("latents"):
                 continue
             x, y = _xy(train, param)
             a = np.c_[x, np.ones(len(x))]
             w = np.linalg.lstsq(a, y, rcond=None)[0]
             r2.append(_r2(a @ w, y))
+            test = runs[label].get("ood", {}).get(seed)
             if test:
                 xt, yt = _xy(test, param)
                 r2_test.append(_r2(np.c_[xt, np.ones(len(xt))] @ w, yt))
         tail = (f" | read-out R^2 train {np.mean(r2):.2f} ± {np.std(r2):.2f}, "
-                f"held-out humans {np.mean(r2_test):.2f} ± {np.std(r2_test):.2f}") if r2 else ""
-        if parts:
-            print(label.ljust(13), " | ".join(parts) + tail)
+                f"held-out humans {np.mean(r2_test):.2f} ± {np.std(r2_test):.2f}") if r2_test else ""
+        print(label.ljust(13), " | ".join(parts) + tail)
 
 
 if __name__ == "__main__":

@@ -60,18 +60,20 @@ def register(app: typer.Typer) -> None:
         def on_event(kind, step, result):
             if not human:
                 return
+            # commands and details are printed as written, not read as rich markup ([q1, q2])
+            name, detail = escape(step.name), escape(result.detail)
             if kind == "start":
-                err.print(f"[bold cyan]▶ {escape(step.name)}[/] ({escape(result.detail)}): {escape(step.run)}")
+                err.print(f"[bold cyan]▶ {name}[/] ({detail}): {escape(step.run)}")
             elif result.status == "ran":
                 if result.detail:
                     sys.stderr.write(result.detail.rstrip() + "\n")
-                err.print(f"[green]✓ {escape(step.name)}[/] {result.seconds:.1f}s")
+                err.print(f"[green]✓ {name}[/] {result.seconds:.1f}s")
             elif result.status == "up to date":
-                err.print(f"[dim]- {escape(step.name)}: up to date[/]")
+                err.print(f"[dim]- {name}: up to date[/]")
             elif result.status == "failed":
-                err.print(f"[bold red]✗ {escape(step.name)} failed[/] ({result.seconds:.1f}s): {escape(result.detail)}")
+                err.print(f"[bold red]✗ {name} failed[/] ({result.seconds:.1f}s): {detail}")
             elif result.status == "blocked":
-                err.print(f"[yellow]⊘ {escape(step.name)}: not run, {escape(result.detail)}[/]")
+                err.print(f"[yellow]⊘ {name}: not run, {detail}[/]")
 
         try:
             results = run_recipe(recipe, force=force, dry_run=dry_run, only=only, jobs=jobs,
