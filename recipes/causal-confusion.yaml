@@ -12,7 +12,8 @@ description: >
   Budget: {expert_steps} PPO steps for the expert, {steps} per PREF policy (thesis: 1M SAC steps
   for Reacher); 18 PREF policies in all. The thesis' Feeding row: --set env=hrirobust/FeedingStaticHuman-v0
   --set reward_lr=1e-3 --set reward_wd=1e-5; Itch: env=hrirobust/ItchScratchingStaticHuman-v0,
-  reward_lr=1e-3, reward_wd=1e-3.
+  reward_lr=1e-3, reward_wd=1e-3, expert_steps=3000000 (PPO needs 3M on the static-human itch) and
+  rl_args="--set max_log_std_start=-1.5 --set max_log_std=-1.5" (docs/prefs.md).
 vars:
   out: runs/causal-confusion
   env: hrirobust/Reacher-v0
@@ -23,9 +24,13 @@ vars:
   # Bradley-Terry fit (thesis: Reacher lr 1e-2 / wd 1e-4; Feeding 1e-3 / 1e-5; Itch 1e-3 / 1e-3)
   reward_lr: 1e-2
   reward_wd: 1e-4
+  # extra policy-train options for the expert and every PREF policy (the same RL for GT and PREF),
+  # e.g. --set "rl_args=--set max_log_std_start=-1.5 --set max_log_std=-1.5" to hold the
+  # action log std, so the deterministic evaluation scores what training learned (used for Itch)
+  rl_args: ""
 steps:
   - name: expert
-    run: hrirobust policy-train --env {env!q} --reward true --steps {expert_steps} --seed {seed} --fresh --out {out!q}/expert
+    run: hrirobust policy-train --env {env!q} --reward true --steps {expert_steps} --seed {seed} --fresh {rl_args} --out {out!q}/expert
     outs: ["{out}/expert"]
 
   - name: prefs-oracle
@@ -70,32 +75,32 @@ steps:
     outs: ["{out}/reward-stochastic-fast-s0", "{out}/reward-stochastic-fast-s1", "{out}/reward-stochastic-fast-s2"]
   - name: pref-full-thesis
     run: >-
-      pids=""; for s in 0 1 2; do hrirobust policy-train --env {env!q} --reward {out!q}/reward-full-thesis-s$s --steps {steps} --seed $s --fresh --out {out!q}/pref-full-thesis-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
+      pids=""; for s in 0 1 2; do hrirobust policy-train --env {env!q} --reward {out!q}/reward-full-thesis-s$s --steps {steps} --seed $s --fresh {rl_args} --out {out!q}/pref-full-thesis-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
     deps: [reward-full-thesis]
     outs: ["{out}/pref-full-thesis-s0", "{out}/pref-full-thesis-s1", "{out}/pref-full-thesis-s2"]
   - name: pref-full-fast
     run: >-
-      pids=""; for s in 0 1 2; do hrirobust policy-train --env {env!q} --reward {out!q}/reward-full-fast-s$s --steps {steps} --seed $s --fresh --out {out!q}/pref-full-fast-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
+      pids=""; for s in 0 1 2; do hrirobust policy-train --env {env!q} --reward {out!q}/reward-full-fast-s$s --steps {steps} --seed $s --fresh {rl_args} --out {out!q}/pref-full-fast-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
     deps: [reward-full-fast]
     outs: ["{out}/pref-full-fast-s0", "{out}/pref-full-fast-s1", "{out}/pref-full-fast-s2"]
   - name: pref-causal-thesis
     run: >-
-      pids=""; for s in 0 1 2; do hrirobust policy-train --env {env!q} --reward {out!q}/reward-causal-thesis-s$s --steps {steps} --seed $s --fresh --out {out!q}/pref-causal-thesis-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
+      pids=""; for s in 0 1 2; do hrirobust policy-train --env {env!q} --reward {out!q}/reward-causal-thesis-s$s --steps {steps} --seed $s --fresh {rl_args} --out {out!q}/pref-causal-thesis-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
     deps: [reward-causal-thesis]
     outs: ["{out}/pref-causal-thesis-s0", "{out}/pref-causal-thesis-s1", "{out}/pref-causal-thesis-s2"]
   - name: pref-causal-fast
     run: >-
-      pids=""; for s in 0 1 2; do hrirobust policy-train --env {env!q} --reward {out!q}/reward-causal-fast-s$s --steps {steps} --seed $s --fresh --out {out!q}/pref-causal-fast-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
+      pids=""; for s in 0 1 2; do hrirobust policy-train --env {env!q} --reward {out!q}/reward-causal-fast-s$s --steps {steps} --seed $s --fresh {rl_args} --out {out!q}/pref-causal-fast-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
     deps: [reward-causal-fast]
     outs: ["{out}/pref-causal-fast-s0", "{out}/pref-causal-fast-s1", "{out}/pref-causal-fast-s2"]
   - name: pref-stochastic-thesis
     run: >-
-      pids=""; for s in 0 1 2; do hrirobust policy-train --env {env!q} --reward {out!q}/reward-stochastic-thesis-s$s --steps {steps} --seed $s --fresh --out {out!q}/pref-stochastic-thesis-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
+      pids=""; for s in 0 1 2; do hrirobust policy-train --env {env!q} --reward {out!q}/reward-stochastic-thesis-s$s --steps {steps} --seed $s --fresh {rl_args} --out {out!q}/pref-stochastic-thesis-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
     deps: [reward-stochastic-thesis]
     outs: ["{out}/pref-stochastic-thesis-s0", "{out}/pref-stochastic-thesis-s1", "{out}/pref-stochastic-thesis-s2"]
   - name: pref-stochastic-fast
     run: >-
-      pids=""; for s in 0 1 2; do hrirobust policy-train --env {env!q} --reward {out!q}/reward-stochastic-fast-s$s --steps {steps} --seed $s --fresh --out {out!q}/pref-stochastic-fast-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
+      pids=""; for s in 0 1 2; do hrirobust policy-train --env {env!q} --reward {out!q}/reward-stochastic-fast-s$s --steps {steps} --seed $s --fresh {rl_args} --out {out!q}/pref-stochastic-fast-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
     deps: [reward-stochastic-fast]
     outs: ["{out}/pref-stochastic-fast-s0", "{out}/pref-stochastic-fast-s1", "{out}/pref-stochastic-fast-s2"]
   - name: eval-full-thesis

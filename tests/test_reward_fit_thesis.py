@@ -184,6 +184,16 @@ def test_causal_confusion_recipe_runs_both_modes_with_three_seeds():
         assert ("--schedule thesis --inputs raw" if name.endswith("thesis") else "--schedule batched") in step.run
     assert recipe.step("table").run.startswith("hrirobust reward-table")
 
+    # rl_args reach the expert (GT) and every PREF policy, the same RL for both, and nothing else
+    cap = "--set max_log_std_start=-1.5 --set max_log_std=-1.5"
+    recipe = load_recipe(Path(__file__).parents[1] / "recipes" / "causal-confusion.yaml",
+                         {"out": "runs/cc-test", "rl_args": cap})
+    trains = [s for s in recipe.steps if "policy-train" in s.run]
+    assert {s.name for s in trains} == {"expert"} | {f"pref-{r}-{m}" for r in ("full", "causal", "stochastic")
+                                                     for m in ("thesis", "fast")}
+    assert all(s.run.count(cap) == 1 for s in trains)  # a PREF step loops over its 3 seeds
+    assert not any(cap in s.run for s in recipe.steps if s not in trains)
+
 
 def test_table_keeps_a_kl_run_without_reward(tmp_path):
     """A `reward-eval kl` run without --reward lands in the row of the reward behind its policy's
