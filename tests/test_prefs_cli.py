@@ -110,6 +110,9 @@ def test_reward_eval_modes(work, cli):
     assert "| rew-full | fast (standardised) | full | mistakes (mistake_eps 0.2) | 1 |" in table
     assert "thesis Table 3.1, Reacher" in table and "Feeding" not in table
     assert "| rew-full |" in table.split("EPIC")[1]
+    code, out, err = cli("reward-table", "--eval", work / "ev", "--per-seed")
+    assert code == 0, err
+    assert "| rew-full | fast (standardised) | full | mistakes (mistake_eps 0.2) | 1 |" in out
 
 
 def test_bad_inputs_exit_2(work, cli, tmp_path):

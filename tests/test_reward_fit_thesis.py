@@ -153,7 +153,7 @@ def test_cli_thesis_schedule_and_init(tmp_path, cli):
 
 
 def test_table_groups_seeds_by_mode():
-    from hrirobust.reward.report import _ms, _thesis_row, group_seeds
+    from hrirobust.reward.report import _ms, _prefers, _thesis_row, group_seeds
 
     rows = [{"reward": f"/x/reward-full-thesis-s{s}", "mode": "thesis (raw)", "features": "full", "teacher": "oracle",
              "env": "hrirobust/Reacher-v0", "test_acc": a, "pref_success": p, "prefers_pref": s != 2}
@@ -168,6 +168,12 @@ def test_table_groups_seeds_by_mode():
     assert _thesis_row("hrirobust/FeedingStaticHuman-v0")[0].endswith("Feeding")
     assert _thesis_row("hrirobust/ItchScratchingStaticHuman-v0")[0].endswith("Itching")
     assert _thesis_row("hrirobust/LunarLander-v0") is None
+
+    # --per-seed: every reward artifact keeps its row, in the same shape
+    per = {r["reward"]: r for r in group_seeds(rows, per_seed=True)}
+    assert sorted(per) == ["reward-full-fast-s0"] + [f"reward-full-thesis-s{s}" for s in range(3)]
+    assert per["reward-full-thesis-s1"]["seeds"] == 1 and _ms(per["reward-full-thesis-s1"]["test_acc"]) == "0.970"
+    assert _prefers(per["reward-full-thesis-s2"]["prefers_pref"]) == "no" and _prefers(th["prefers_pref"]) == "2 of 3 seeds"
 
 
 def test_causal_confusion_recipe_runs_both_modes_with_three_seeds():

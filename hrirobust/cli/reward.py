@@ -123,6 +123,8 @@ def register(app: typer.Typer) -> None:
     def reward_table(
         eval_dirs: Annotated[list[Path], Opt("--eval", help="reward-eval artifacts, or folders of them (repeatable).")],
         out: Annotated[Optional[Path], Opt("--out", "-o", help="Also write the markdown to this file.")] = None,
+        per_seed: Annotated[bool, Opt("--per-seed", help="One row per reward (NAME-s0, NAME-s1, ...) instead of "
+                                                         "mean ± std over the seeds.")] = False,
         fmt: Format = "human",
     ) -> None:
         """A Table 3.1-shaped markdown report of reward-eval artifacts: per learned reward, its
@@ -134,7 +136,7 @@ def register(app: typer.Typer) -> None:
         from hrirobust.reward.report import write_table
 
         fmt = check_format(fmt)
-        text = write_table(eval_dirs, out)
+        text = write_table(eval_dirs, out, per_seed)
         if fmt == "json":
             emit({"out": str(out) if out else None, "table": text}, fmt)
         else:

@@ -154,12 +154,15 @@ STATS = ("train_acc", "val_acc", "test_acc", "pref_learned_return", "gt_learned_
          "gt_true_return", "pref_success", "gt_success", "epic_rewl", "epic_rl", "kl")
 
 
-def group_seeds(rows: list[dict]) -> list[dict]:
+def group_seeds(rows: list[dict], per_seed: bool = False) -> list[dict]:
     """Rows whose reward names differ only by a trailing -s<seed> merged: each statistic becomes
-    (mean, std, n) over the seeds that have it; prefers_pref becomes (yes count, n)."""
+    (mean, std, n) over the seeds that have it; prefers_pref becomes (yes count, n). With
+    `per_seed`, every reward keeps a row of its own (n = 1), in the same shape."""
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
-        key = (_SEED.sub("", Path(r["reward"]).name), r.get("mode", "?"), r.get("features", "?"), r.get("teacher", "?"))
+        name = Path(r["reward"]).name
+        key = (name if per_seed else _SEED.sub("", name), r.get("mode", "?"), r.get("features", "?"),
+               r.get("teacher", "?"))
         groups.setdefault(key, []).append(r)
     out = []
     for (name, mode, feats, teacher), rs in groups.items():
@@ -181,6 +184,13 @@ def _ms(stat, nd=3) -> str:
     return f"{mean:.{nd}f}" if n < 2 else f"{mean:.{nd}f} ± {std:.{nd}f}"
 
 
+def _prefers(pref) -> str:
+    if pref is None:
+        return "-"
+    yes, n = pref
+    return ("yes" if yes else "no") if n == 1 else f"{yes} of {n} seeds"
+
+
 def _thesis_row(env: str):
     for family, row in THESIS_ROWS.items():
         if family in env:
@@ -188,10 +198,11 @@ def _thesis_row(env: str):
     return None
 
 
-def table_markdown(paths: list[str | os.PathLike]) -> str:
+def table_markdown(paths: list[str | os.PathLike], per_seed: bool = False) -> str:
     """Table 3.1 in the thesis' shape: one row per (reward, mode), mean ± std over its seeds
-    (rewards named NAME-s0, NAME-s1, ... are seeds of NAME), the thesis' row of the env beside."""
-    rows = group_seeds(collect_rows(find_evals(paths)))
+    (rewards named NAME-s0, NAME-s1, ... are seeds of NAME), the thesis' row of the env beside;
+    `per_seed`: one row per reward artifact instead."""
+    rows = group_seeds(collect_rows(find_evals(paths)), per_seed)
     lines = [
         "| reward | mode | features | teacher | seeds | Train | Val | Test | Learned (pref / gt) | True (pref / gt) | Success (pref / gt) |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
@@ -215,13 +226,14 @@ def table_markdown(paths: list[str | os.PathLike]) -> str:
     for r in rows:
         pref = r["prefers_pref"]
         lines.append(f"| {r['reward']} | {r['mode']} | {_ms(r['epic_rewl'])} / {_ms(r['epic_rl'])} | "
-                     f"{_ms(r['kl'])} | {'-' if pref is None else f'{pref[0]} of {pref[1]} seeds'} |")
+                     f"{_ms(r['kl'])} | {_prefers(pref)} |")
     return "\n".join(lines) + "\n"
 
 
-def write_table(paths: list[str | os.PathLike], out: str | os.PathLike | None = None) -> str:
+def write_table(paths: list[str | os.PathLike], out: str | os.PathLike | None = None,
+                per_seed: bool = False) -> str:
     """The report of the reward-eval artifacts at `paths`; with `out`, also written to that file."""
-    text = table_markdown(paths)
+    text = table_markdown(paths, per_seed)
     if out is not None:
         with atomic_file(out) as f:
             f.write(text)
