@@ -46,11 +46,24 @@ def test_cli_two_rounds(tmp_path, cli):
     art = load_artifact(tmp_path / "it" / "summary", "reward-iterate")
     assert {"rounds.csv", "rounds.png"} <= set(art.manifest["files"])
     assert art.metrics["final/train_pairs"] > art.metrics["start/train_pairs"]
+    assert art.metrics["rounds_done"] == 2 and art.meta["final_policy"].endswith("round-2/policy")
+    assert len((tmp_path / "it" / "summary" / "rounds.csv").read_text().strip().splitlines()) == 1 + 3
     assert load_artifact(tmp_path / "it" / "round-2" / "reward", "reward").meta["warm_start"] is True
     assert load_artifact(tmp_path / "it" / "round-2" / "policy", "policy")
     code, _, err = cli("reward-iterate", "--prefs", tmp_path / "prefs", "--reward", tmp_path / "r",
                        "--policy", tmp_path / "pol", "--out", tmp_path / "it")
     assert code == 2 and "non-empty" in err
+
+    # the loop reports every round as it ends (the CLI rewrites its summary there), round 0 first
+    from hrirobust.prefs.dataset import load_dataset
+    from hrirobust.reward.fit import FitConfig
+    from hrirobust.reward.iterate import IterateConfig, iterate
+
+    seen = []
+    cfg = IterateConfig(rounds=2, new=3, reward_epochs=1, policy_iterations=1, eval_episodes=2)
+    iterate(load_dataset(tmp_path / "prefs"), tmp_path / "r", tmp_path / "pol", FitConfig(hidden=(8, 4)), cfg,
+            tmp_path / "lib", on_round=lambda recs: seen.append([r["round"] for r in recs]))
+    assert seen == [[0], [0, 1], [0, 1, 2]]
 
 
 def test_disagreement_picks_the_requested_number_of_new_pairs():

@@ -2,7 +2,8 @@
 
     .venv/bin/python docs/scripts/iterate_rounds.py RUN_OUT START_REWARD START_POLICY [PNG]
 
-For a run that was stopped before it wrote OUT/summary: round k's test error comes from
+For a run stopped before it wrote OUT/summary (runs made before reward-iterate rewrote its
+summary after every round): round k's test error comes from
 OUT/round-k/reward (its test/accuracy), its true and learned return and success from the
 deterministic evaluation policy-train ran at the end of OUT/round-k/policy (100 episodes, env
 seed k + 1; the summary's own evaluation uses seed 1 for every round, so the two differ by

@@ -161,7 +161,8 @@ def register(app: typer.Typer) -> None:
         from the latest policy, labels all their pairs with the training trajectories and among
         themselves, fine-tunes the reward (warm start) and the policy (warm start), and records
         test error, true return and success. Writes OUT/round-K/{reward,policy} and the summary
-        artifact OUT/summary (rounds.csv, rounds.png).
+        artifact OUT/summary (rounds.csv, rounds.png), rewritten after every round, so a stopped
+        run keeps the rounds it finished (metric rounds_done).
 
         Example: hrirobust reward-iterate --prefs runs/cc/prefs-oracle --reward runs/cc/reward-full-s0
         --policy runs/cc/pref-full-s0 --rounds 50 --out runs/cc/iterate
@@ -185,15 +186,21 @@ def register(app: typer.Typer) -> None:
         fit_cfg = FitConfig(features=fc.get("features", "full"), hidden=tuple(start.meta["hidden"]),
                             lr=fc.get("lr", 1e-2), weight_decay=fc.get("weight_decay", 1e-4),
                             schedule=schedule or "batched", seed=cfg.seed)
-        records = iterate(ds, reward, policy, fit_cfg, cfg, out)
-        with write_artifact(out / "summary", KIND, SCHEMA, config=cfg, inputs=[prefs, reward, policy]) as w:
-            w.save_csv(records, "rounds.csv")
-            plot_rounds(records, w.file("rounds.png"))
-            w.meta["final_reward"] = str(out / f"round-{cfg.rounds}" / "reward")
-            w.meta["final_policy"] = str(out / f"round-{cfg.rounds}" / "policy")
-            w.meta["schedule"] = fit_cfg.schedule
+
+        def write_summary(records: list[dict]) -> None:
+            """OUT/summary of the rounds so far (rewritten after every round; `rounds_done`)."""
             last = records[-1]
-            w.metrics.update({f"final/{k}": v for k, v in last.items() if k != "round"})
-            w.metrics.update({f"start/{k}": v for k, v in records[0].items() if k != "round"})
+            done = int(last["round"])
+            with write_artifact(out / "summary", KIND, SCHEMA, config=cfg, inputs=[prefs, reward, policy]) as w:
+                w.save_csv(records, "rounds.csv")
+                plot_rounds(records, w.file("rounds.png"))
+                w.meta["final_reward"] = str(out / f"round-{done}" / "reward") if done else str(reward)
+                w.meta["final_policy"] = str(out / f"round-{done}" / "policy") if done else str(policy)
+                w.meta["schedule"] = fit_cfg.schedule
+                w.metrics["rounds_done"] = done
+                w.metrics.update({f"final/{k}": v for k, v in last.items() if k != "round"})
+                w.metrics.update({f"start/{k}": v for k, v in records[0].items() if k != "round"})
+
+        records = iterate(ds, reward, policy, fit_cfg, cfg, out, on_round=write_summary)
         emit({"out": str(out), **{f"round {r['round']}": f"test err {r['test_error']:.3f}, true {r['true_return']:.2f}, "
                                   f"success {r['success']:.2f}" for r in records}}, fmt)

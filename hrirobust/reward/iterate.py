@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -113,11 +114,14 @@ def disagreement_pairs(ds: PreferenceDataset, columns: np.ndarray, fit_cfg: FitC
 
 
 def iterate(ds: PreferenceDataset, reward_dir: str | os.PathLike, policy_dir: str | os.PathLike,
-            fit_cfg: FitConfig, cfg: IterateConfig, out: str | os.PathLike, policy_sets: list[str] = ()) -> list[dict]:
+            fit_cfg: FitConfig, cfg: IterateConfig, out: str | os.PathLike, policy_sets: list[str] = (),
+            on_round: Callable[[list[dict]], None] | None = None) -> list[dict]:
     """Run the loop; round k's reward and policy artifacts go to OUT/round-k/{reward,policy}.
 
     Returns one record per round (round 0: the starting reward and policy): pairs, test
-    accuracy and error, the policy's learned and true return and success.
+    accuracy and error, the policy's learned and true return and success. `on_round` is called
+    with the records so far after round 0 and after every round (the CLI rewrites its summary
+    there, so a stopped run keeps the rounds it finished).
     """
     from hrirobust.rl.policies import load_policy
     from hrirobust.rl.rollout import evaluate, rollout
@@ -138,6 +142,8 @@ def iterate(ds: PreferenceDataset, reward_dir: str | os.PathLike, policy_dir: st
     x, mask = prepare(ds, cols)
     ev = evaluate(pol, ds.env_id, cfg.eval_episodes, np.random.default_rng(cfg.seed + 1), reward_fn=rew.reward_fn())
     records = [_record(0, ds, net, x, mask, ev)]
+    if on_round is not None:
+        on_round(records)
     with progress.task("reward-iterate", total=cfg.rounds) as bar:
         for k in range(1, cfg.rounds + 1):
             new = rollout(pol, ds.env_id, cfg.new, rng, deterministic=False)
@@ -168,6 +174,8 @@ def iterate(ds: PreferenceDataset, reward_dir: str | os.PathLike, policy_dir: st
             ev = evaluate(pol, ds.env_id, cfg.eval_episodes, np.random.default_rng(cfg.seed + 1),
                           reward_fn=LoadedReward(rdir).reward_fn())
             records.append(_record(k, ds, net, x, mask, ev))
+            if on_round is not None:
+                on_round(records)
             bar.advance(1, test_err=records[-1]["test_error"], success=records[-1]["success"])
     return records
 
