@@ -22,7 +22,7 @@ def _metrics(path: Path) -> dict:
 
 def _record(k: int, reward: Path, policy: Path) -> dict:
     r, p = _metrics(reward), _metrics(policy)
-    return {"round": k, "train_pairs": r.get("train_pairs"), "test_error": 1.0 - r["test/accuracy"],
+    return {"round": k, "test_error": 1.0 - r["test/accuracy"],
             "learned_return": p.get("eval_learned_return_mean"), "true_return": p["eval_true_return_mean"],
             "success": p.get("eval_success_rate")}
 
