@@ -492,3 +492,119 @@ def test_a_newer_schema_is_refused(kind, built, tmp_path):
     newer = _copy_with(path, tmp_path / "newer", schema=KINDS[kind] + 1)
     with pytest.raises(UsageError, match=f"schema {KINDS[kind] + 1}"):
         KNOWN[kind].load(newer)
+
+
+# --------------------------------------------------------------------------- damaged artifacts
+# Generated per kind from what the builder wrote: every meta key removed or mistyped, every data
+# file cut in half, every .npz array that shares its leading size with another cut short, every
+# safetensors weight given another shape, and a manifest nested 100,000 deep. Loading may succeed
+# where the damage is to something the loader does not read, but it may only ever fail with a
+# `UsageError` (one line, exit 2 at the CLI), and a cut array or a reshaped weight it reads must
+# be refused, never trained on.
+
+def _files_read(kind: str, path: Path) -> set[str]:
+    """The data files the kind's loader reads through `Artifact.load_*`."""
+    from hrirobust.core.artifacts import Artifact
+
+    read: set[str] = set()
+    with pytest.MonkeyPatch.context() as mp:
+        for method in ("load_npz", "load_tensors", "load_json", "load_jsonl", "load_csv"):
+            real = getattr(Artifact, method)
+
+            def spy(self, name=None, *a, _real=real, _method=method, **k):
+                if Path(self.path).resolve() == path.resolve():
+                    read.add(name if name is not None else _DEFAULT_NAMES[_method])
+                return _real(self, name, *a, **k) if name is not None else _real(self, *a, **k)
+
+            mp.setattr(Artifact, method, spy)
+        KNOWN[kind].load(path)
+    return read
+
+
+_DEFAULT_NAMES = {"load_npz": "arrays.npz", "load_tensors": "tensors.safetensors"}
+
+
+UNLINKED = {"rigid-naturalness": {"measure.npz": {"ref_canonical", "ref_other"}}}
+"""Arrays of one file whose leading sizes agree by chance, not by design (kind -> file -> names):
+MMD subsamples its canonical and other reference states separately."""
+
+
+def _damages(path: Path, kind: str) -> list[str]:
+    m = json.loads((path / MANIFEST).read_text())
+    out = [f"meta-missing:{k}" for k in m.get("meta", {})] + [f"meta-mistyped:{k}" for k in m.get("meta", {})]
+    files = [f for f in m["files"] if not any((path / p).joinpath(MANIFEST).is_file()
+                                              for p in Path(f).parents if str(p) != ".")]
+    out += [f"truncated:{f}" for f in files]
+    for f in files:
+        if f.endswith(".npz"):
+            with np.load(path / f, allow_pickle=False) as z:
+                lead = {k: z[k].shape[0] for k in z.files if z[k].ndim and z[k].shape[0] > 1}
+            for k, n in lead.items():
+                if sum(1 for v in lead.values() if v == n) > 1 and k not in UNLINKED.get(kind, {}).get(f, ()):
+                    out.append(f"cut:{f}:{k}")
+        if f.endswith(".safetensors"):
+            from safetensors.numpy import load_file
+
+            out += [f"reshaped:{f}:{k}" for k, v in load_file(str(path / f)).items() if v.ndim]
+    return out + ["deep-json"]
+
+
+def _damage(src: Path, dst: Path, damage: str) -> bool:
+    """Copy `src` to `dst` with one damage; returns whether the loader must refuse it (if it
+    reads the damaged file)."""
+    shutil.copytree(src, dst)
+    what, _, rest = damage.partition(":")
+    m = json.loads((dst / MANIFEST).read_text())
+    if what == "meta-missing":
+        del m["meta"][rest]
+    elif what == "meta-mistyped":
+        v = m["meta"][rest]
+        m["meta"][rest] = "x" if not isinstance(v, str) else [7]
+    if what.startswith("meta"):
+        (dst / MANIFEST).write_text(json.dumps(m))
+        return False
+    if what == "truncated":
+        data = (dst / rest).read_bytes()
+        (dst / rest).write_bytes(data[: len(data) // 2])
+        return rest.endswith((".npz", ".safetensors", ".json"))
+    if what == "cut":
+        name, key = rest.split(":")
+        with np.load(dst / name, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+        arrays[key] = arrays[key][:-1]
+        np.savez(dst / name, **arrays)
+        return True
+    if what == "reshaped":
+        from safetensors.numpy import load_file, save_file
+
+        name, key = rest.split(":")
+        tensors = load_file(str(dst / name))
+        tensors[key] = np.zeros(tuple(s + 1 for s in tensors[key].shape), tensors[key].dtype)
+        save_file(tensors, str(dst / name))
+        return True
+    if what == "deep-json":
+        (dst / MANIFEST).write_text("[" * 100_000)
+        return True
+    raise AssertionError(damage)
+
+
+@pytest.mark.parametrize("kind", sorted(KINDS))
+def test_a_damaged_artifact_is_a_usage_error(kind, built, tmp_path):
+    path, _ = built(kind)
+    read = _files_read(kind, path)
+    failures = []
+    for i, damage in enumerate(_damages(path, kind)):
+        dst = tmp_path / f"d{i}"
+        must_refuse = _damage(path, dst, damage) and (damage == "deep-json" or damage.split(":")[1] in read)
+        try:
+            KNOWN[kind].load(dst)
+        except UsageError as e:
+            assert "\n" not in str(e), f"{damage}: a multi-line error"
+            continue
+        except Exception as e:  # noqa: BLE001 - the contract is that nothing else escapes
+            failures.append(f"{damage}: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}")
+            continue
+        if must_refuse:
+            failures.append(f"{damage}: loaded without complaint")
+    assert not failures, f"{kind}: " + "; ".join(failures[:6]) + (f" (and {len(failures) - 6} more)"
+                                                                  if len(failures) > 6 else "")

@@ -91,6 +91,13 @@ EXTRA = {"cos-classify": ["--contexts", "a|b"]}
 """Arguments a verb needs before it reads its input path."""
 
 
+def _out_suffix(verb: str) -> str:
+    """The first file suffix the verb's required `--out` takes (`_preflight.FILE_SUFFIXES`)."""
+    from hrirobust.cli._preflight import FILE_SUFFIXES
+
+    return FILE_SUFFIXES.get(verb, {}).get("out", (".png",))[0]
+
+
 def _argv(verb: str, tmp: Path, **given) -> list[str]:
     """The verb with every required parameter filled (`given`: name -> value overrides)."""
     (tmp / "recipe.yaml").write_text(RECIPE)
@@ -103,7 +110,7 @@ def _argv(verb: str, tmp: Path, **given) -> list[str]:
         elif p.name in SAMPLE:
             value = SAMPLE[p.name].format(recipe=tmp / "recipe.yaml")
         else:
-            value = tmp / f"{p.name}.png" if p.name == "out" else tmp / p.name
+            value = tmp / f"{p.name}{_out_suffix(verb)}" if p.name == "out" else tmp / p.name
         for _ in range(2 if p.multiple and p.name in given else 1):
             argv += [str(value)] if p.param_type_name == "argument" else [_flag(p), str(value)]
     return argv + EXTRA.get(verb, [])

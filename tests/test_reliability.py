@@ -183,7 +183,10 @@ def test_sigterm_to_recipe_run_stops_the_step_and_removes_its_partial_out(workdi
 
 
 def test_stale_outs_are_cleared_before_a_step_runs(workdir):
+    # the out is the recipe's (its lock says so) before the "killed run" leaves it changed: an out
+    # the recipe never wrote is the user's and is refused instead (tests/test_recipe_ownership.py)
     (workdir / "r.yaml").write_text("steps:\n  - {name: s, run: 'echo x >> log.txt', outs: [log.txt]}\n")
+    run_recipe(load_recipe("r.yaml"))
     (workdir / "log.txt").write_text("left by a killed run\n")
     run_recipe(load_recipe("r.yaml"))
     assert (workdir / "log.txt").read_text() == "x\n"

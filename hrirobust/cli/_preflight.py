@@ -12,6 +12,14 @@
 - holds the writer lock (`core.locks`) of every output for the verb's whole run, so a second
   writer of the same path exits 2 naming the first one's pid before it computes anything.
 
+Inputs and outputs named in `--config` or `--set` (a key whose value names an existing path; an
+`out`, `markdown` or `video` key) are checked as if they were flags. An output may not lie
+inside any hrirobust artifact (it would change the artifact), nor replace an artifact of
+another kind than the verb writes (`OUT_KINDS`) unless `--force` is given; files a verb writes
+beside its output (`SIDE_OUTPUTS`) follow the same rules. Counts are bounded (`core.config.
+COUNT_LIMITS`), output names must fit the file system, and the output's directory must really
+accept a file (a probe write, since `os.access` says yes for root on `/proc`).
+
 A new verb is covered by default: the rules go by parameter names and types.
 """
 
@@ -21,10 +29,13 @@ import contextlib
 import functools
 import math
 import os
+import tempfile
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
-from hrirobust.core.config import SEED_LIMIT
+import typer
+
+from hrirobust.core.config import SEED_LIMIT, check_bounds, parse_sets, read_yaml_config
 from hrirobust.core.errors import UsageError
 from hrirobust.core.locks import writer_lock
 
@@ -38,6 +49,29 @@ IN_PLACE = {"policy-train": {"init"}}
 """Inputs a verb documents it may replace in place (`policy-train --init P --out P` continues a run)."""
 DIR_OUTPUTS_BY_HELP = ("artifact",)
 """An output whose help mentions one of these words is a directory (an artifact)."""
+OUT_KINDS: dict[str, tuple[str, ...]] = {
+    "policy-train": ("policy",), "policy-rollout": ("trajectories",), "prefs-generate": ("preferences",),
+    "reward-fit": ("reward",), "reward-eval": ("reward-eval",), "ird-propose": ("ird-proposal",),
+    "ird-experiment": ("ird-experiment",), "ird-serve": ("ird-proposal",), "human-cooptimize": ("human-population",),
+    "pair-rollout": ("pair-trajectories",), "palm-train": ("palm-model",), "palm-adapt": ("palm-model",),
+    "rigid-adversary": ("policy",), "rigid-frontier": ("rigid-frontier",), "rigid-personalize": ("policy",),
+    "rigid-robustify": ("policy",), "rigid-naturalness": ("rigid-naturalness",),
+    "cos-infer": ("cos-lambda-posterior",), "cos-mcq": ("cos-mcq",),
+}
+"""The artifact kind each verb writes at its directory `--out` (checked by the CLI contract)."""
+SIDE_OUTPUTS = {"rigid-compare": lambda out: [out.with_suffix(".png")]}
+"""Files a verb writes beside its `--out`, from the out path."""
+FILE_SUFFIXES: dict[str, dict[str, tuple[str, ...]]] = {
+    "policy-eval": {"out": (".json", ".csv")}, "policy-rollout": {"video": (".mp4", ".gif")},
+    "ird-render": {"out": (".png",)}, "render": {"out": (".mp4", ".gif")},
+    "palm-eval": {"out": (".json",)}, "palm-table": {"out": (".md",)}, "palm-plot": {"out": (".png",)},
+    "rigid-compare": {"out": (".md",)}, "reward-table": {"out": (".md",)},
+    "cos-generate": {"out": (".jsonl",), "markdown": (".md",)}, "cos-classify": {"out": (".jsonl",)},
+}
+"""The suffixes a file output may have, per verb and output (the format follows the suffix)."""
+NAME_LIMIT = 200
+"""The longest file name an output may have: the file system's 255 less the `.tmp-NAME-XXXXXXXX`
+and `.NAME.lock` siblings written beside it."""
 
 
 def _flag(param) -> str:
@@ -68,6 +102,7 @@ def _check_values(params: dict[str, Any], values: dict[str, Any]) -> None:
                     raise UsageError(f"{flag} {x}: must be at least 0")
                 elif x == 0 and name in POSITIVE:
                     raise UsageError(f"{flag} 0: must be at least 1")
+            check_bounds(name, x, flag)
 
 
 TEXT_SUFFIXES = (".yaml", ".yml", ".json", ".jsonl", ".csv", ".txt", ".md")
@@ -106,61 +141,172 @@ def _inside(child: str, parent: str) -> bool:
     return child == parent or child.startswith(parent.rstrip(os.sep) + os.sep)
 
 
-def _input_paths(params: dict[str, Any], values: dict[str, Any]) -> list[tuple[str, str]]:
-    """(flag, realpath) of every non-output value that names an existing path."""
-    found = []
+def _flatten(data: Any, prefix: str = "") -> list[tuple[str, Any]]:
+    """(dotted key, value) of every leaf of a nested config mapping."""
+    if not isinstance(data, dict):
+        return [(prefix, data)]
+    out: list[tuple[str, Any]] = []
+    for k, v in data.items():
+        out += _flatten(v, f"{prefix}{k}.") if isinstance(v, dict) else [(f"{prefix}{k}", v)]
+    return out
+
+
+VARS_NOT_CONFIG = {"recipe run", "recipe show"}
+"""Verbs whose `--set` pairs are recipe vars (text pasted into commands), not config keys."""
+
+
+def config_values(values: dict[str, Any]) -> list[tuple[str, str, Any]]:
+    """(label, dotted key, value) of every key the verb's `--config` file and `--set` pairs give
+    (later ones win, as in `resolve_config`). A file that cannot be read is skipped here: the
+    verb reports it in its own words."""
+    layers: list[tuple[str, dict]] = []
+    if values.get("config") is not None:
+        with contextlib.suppress(UsageError):
+            layers.append(("--config", read_yaml_config(values["config"])))
+    if values.get("sets"):
+        with contextlib.suppress(UsageError):
+            layers.append(("--set", parse_sets(values["sets"])))
+    merged: dict[str, tuple[str, Any]] = {}
+    for label, data in layers:
+        for key, v in _flatten(data):
+            merged[key.replace("-", "_")] = (label, v)
+    return [(label, key, v) for key, (label, v) in merged.items()]
+
+
+def _path_values(v: Any) -> list[str]:
+    return [str(x) for x in (v if isinstance(v, (list, tuple)) else (v,))
+            if isinstance(x, (str, os.PathLike)) and not isinstance(x, bool) and str(x)]
+
+
+def _input_paths(params: dict[str, Any], values: dict[str, Any], skip: set[str] = frozenset()
+                 ) -> list[tuple[str, str]]:
+    """(flag, realpath) of every non-output value, flag or config key, that names an existing
+    path (`skip`: names documented as replaced in place)."""
+    given: list[tuple[str, Any]] = []
     for name, v in values.items():
-        if name in OUTPUTS or name not in params or v is None:
-            continue
-        for x in (v if isinstance(v, (list, tuple)) else (v,)):
-            if isinstance(x, (str, os.PathLike)) and not isinstance(x, bool) and str(x):
-                text = str(x).split("#", 1)[0]  # POPULATION#member names a member of a directory
-                if text and os.path.exists(text):
-                    found.append((_flag(params[name]), os.path.realpath(text)))
+        if name not in OUTPUTS and name in params and v is not None and name not in skip:
+            given.append((_flag(params[name]), v))
+    for label, key, v in config_values(values):
+        if key not in OUTPUTS and key.rsplit(".", 1)[-1] not in skip:
+            given.append((f"{label} {key}", v))
+    found = []
+    for flag, v in given:
+        for x in _path_values(v):
+            text = x if os.path.exists(x) else x.rsplit("#", 1)[0]  # POPULATION#member: a member of it
+            if text and os.path.exists(text):
+                found.append((flag, os.path.realpath(text)))
     return found
 
 
-def _check_output(flag: str, out: Path, is_dir: bool) -> None:
-    from hrirobust.core.artifacts import is_artifact
+def _output_values(params: dict[str, Any], values: dict[str, Any]) -> list[tuple[str, str, Path]]:
+    """(name, flag, path) of every output: a flag, else an output key of `--config` / `--set`."""
+    outs = [(name, _flag(params[name]), values[name]) for name in OUTPUTS
+            if values.get(name) is not None and name in params]
+    given = {name for name, _, _ in outs}
+    for label, key, v in config_values(values):
+        if key in OUTPUTS and key not in given and isinstance(v, (str, os.PathLike)) and not isinstance(v, bool):
+            outs.append((key, f"{label} {key}", v))
+    for _, flag, v in outs:
+        if not str(v):
+            raise UsageError(f"{flag} is empty; give a path")
+    return [(name, flag, Path(v)) for name, flag, v in outs]
 
+
+def _accepts_files(directory: Path) -> bool:
+    """Whether a file can really be created in `directory` (a probe, removed at once)."""
+    if not _writable(directory):
+        return False
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".hrirobust-probe-", dir=directory)
+    except OSError:
+        return False
+    os.close(fd)
+    with contextlib.suppress(OSError):
+        os.unlink(probe)
+    return True
+
+
+def _check_output(flag: str, out: Path, is_dir: bool, kinds: tuple[str, ...] | None = None) -> None:
+    from hrirobust.core.artifacts import check_out, enclosing_artifact
+
+    if out.is_symlink() and not out.exists():
+        raise UsageError(f"{flag} {out} is a dangling symbolic link; remove it or give another path")
     if is_dir:
-        if out.exists() and not out.is_dir():
-            raise UsageError(f"{flag} {out} is an existing file; give a directory path")
-        if out.is_dir() and any(out.iterdir()) and not is_artifact(out):
-            raise UsageError(f"{flag} {out} is a non-empty directory that is not an artifact; refusing to "
-                             "replace it: choose another path or remove it")
+        check_out(out, kinds, flag)
     elif out.is_dir():
         raise UsageError(f"{flag} {out} is a directory; give a file path")
+    holder = enclosing_artifact(out)
+    if holder is not None:
+        raise UsageError(f"{flag} {out} lies inside the artifact {holder}; writing there would change it: "
+                         "choose a path outside it")
     ancestor = Path(os.path.abspath(out)).parent
     while not ancestor.exists():
         ancestor = ancestor.parent
     if not ancestor.is_dir():
         raise UsageError(f"{flag} {out}: {ancestor} is a file, so nothing can be written below it")
-    if not _writable(ancestor):
+    if not _accepts_files(ancestor):
         raise UsageError(f"{flag} {out}: the directory {ancestor} is not writable; choose another path")
 
 
+def _check_name(flag: str, out: Path) -> None:
+    """File names must leave room for the temporary and lock siblings; paths must fit PATH_MAX."""
+    for part in Path(os.path.abspath(out)).parts:
+        if len(os.fsencode(part)) > NAME_LIMIT:
+            raise UsageError(f"{flag}: the name {part[:24]}... has {len(os.fsencode(part))} bytes; "
+                             f"give names of at most {NAME_LIMIT}")
+    if len(os.fsencode(os.path.abspath(out))) > 4000:
+        raise UsageError(f"{flag}: the path has {len(os.fsencode(os.path.abspath(out)))} bytes; give a shorter one")
+
+
+def _check_suffix(verb: str, name: str, flag: str, out: Path) -> None:
+    allowed = FILE_SUFFIXES.get(verb, {}).get(name)
+    if allowed and out.suffix.lower() not in allowed:
+        raise UsageError(f"{flag} {out}: give a file name ending in {' or '.join(allowed)}")
+
+
 def check_outputs(verb: str, params: dict[str, Any], values: dict[str, Any]) -> list[tuple[str, Path]]:
-    """Check the outputs in `values` (see the module docstring); returns (flag, path) of each."""
-    outs = [(name, Path(values[name])) for name in OUTPUTS if values.get(name) is not None and name in params]
-    inputs = [(f, p) for f, p in _input_paths(params, values)
-              if f.lstrip("-").replace("-", "_") not in IN_PLACE.get(verb, set())]
+    """Check the outputs in `values` (see the module docstring); returns (flag, path) of each,
+    side outputs included."""
+    if verb in VARS_NOT_CONFIG:
+        values = {k: v for k, v in values.items() if k not in ("sets", "config")}
+    outs = _output_values(params, values)
+    for _, flag, out in list(outs):
+        for side in SIDE_OUTPUTS.get(verb, lambda o: [])(out):
+            outs.append(("side", f"{flag} (its {side.suffix} beside it)", side))
+    inputs = _input_paths(params, values, IN_PLACE.get(verb, set()))
     seen: dict[str, str] = {}
-    for name, out in outs:
-        flag = _flag(params[name])
-        if not str(values[name]):
-            raise UsageError(f"{flag} is empty; give a path")
+    checked = []
+    for _, flag, out in outs:
+        _check_name(flag, out)
+    for name, flag, out in outs:
         real = os.path.realpath(out)
         if real in seen:
             raise UsageError(f"{flag} {out} is also {seen[real]}; give each output its own path")
         seen[real] = flag
         for in_flag, in_real in inputs:
-            if _inside(in_real, real):
-                what = "is" if in_real == real else "contains"
+            if _inside(in_real, real) or _inside(real, in_real):
+                what = "is" if in_real == real else "contains" if _inside(in_real, real) else "lies inside"
                 raise UsageError(f"{flag} {out} {what} the input {in_flag} {in_real}; writing it would "
                                  "destroy the input: choose another output path")
-        _check_output(flag, out, _is_dir_output(params[name]))
-    return [(_flag(params[name]), out) for name, out in outs]
+        is_dir = name in params and _is_dir_output(params[name])
+        if not is_dir and name != "side":
+            _check_suffix(verb, name, flag, out)
+        _check_output(flag, out, is_dir, OUT_KINDS.get(verb) if name == "out" else None)
+        checked.append((flag, out))
+    return checked
+
+
+FORCE_HELP = "Replace an existing artifact of another kind at --out (never a folder that is not an artifact)."
+
+
+def _force_option():
+    """A typer-made `--force` flag, added to every verb that writes an artifact (`OUT_KINDS`)."""
+    app = typer.Typer()
+
+    @app.command()
+    def _f(force: Annotated[bool, typer.Option("--force", help=FORCE_HELP)] = False) -> None: ...
+
+    return next(p for p in typer.main.get_command(app).params if p.name == "force")
 
 
 def guard(verb: str, command) -> None:
@@ -170,12 +316,21 @@ def guard(verb: str, command) -> None:
         return
     params = {p.name: p for p in command.params if p.expose_value}
 
+    adds_force = verb in OUT_KINDS and "force" not in params
+    if adds_force:
+        command.params.append(_force_option())
+
     @functools.wraps(callback)
     def guarded(*args: Any, **kwargs: Any) -> Any:
+        from hrirobust.core.artifacts import replacing_other_kinds
+
+        force = kwargs.pop("force", False) if adds_force else False
         _check_values(params, kwargs)
         check_text_inputs(params, kwargs)
-        outs = check_outputs(verb, params, kwargs)
         with contextlib.ExitStack() as stack:
+            if force:
+                stack.enter_context(replacing_other_kinds())
+            outs = check_outputs(verb, params, kwargs)
             for flag, out in outs:
                 stack.enter_context(writer_lock(out, flag))
             return callback(*args, **kwargs)

@@ -124,7 +124,7 @@ def register(app: typer.Typer) -> None:
         from hrirobust.core.errors import UsageError
         from hrirobust.core.trajectories import save_pair_trajectories
         from hrirobust.envs.assistive import TWO_AGENT
-        from hrirobust.humans.partners import recorded_env
+        from hrirobust.humans.partners import parse_partner, recorded_env
         from hrirobust.rl.pair_rollout import pair_rollout as roll
 
         fmt = check_format(fmt)
@@ -158,7 +158,7 @@ def register(app: typer.Typer) -> None:
                    "true_return_mean": round(float(ret.mean()), 4), "true_return_std": round(float(ret.std()), 4),
                    "success_rate": round(float(trajs.success.mean()), 4),
                    **{f"max_{k}": round(float((v * trajs.mask).max()), 4) for k, v in trajs.forces.items()}}
-        inputs = sorted({s.rsplit("#", 1)[0] for s in specs.values() if s != "static"})
+        inputs = sorted({parse_partner(s)[0] for s in specs.values() if s != "static"})
         save_pair_trajectories(out, trajs, config={"env": env, "env_kwargs": trajs.env_kwargs, **specs,
                                                    "episodes": episodes, "steps": steps,
                                                    "deterministic": deterministic, "seed": seed},

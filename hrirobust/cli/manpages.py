@@ -90,7 +90,10 @@ def generate(out_dir: str | Path) -> list[Path]:
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    from hrirobust.cli._preflight import guard_all
+
     root = _typer.main.get_command(build_app())
+    guard_all(root)  # the flags the preflight adds (--force) are on the pages too
     ctx = click.Context(root, info_name="hrirobust")
     written = []
     for path, cmd, cctx in _walk(root, ctx, ["hrirobust"]):

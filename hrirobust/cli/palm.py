@@ -48,11 +48,12 @@ def _read_evals(paths: list[Path]) -> list[dict]:
 
 def _member(spec: str):
     from hrirobust.core.errors import UsageError
+    from hrirobust.humans.partners import parse_partner
     from hrirobust.humans.population import load_member
 
-    if not isinstance(spec, str) or "#" not in spec:
+    path, name = parse_partner(spec, "--human") if isinstance(spec, str) else (spec, None)
+    if name is None:
         raise UsageError(f"--human {spec!r}: give a population member as POPULATION_DIR#member")
-    path, name = spec.rsplit("#", 1)
     return load_member(path, name, what="--human")
 
 

@@ -118,7 +118,9 @@ def _config_sets_env(config, sets: list[str]) -> bool:
     import yaml
 
     try:
-        data = yaml.safe_load(open(config, encoding="utf-8"))
+        from hrirobust.core.config import load_yaml_text
+
+        data = load_yaml_text(open(config, encoding="utf-8").read())
     except (OSError, UnicodeDecodeError, yaml.YAMLError):
         return False  # resolve_config reports a bad file
     return isinstance(data, dict) and "env" in data

@@ -32,6 +32,9 @@ def register(app: typer.Typer) -> None:
         file: RecipeFile,
         sets: VarSets = None,
         force: Annotated[bool, typer.Option("--force", help="Run steps even when up to date.")] = False,
+        adopt: Annotated[bool, typer.Option(
+            "--adopt", help="Let steps replace outs that exist but this recipe did not write "
+            "(each is set aside and put back if its step fails).")] = False,
         dry_run: Annotated[bool, typer.Option("--dry-run", help="Show what would run; run nothing.")] = False,
         only: Annotated[Optional[str], typer.Option("--only", help="Run only this step.")] = None,
         jobs: Annotated[int, typer.Option("--jobs", "-j", help="Independent steps run at once.")] = 1,
@@ -77,7 +80,7 @@ def register(app: typer.Typer) -> None:
 
         try:
             results = run_recipe(recipe, force=force, dry_run=dry_run, only=only, jobs=jobs,
-                                 executor=executor, address=address, on_event=on_event)
+                                 executor=executor, address=address, on_event=on_event, adopt=adopt)
         except Interrupted as e:  # the steps were stopped and cleaned up; exit as the signal would
             sys.stderr.write(f"hrirobust: {e}; the running steps were stopped and their partial outs removed\n")
             raise typer.Exit(128 + e.signum) from None

@@ -30,7 +30,7 @@ def _canonical(path: Path, robot: str | None = None, human: str | None = None):
 
     canon = load_pair_trajectories(path, "--canonical")
     for flag, spec in (("--robot", robot), ("--human", human)):
-        env = member_env(spec)
+        env = member_env(spec, flag)
         if env is not None and env[0] != canon.env_id:
             raise UsageError(f"--canonical {path} is from {canon.env_id} but {flag} {spec} lives in {env[0]}; "
                              "give a canonical dataset of that env")
@@ -53,7 +53,9 @@ def _check_lambda(lam: float) -> None:
 
 
 def _inputs(*specs) -> list[str]:
-    return sorted({str(s).rsplit("#", 1)[0] for s in specs if s and s != "static"})
+    from hrirobust.humans.partners import parse_partner
+
+    return sorted({parse_partner(s)[0] for s in specs if s and s != "static"})
 
 
 def register(app: typer.Typer) -> None:
@@ -168,16 +170,17 @@ def register(app: typer.Typer) -> None:
         fmt = check_format(fmt)
         cfg = resolve_config(RobotConfig, config, sets or [], bc_weight=bc_weight, seed=seed,
                              **{"ppo.total_steps": steps})
-        envs = [member_env(h) for h in human]
+        envs = [member_env(h, "--human") for h in human]
         if any(e is None for e in envs):
             raise UsageError("--human: give population members (POPULATION#member), whose env the robot is trained in")
         env_id, env_kwargs = envs[0]
         if any(e[0] != env_id for e in envs):
             raise UsageError(f"--human: the members live in different envs ({', '.join(sorted({e[0] for e in envs}))})")
+        from hrirobust.humans.partners import parse_partner
         from hrirobust.humans.population import load_member
 
         def member(spec):  # (human, its hidden parameters and c_p): each episode is that person
-            m = load_member(*spec.rsplit("#", 1), what="--human")
+            m = load_member(*parse_partner(spec, "--human"), what="--human")
             return m["human"], {**m["params"], "human_action_penalty": float(m["c_p"])}
 
         humans = [member(h) for h in human]
@@ -233,7 +236,7 @@ def register(app: typer.Typer) -> None:
             raise UsageError(f"--band {band!r}: give LO,HI with 0 <= LO <= HI <= 1")
         cfg = resolve_config(RobotConfig, config, sets or [], seed=seed, **{"ppo.total_steps": steps})
         fr = load_frontier(frontier, robot)
-        env = member_env(human)
+        env = member_env(human, "--human")
         env_id, env_kwargs = (env if env is not None else (fr["meta"]["env_id"], fr["meta"]["env_kwargs"]))
         if env_id != fr["meta"]["env_id"]:
             raise UsageError(f"--human {human} lives in {env_id}, the frontier in {fr['meta']['env_id']}")

@@ -16,6 +16,7 @@ Nothing here unpickles: tensors are safetensors or `.npz` loaded with `allow_pic
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import csv
 import dataclasses
 import datetime as _dt
@@ -92,9 +93,41 @@ class Artifact:
     def metrics(self) -> dict:
         return self.manifest.get("metrics", {})
 
+    def need(self, key: str, types: type | tuple[type, ...] = object) -> Any:
+        """The manifest value at the dotted `key` (e.g. "meta.obs_dim"), checked against `types`:
+        a missing or mistyped key is a UsageError naming the manifest and the key."""
+        value: Any = self.manifest
+        for part in key.split("."):
+            if not isinstance(value, dict) or part not in value:
+                raise UsageError(f"{self.path / MANIFEST}: '{key}' is missing; the manifest was edited or "
+                                 f"damaged: re-create the {self.kind} artifact")
+            value = value[part]
+        types = types if isinstance(types, tuple) else (types,)
+        if not isinstance(value, types) or (isinstance(value, bool) and bool not in types):
+            want = " or ".join(t.__name__ for t in types)
+            raise UsageError(f"{self.path / MANIFEST}: '{key}' is {_short(value)}, not a {want}; the manifest "
+                             f"was edited or damaged: re-create the {self.kind} artifact")
+        return value
+
+    @contextlib.contextmanager
+    def reading(self, key: str) -> Iterator[None]:
+        """Run code that builds objects from manifest key `key` (a spec, a space, a shape): the
+        errors a damaged value raises there (KeyError, TypeError, ValueError, torch's RuntimeError
+        for a generator state of the wrong size, ...) become one-line UsageErrors naming the
+        manifest and the key."""
+        try:
+            yield
+        except UsageError:
+            raise
+        except (KeyError, TypeError, ValueError, IndexError, AttributeError, OverflowError, RuntimeError) as e:
+            first = str(e).splitlines()[0] if str(e) else ""
+            raise UsageError(f"{self.path / MANIFEST}: '{key}' is damaged ({type(e).__name__}: {first[:80]}); "
+                             f"re-create the {self.kind} artifact") from e
+
     def file(self, name: str) -> Path:
-        """Path of a data file, with a clear error when it is missing."""
-        p = self.path / name
+        """Path of a data file inside the artifact, with a clear error when it is missing or when
+        `name` (from a manifest, a member name) would reach outside the artifact."""
+        p = inside(self.path, name, f"artifact {self.path} ({self.kind})")
         if not p.exists():
             raise UsageError(
                 f"artifact {self.path} ({self.kind}) is missing its file '{name}'; "
@@ -113,15 +146,20 @@ class Artifact:
         except Exception as e:  # safetensors raises its own error types
             raise UsageError(f"cannot read {self.path / name}: {e}; re-create the artifact") from e
 
-    def load_npz(self, name: str = "arrays.npz") -> dict[str, np.ndarray]:
-        """Numpy arrays from an `.npz` file (never unpickles)."""
+    def load_npz(self, name: str = "arrays.npz",
+                 shapes: Mapping[str, tuple[int | str | None, ...]] | None = None) -> dict[str, np.ndarray]:
+        """Numpy arrays from an `.npz` file (never unpickles), checked against `shapes` when given
+        (see `check_arrays`)."""
         try:
             with np.load(self.file(name), allow_pickle=False) as z:
-                return {k: z[k] for k in z.files}
+                arrays = {k: z[k] for k in z.files}
         except UsageError:
             raise
         except Exception as e:
             raise UsageError(f"cannot read {self.path / name}: {e}; re-create the artifact") from e
+        if shapes is not None:
+            check_arrays(arrays, shapes, self.path / name)
+        return arrays
 
     def load_json(self, name: str) -> Any:
         return _read_json(self.file(name))
@@ -142,6 +180,78 @@ class Artifact:
             return list(csv.DictReader(f))
 
 
+def inside(root: str | os.PathLike, name: str, what: str) -> Path:
+    """`root / name`, refused (UsageError) unless it stays inside `root` after resolving `..`
+    and symbolic links: names read from manifests and member names are data, not paths."""
+    root = Path(root)
+    if not isinstance(name, str) or not name or Path(name).is_absolute() or ".." in Path(name).parts:
+        raise UsageError(f"{what}: the name {_short(name)} is not a relative path inside it; the artifact "
+                         "was edited or damaged: re-create it")
+    p = root / name
+    real_root = os.path.realpath(root)
+    real = os.path.realpath(p)
+    if real != real_root and not real.startswith(real_root.rstrip(os.sep) + os.sep):
+        raise UsageError(f"{what}: {name} leads outside the artifact (to {real}); re-create it")
+    return p
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    """`repr(value)`, cut to `limit` characters for error lines."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def check_arrays(arrays: Mapping[str, np.ndarray], shapes: Mapping[str, tuple[Any, ...]],
+                 where: str | os.PathLike) -> None:
+    """Check named arrays against shape patterns; a UsageError names the file and the array.
+
+    Each pattern is a tuple with one entry per dimension: an int (that size), None (any size),
+    or a name such as "N" (any size, the same wherever that name appears); a last entry `...`
+    allows any further dimensions. So `{"obs": ("N", "T", ...), "lengths": ("N",)}` says both
+    arrays hold the same episodes. An array missing from `arrays` is an error; extra arrays are
+    allowed.
+    """
+    sizes: dict[str, tuple[str, int]] = {}
+    for key, pattern in shapes.items():
+        if key not in arrays:
+            raise UsageError(f"{where} has no array '{key}' (it has {', '.join(sorted(arrays)) or 'none'}); "
+                             "re-create the artifact")
+        a = arrays[key]
+        open_end = bool(pattern) and pattern[-1] is Ellipsis
+        pattern = pattern[:-1] if open_end else pattern
+        if a.ndim < len(pattern) or (a.ndim != len(pattern) and not open_end):
+            raise UsageError(f"{where}: array '{key}' has shape {a.shape}, expected {len(pattern)}"
+                             f"{' or more' if open_end else ''} dimension(s); re-create the artifact")
+        if a.dtype.kind not in "biuf":
+            raise UsageError(f"{where}: array '{key}' holds {a.dtype}, not numbers; re-create the artifact")
+        for dim, (want, got) in enumerate(zip(pattern, a.shape)):
+            if isinstance(want, int) and got != want:
+                raise UsageError(f"{where}: array '{key}' has shape {a.shape}, expected size {want} in "
+                                 f"dimension {dim}; re-create the artifact")
+            if isinstance(want, str):
+                first = sizes.setdefault(want, (key, got))
+                if first[1] != got:
+                    raise UsageError(f"{where}: array '{key}' has {got} in dimension {dim} but '{first[0]}' has "
+                                     f"{first[1]}; one was cut short or edited: re-create the artifact")
+
+
+def load_state(module: Any, state: Mapping[str, Any], where: str | os.PathLike) -> None:
+    """`module.load_state_dict(state)`, with missing, unexpected or mis-shaped weights a
+    one-line UsageError naming `where` and the first such tensor."""
+    own = module.state_dict()
+    missing = [k for k in own if k not in state]
+    extra = [k for k in state if k not in own]
+    if missing or extra:
+        what = f"lacks '{missing[0]}'" if missing else f"has an unexpected '{extra[0]}'"
+        raise UsageError(f"{where} {what}: the weights do not fit this model; re-create the artifact")
+    for k, v in own.items():
+        got = tuple(getattr(state[k], "shape", ()))
+        if got != tuple(v.shape):
+            raise UsageError(f"{where}: weight '{k}' has shape {got}, the model expects {tuple(v.shape)}; "
+                             "re-create the artifact")
+    module.load_state_dict(dict(state))
+
+
 def _read_json(path: Path) -> Any:
     try:
         text = Path(path).read_text(encoding="utf-8")
@@ -151,6 +261,8 @@ def _read_json(path: Path) -> Any:
         raise UsageError(f"{path} is not UTF-8 text (byte {e.start}); it is damaged: re-create it") from e
     try:
         return json.loads(text)
+    except RecursionError:
+        raise UsageError(f"{path} nests its JSON too deeply to be a file hrirobust wrote; re-create it") from None
     except json.JSONDecodeError as e:
         raise UsageError(
             f"{path} is not valid JSON (line {e.lineno}: {e.msg}); it may be truncated: re-create it"
@@ -179,8 +291,46 @@ def check_manifest(manifest: dict, where: str | os.PathLike) -> None:
         raise UsageError(f"{where}: 'files' must list file names; re-create the artifact")
 
 
+def is_ours(manifest: Any) -> bool:
+    """Whether a parsed `manifest.json` is an hrirobust manifest: a mapping with a string
+    'kind', an integer 'schema' and the 'hrirobust_version' that wrote it. Browser extensions,
+    web apps and other tools also write files of that name."""
+    return (isinstance(manifest, dict) and isinstance(manifest.get("kind"), str)
+            and isinstance(manifest.get("schema"), int) and not isinstance(manifest.get("schema"), bool)
+            and isinstance(manifest.get("hrirobust_version"), str))
+
+
+MANIFEST_LIMIT = 16 << 20
+"""A manifest larger than this is not one hrirobust wrote."""
+
+
+def artifact_kind(path: str | os.PathLike) -> str | None:
+    """The kind of the hrirobust artifact at `path`, or None when `path` is not one (no
+    manifest, an unreadable one, or another program's `manifest.json`)."""
+    m = Path(path) / MANIFEST
+    try:
+        if not m.is_file() or m.stat().st_size > MANIFEST_LIMIT:
+            return None
+        manifest = json.loads(m.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError):
+        return None
+    return manifest["kind"] if is_ours(manifest) else None
+
+
 def is_artifact(path: str | os.PathLike) -> bool:
-    return (Path(path) / MANIFEST).is_file()
+    """Whether `path` is a directory holding an hrirobust manifest (see `is_ours`)."""
+    return artifact_kind(path) is not None
+
+
+def enclosing_artifact(path: str | os.PathLike) -> Path | None:
+    """The nearest strict ancestor of `path` that is an hrirobust artifact, if any."""
+    p = Path(os.path.abspath(path)).parent
+    while True:
+        if is_artifact(p):
+            return p
+        if p.parent == p:
+            return None
+        p = p.parent
 
 
 def load_artifact(
@@ -210,8 +360,10 @@ def load_artifact(
         )
     manifest = _read_json(mpath)
     if not isinstance(manifest, dict) or "kind" not in manifest or "schema" not in manifest:
-        raise UsageError(f"{mpath} lacks 'kind' or 'schema': not an hrirobust manifest")
+        raise UsageError(f"{what} {mpath} lacks 'kind' or 'schema': not an hrirobust manifest")
     check_manifest(manifest, mpath)
+    if not is_ours(manifest):
+        raise UsageError(f"{what} {mpath} lacks 'hrirobust_version': not an hrirobust manifest")
     kinds = [kind] if isinstance(kind, str) else list(kind) if kind is not None else None
     if kinds is not None and manifest["kind"] not in kinds:
         raise UsageError(
@@ -330,13 +482,40 @@ def to_csv(rows: list[Mapping]) -> str:
     return buf.getvalue()
 
 
-def _check_out(out: Path) -> None:
+_REPLACE_KINDS: contextvars.ContextVar[bool] = contextvars.ContextVar("replace_kinds", default=False)
+
+
+@contextlib.contextmanager
+def replacing_other_kinds() -> Iterator[None]:
+    """Let `write_artifact` replace an artifact of another kind (the CLI's `--force`)."""
+    token = _REPLACE_KINDS.set(True)
+    try:
+        yield
+    finally:
+        _REPLACE_KINDS.reset(token)
+
+
+def check_out(out: Path, kind: str | Iterable[str] | None = None, flag: str = "--out") -> None:
+    """Refuse to write an artifact over what is not ours: an existing file, a symbolic link, a
+    non-empty directory that is not an hrirobust artifact, or (unless `replacing_other_kinds`)
+    an artifact of a kind other than `kind`."""
+    if out.is_symlink():
+        raise UsageError(f"{flag} {out} is a symbolic link; give the path of a directory to write")
     if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {out} is an existing file; give a directory path")
-    if out.is_dir() and any(out.iterdir()) and not is_artifact(out):
+        raise UsageError(f"{flag} {out} is an existing file; give a directory path")
+    if not out.is_dir():
+        return
+    existing = artifact_kind(out)
+    if existing is None and any(out.iterdir()):
         raise UsageError(
-            f"--out {out} is a non-empty directory that is not an artifact; refusing to replace "
-            "it: choose another path or remove it"
+            f"{flag} {out} is a non-empty directory that is not an artifact; refusing to "
+            "replace it: choose another path or remove it"
+        )
+    kinds = [kind] if isinstance(kind, str) else list(kind) if kind is not None else None
+    if existing is not None and kinds is not None and existing not in kinds and not _REPLACE_KINDS.get():
+        raise UsageError(
+            f"{flag} {out} is a '{existing}' artifact, and this writes a '{'/'.join(kinds)}' one; choose "
+            "another path, or give --force to replace it"
         )
 
 
@@ -361,7 +540,7 @@ def write_artifact(
     temporary directory is removed and `out` is left as it was.
     """
     out = Path(out)
-    _check_out(out)
+    check_out(out, kind)
     out.parent.mkdir(parents=True, exist_ok=True)
     with writer_lock(out):
         clean_stale(out)

@@ -140,6 +140,70 @@ def parse_sets(sets: Iterable[str], raw: bool = False) -> dict[str, Any]:
     return out
 
 
+ALIAS_LIMIT = 10_000
+"""A YAML document may expand (through anchors and aliases) to at most this many nodes, or ten
+times its own node count where that is more; an "alias bomb" beyond it is refused at parse."""
+
+
+class _StrictLoader(yaml.SafeLoader):
+    """`yaml.SafeLoader` that refuses duplicate mapping keys and documents whose aliases expand
+    far beyond their size (a few KB naming thousands of designs)."""
+
+    def construct_mapping(self, node, deep=False):  # noqa: D102
+        if isinstance(node, yaml.MappingNode):
+            seen: dict[Any, Any] = {}
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    first = seen.get(key)
+                except TypeError:  # unhashable key: SafeLoader reports it below
+                    continue
+                if first is not None:
+                    raise yaml.constructor.ConstructorError(
+                        None, None, f"duplicate key {key!r} (first on line {first.line + 1})",
+                        key_node.start_mark)
+                seen[key] = key_node.start_mark
+        return super().construct_mapping(node, deep=deep)
+
+
+def _expanded_size(node: Any, own: set[int], memo: dict[int, int]) -> int:
+    """Nodes of `node` counted as if every alias were copied out (memoised per node)."""
+    stack = [(node, False)]
+    while stack:
+        n, done = stack.pop()
+        if id(n) in memo:
+            continue
+        own.add(id(n))
+        kids = ([c for pair in n.value for c in pair] if isinstance(n, yaml.MappingNode)
+                else list(n.value) if isinstance(n, yaml.SequenceNode) else [])
+        if done:
+            memo[id(n)] = 1 + sum(memo[id(c)] for c in kids)
+        else:
+            stack.append((n, True))
+            stack.extend((c, False) for c in kids if id(c) not in memo)
+    return memo[id(node)]
+
+
+def load_yaml_text(text: str, where: str = "<yaml>") -> Any:
+    """The one YAML document of `text`, parsed safely: duplicate keys and alias bombs are
+    `yaml.YAMLError`s (callers turn them into one-line errors naming the file and line)."""
+    loader = _StrictLoader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        own: set[int] = set()
+        expanded = _expanded_size(node, own, {})
+        if expanded > max(ALIAS_LIMIT, 10 * len(own)):
+            raise yaml.YAMLError(f"{where}: its anchors and aliases expand {len(own)} nodes to {expanded}; "
+                                 f"write the values out (at most {ALIAS_LIMIT} after expansion)")
+        return loader.construct_document(node)
+    finally:
+        loader.dispose()
+
+
 def read_yaml(path: str | os.PathLike, what: str, hint: str = "") -> Any:
     """The YAML document of a user's file; a missing file, non-UTF-8 text or invalid YAML is a
     UsageError naming `what` (the flag) and the line. `hint` is added to the missing-file error."""
@@ -147,13 +211,14 @@ def read_yaml(path: str | os.PathLike, what: str, hint: str = "") -> Any:
     if not str(path) or not p.is_file():
         raise UsageError(f"{what} {p} does not exist" + (f"; {hint}" if hint else ""))
     try:
-        return yaml.safe_load(p.read_text(encoding="utf-8"))
+        return load_yaml_text(p.read_text(encoding="utf-8"), f"{what} {p}")
     except UnicodeDecodeError as e:
         raise UsageError(f"{what} {p} is not UTF-8 text (byte {e.start}); save it as UTF-8") from e
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" line {mark.line + 1}" if mark is not None else ""
-        raise UsageError(f"{what} {p}{where}: invalid YAML ({getattr(e, 'problem', e)})") from e
+        problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+        raise UsageError(f"{what} {p}{where}: invalid YAML ({problem})") from e
 
 
 def read_yaml_config(path: str | os.PathLike) -> dict[str, Any]:
@@ -226,6 +291,7 @@ def _build(cls: type[T], raw: Mapping[str, Any], prefix: str = "", base: Any = N
             kwargs[name] = _coerce(prefix + name, value, tp)
             if name == "seed" or name.endswith("_seed"):
                 check_seed(kwargs[name], prefix + name)
+            check_bounds(name, kwargs[name], f"config key '{prefix}{name}' =")
     try:
         return dataclasses.replace(base, **kwargs) if base is not None else cls(**kwargs)
     except TypeError as e:
@@ -274,6 +340,37 @@ def resolve_config(
 
 
 SEED_LIMIT = 2**32
+
+COUNT_LIMITS: dict[str, int] = {
+    "steps": 10**10, "total_steps": 10**10, "expert_steps": 10**10, "num_envs": 16384, "n_steps": 10**6,
+    "episodes": 10**6, "eval_episodes": 10**6, "max_steps": 10**6, "size": 10**7, "candidates": 100_000,
+    "particles": 10**6, "width": 8192, "height": 8192, "rounds": 10_000, "seeds": 10_000, "per_round": 10_000,
+    "iterations": 10**6, "max_epochs": 10**6, "epochs": 10**5, "max_new_tokens": 100_000,
+    "batch_rows": 10**6, "jobs": 1024, "new": 10**6, "deploy": 10_000, "minibatch_size": 10**8,
+}
+"""The largest value a count or size of this name may take, flag or config key alike: far above
+any real run (the thesis' largest budgets are ~4M steps, 500 particles, 64 candidates), low
+enough that an absurd value (`--episodes 2**70`, `--width 65536`) is refused up front instead of
+hanging or running out of memory."""
+LR_LIMIT = 10.0
+"""Learning rates (`lr`, `*_lr`) are at most this (Adam steps of that size only make NaN); the
+lower bound is each config's own check."""
+
+
+def check_bounds(name: str, value: Any, what: str) -> None:
+    """A UsageError when a count named `name` exceeds `COUNT_LIMITS` or a learning rate is out
+    of [0, LR_LIMIT]; `what` names it in the message (a flag or a config key)."""
+    base = name.rsplit(".", 1)[-1]
+    for x in value if isinstance(value, (list, tuple)) else (value,):
+        if isinstance(x, str) and x.strip().isdigit():
+            x = int(x)  # a size given as text ("S", "L" or a number)
+        if isinstance(x, bool) or not isinstance(x, (int, float)):
+            continue
+        limit = COUNT_LIMITS.get(base)
+        if limit is not None and x > limit:
+            raise UsageError(f"{what} {x}: at most {limit:,} (a larger value would not finish on any machine)")
+        if (base == "lr" or base.endswith("_lr")) and x > LR_LIMIT:
+            raise UsageError(f"{what} {x}: a learning rate is at most {LR_LIMIT:g}")
 
 
 def check_seed(value: Any, key: str = "seed") -> None:

@@ -21,6 +21,15 @@ are trusted like a Makefile: use `{var!q}` for anything that is not a plain word
 name, another step's out, or an existing path; edges of the DAG come from deps. Steps run in the
 working directory (the current one when the recipe is loaded).
 
+Quoting rule: `{var!q}` brings its own quotes, so it is one literal word only where a bare word
+goes: `echo {msg!q}`, `--out {out!q}/model`, `--name={name!q}`, `"$(cat {f!q})"`. Written inside
+quotes (`"{msg!q}"`, `'{msg!q}'`, `$'...'`), backquotes, a comment, a here-document, an
+arithmetic expression or right after a backslash, it would not be; the recipe is refused when
+parsed, naming the step (a var whose value holds `{x!q}` carries that rule to where the var is
+used). In a bare word the value is never run, whatever it holds (`$(...)`, backquotes, quotes,
+newlines); a command that runs its arguments as code (`eval`, `sh -c`, `ssh`) still does. In
+deps and outs `{var!q}` is the plain value.
+
 Outs must lie inside the working directory and must not be it, contain the recipe or contain the
 lock file; anything else is refused when the recipe is parsed, since outs are what a run removes.
 
@@ -33,6 +42,14 @@ running when the run was interrupted: SIGINT and SIGTERM are forwarded to each r
 process group (each step runs in its own session), the runner waits for the steps to end,
 removes their partial outs and leaves their lock entries as they were.
 
+A recipe owns only what it wrote: the outs its lock lists (those of steps that succeeded, and
+those a step claimed just before it started, so that what a killed run left is still the
+recipe's once the lock's folder exists) and whatever lies inside them. Before any step runs, an
+out of a selected step that exists but is not owned (a user's file, folder or symlink) is
+refused; `adopt` (`--adopt`) lets the step replace it: the original is moved aside before the
+step and put back if the step fails. The lock file itself is only ever written over a lock of
+ours; a `lock:` that names a directory or any other file is refused before any step runs.
+
 Every run goes through one executor (`core.executors`): with one local job it runs each step in
 the calling thread, otherwise it runs several at once (threads, or Ray tasks).
 """
@@ -40,6 +57,7 @@ the calling thread, otherwise it runs several at once (threads, or Ray tasks).
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import dataclasses
 import hashlib
 import json
@@ -51,13 +69,15 @@ import signal
 import subprocess
 import threading
 import time
-from collections.abc import Callable, Mapping
+import uuid
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
 import yaml
 
 from hrirobust.core.artifacts import MANIFEST, atomic_file, sha256_file
+from hrirobust.core.config import load_yaml_text
 from hrirobust.core.errors import UsageError
 from hrirobust.core.locks import held_elsewhere
 
@@ -68,6 +88,8 @@ _TOKEN = re.compile(r"HRIVAR\.([A-Za-z_][A-Za-z0-9_]*)(\.Q)?\.HRIVAR")
 _NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
 LOCK_VERSION = 2
 """2: artifacts are identified by their manifest less its creation time."""
+LOCK_KIND = "hrirobust-recipe-lock"
+"""The mark of a lock file, so that a run writes only over a lock of its own."""
 GRACE_S = 10.0
 """How long a forwarded SIGINT/SIGTERM may take to end a step before its group gets SIGKILL."""
 
@@ -106,25 +128,181 @@ class Recipe:
 def substitute(text: str, variables: Mapping[str, Any], where: str = "", shell: bool = True) -> str:
     """Replace `{name}` by `variables[name]` and `{name!q}` by it quoted for the shell;
     `{{`/`}}` are literal braces. With `shell` False (paths: deps, outs) `!q` quotes nothing."""
+    return _expand(text, variables, where, shell)[0]
 
-    def repl(m: re.Match) -> str:
-        key = m.group(1)
+
+_Quoted = tuple[int, str, str]
+"""Where a `{name!q}` value starts in a command, its var's name, and the var it came through ("")."""
+
+
+def _expand(text: str, variables: Mapping[str, Any], where: str = "", shell: bool = True,
+            inner: Mapping[str, list[_Quoted]] | None = None) -> tuple[str, list[_Quoted]]:
+    """`substitute`, also returning where each quoted value starts in the result.
+
+    Args:
+        inner: for a var whose own value holds quoted values, where they start in that value,
+            so that they are checked where the var is used.
+    """
+    placeholder_l, placeholder_r = "\x00L", "\x00R"
+    protected = text.replace("{{", placeholder_l).replace("}}", placeholder_r)
+    parts: list[str] = []
+    quoted: list[_Quoted] = []
+    size = last = 0
+    for m in [*_VAR.finditer(protected), None]:
+        literal = protected[last:m.start() if m else None]
+        parts.append(literal.replace(placeholder_l, "{").replace(placeholder_r, "}"))
+        size += len(parts[-1])
+        if m is None:
+            break
+        key, last = m.group(1), m.end()
         if key not in variables:
             raise UsageError(
                 f"{where}unknown variable {{{key}}}; define it under 'vars' or pass --set {key}=..."
             )
         value = str(variables[key])
-        return shlex.quote(value) if m.group(2) and shell else value
+        if m.group(2) and shell:
+            quoted.append((size, key, ""))
+            value = shlex.quote(value)
+        elif shell:
+            quoted += [(size + k, name, via or key) for k, name, via in (inner or {}).get(key, [])]
+        parts.append(value)
+        size += len(value)
+    return "".join(parts), quoted
 
-    placeholder_l, placeholder_r = "\x00L", "\x00R"
-    text = text.replace("{{", placeholder_l).replace("}}", placeholder_r)
-    text = _VAR.sub(repl, text)
-    return text.replace(placeholder_l, "{").replace(placeholder_r, "}")
+
+_UNSAFE = {
+    "'": "inside single quotes", "$'": "inside $'...' quotes", '"': "inside double quotes",
+    "((": "inside an arithmetic expression", "$[": "inside an arithmetic expression",
+    "#": "in a comment", "<<": "in a here-document",
+    "?": "after a 'case' inside a quoted $(...), which this check does not follow",
+}
+"""Frames of `shell_contexts` in which a quoted value is not one literal word."""
+_INHERIT = ("(", "${", "[")
+"""Frames that take their context from the frame that holds them (a subshell, `${...}`)."""
+_BREAK = frozenset(" \t\n;&|()<>")
+"""Characters after which a new shell word starts (where `#` begins a comment)."""
 
 
-def _resolve_vars(raw: Mapping[str, Any], where: str) -> dict[str, Any]:
-    """Vars may refer to other vars; resolve them in dependency order."""
+def shell_contexts(command: str, offsets: set[int]) -> dict[int, str]:
+    """Where each offset of a bash command falls: "" in a bare word (outside any quotes, also
+    inside `$(...)`), else what holds it ("inside double quotes", "in a comment", ...).
+
+    A small lexer that follows quotes, backslashes, backquotes, `$(...)`, `${...}`, comments,
+    arithmetic and here-documents, and no more grammar than that. Where it could be wrong it
+    answers "not a bare word": all that follows a here-document counts as inside it.
+    """
+    found: dict[int, str] = {}
+    stack = ["$("]  # open frames; "$(" (the command itself, $(...), <(...)) starts afresh
+
+    def context() -> str:
+        return next((_UNSAFE.get(f, "") for f in reversed(stack) if f not in _INHERIT), "")
+
+    def word(w: str, i: int) -> bool:
+        end = i + len(w)
+        return command.startswith(w, i) and (end == len(command) or command[end] in _BREAK)
+
+    heredoc = False  # a `<<` was read: its body starts at the next newline
+    i, n = 0, len(command)
+    while i < n:
+        if i in offsets:
+            found[i] = context()
+        top, c, width = stack[-1], command[i], 1
+        plain = context() == ""
+        word_start = i == 0 or command[i - 1] in _BREAK
+        if top in ("<<", "?"):
+            pass  # to the end
+        elif top == "'":
+            if c == "'":
+                stack.pop()
+        elif top == "#":
+            if c == "\n":
+                stack.pop()
+                if heredoc and context() == "":
+                    stack.append("<<")
+        elif c == "\\":
+            width = 2  # the next character is literal (in $'...' too)
+        elif top == "$'":
+            if c == "'":
+                stack.pop()
+        elif c == "`":
+            # bash ends backquotes at the next unescaped one and parses what is inside again
+            j = i + 1
+            while j < n and command[j] != "`":
+                j += 2 if command[j] == "\\" else 1
+            for k in range(i + 1, min(j + 1, n)):
+                if k in offsets:
+                    found[k] = "inside backquotes"
+            width = j + 1 - i
+        elif c == "$":
+            for token in ("$((", "$(", "$[", "${", "$'"):
+                if command.startswith(token, i) and (token != "$'" or top != '"'):
+                    stack.append(token.replace("$((", "(("))
+                    width = len(token)
+                    break
+        elif top == '"':
+            if c == '"':
+                stack.pop()
+        elif c in "'\"":
+            stack.append(c)
+        elif c == "}" and top == "${":
+            stack.pop()
+        elif c in "<>" and command.startswith("(", i + 1) and plain:
+            stack.append("$(")  # process substitution: a command of its own
+            width = 2
+        elif c == "<" and command.startswith("<<", i) and plain:
+            width = 3 if command.startswith("<<<", i) else 2
+            heredoc = heredoc or width == 2
+        elif c == "(" and command.startswith("((", i) and word_start and plain:
+            stack.append("((")
+            width = 2
+        elif c == "(":
+            stack.append("(")
+        elif c == ")" and top == "((" and command.startswith("))", i):
+            stack.pop()
+            width = 2
+        elif c == ")" and top in ("(", "$(") and len(stack) > 1:
+            stack.pop()
+        elif c == "[" and top in ("$[", "["):
+            stack.append("[")
+        elif c == "]" and top in ("$[", "["):
+            stack.pop()
+        elif c == "#" and word_start and plain:
+            stack.append("#")
+        elif c == "\n" and heredoc and plain:
+            stack.append("<<")
+        elif plain and word_start and word("case", i) and any(f not in _INHERIT + ("$(",) for f in stack):
+            # its patterns end in a bare `)`, which would look like the end of the $(...)
+            stack.append("?")
+        for j in range(i + 1, min(i + width, n)):  # a value glued to what was just read
+            if j in offsets and not found.get(j):
+                found[j] = "right after a backslash" if c == "\\" else f"right after {command[i:j]!r}"
+        i += width
+    for j in offsets:  # `$` glues a following value into a parameter name
+        if j > 0 and command[j - 1] == "$" and not found.get(j):
+            found[j] = "right after '$'"
+    return found
+
+
+def _check_quoting(command: str, quoted: list[_Quoted], where: str) -> None:
+    """Refuse a `{name!q}` that is not a bare word of `command` (see the module's quoting rule)."""
+    contexts = shell_contexts(command, {offset for offset, _, _ in quoted})
+    for offset, name, via in quoted:
+        context = contexts.get(offset, "")
+        if context:
+            through = f" (through var '{via}')" if via else ""
+            word = f"{{{via}}}" if via else f"{{{name}!q}}"
+            raise UsageError(
+                f"{where}{{{name}!q}}{through} is {context} in its 'run' command, where its quotes "
+                f"do not hold; {word} brings its own quotes, so write it as a bare word: "
+                f"echo {word}, not echo \"{word}\""
+            )
+
+
+def _resolve_vars(raw: Mapping[str, Any], where: str) -> tuple[dict[str, Any], dict[str, list[_Quoted]]]:
+    """Vars may refer to other vars; resolve them in dependency order. Also returns, for each var
+    whose value holds quoted values, where they start in it."""
     resolved: dict[str, Any] = {}
+    inner: dict[str, list[_Quoted]] = {}
     pending = dict(raw)
     for _ in range(len(pending) + 1):
         progress = False
@@ -133,13 +311,15 @@ def _resolve_vars(raw: Mapping[str, Any], where: str) -> dict[str, Any]:
                 refs = {m.group(1) for m in _VAR.finditer(v)}
                 if refs - set(resolved) & set(pending):
                     continue
-                resolved[k] = substitute(v, {**raw, **resolved}, f"{where}var '{k}': ")
+                resolved[k], quoted = _expand(v, {**raw, **resolved}, f"{where}var '{k}': ", inner=inner)
+                if quoted:
+                    inner[k] = quoted
             else:
                 resolved[k] = v
             del pending[k]
             progress = True
         if not pending:
-            return resolved
+            return resolved, inner
         if not progress:
             break
     raise UsageError(f"{where}vars {', '.join(sorted(pending))} refer to each other in a cycle")
@@ -187,7 +367,7 @@ def parse_recipe(text: str, path: str | os.PathLike = "<recipe>",
     path = Path(path)
     text = _VAR_RAW.sub(lambda m: f"HRIVAR.{m.group(1)}{'.Q' if m.group(2) else ''}.HRIVAR", text)
     try:
-        data = _untoken(yaml.safe_load(text))
+        data = _untoken(load_yaml_text(text, str(path)))
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
@@ -209,7 +389,7 @@ def parse_recipe(text: str, path: str | os.PathLike = "<recipe>",
             raise UsageError(
                 f"--set {k}=...: {path} has no var '{k}'; its vars: {', '.join(map(str, raw_vars)) or 'none'}"
             )
-    variables = _resolve_vars({**raw_vars, **(overrides or {})}, f"{path}: ")
+    variables, inner = _resolve_vars({**raw_vars, **(overrides or {})}, f"{path}: ")
     raw_steps = data.get("steps")
     if not isinstance(raw_steps, list) or not raw_steps:
         raise UsageError(f"{path}: 'steps' must be a non-empty list of steps")
@@ -237,9 +417,11 @@ def parse_recipe(text: str, path: str | os.PathLike = "<recipe>",
         if not isinstance(run, str) or not run.strip():
             raise UsageError(f"{where}step '{name}' needs a 'run' command")
         sw = f"{where}step '{name}': "
+        command, quoted = _expand(run.strip(), variables, sw, inner=inner)
+        _check_quoting(command, quoted, sw)
         steps.append(Step(
             name=name,
-            run=substitute(run.strip(), variables, sw),
+            run=command,
             deps=tuple(substitute(d, variables, sw, shell=False)
                        for d in _str_list(s.get("deps"), sw, "deps")),
             outs=tuple(_norm(substitute(o, variables, sw, shell=False))
@@ -411,22 +593,112 @@ def command_hash(step: Step) -> str:
     return hashlib.sha256(step.run.encode()).hexdigest()
 
 
-def read_lock(path: Path) -> dict[str, Any]:
-    if not path.is_file():
-        return {}
+def _parse_lock(path: Path) -> dict[str, Any] | None:
+    """The content of the lock file at `path` (None: there is none).
+
+    Raises:
+        UsageError: the path holds something that is not a lock of ours (a directory, a symlink,
+            a user's file), which a run must never write over.
+    """
+    if not os.path.lexists(path):
+        above = path.parent
+        while not os.path.lexists(above) and above != above.parent:
+            above = above.parent
+        if not above.is_dir():  # the lock could never be written there
+            raise UsageError(f"lock {path}: {above} is not a directory; name another file with 'lock:'")
+        return None
+    kind = "a symlink" if path.is_symlink() else "a directory" if path.is_dir() else (
+        "" if path.is_file() else "not a regular file")
+    if kind:
+        raise UsageError(f"lock {path} is {kind}; a recipe's lock is a file it writes: name another "
+                         "file with 'lock:'")
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError:
-        return {}  # a damaged lock only costs re-running steps
-    if not isinstance(data, dict) or data.get("version") != LOCK_VERSION:
+    except (OSError, UnicodeDecodeError, ValueError):
+        data = None
+    if not _is_lock(data):
+        raise UsageError(f"lock {path} exists and is not a hrirobust recipe lock, so a run would write "
+                         "over it; move it away, or name another file with 'lock:'")
+    return data
+
+
+def _is_lock(data: Any) -> bool:
+    """Whether parsed JSON is a lock of ours: marked with `LOCK_KIND`, or the unmarked
+    `{"version", "steps"}` that runs wrote before the mark."""
+    if not isinstance(data, dict) or not isinstance(data.get("steps"), dict):
+        return False
+    if not all(isinstance(e, dict) for e in data["steps"].values()):
+        return False
+    if data.get("kind") == LOCK_KIND:
+        return isinstance(data.get("claimed", []), list)
+    return set(data) == {"version", "steps"} and isinstance(data["version"], int)
+
+
+def read_lock(path: Path) -> dict[str, Any]:
+    """The step entries of the lock at `path`: {} when there is none, it is of another version
+    (its steps re-run) or it is not a lock of ours."""
+    try:
+        data = _parse_lock(Path(path))
+    except UsageError:
         return {}
-    return data.get("steps", {})
+    if data is None or data.get("version") != LOCK_VERSION:
+        return {}
+    return data["steps"]
 
 
-def write_lock(path: Path, steps: Mapping[str, Any]) -> None:
+def write_lock(path: Path, steps: Mapping[str, Any], claimed: Iterable[str] = ()) -> None:
+    """Write a lock: the entries of `steps` and the outs `claimed` by steps that started."""
+    data: dict[str, Any] = {"kind": LOCK_KIND, "version": LOCK_VERSION, "steps": dict(steps)}
+    if claimed:
+        data["claimed"] = sorted(claimed)
     with atomic_file(path) as f:
-        json.dump({"version": LOCK_VERSION, "steps": dict(steps)}, f, indent=2, sort_keys=True)
+        json.dump(data, f, indent=2, sort_keys=True)
         f.write("\n")
+
+
+def _entry_outs(entry: Mapping[str, Any]) -> list[str]:
+    """The outs a lock entry lists."""
+    outs = entry.get("outs")
+    return [str(o) for o in outs] if isinstance(outs, dict) else []
+
+
+@dataclasses.dataclass
+class _Lock:
+    """A run's lock: the entries of the steps that succeeded and the outs claimed by steps
+    that started and have not ended (what a killed run left is still the recipe's)."""
+
+    path: Path
+    root: str
+    steps: dict[str, Any]
+    claimed: set[str]
+
+    @classmethod
+    def load(cls, recipe: Recipe) -> _Lock:
+        """The recipe's lock (empty when there is none); a UsageError when its path holds
+        anything but a lock of ours."""
+        data = _parse_lock(recipe.lock_path) or {}
+        steps = dict(data.get("steps", {}))
+        claimed = {str(c) for c in data.get("claimed", [])}
+        if data and data.get("version") != LOCK_VERSION:
+            # entries of another version are stale (their steps re-run), but their outs are ours
+            claimed |= {o for e in steps.values() for o in _entry_outs(e)}
+            steps = {}
+        return cls(recipe.lock_path, str(recipe.workdir), steps, claimed)
+
+    def owns(self, out: str) -> bool:
+        """Whether `out` is, or lies inside, an out the recipe wrote."""
+        mine = self.claimed.union(*(_entry_outs(e) for e in self.steps.values()))
+        path = os.path.normpath(os.path.join(self.root, out))
+        return any(_inside(path, os.path.normpath(os.path.join(self.root, m))) for m in mine)
+
+    def save(self, create: bool = True) -> None:
+        """Write the lock (an empty one is removed). With `create` False it is written only
+        where its folder exists: a claim must not make the folder a step is about to make."""
+        if not self.steps and not self.claimed:
+            if os.path.lexists(self.path):
+                self.path.unlink()  # ours: `load` checked it
+        elif create or self.path.parent.is_dir():
+            write_lock(self.path, self.steps, self.claimed)
 
 
 def dep_paths(recipe: Recipe, step: Step) -> list[str]:
@@ -578,6 +850,10 @@ class _Started:
     t0: float
     before: dict[str, str | None]
     """Hash of each out before the step ran (None: missing), to tell which outs it wrote."""
+    claimed: set[str] = dataclasses.field(default_factory=set)
+    """The outs this start claimed in the lock (withdrawn if the step fails)."""
+    aside: dict[str, Path] = dataclasses.field(default_factory=dict)
+    """Adopted outs moved aside before the step: out -> where the original waits."""
 
 
 def run_recipe(
@@ -589,6 +865,7 @@ def run_recipe(
     executor: str = "local",
     address: str | None = None,
     on_event: Callable[[str, Step, StepResult | None], None] | None = None,
+    adopt: bool = False,
 ) -> list[StepResult]:
     """Run the recipe's stale steps in dependency order.
 
@@ -600,18 +877,33 @@ def run_recipe(
         executor: "local" (threads launching subprocesses) or "ray" (steps as Ray tasks).
         address: the Ray cluster's address (None: start a local Ray).
         on_event: called with ("start" | "done", step, result) for display.
+        adopt: let steps replace outs that exist but the recipe did not write (each is moved
+            aside before its step and put back if the step fails); without it they are refused.
 
     Returns:
         One result per selected step, in dependency order.
+
+    Raises:
+        UsageError: before any step runs, when the lock's path holds anything but a lock of ours,
+            or (without `adopt`) an out of a selected step exists that the recipe did not write.
     """
     from hrirobust.core.executors import make_executor
 
     if jobs < 1:
         raise UsageError(f"--jobs {jobs} must be at least 1")
     selected = _plan(recipe, only)
-    lock = read_lock(recipe.lock_path)
+    lock = _Lock.load(recipe)
+    foreign = _foreign_outs(recipe, selected, lock)
+    if foreign and not adopt:
+        (name, out), more = foreign[0], len(foreign) - 1
+        raise UsageError(
+            f"{recipe.path}: step '{name}' would replace '{out}', which exists but was not written "
+            f"by this recipe (its lock {recipe.lock_path} does not list it)"
+            + (f", nor {more} more of its outs" if more else "")
+            + "; move it away, or pass --adopt to let the recipe replace it"
+        )
     if dry_run:
-        return _would_run(recipe, selected, lock, force)
+        return _would_run(recipe, selected, lock.steps, force)
     # Concurrent steps would interleave their output on the terminal, and Ray's is remote.
     capture = jobs > 1 or executor == "ray"
     running: dict[cf.Future, _Started] = {}
@@ -620,7 +912,8 @@ def run_recipe(
             with make_executor(executor, jobs, address, kind="thread") as ex:
                 try:
                     results = _schedule(recipe, selected, lock, force, ex, jobs, capture,
-                                        on_event or (lambda *a: None), running, sigs)
+                                        on_event or (lambda *a: None), running, sigs,
+                                        {out for _, out in foreign})
                 except BaseException:
                     forward_signal(signal.SIGTERM)  # stop the steps before the executor waits for them
                     raise
@@ -628,7 +921,9 @@ def run_recipe(
             # Interrupted another way (an exception, a signal in a thread without handlers): the
             # steps still marked running did not finish, so what they wrote is partial.
             for started in running.values():
-                _remove_outs(recipe, started.step, started.before)
+                _undo(recipe, started, lock)
+            with contextlib.suppress(OSError, UsageError):  # keep the error that stopped the run
+                lock.save(create=False)
             raise
     if sigs.signum is not None:
         raise Interrupted(sigs.signum)
@@ -641,6 +936,15 @@ def _plan(recipe: Recipe, only: str | None) -> list[str]:
         return topological_order(recipe)
     recipe.step(only)  # a UsageError listing the steps when there is no such step
     return [only]
+
+
+def _foreign_outs(recipe: Recipe, selected: list[str], lock: _Lock) -> list[tuple[str, str]]:
+    """(step, out) for each out of the selected steps that exists but the recipe did not write.
+    An out that a live writer holds is left to its step, which will not start."""
+    by_name = {s.name: s for s in recipe.steps}
+    return [(n, o) for n in selected for o in by_name[n].outs
+            if os.path.lexists(p := Path(recipe.workdir) / o) and not lock.owns(o)
+            and not held_elsewhere(p)]
 
 
 def _would_run(recipe: Recipe, selected: list[str], lock: Mapping[str, Any],
@@ -661,13 +965,14 @@ def _would_run(recipe: Recipe, selected: list[str], lock: Mapping[str, Any],
     return results
 
 
-def _schedule(recipe: Recipe, selected: list[str], lock: dict[str, Any], force: bool, ex: Any,
+def _schedule(recipe: Recipe, selected: list[str], lock: _Lock, force: bool, ex: Any,
               slots: int, capture: bool, notify: Callable, running: dict[cf.Future, _Started],
-              sigs: _Signals | None = None) -> dict[str, StepResult]:
+              sigs: _Signals | None = None, adopted: set[str] = frozenset()) -> dict[str, StepResult]:
     """Start each selected step once the selected steps it depends on are done, at most
     `slots` at a time, until every one has a result. `running` is kept up to date for the
     caller (what to clean up if this is interrupted). Once `sigs` has caught a signal no step
-    starts; the running ones end (the signal was forwarded) and are settled as failed."""
+    starts; the running ones end (the signal was forwarded) and are settled as failed.
+    `adopted` are the outs, not the recipe's, that the caller let the steps replace."""
     edges = step_deps(recipe)
     by_name = {s.name: s for s in recipe.steps}
     results: dict[str, StepResult] = {}
@@ -698,7 +1003,7 @@ def _schedule(recipe: Recipe, selected: list[str], lock: dict[str, Any], force: 
                 break
             pending.remove(n)
             step = by_name[n]
-            ok, why = step_status(recipe, step, lock)
+            ok, why = step_status(recipe, step, lock.steps)
             if ok and not force:
                 settle(n, StepResult(n, "up to date"))
                 continue
@@ -707,8 +1012,7 @@ def _schedule(recipe: Recipe, selected: list[str], lock: dict[str, Any], force: 
             if busy:  # e.g. the orphan of a killed run: leave it and its outs alone
                 settle(n, StepResult(n, "failed", detail=f"not started: {busy}"))
                 continue
-            started = _Started(step, time.perf_counter(), {o: path_hash(o) for o in step.outs})
-            _clear_outs(recipe, step, owners)
+            started = _start(recipe, step, lock, adopted, owners)
             notify("start", step, StepResult(n, "running", detail=why))
             # With one local job, `submit` runs the step here and returns a finished future.
             running[ex.submit(run_command, step.run, cwd, env, capture)] = started
@@ -722,10 +1026,33 @@ def _schedule(recipe: Recipe, selected: list[str], lock: dict[str, Any], force: 
     return results
 
 
-def _finish(recipe: Recipe, started: _Started, fut: cf.Future, lock: dict[str, Any]) -> StepResult:
-    """The result of a finished step: on success its lock entry is written, on failure (a
-    forwarded signal included) the outs it created or changed are removed (its lock entry stays
-    as it was)."""
+def _start(recipe: Recipe, step: Step, lock: _Lock, adopted: set[str],
+           owners: Mapping[str, str]) -> _Started:
+    """Ready a stale step to run: claim in the lock the outs it is about to write (before it
+    writes anything), move its adopted outs aside and clear the others."""
+    started = _Started(step, time.perf_counter(), {o: path_hash(o) for o in step.outs})
+    try:
+        started.claimed = {o for o in step.outs if not lock.owns(o)}
+        if started.claimed:
+            lock.claimed |= started.claimed
+            lock.save(create=False)
+        for o in step.outs:
+            p = Path(recipe.workdir) / o
+            if o in adopted and os.path.lexists(p):
+                aside = p.parent / f".{p.name}.recipe-aside-{uuid.uuid4().hex[:8]}"
+                os.rename(p, aside)  # a symlink moves as itself, a folder whole
+                started.aside[o] = aside
+        _clear_outs(recipe, step, owners)
+    except BaseException:  # e.g. an unwritable folder: the step never runs, so nothing is its
+        _undo(recipe, started, lock)
+        raise
+    return started
+
+
+def _finish(recipe: Recipe, started: _Started, fut: cf.Future, lock: _Lock) -> StepResult:
+    """The result of a finished step: on success its lock entry is written (and the originals
+    of its adopted outs are dropped), on failure (a forwarded signal included) it is undone
+    (`_undo`; its lock entry stays as it was)."""
     step = started.step
     try:
         code, output = fut.result()
@@ -738,16 +1065,52 @@ def _finish(recipe: Recipe, started: _Started, fut: cf.Future, lock: dict[str, A
             code = 1
             output += f"\nstep '{step.name}' exited 0 but did not create {', '.join(missing)}"
     if code != 0:
-        _remove_outs(recipe, step, started.before)
-        return StepResult(step.name, "failed", secs, f"exit code {code}\n{output}".rstrip())
+        notes = _undo(recipe, started, lock)
+        if started.claimed:
+            lock.save(create=False)
+        detail = "\n".join(x for x in (f"exit code {code}", output.rstrip(), *notes) if x)
+        return StepResult(step.name, "failed", secs, detail)
     _record(recipe, step, lock)
+    for aside in started.aside.values():  # adopted: the recipe's out replaces the original
+        _drop(aside)
     return StepResult(step.name, "ran", secs, output)
 
 
-def _record(recipe: Recipe, step: Step, lock: dict[str, Any]) -> None:
+def _record(recipe: Recipe, step: Step, lock: _Lock) -> None:
     """Write `step`'s lock entry now, so that a later failure or interruption keeps it."""
-    lock[step.name] = _lock_entry(recipe, step)
-    write_lock(recipe.lock_path, lock)
+    lock.steps[step.name] = _lock_entry(recipe, step)
+    lock.claimed -= set(step.outs)  # the entry lists them now
+    lock.save()
+
+
+def _undo(recipe: Recipe, started: _Started, lock: _Lock) -> list[str]:
+    """Undo a step that failed or was interrupted: remove the outs it created or changed, put
+    back the originals of its adopted outs and withdraw its claims (the caller saves the lock).
+    Returns a line for each original that could not be put back."""
+    notes = []
+    for o in started.step.outs:
+        p = Path(recipe.workdir) / o
+        if o in started.aside:
+            aside = started.aside.pop(o)  # once: a second undo must not remove the original
+            _remove(recipe, o)
+            try:
+                if os.path.lexists(p):  # _remove refused: leave the original where it waits
+                    raise FileExistsError(p)
+                os.rename(aside, p)
+            except OSError:
+                notes.append(f"the original of {o} is kept at {aside}")
+        elif path_hash(o) != started.before.get(o):
+            _remove(recipe, o)
+    lock.claimed -= started.claimed
+    return notes
+
+
+def _drop(path: Path) -> None:
+    """Remove a file, symlink or folder (an original an adopted out replaced)."""
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        path.unlink(missing_ok=True)
 
 
 def _remove(recipe: Recipe, out: str) -> None:
@@ -769,10 +1132,3 @@ def _clear_outs(recipe: Recipe, step: Step, owners: Mapping[str, str]) -> None:
         if any(n != step.name and _inside(other, o) for other, n in owners.items()):
             continue
         _remove(recipe, o)
-
-
-def _remove_outs(recipe: Recipe, step: Step, before: Mapping[str, str | None]) -> None:
-    """Remove the outs of `step` whose hash differs from `before` (those it created or changed)."""
-    for o in step.outs:
-        if path_hash(o) != before.get(o):
-            _remove(recipe, o)

@@ -15,11 +15,38 @@ from typing import Any
 
 import numpy as np
 
-from hrirobust.core.artifacts import load_artifact, write_artifact
+from hrirobust.core.artifacts import check_arrays, load_artifact, write_artifact
 from hrirobust.core.errors import UsageError
 
 KIND = "trajectories"
 SCHEMA = 1
+
+
+def check_episode_arrays(arrays: dict[str, np.ndarray], meta: dict[str, Any], where: str,
+                         steps: tuple[str, ...], episodes: tuple[str, ...], optional: tuple[str, ...] = ()) -> None:
+    """Check a padded episode set's arrays against each other before anything is built from them
+    (`core.artifacts.check_arrays`): `rewards` is (n, T); every name in `steps` is (n, T, ...),
+    every name in `episodes` (and in `optional`, where present) is (n, ...), with `lengths`,
+    `success` and `epsilon` (n,); `lengths` lie in [0, T]; n and T match the manifest's `n` and
+    `horizon` where it records them. A damaged array is a one-line UsageError, never trained on."""
+    flat = ("lengths", "success", "epsilon")
+    shapes: dict[str, tuple] = {"rewards": ("N", "T")}
+    shapes.update({k: ("N", "T", ...) for k in steps})
+    shapes.update({k: ("N",) if k in flat else ("N", ...) for k in (*episodes, *(o for o in optional if o in arrays))})
+    check_arrays(arrays, shapes, where)
+    n, t = arrays["rewards"].shape
+    for key, v in (("n", n), ("horizon", t)):
+        rec = meta.get(key)
+        if isinstance(rec, int) and not isinstance(rec, bool) and rec != v:
+            raise UsageError(f"{where}: array 'rewards' holds {v} {'episodes' if key == 'n' else 'steps'}, but the "
+                             f"manifest records {key} = {rec}; re-create the artifact")
+    lengths = arrays["lengths"]
+    if lengths.size and (lengths.min() < 0 or lengths.max() > t):
+        raise UsageError(f"{where}: array 'lengths' holds episode lengths outside [0, {t}] (the steps of "
+                         "'rewards'); re-create the artifact")
+
+
+TRAJECTORY_STEPS = ("obs", "actions", "next_obs", "features")
 
 
 class _Episodes:
@@ -151,7 +178,17 @@ def save_trajectories(out: str | os.PathLike, trajs: Trajectories, config: Any =
 
 def load_trajectories(path: str | os.PathLike, what: str = "--trajectories") -> Trajectories:
     art = load_artifact(path, KIND, SCHEMA, what=what)
-    return Trajectories.from_arrays(art.load_npz("trajectories.npz"), art.meta)
+    return trajectories_from_npz(art.load_npz("trajectories.npz"), art.meta, f"{what} {path}/trajectories.npz")
+
+
+def trajectories_from_npz(arrays: dict[str, np.ndarray], meta: dict[str, Any], where: str) -> Trajectories:
+    """`Trajectories.from_arrays` of a file's arrays after `check_episode_arrays`; what still disagrees
+    (features against the manifest's feature names) is a UsageError naming `where`."""
+    check_episode_arrays(arrays, meta, where, TRAJECTORY_STEPS, ("lengths",), ("success", "epsilon"))
+    try:
+        return Trajectories.from_arrays(arrays, meta)
+    except (KeyError, TypeError, ValueError) as e:
+        raise UsageError(f"{where}: its arrays do not match its manifest ({e}); re-create the artifact") from e
 
 
 PAIR_KIND = "pair-trajectories"
@@ -276,6 +313,10 @@ def save_pair_trajectories(out: str | os.PathLike, trajs: PairTrajectories, conf
 def load_pair_trajectories(path: str | os.PathLike, what: str = "--trajectories") -> PairTrajectories:
     art = load_artifact(path, PAIR_KIND, PAIR_SCHEMA, what=what)
     arrays = art.load_npz("trajectories.npz")
+    steps = tuple(f"{a}_{k}" for a in AGENTS for k in ("obs", "actions", "next_obs")) + ("features",)
+    groups = tuple(f"{p}/{k}" for p, key in (("term", "reward_terms"), ("force", "forces"), ("param", "params"))
+                   for k in (art.meta.get(key) or []) if isinstance(k, str))
+    check_episode_arrays(arrays, art.meta, f"{what} {path}/trajectories.npz", steps, ("lengths", "success", *groups))
     try:
         return PairTrajectories.from_arrays(arrays, art.meta)
     except (KeyError, ValueError) as e:

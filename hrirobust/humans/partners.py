@@ -9,6 +9,25 @@ from __future__ import annotations
 
 from hrirobust.core.errors import UsageError
 from hrirobust.envs.assistive import wrappers
+from hrirobust.humans import MEMBER_NAME_RULE, member_name_ok, short
+
+
+def parse_partner(spec: str, what: str = "POPULATION#member") -> tuple[str, str | None]:
+    """(path, member) of a partner spec: `POPULATION#member` gives the population's path and the
+    member's name (split at the last `#`), anything else `(spec, None)`. The member name is checked
+    here, where it is read, by the rule the population spec writes names with (`MEMBER_NAME_RULE`):
+    a name such as `../evil` is a UsageError before any file is opened."""
+    spec = str(spec)
+    if "#" not in spec:
+        return spec, None
+    path, member = spec.rsplit("#", 1)
+    if not path:
+        raise UsageError(f"{what} {short(spec, 120)}: give the population directory before '#' "
+                         "(POPULATION#member)")
+    if not member_name_ok(member):
+        raise UsageError(f"{what} {short(spec, 120)}: member name {short(member)} is not valid "
+                         f"({MEMBER_NAME_RULE}); give POPULATION#member with a member of that population")
+    return path, member
 
 
 def load_partner(spec: str | None, agent: str, single_agent_ok: bool = False):
@@ -20,10 +39,10 @@ def load_partner(spec: str | None, agent: str, single_agent_ok: bool = False):
         return None
     if not isinstance(spec, str):
         return spec  # already a partner object
-    if "#" in spec:
+    path, member = parse_partner(spec, f"--{agent}")
+    if member is not None:
         from hrirobust.humans.population import load_member_policy
 
-        path, member = spec.rsplit("#", 1)
         return load_member_policy(path, member, agent)
     from hrirobust.rl.policies import load_policies, load_policy
 
@@ -34,14 +53,14 @@ def load_partner(spec: str | None, agent: str, single_agent_ok: bool = False):
     return load_policy(spec, agent=agent, what=f"--{agent}")
 
 
-def member_env(spec: str | None) -> tuple[str, dict] | None:
+def member_env(spec: str | None, what: str = "POPULATION#member") -> tuple[str, dict] | None:
     """(env_id, env_kwargs) of a `POPULATION#member` spec (its hidden parameters, c_p and
     episode length); None for anything else. These win over any kwargs given with the spec."""
     if not isinstance(spec, str) or "#" not in spec:
         return None
     from hrirobust.humans.population import load_member
 
-    path, member = spec.rsplit("#", 1)
+    path, member = parse_partner(spec, what)
     m = load_member(path, member)
     return m["env_id"], m["env_kwargs"]
 

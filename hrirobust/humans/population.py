@@ -37,16 +37,21 @@ from __future__ import annotations
 import concurrent.futures as cf
 import dataclasses
 import math
-import re
 import time
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
-from hrirobust.core.config import check_positive, config_from_dict, read_yaml
+from hrirobust.core.config import SEED_LIMIT, check_positive, config_from_dict, read_yaml
 from hrirobust.core.errors import UsageError
-from hrirobust.humans import POPULATION_KIND
+from hrirobust.humans import (
+    MEMBER_NAME_MAX,
+    MEMBER_NAME_RULE,
+    POPULATION_KIND,
+    member_name_ok,
+    short,
+)
 from hrirobust.rl.ppo import PPOConfig
 
 KIND = POPULATION_KIND
@@ -132,6 +137,54 @@ def _region_of(s: float) -> str:
     return f"q{min(int(s * 4), 3) + 1}"
 
 
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _is_seed(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and 0 <= v < SEED_LIMIT
+
+
+def _spec_member(m: Any, i: int, path) -> dict:
+    """One explicit member of a spec, every value checked (exit 2 naming the member and the key)."""
+    if not isinstance(m, dict):
+        raise UsageError(f"--population {path}: members[{i}] must be a mapping (name, params, c_p, seed, split)")
+    _check_keys(m, MEMBER_KEYS, path, f"members[{i}].")
+    name = m.get("name", f"m{i}")
+    if isinstance(name, int) and not isinstance(name, bool):
+        name = str(name)
+    if not member_name_ok(name):
+        size = f" ({len(name)} characters)" if isinstance(name, str) and len(name) > MEMBER_NAME_MAX else ""
+        raise UsageError(f"--population {path}: members[{i}].name {short(name)}{size} is not a member name "
+                         f"({MEMBER_NAME_RULE})")
+
+    def bad(key: str, value: Any, rule: str) -> UsageError:
+        return UsageError(f"--population {path}: members[{i}].{key} {short(value)} (member {name!r}) {rule}")
+
+    split = m.get("split", "train")
+    if split not in SPLITS:
+        raise bad("split", split, f"is not one of {', '.join(SPLITS)}")
+    params = m.get("params") or {}
+    if not isinstance(params, dict):
+        raise bad("params", params, "must be a mapping of env parameter names to numbers, e.g. {alpha_h: 0.5}")
+    for k, v in params.items():
+        if not isinstance(k, str) or not k.isidentifier():
+            raise bad("params", k, "is not an env parameter name")
+        if not _is_number(v):
+            raise bad(f"params.{k}", v, "must be a finite number")
+    c_p = m.get("c_p", 0.0)
+    if not _is_number(c_p) or c_p < 0:
+        raise bad("c_p", c_p, "must be a finite number >= 0 (the human action penalty)")
+    seed = m.get("seed", i)
+    if not _is_seed(seed):
+        raise bad("seed", seed, "must be a whole number from 0 to 2**32-1")
+    region = m.get("region")
+    if region is not None and not isinstance(region, str):
+        raise bad("region", region, "must be a name (text)")
+    region = region or (_region_of(params["itch_s"]) if "itch_s" in params else None)
+    return {"name": name, "params": dict(params), "c_p": float(c_p), "seed": seed, "split": split, "region": region}
+
+
 def read_spec(path: str | Path, env: str | None = None, seed: int = 0) -> dict[str, Any]:
     """Parse a population spec into {env, env_kwargs, members: [...], splits: {...}}."""
     spec = read_yaml(path, "--population", "give a population spec YAML (see docs/assistive.md)") or {}
@@ -158,26 +211,23 @@ def read_spec(path: str | Path, env: str | None = None, seed: int = 0) -> dict[s
     rng = np.random.default_rng(seed)
     members: list[dict] = []
     if "members" in spec:
-        for i, m in enumerate(spec["members"]):
-            if not isinstance(m, dict):
-                raise UsageError(f"--population {path}: members[{i}] must be a mapping")
-            _check_keys(m, MEMBER_KEYS, path, f"members[{i}].")
-            if str(m.get("split", "train")) not in SPLITS:
-                raise UsageError(f"--population {path}: members[{i}].split {m['split']!r} is not one of "
-                                 f"{', '.join(SPLITS)}")
-            params = dict(m.get("params") or {})
-            region = m.get("region") or (_region_of(params["itch_s"]) if "itch_s" in params else None)
-            members.append({"name": str(m.get("name", f"m{i}")), "params": params, "c_p": float(m.get("c_p", 0.0)),
-                            "seed": int(m.get("seed", i)), "split": str(m.get("split", "train")), "region": region})
+        if not isinstance(spec["members"], list):
+            raise UsageError(f"--population {path}: members {short(spec['members'])} must be a list of member "
+                             "mappings ({name, params, c_p, seed, split})")
+        members = [_spec_member(m, i, path) for i, m in enumerate(spec["members"])]
     else:
         try:
             penalties = [float(c) for c in spec.get("penalties", [0.0])]
-            seeds = [int(s) for s in spec.get("seeds", [0])]
+            seeds = list(spec.get("seeds", [0]))
         except (TypeError, ValueError) as e:
             raise UsageError(f"--population {path}: penalties must be a list of numbers and seeds a list of "
                              f"whole numbers ({e})") from e
         if not all(math.isfinite(c) and c >= 0 for c in penalties):
             raise UsageError(f"--population {path}: penalties {penalties} must be finite and >= 0")
+        bad = [s for s in seeds if not _is_seed(s)]
+        if bad:
+            raise UsageError(f"--population {path}: seeds: {short(bad[0])} is not a whole number from 0 to "
+                             "2**32-1")
         people = _people(env_id, spec, rng, path)
         for who in people:
             for c_p in penalties:
@@ -192,8 +242,8 @@ def read_spec(path: str | Path, env: str | None = None, seed: int = 0) -> dict[s
     for m in members:
         if m["name"] == "base":
             raise UsageError(f"--population {path}: 'base' is reserved for the shared base pair; rename that member")
-        if not re.fullmatch(r"[A-Za-z0-9_.\-]+", m["name"]):
-            raise UsageError(f"--population {path}: member name {m['name']!r} may only use letters, digits, _ . -")
+        if not member_name_ok(m["name"]):
+            raise UsageError(f"--population {path}: member name {short(m['name'])} is not valid ({MEMBER_NAME_RULE})")
     splits: dict[str, list[str]] = {}
     for m in members:
         splits.setdefault(m["split"], []).append(m["name"])
@@ -204,6 +254,26 @@ def read_spec(path: str | Path, env: str | None = None, seed: int = 0) -> dict[s
     penalties = sorted({m["c_p"] for m in members})
     base["human_action_penalty"] = float(np.mean(penalties))
     return {"env": env_id, "env_kwargs": env_kwargs, "members": members, "splits": splits, "base_env_kwargs": base}
+
+
+def check_member_envs(spec: dict, path) -> None:
+    """Build (and reset) each member's env once, before any training, so that env parameters the
+    env refuses (`env_kwargs: {alpha_h: x}`, an itch_s outside [0, 1], an unknown parameter) are a
+    usage error naming the member, not a failure after other members have trained."""
+    from hrirobust.envs.assistive import make_vec
+
+    for m in spec["members"]:
+        kwargs = member_env_kwargs(spec["env_kwargs"], m)
+        try:
+            env = make_vec(spec["env"], 1, **kwargs)
+            try:
+                env.reset(seed=0)
+            finally:
+                env.close()
+        except (UsageError, TypeError, ValueError) as e:
+            msg = " ".join(str(e).split())  # one line
+            raise UsageError(f"--population {path}: member {m['name']!r}: {spec['env']} refuses its env "
+                             f"parameters {short(kwargs, 160)} (env_kwargs, params, c_p): {msg}") from e
 
 
 def _people(env_id: str, spec: dict, rng: np.random.Generator, path) -> list[dict]:
@@ -357,6 +427,7 @@ def cooptimize(cfg: CooptimizeConfig, out: str | Path) -> dict:
     from hrirobust.core.executors import make_executor
 
     spec = read_spec(cfg.population, cfg.env, cfg.seed)
+    check_member_envs(spec, cfg.population)
     cfg = dataclasses.replace(cfg, env=spec["env"])
     conf = dataclasses.asdict(cfg)
     jobs = [{"config": conf, "env": spec["env"], "env_kwargs": spec["env_kwargs"], **m} for m in spec["members"]]
@@ -461,21 +532,37 @@ def load_population(path: str | Path, what: str = "--population") -> tuple[list[
     from hrirobust.rl.policies import policy_from_spec
 
     art = load_artifact(path, KIND, SCHEMA, what=what)
+    env_id = art.need("meta.env_id", str)
     members = []
-    for row in art.load_jsonl("members.jsonl"):
+    for i, row in enumerate(art.load_jsonl("members.jsonl"), 1):
+        _check_row(row, i, f"{what} {path}")
         row = dict(row)
         for agent in ("human", "robot"):
-            p = policy_from_spec(row["specs"][agent], art.load_tensors(f"{row['name']}-{agent}.safetensors"))
-            p.env_id, p.agent = art.meta["env_id"], agent
+            name = f"{row['name']}-{agent}.safetensors"
+            state = art.load_tensors(name)
+            with art.reading(f"members.jsonl line {i} specs.{agent}"):
+                p = policy_from_spec(row["specs"][agent], state, art.path / name)
+            p.env_id, p.agent = env_id, agent
             row[agent] = p
         members.append(row)
     return members, dict(art.meta)
+
+
+def _check_row(row: Any, i: int, where: str) -> None:
+    """A `members.jsonl` row names its member by the spec's rule before any file is opened by that
+    name: a name such as `../evil` (an edited artifact) must not lead to weights outside it."""
+    name = row.get("name") if isinstance(row, dict) else None
+    if not member_name_ok(name):
+        raise UsageError(f"{where}: members.jsonl row {i}: member name {short(name)} is not valid "
+                         f"({MEMBER_NAME_RULE}); the artifact was edited or damaged: re-create it")
 
 
 def load_member(path: str | Path, member: str, what: str = "--population") -> dict:
     """One member: its row (name, split, region, params, c_p, metrics...), its "human" and "robot"
     policies, and the env that makes it this person: `env_id` and `env_kwargs` (the population's
     env kwargs, the member's hidden parameters and c_p, its episode length)."""
+    if not member_name_ok(member):
+        raise UsageError(f"{what} {path}: member name {short(member)} is not valid ({MEMBER_NAME_RULE})")
     members, meta = load_population(path, what)
     for m in members:
         if m["name"] == member:

@@ -291,14 +291,18 @@ class PalmPolicy(Policy):
         return self.encode(self.norm_obs(obs))[0].numpy()
 
 
-def palm_policy_from_spec(spec: Mapping[str, Any], state: Mapping[str, torch.Tensor] | None = None) -> PalmPolicy:
+def palm_policy_from_spec(spec: Mapping[str, Any], state: Mapping[str, torch.Tensor] | None = None,
+                          where: str = "palm weights") -> PalmPolicy:
+    """A PALM policy built from its manifest spec, with `state` (checked to fit, see `load_state`)."""
+    from hrirobust.core.artifacts import load_state
+
     pm = spec["palm"]
     p = PalmPolicy(pm["method"], WindowLayout(**pm["layout"]), pm["ident_dim"], spec["action_space"],
                    spec["hidden"], spec["activation"], latent_dim=pm["latent_dim"], enc_hidden=pm["enc_hidden"],
                    feat_dim=pm["feat_dim"], decoder_hidden=pm["decoder_hidden"], obs_clip=spec.get("obs_clip", 10.0))
     p.normalize_obs = bool(spec.get("normalize_obs", True))
     if state is not None:
-        p.load_state_dict(dict(state))
+        load_state(p, state, where)
     p.eval()
     return p
 

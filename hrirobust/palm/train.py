@@ -411,10 +411,13 @@ def load_model(path: str | Path, what: str = "--model"):
 
     art = load_artifact(path, KIND, SCHEMA, what=what)
     meta = dict(art.meta)
-    policy = palm_policy_from_spec(meta["spec"], art.load_tensors("policy.safetensors"))
+    art.need("meta.env_id", str)
+    window = art.need("meta.window", int)
+    state = art.load_tensors("policy.safetensors")
+    with art.reading("meta.spec"):
+        policy = palm_policy_from_spec(art.need("meta.spec", dict), state, str(art.path / "policy.safetensors"))
     policy.env_id, policy.agent = meta["env_id"], "robot"
     policy.deployed = True  # consumers give it the window alone (`obs_dim`)
-    window = int(meta["window"])
 
     def wrap(env):
         return HistoryVecEnv(env, window)

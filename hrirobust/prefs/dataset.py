@@ -24,7 +24,7 @@ import numpy as np
 
 from hrirobust.core.artifacts import load_artifact, write_artifact
 from hrirobust.core.errors import UsageError, warn
-from hrirobust.core.trajectories import Trajectories
+from hrirobust.core.trajectories import Trajectories, trajectories_from_npz
 from hrirobust.prefs.teachers import Teacher
 
 KIND = "preferences"
@@ -229,15 +229,56 @@ def save_dataset(out: str | os.PathLike, ds: PreferenceDataset, config: Any = No
 def load_dataset(path: str | os.PathLike, what: str = "--prefs", env_id: str | None = None) -> PreferenceDataset:
     """Load a "preferences" artifact; with `env_id`, a dataset of another env is a UsageError."""
     art = load_artifact(path, KIND, SCHEMA, what=what)
-    trajs = Trajectories.from_arrays(art.load_npz("trajectories.npz"), art.meta)
+    trajs = trajectories_from_npz(art.load_npz("trajectories.npz"), art.meta, f"{what} {path}/trajectories.npz")
     if env_id is not None and trajs.env_id != env_id:
         raise UsageError(
             f"{what} {path} holds preferences for {trajs.env_id!r}, not {env_id!r}; "
             f"generate them with prefs-generate --env {env_id}"
         )
     z = art.load_npz("pairs.npz")
+    check_pairs(z, len(trajs), f"{what} {path}/pairs.npz")
     splits = {name: PairSet(index=z[f"{name}_index"], pairs=z[f"{name}_pairs"],
                             label=z[f"{name}_label"], oracle=z[f"{name}_oracle"]) for name in SPLITS}
     return PreferenceDataset(trajectories=trajs, splits=splits, teacher=art.meta.get("teacher", {}),
                              heldout_labels=art.meta.get("heldout_labels", "teacher"),
                              heldout_from=art.meta.get("heldout_from"))
+
+
+def check_pairs(z: dict[str, np.ndarray], n: int, where: str) -> None:
+    """The arrays of `pairs.npz` against each other and the `n` trajectories, before any training:
+    per split, `index` (n_split,) distinct trajectory indices in [0, n), `pairs` (m, 2) indices of
+    that split's trajectories (so a cut-short `index` shows), `label` and `oracle` (m,) in [0, 1];
+    the splits disjoint. A UsageError naming the file and the arrays (a local check until
+    `core.artifacts` has a generic one)."""
+    seen: dict[str, np.ndarray] = {}
+    for name in SPLITS:
+        keys = {k: f"{name}_{k}" for k in ("index", "pairs", "label", "oracle")}
+        for key in keys.values():
+            if key not in z:
+                raise UsageError(f"{where}: no array '{key}'; re-create the dataset (prefs-generate)")
+            if z[key].dtype.kind not in ("iu" if key.endswith(("_index", "_pairs")) else "biuf"):
+                raise UsageError(f"{where}: array '{key}' holds {z[key].dtype} values; re-create the dataset")
+        index, pairs, label, oracle = (z[k] for k in keys.values())
+        if index.ndim != 1 or (index.size and (index.min() < 0 or index.max() >= n)) or len(np.unique(index)) != len(index):
+            raise UsageError(f"{where}: array '{keys['index']}' (shape {index.shape}) must list distinct trajectory "
+                             f"indices in [0, {n}); re-create the dataset")
+        if pairs.ndim != 2 or pairs.shape[1] != 2:
+            raise UsageError(f"{where}: array '{keys['pairs']}' has shape {pairs.shape}, not (pairs, 2); "
+                             "re-create the dataset")
+        m = pairs.shape[0]
+        for k in ("label", "oracle"):
+            a = z[keys[k]]
+            if a.shape != (m,):
+                raise UsageError(f"{where}: array '{keys[k]}' has shape {a.shape} but '{keys['pairs']}' has {m} "
+                                 f"pairs: they must agree; re-create the dataset")
+            if m and not (np.isfinite(a).all() and a.min() >= 0 and a.max() <= 1):
+                raise UsageError(f"{where}: array '{keys[k]}' holds values outside [0, 1] (probabilities); "
+                                 "re-create the dataset")
+        if m and not np.isin(pairs, index).all():
+            raise UsageError(f"{where}: array '{keys['pairs']}' names trajectories that are not in "
+                             f"'{keys['index']}' ({len(index)} trajectories): the arrays disagree; re-create the dataset")
+        for other, idx in seen.items():
+            if np.intersect1d(idx, index).size:
+                raise UsageError(f"{where}: arrays '{other}_index' and '{keys['index']}' share trajectories "
+                                 "(splits must be disjoint); re-create the dataset")
+        seen[name] = index

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from hrirobust.core.artifacts import load_artifact
+from hrirobust.core.artifacts import load_artifact, load_state
 from hrirobust.core.errors import UsageError
 from hrirobust.core.rewards import RewardFn
 
@@ -81,17 +81,17 @@ class LoadedReward:
         art = load_artifact(path, KIND, SCHEMA, what=what)
         self.path = art.path
         self.artifact = art
-        meta = art.meta
-        self.env_id: str = meta["env_id"]
-        self.columns = np.asarray(meta["columns"], dtype=np.int64)
-        self.feature_names: list[str] = list(meta["feature_names"])
-        self.view_names: list[str] = [self.feature_names[c] for c in self.columns]
-        self.net = RewardNet(len(self.columns), tuple(meta["hidden"]))
-        state = art.load_tensors(WEIGHTS)
-        try:
-            self.net.load_state_dict(state)
-        except RuntimeError as e:
-            raise UsageError(f"{what} {path}: weights do not match the recorded net ({e}); re-create it") from e
+        self.env_id: str = art.need("meta.env_id", str)
+        self.feature_names: list[str] = list(art.need("meta.feature_names", list))
+        with art.reading("meta.columns"):
+            self.columns = np.asarray(art.need("meta.columns", list), dtype=np.int64)
+            if not all(isinstance(n, str) for n in self.feature_names):
+                raise ValueError("feature names must be strings")
+            self.view_names: list[str] = [self.feature_names[c] for c in self.columns]
+        with art.reading("meta.hidden"):
+            hidden = tuple(int(h) for h in art.need("meta.hidden", list))
+            self.net = RewardNet(len(self.columns), hidden)
+        load_state(self.net, art.load_tensors(WEIGHTS), art.path / WEIGHTS)
         self.net.eval()
 
     def check_env(self, env_id: str, what: str = "--reward") -> None:

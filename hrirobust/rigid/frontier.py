@@ -20,9 +20,12 @@ measure), `points.csv`, the Pareto set and AUC in its metrics, `frontier.png` (t
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import hashlib
 import json
+import math
+import re
 import shutil
 from pathlib import Path
 from typing import Any, Literal
@@ -79,7 +82,9 @@ def spec_id(spec: str | None) -> str:
     """A stable id of a policy spec: the manifest hash of its artifact (and member name)."""
     if spec is None or spec == "static":
         return "static"
-    path, _, member = str(spec).partition("#")
+    from hrirobust.humans.partners import parse_partner
+
+    path, member = parse_partner(spec)
     if not is_artifact(path):
         raise UsageError(f"{spec}: not an artifact directory (give a policy artifact or POPULATION#member)")
     return manifest_sha256(path)[:16] + (f"#{member}" if member else "")
@@ -317,9 +322,53 @@ def load_frontier(path: str | Path, robot: str | None = None, what: str = "--fro
     if robot is not None and art.meta.get("robot_id") != spec_id(robot):
         raise UsageError(f"{what} {path} is the frontier of another robot ({art.config.get('robot')}), "
                          f"not of {robot}; compute a frontier of this robot first (rigid-frontier)")
-    rows = art.load_csv("points.csv")
-    for r in rows:
-        for k in ("naturalness", "adversarialness", "robot_return", "lambda", "success"):
-            r[k] = float(r[k])
-        r["pareto"] = r["pareto"] in (True, "True", "true", "1")
+    rows = _read_points(art, f"{what} {path}")
     return {"path": Path(path), "rows": rows, "meta": art.meta, "metrics": art.metrics, "config": art.config}
+
+
+POINT_NUMBERS = ("naturalness", "adversarialness", "robot_return", "lambda", "success")
+"""The columns of points.csv read as numbers (finite, every row)."""
+_RUN_NAME = re.compile(r"[A-Za-z0-9_\-][A-Za-z0-9_.\-]*")
+
+
+def _read_points(art, where: str) -> list[dict]:
+    """The rows of a frontier's `points.csv`, checked: the columns the readers use are there, the
+    numbers are finite numbers, `pareto` is a boolean, `name` names a run (a plain file name), and
+    there are as many rows as the manifest records runs. A damaged file is a UsageError naming the
+    file, the row and the column, never a table of zeros."""
+    file = f"{where}/points.csv"
+    try:
+        rows = art.load_csv("points.csv")
+    except (UnicodeDecodeError, csv.Error) as e:
+        raise UsageError(f"{file}: not a CSV table ({e}); re-create the frontier") from None
+    columns = ("name", *POINT_NUMBERS, "pareto")
+    header = set(rows[0]) if rows else set()
+    missing = [c for c in columns if c not in header]
+    if not rows or missing:
+        what = "no rows" if not rows else f"no column {', '.join(missing)}"
+        raise UsageError(f"{file}: {what} (a frontier's points need columns {', '.join(columns)}); "
+                         "re-create the frontier")
+    for i, r in enumerate(rows, 1):  # data rows, after the header
+        if None in r:
+            raise UsageError(f"{file} row {i}: more cells than columns; re-create the frontier")
+        for k in POINT_NUMBERS:
+            v = r[k]
+            try:
+                x = float(v)
+            except (TypeError, ValueError):
+                x = math.nan
+            if not math.isfinite(x):
+                raise UsageError(f"{file} row {i}, column {k}: {str(v)[:40]!r} is not a finite number; "
+                                 "re-create the frontier")
+            r[k] = x
+        if r["pareto"] not in ("True", "False", "true", "false", "1", "0"):
+            raise UsageError(f"{file} row {i}, column pareto: {str(r['pareto'])[:40]!r} is not True or False; "
+                             "re-create the frontier")
+        r["pareto"] = r["pareto"] in ("True", "true", "1")
+        if not isinstance(r["name"], str) or not _RUN_NAME.fullmatch(r["name"]):
+            raise UsageError(f"{file} row {i}, column name: {str(r['name'])[:40]!r} is not a run name; "
+                             "re-create the frontier")
+    runs = art.metrics.get("runs")
+    if isinstance(runs, int) and not isinstance(runs, bool) and runs != len(rows):
+        raise UsageError(f"{file}: {len(rows)} rows, but the manifest records {runs} runs; re-create the frontier")
+    return rows

@@ -70,7 +70,13 @@ import numpy as np
 import torch
 from torch import nn
 
-from hrirobust.core.artifacts import ArtifactWriter, load_artifact, write_artifact
+from hrirobust.core.artifacts import (
+    ArtifactWriter,
+    check_arrays,
+    load_artifact,
+    load_state,
+    write_artifact,
+)
 from hrirobust.core.config import check_positive, check_seed
 from hrirobust.core.errors import UsageError
 from hrirobust.core.trajectories import PairTrajectories
@@ -311,7 +317,7 @@ class _Discriminator(Measure):
 
     def _load_arrays(self, arrays: dict[str, np.ndarray]) -> None:
         sd = {k[4:]: torch.from_numpy(np.asarray(v).copy()) for k, v in arrays.items() if k.startswith("net.")}
-        self.net.load_state_dict(sd)
+        load_state(self.net, sd, "the measure's network (measure.npz)")
 
 
 class LSGANMeasure(_Discriminator):
@@ -538,8 +544,16 @@ def load_measure(path: str | os.PathLike, what: str = "--naturalness", kind: str
     if not isinstance(meta, dict) or "file" not in meta:
         raise UsageError(f"{what} {path} holds no naturalness measure; give a rigid-naturalness artifact")
     state = {k: v for k, v in meta.items() if k != "file"}
-    state["arrays"] = art.load_npz(meta["file"])
-    return measure_from_state(state)
+    n = art.need("meta.measure.n_features", int)
+    state["arrays"] = arrays = art.load_npz(art.need("meta.measure.file", str))
+    shapes: dict[str, tuple] = {}
+    if "mean" in arrays:  # a fitted measure's standardisation, one entry per feature
+        shapes.update(mean=(n,), std=(n,), raw_std=(n,))
+    if "ref_canonical" in arrays:  # MMD's reference samples of standardised features
+        shapes.update(ref_canonical=(None, n), ref_other=(None, n))
+    check_arrays(arrays, shapes, art.path / meta["file"])
+    with art.reading("meta.measure"):
+        return measure_from_state(state)
 
 
 # --- key features -----------------------------------------------------------------------------

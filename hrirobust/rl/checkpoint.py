@@ -16,7 +16,7 @@ from pathlib import Path
 
 import torch
 
-from hrirobust.core.artifacts import load_artifact, write_artifact
+from hrirobust.core.artifacts import load_artifact, load_state, write_artifact
 from hrirobust.core.errors import UsageError
 
 KIND = "ppo-checkpoint"
@@ -96,17 +96,30 @@ def load_checkpoint(path: str | os.PathLike, cfg, pols: Mapping, opts: Mapping[s
         raise UsageError(f"checkpoint {path} was written with a different config ({', '.join(diff)} differ); "
                          "remove it to start afresh or rerun with the same config")
     for n, p in pols.items():
-        p.load_state_dict(art.load_tensors(f"policy-{n}.safetensors"))
+        load_state(p, art.load_tensors(f"policy-{n}.safetensors"), art.path / f"policy-{n}.safetensors")
     for n, o in opts.items():
         steps = art.load_json(f"optim-{n}-steps.json")
         if steps:
+            where = art.path / f"optim-{n}.safetensors"
             t = art.load_tensors(f"optim-{n}.safetensors")
+            params = [q for g in o.param_groups for q in g["params"]]
+            with art.reading(f"optim-{n}-steps.json"):
+                state = {int(i): {"step": torch.tensor(float(s)), "exp_avg": t[f"{i}.exp_avg"],
+                                  "exp_avg_sq": t[f"{i}.exp_avg_sq"]} for i, s in steps.items()}
+            for i, st in state.items():  # Adam would only fail at its next step
+                shape = tuple(params[i].shape) if 0 <= i < len(params) else None
+                for key in ("exp_avg", "exp_avg_sq"):
+                    if shape is None or tuple(st[key].shape) != shape:
+                        raise UsageError(f"{where}: '{i}.{key}' has shape {tuple(st[key].shape)}, the parameter "
+                                         f"{shape}; the checkpoint is damaged: remove it (or --fresh)")
             sd = o.state_dict()
-            sd["state"] = {int(i): {"step": torch.tensor(s), "exp_avg": t[f"{i}.exp_avg"],
-                                    "exp_avg_sq": t[f"{i}.exp_avg_sq"]} for i, s in steps.items()}
+            sd["state"] = state
             o.load_state_dict(sd)
-    gen.set_state(art.load_tensors("rng.safetensors")["torch_rng"])
+    rng = art.load_tensors("rng.safetensors")
+    with art.reading("rng.safetensors"):
+        gen.set_state(rng["torch_rng"])
     state = art.load_json("state.json")
-    for n, s in scalers.items():
-        s.load_state_dict(state["scalers"][n])
-    return int(state["iteration"]), list(state["history"])
+    with art.reading("state.json"):
+        for n, s in scalers.items():
+            s.load_state_dict(state["scalers"][n])
+        return int(state["iteration"]), list(state["history"])

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from hrirobust.core.artifacts import load_artifact, write_artifact
+from hrirobust.core.artifacts import load_artifact, load_state, write_artifact
 from hrirobust.core.errors import UsageError
 from hrirobust.rl.running_stats import RunningMeanStd
 
@@ -226,12 +226,14 @@ def torch_threads(n: int):
         torch.set_num_threads(before)
 
 
-def policy_from_spec(spec: Mapping[str, Any], state: Mapping[str, torch.Tensor] | None = None) -> Policy:
+def policy_from_spec(spec: Mapping[str, Any], state: Mapping[str, torch.Tensor] | None = None,
+                     where: str | os.PathLike = "policy weights") -> Policy:
+    """A policy built from its manifest spec, with `state` (checked to fit, see `load_state`)."""
     p = Policy(spec["observation_space"], spec["action_space"], spec["hidden"], spec["activation"],
                obs_clip=spec.get("obs_clip", 10.0))
     p.normalize_obs = bool(spec.get("normalize_obs", True))
     if state is not None:
-        p.load_state_dict(dict(state))
+        load_state(p, state, where)
     p.eval()
     return p
 
@@ -260,9 +262,12 @@ def save_policy(out: str | os.PathLike, policies: Mapping[str, Policy] | Policy,
 def load_policies(path: str | os.PathLike, what: str = "--policy") -> tuple[dict[str, Policy], dict]:
     """All agents' policies of a "policy" artifact, and its meta."""
     art = load_artifact(path, KIND, SCHEMA, what=what)
+    art.need("meta.env_id", str)
     out = {}
-    for name, spec in art.meta["agents"].items():
-        out[name] = policy_from_spec(spec, art.load_tensors(f"policy-{name}.safetensors"))
+    for name, spec in art.need("meta.agents", dict).items():
+        state = art.load_tensors(f"policy-{name}.safetensors")
+        with art.reading(f"meta.agents.{name}"):
+            out[name] = policy_from_spec(spec, state, art.path / f"policy-{name}.safetensors")
     return out, art.meta
 
 
