@@ -30,3 +30,12 @@ def cli(capsys):
         return code, out.out, out.err
 
     return _run
+
+
+@pytest.fixture
+def workdir(tmp_path, monkeypatch):
+    """An empty working directory `tmp_path/w`, made the current one (recipes run in it)."""
+    w = tmp_path / "w"
+    w.mkdir()
+    monkeypatch.chdir(w)
+    return w

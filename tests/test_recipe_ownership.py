@@ -19,14 +19,6 @@ from hrirobust.core.recipes import load_recipe, parse_recipe, read_lock, run_rec
 ROOT = Path(__file__).resolve().parent.parent
 
 
-@pytest.fixture
-def workdir(tmp_path, monkeypatch):
-    w = tmp_path / "w"
-    w.mkdir()
-    monkeypatch.chdir(w)
-    return w
-
-
 def _recipe(workdir: Path, body: str) -> Path:
     f = workdir / "r.yaml"
     f.write_text(textwrap.dedent(body))

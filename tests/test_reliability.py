@@ -19,14 +19,6 @@ from hrirobust.core.recipes import load_recipe, parse_recipe, path_hash, read_lo
 CLI = [sys.executable, "-m", "hrirobust.cli.main"]
 
 
-@pytest.fixture
-def workdir(tmp_path, monkeypatch):
-    w = tmp_path / "w"
-    w.mkdir()
-    monkeypatch.chdir(w)
-    return w
-
-
 def _snapshot(root: Path) -> dict[str, bytes | None]:
     return {str(p.relative_to(root)): (p.read_bytes() if p.is_file() else None) for p in sorted(root.rglob("*"))}
 

@@ -259,3 +259,14 @@ def test_a_deeply_nested_manifest_is_one_line(cli, tmp_path):
     (d / "manifest.json").write_text("[" * 100_000)
     code, _, err = cli("inspect", d)
     _one_line(code, err)
+
+
+@pytest.mark.parametrize("verb,flag,name", [("cos-generate", "--input", "deep.jsonl"),
+                                            ("palm-table", "--eval", "deep.json")])
+def test_deeply_nested_json_inputs_are_one_line(cli, tmp_path, verb, flag, name):
+    body = '{"prompt": ' + "[" * 100_000 + "}\n" if name.endswith(".jsonl") else "[" * 100_000
+    (tmp_path / name).write_text(body)
+    out = tmp_path / ("o.jsonl" if verb == "cos-generate" else "t.md")
+    code, _, err = cli(verb, flag, tmp_path / name, "--out", out)
+    _one_line(code, err, name)
+    assert not out.exists()

@@ -38,8 +38,8 @@ def _read_evals(paths: list[Path]) -> list[dict]:
             d = json.loads(Path(p).read_text(encoding="utf-8"))
         except FileNotFoundError:
             raise UsageError(f"--eval {p} does not exist; give a palm-eval --out FILE.json") from None
-        except (UnicodeDecodeError, json.JSONDecodeError) as e:
-            raise UsageError(f"--eval {p} is not palm-eval JSON ({e}); give a palm-eval --out FILE.json") from None
+        except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as e:
+            raise UsageError(f"--eval {p} is not palm-eval JSON ({type(e).__name__}); give a palm-eval --out FILE.json") from None
         if not isinstance(d, dict) or d.get("kind") != "palm-eval" or not isinstance(d.get("members"), list):
             raise UsageError(f"--eval {p} is not palm-eval JSON; give a palm-eval --out FILE.json")
         out.append(d)

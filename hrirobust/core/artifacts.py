@@ -173,6 +173,8 @@ class Artifact:
                         rows.append(json.loads(line))
                     except json.JSONDecodeError as e:
                         raise UsageError(f"{self.path / name} line {i}: invalid JSON ({e.msg})") from e
+                    except RecursionError:
+                        raise UsageError(f"{self.path / name} line {i}: JSON nested too deeply") from None
         return rows
 
     def load_csv(self, name: str) -> list[dict]:

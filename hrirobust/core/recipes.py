@@ -577,7 +577,7 @@ def artifact_identity(path: str | os.PathLike) -> str:
     p = Path(path)
     try:
         manifest = json.loads((p / MANIFEST).read_text(encoding="utf-8"))
-    except (ValueError, OSError):
+    except (ValueError, OSError, RecursionError):
         return sha256_file(p / MANIFEST)
     if not isinstance(manifest, dict):
         return sha256_file(p / MANIFEST)
@@ -614,7 +614,7 @@ def _parse_lock(path: Path) -> dict[str, Any] | None:
                          "file with 'lock:'")
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError):
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError):
         data = None
     if not _is_lock(data):
         raise UsageError(f"lock {path} exists and is not a hrirobust recipe lock, so a run would write "

@@ -138,6 +138,8 @@ def read_jsonl(path: str | Path, required: Sequence[str] = (), flag: str = "--in
             obj = json.loads(line)
         except json.JSONDecodeError as e:
             raise UsageError(f"{flag} {p} line {n}: not valid JSON ({e.msg})") from None
+        except RecursionError:
+            raise UsageError(f"{flag} {p} line {n}: JSON nested too deeply") from None
         if not isinstance(obj, dict):
             raise UsageError(f"{flag} {p} line {n}: expected a JSON object, got "
                              f"{type(obj).__name__}")

@@ -245,7 +245,7 @@ def resume_partial(partial: Path, cfg: ExperimentConfig) -> dict[int, list[dict]
         if same:
             try:
                 rows = [json.loads(line) for line in f.read_text(encoding="utf-8").splitlines() if line.strip()]
-            except (json.JSONDecodeError, UnicodeDecodeError):
+            except (json.JSONDecodeError, UnicodeDecodeError, RecursionError):
                 rows = []
         runs = {(r.get("mode"), r.get("method")) for r in rows}
         k = f.stem[len("seed"):]

@@ -34,7 +34,7 @@ def is_checkpoint(path: str | os.PathLike) -> bool:
         return False
     try:
         manifest = json.loads((p / "manifest.json").read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):
         return False
     return isinstance(manifest, dict) and manifest.get("kind") == KIND
 
