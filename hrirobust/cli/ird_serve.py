@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import errno
 import ipaddress
+import logging
 import os
 import signal
 import socket
@@ -100,44 +101,76 @@ def register(app: typer.Typer) -> None:
         sock = bind(host, port)
         try:
             with writer_lock(history, "--history"), writer_lock(out, "--out"):
-                _serve(sock, history, out, cfg, method, seed if seed is not None else 0, host)
+                ended = _serve(sock, history, out, cfg, method, seed if seed is not None else 0, host)
         finally:
             sock.close()
+        if not ended:
+            _leave_now()
 
 
-def _serve(sock: socket.socket, history: Path, out: Path, cfg, method: str, seed: int, host: str) -> None:
-    import uvicorn
-
-    from hrirobust.ird.serve import DesignSession, create_app
-
-    bound_host, bound_port = sock.getsockname()[:2]
-    local = _is_loopback(host)
-    allowed = ["localhost", "127.0.0.1", "[::1]", "::1", host] if local else None
-    session = DesignSession(history, cfg, method, out, seed)
-    url_host = "localhost" if host in LOOPBACK_NAMES else (f"[{bound_host}]" if ":" in bound_host else bound_host)
-    print(f"ird-serve: http://{url_host}:{bound_port}/", flush=True)
-    if local:
-        print(f"  listening on {bound_host} only: this machine can open the page, others cannot "
-              "(--host 0.0.0.0 shares it on the network)", flush=True)
-    else:
-        print(f"  listening on {bound_host}: anyone who can reach this machine can open the page and "
-              "change the history", file=sys.stderr, flush=True)
-    print(f"  accepted answers go to {history}; rounds are kept in {session.rounds_dir}; Ctrl-C stops",
-          flush=True)
-    server = uvicorn.Server(uvicorn.Config(create_app(session, allowed), log_level="warning",
-                                           lifespan="on", access_log=False))
-    # uvicorn shuts down gracefully on SIGINT/SIGTERM, then raises the signal again with the
-    # handlers it found: make SIGTERM, like Ctrl-C, end here, so the locks are released
+def _serve(sock: socket.socket, history: Path, out: Path, cfg, method: str, seed: int, host: str) -> bool:
+    """Serve until SIGINT or SIGTERM; whether the design loop's thread ended (see `_leave_now`)."""
+    # SIGTERM, like Ctrl-C, ends the serving below from the start (so the locks are released and
+    # the exit is 0, as for any stop of a server that runs until one). uvicorn handles both while
+    # it serves: it shuts down gracefully (its lifespan stops the session), then raises the
+    # signal again with the handlers it found, which land here.
     main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _stopped) if main else None
+    session = None
     try:
+        import uvicorn
+
+        from hrirobust.ird.serve import DesignSession, create_app
+
+        bound_host, bound_port = sock.getsockname()[:2]
+        local = _is_loopback(host)
+        allowed = ["localhost", "127.0.0.1", "[::1]", "::1", host] if local else None
+        session = DesignSession(history, cfg, method, out, seed)
+        url_host = "localhost" if host in LOOPBACK_NAMES else (f"[{bound_host}]" if ":" in bound_host else bound_host)
+        print(f"ird-serve: http://{url_host}:{bound_port}/", flush=True)
+        if local:
+            print(f"  listening on {bound_host} only: this machine can open the page, others cannot "
+                  "(--host 0.0.0.0 shares it on the network)", flush=True)
+        else:
+            print(f"  listening on {bound_host}: anyone who can reach this machine can open the page and "
+                  "change the history", file=sys.stderr, flush=True)
+        print(f"  accepted answers go to {history}; rounds are kept in {session.rounds_dir}; Ctrl-C stops",
+              flush=True)
+        server = uvicorn.Server(uvicorn.Config(create_app(session, allowed), log_level="warning",
+                                               lifespan="on", access_log=False))
         server.run(sockets=[sock])
     except (KeyboardInterrupt, _Stopped):
         pass
     finally:
-        if main:
-            signal.signal(signal.SIGTERM, previous)
+        # stop the session again in case the shutdown never got that far; it is bounded (see
+        # DesignSession.stop), so a second signal meanwhile is ignored rather than cutting it
+        quiet = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)} if main else {}
+        try:
+            ended = session.stop() if session is not None else True
+        finally:
+            if main:
+                signal.signal(signal.SIGINT, quiet[signal.SIGINT])
+                signal.signal(signal.SIGTERM, previous)
     print(f"ird-serve: stopped; {history} is as last accepted", flush=True)
+    return ended
+
+
+def _leave_now() -> None:
+    """Exit 0 without the interpreter's finalisation, when the design loop's thread is still
+    computing a proposal after the stop's few seconds (`DesignSession.stop`).
+
+    Finalising with that thread alive would kill it as it next takes the GIL, which unwinds
+    through torch's C++ frames and aborts the process (exit 134). The thread never writes the
+    history, and its rounds are atomic artifacts (one cut short never looks whole), so the
+    writer locks are released, the output flushed, and the process leaves at once.
+    """
+    from hrirobust.core.locks import release_all
+
+    logging.shutdown()
+    release_all()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
 
 
 class _Stopped(Exception):

@@ -192,6 +192,7 @@ class DesignSession:
         """Held by whoever plans: torch.compile is not safe to enter from two threads at once."""
         self._action: tuple | None = None
         self._stopping = False
+        self._stop_deadline = 0.0
         self._snapshots: list[tuple[DesignState, _Open]] = []
         self._why: dict[int, dict] = {}
         self._last: Proposal | None = None
@@ -209,13 +210,29 @@ class DesignSession:
             self._thread = threading.Thread(target=self._run, name="ird-serve-loop", daemon=True)
             self._thread.start()
 
-    def stop(self, timeout: float = 5.0) -> None:
+    def stop(self, timeout: float = 3.0) -> bool:
+        """End the loop: a loop waiting for the page ends at once; one computing a proposal ends
+        when that computation does. Returns whether its thread ended within `timeout` seconds,
+        counted from the first call (the CLI calls it again after the server's shutdown).
+
+        A False answer matters: a daemon thread still inside torch when the interpreter
+        finalises is killed as it takes the GIL back, which unwinds through C++ and aborts the
+        process ("terminate called without an active exception", exit 134), so the CLI then
+        leaves without finalising (`cli.ird_serve._leave_now`)."""
         with self._cond:
+            if not self._stopping:
+                self._stop_deadline = time.monotonic() + timeout
             self._stopping = True
             self._action = ("stop",)
             self._cond.notify_all()
         if self._thread is not None:
-            self._thread.join(timeout)
+            self._thread.join(max(0.0, self._stop_deadline - time.monotonic()))
+        return not self.running
+
+    @property
+    def running(self) -> bool:
+        """Whether the loop's thread is alive (after `stop`: still computing a proposal)."""
+        return self._thread is not None and self._thread.is_alive()
 
     def _first_round_number(self) -> int:
         if not self.rounds_dir.is_dir():
