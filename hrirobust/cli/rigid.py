@@ -65,7 +65,7 @@ def register(app: typer.Typer) -> None:
         robot: Robot,
         human: Human,
         canonical: Canonical,
-        lam: Annotated[float, Opt("--lambda", help="lambda of eq. 6.10: weight of the naturalness cost (0: purely adversarial).")] = 1.0,
+        lam: Annotated[Optional[float], Opt("--lambda", help="lambda of eq. 6.10: weight of the naturalness cost (0: purely adversarial; default 1).")] = None,
         method: Annotated[Optional[str], Opt("--method", help="Naturalness measure: lsgan, kl or mmd.")] = None,
         steps: Annotated[Optional[int], Opt("--steps", help="PPO steps of the adversary.")] = None,
         init: Init = None,
@@ -87,9 +87,9 @@ def register(app: typer.Typer) -> None:
         from hrirobust.rl.policies import load_policy
 
         fmt = check_format(fmt)
-        _check_lambda(lam)
         cfg = resolve_config(AdversaryConfig, config, sets or [], lam=lam, method=method, seed=seed,
                              **{"ppo.total_steps": steps})
+        _check_lambda(cfg.lam)
         canon, r, h = _canonical(canonical, robot, human)
         base = load_policy(init, agent="human", what="--init") if init else None
         install_progress(fmt)
@@ -113,7 +113,7 @@ def register(app: typer.Typer) -> None:
         executor: Annotated[Optional[str], Opt("--executor", help="local or ray.")] = None,
         address: Annotated[Optional[str], Opt("--address", help="Ray cluster address (with --executor ray).")] = None,
         init: Init = None,
-        videos: Annotated[bool, Opt("--videos/--no-videos", help="Render the Pareto points' adversaries with the robot (MP4).")] = True,
+        videos: Annotated[Optional[bool], Opt("--videos/--no-videos", help="Render the Pareto points' adversaries with the robot (MP4; default on).", show_default=False)] = None,
         seed: Seed = None,
         config: ConfigFile = None,
         sets: Sets = None,
