@@ -66,3 +66,21 @@ def test_robot_reward_excludes_the_humans_effort():
 def test_bad_config_is_a_usage_error(bad):
     with pytest.raises(UsageError):
         AdversaryConfig(**bad)
+
+
+def test_the_adversary_takes_the_measure_settings_of_rigid_naturalness():
+    """`--set measure.KEY=V` tunes the adversary's discriminator as it does rigid-naturalness's."""
+    import dataclasses
+
+    from hrirobust.core.config import resolve_config
+    from hrirobust.rigid.adversary import AdversaryConfig, new_measure
+    from hrirobust.rigid.naturalness import MeasureConfig
+
+    cfg = resolve_config(AdversaryConfig, None, ["measure.cost_form=eq6.6", "measure.lr=0.01", "seed=3"])
+    assert cfg.measure == dataclasses.replace(MeasureConfig(), cost_form="eq6.6", lr=0.01)
+
+    class Canon:
+        env_id = "hrirobust/AssistiveReacher-v0"
+
+    m = new_measure("lsgan", Canon(), cfg.seed, cfg.measure)
+    assert (m.config.cost_form, m.config.lr, m.config.seed) == ("eq6.6", 0.01, 3)

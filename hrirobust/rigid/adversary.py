@@ -32,6 +32,7 @@ import numpy as np
 from hrirobust.core.config import check_positive
 from hrirobust.core.errors import UsageError
 from hrirobust.core.trajectories import PairTrajectories
+from hrirobust.rigid.naturalness import MeasureConfig
 from hrirobust.rl.ppo import PPOConfig
 
 HUMAN_ACTION_TERM = "reward_human_action"
@@ -63,6 +64,9 @@ class AdversaryConfig:
     """lambda of eq. 6.10: the weight of the naturalness cost (0: purely adversarial)."""
     method: str = "lsgan"
     """Naturalness measure: lsgan, kl or mmd (`hrirobust.rigid.naturalness`)."""
+    measure: MeasureConfig = dataclasses.field(default_factory=MeasureConfig)
+    """The discriminator's settings, the keys `rigid-naturalness` takes (`--set measure.lr=...`,
+    `--set measure.cost_form=eq6.6`); its seed is the adversary's `seed`."""
     ppo: PPOConfig = dataclasses.field(default_factory=_adversary_ppo)
     """The adversary's PPO (`--set ppo.total_steps=...`)."""
     disc_steps: int = 4
@@ -191,12 +195,14 @@ def check_canonical(canonical: PairTrajectories, robot=None, human=None) -> None
                              f"{canonical.env_id} or a canonical of the robot's env")
 
 
-def new_measure(method: str, canonical: PairTrajectories, seed: int = 0):
+def new_measure(method: str, canonical: PairTrajectories, seed: int = 0, settings: MeasureConfig | None = None):
+    """A fresh measure of `method` on the canonical env's key features, with `settings`."""
     from hrirobust.rigid import naturalness
 
     if method not in naturalness.METHODS:
         raise UsageError(f"--method {method!r} is not one of {', '.join(naturalness.METHODS)}")
-    return naturalness.make_measure(method, len(naturalness.key_feature_names(canonical.env_id)), seed=seed)
+    cfg = {**dataclasses.asdict(settings or MeasureConfig()), "seed": seed}
+    return naturalness.make_measure(method, len(naturalness.key_feature_names(canonical.env_id)), **cfg)
 
 
 def train_adversary(robot, human, canonical: PairTrajectories, cfg: AdversaryConfig, init=None,
@@ -227,7 +233,7 @@ def train_adversary(robot, human, canonical: PairTrajectories, cfg: AdversaryCon
     t0, c0 = time.perf_counter(), time.process_time()
     canon_x = np.asarray(key_features(canonical), dtype=np.float32)
     if measure is None:
-        measure = new_measure(cfg.method, canonical, cfg.seed)
+        measure = new_measure(cfg.method, canonical, cfg.seed, cfg.measure)
     start = copy.deepcopy(init if init is not None else human)
     sched = None
     if cfg.min_log_std is not None and hasattr(start, "log_std"):

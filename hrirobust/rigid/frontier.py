@@ -35,6 +35,7 @@ import numpy as np
 from hrirobust.core.artifacts import is_artifact, load_artifact, manifest_sha256, write_artifact
 from hrirobust.core.errors import UsageError
 from hrirobust.rigid.adversary import AdversaryConfig
+from hrirobust.rigid.naturalness import MeasureConfig
 
 KIND = "rigid-frontier"
 SCHEMA = 1
@@ -180,6 +181,8 @@ def run_frontier(robot: str, human: str, canonical: str, cfg: FrontierConfig, ou
     _check_policies(robot, human, canon)
     adv_cfg = dataclasses.asdict(cfg.adversary)
     adv_cfg.pop("lam"), adv_cfg.pop("seed")
+    if cfg.adversary.measure == MeasureConfig():  # keys of runs made before the section existed
+        adv_cfg.pop("measure")
     runs = runs_dir(out)
     history: dict[int, list[dict]] = {s: [] for s in range(cfg.seeds)}
     rows: list[dict] = []
