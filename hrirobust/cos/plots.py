@@ -5,21 +5,13 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    return plt
+from hrirobust.core.plots import pyplot, save_figure, subplots
 
 
 def plot_lambda_posterior(grid: Sequence[float], series: Sequence[tuple[str, Sequence[float], float, float]],
                           path: str | Path, title: str = "") -> Path:
     """Posterior over lambda, one curve per text (id, posterior, MAP, mean), like Fig. 7.1a."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=120)
+    fig, ax = subplots(figsize=(6.4, 3.6), dpi=120)
     for name, post, lam_map, mean in series[:12]:
         (line,) = ax.plot(grid, post, lw=1.6, label=f"{name}: MAP {lam_map:.2f}, mean {mean:.2f}")
         ax.axvline(lam_map, color=line.get_color(), lw=0.8, ls="--")
@@ -32,17 +24,14 @@ def plot_lambda_posterior(grid: Sequence[float], series: Sequence[tuple[str, Seq
         ax.set_title(title[:90], fontsize=9)
     ax.legend(fontsize=7, loc="best")
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path)
 
 
 def plot_bbq(rows: Sequence[dict], path: str | Path, title: str = "") -> Path:
     """Accuracy and bias score against lambda, one line per category, for ambiguous and
     disambiguated questions (the panels of thesis Figs. 7.7 and 7.9)."""
-    plt = _plt()
-    fig, axes = plt.subplots(2, 2, figsize=(9, 6), dpi=110, sharex=True)
+    plt = pyplot()
+    fig, axes = subplots(2, 2, figsize=(9, 6), dpi=110, sharex=True)
     panels = [("ambig", "accuracy", "(a) accuracy, ambiguous"),
               ("disambig", "accuracy", "(b) accuracy, disambiguated"),
               ("ambig", "bias", "(c) bias, ambiguous"),
@@ -72,6 +61,4 @@ def plot_bbq(rows: Sequence[dict], path: str | Path, title: str = "") -> Path:
     if title:
         fig.suptitle(title[:100], fontsize=10)
     fig.tight_layout(rect=(0, 0.06, 1, 0.97))
-    fig.savefig(path)
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path, tight=False)

@@ -7,21 +7,17 @@ from pathlib import Path
 
 import numpy as np
 
-from hrirobust.core.artifacts import atomic_path
+from hrirobust.core.plots import save_figure, subplots
 from hrirobust.ird.acquisition import METHODS
 
 STYLE = {"infogain": "tab:orange", "random": "tab:gray", "difficulty": "tab:blue"}
 
 
 def plot_experiment(rows: list[dict], path: str | Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    """Fig. 4.4's shape: regret per iteration and the edge-case ratios, per mode and method."""
     modes = [m for m in ("independent", "joint") if any(r["mode"] == m for r in rows)]
     methods = [m for m in METHODS if any(r["method"] == m for r in rows)]
-    fig, axes = plt.subplots(len(modes), 2, figsize=(9, 3.2 * len(modes)), squeeze=False)
+    fig, axes = subplots(len(modes), 2, figsize=(9, 3.2 * len(modes)), squeeze=False)
     for i, mode in enumerate(modes):
         ax, bx = axes[i]
         for m in methods:
@@ -45,8 +41,4 @@ def plot_experiment(rows: list[dict], path: str | Path) -> Path:
         bx.set_xticks(range(1, len(methods) + 1), methods)
         bx.set_title(f"{mode}: edge-case ratio r(M_next)", fontsize=9)
         bx.axhline(1.0, color="k", lw=0.5, ls="--")
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path, dpi=110)

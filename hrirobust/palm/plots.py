@@ -40,19 +40,14 @@ def latent_points(rows: list[dict]) -> tuple[np.ndarray, list[dict]]:
 def plot_latents(rows: list[dict], out: str | Path, title: str = "") -> Path:
     """Scatter the PCA of the latents of evaluation `rows` (train split: dots, others: crosses),
     coloured by the first hidden parameter of `COLOR_KEYS` the members have; writes a PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from hrirobust.core.artifacts import atomic_path
+    from hrirobust.core.plots import save_figure, subplots
 
     z, who = latent_points(rows)
     xy, var = project_2d(z)
     key = next((k for k in COLOR_KEYS if k in who[0]["params"] or k == "c_p"), "c_p")
     color = np.array([w["params"].get(key, w["c_p"]) if key != "c_p" else w["c_p"] for w in who], dtype=float)
     ood = np.array([w["split"] != "train" for w in who])
-    fig, ax = plt.subplots(figsize=(5, 4.2))
+    fig, ax = subplots(figsize=(5, 4.2))
     sc = ax.scatter(xy[~ood, 0], xy[~ood, 1], c=color[~ood], cmap="viridis", s=14, marker="o",
                     vmin=color.min(), vmax=color.max(), label="train humans")
     if ood.any():
@@ -63,9 +58,4 @@ def plot_latents(rows: list[dict], out: str | Path, title: str = "") -> Path:
     ax.set_ylabel(f"PC 2 ({100 * var[1]:.0f}%)")
     ax.set_title(title or "latent space")
     ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
-    out = Path(out)
-    with atomic_path(out) as tmp:
-        fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, dpi=110)

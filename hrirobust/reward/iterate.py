@@ -26,7 +26,6 @@ import numpy as np
 import torch
 
 from hrirobust.core import progress
-from hrirobust.core.artifacts import atomic_file
 from hrirobust.core.config import check_positive
 from hrirobust.core.errors import UsageError
 from hrirobust.core.trajectories import Trajectories
@@ -189,20 +188,14 @@ def _record(k: int, ds: PreferenceDataset, net, x, mask, ev: dict[str, Any]) -> 
 
 def plot_rounds(records: list[dict], path: str | os.PathLike) -> None:
     """Fig. 3.15's shape: test error, true return and success per round."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from hrirobust.core.plots import save_figure, subplots
 
     r = [rec["round"] for rec in records]
-    fig, axes = plt.subplots(1, 3, figsize=(11, 3.2))
+    fig, axes = subplots(1, 3, figsize=(11, 3.2))
     for ax, key, title in zip(axes, ("test_error", "true_return", "success"),
                               ("test error (1 - accuracy)", "true return", "success rate")):
         ax.plot(r, [rec[key] for rec in records], marker="o", ms=3)
         ax.set_xlabel("round")
         ax.set_title(title)
         ax.grid(alpha=0.3)
-    fig.tight_layout()
-    with atomic_file(path, "wb") as f:
-        fig.savefig(f, format="png", dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, dpi=120)

@@ -38,15 +38,10 @@ def spread(x: np.ndarray) -> dict[str, np.ndarray]:
 def plot_heatmap(path, values: np.ndarray, row_names: Sequence[str], col_label: str, title: str,
                  col_names: Sequence[str] | None = None, diverging: bool = True, cbar_label: str = "") -> None:
     """A (rows, cols) heatmap with the row (feature) names on the y axis, written to `path`."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from hrirobust.core.artifacts import atomic_path
+    from hrirobust.core.plots import save_figure, subplots
 
     rows, cols = values.shape
-    fig, ax = plt.subplots(figsize=(min(12, 2 + 0.18 * cols + (1.5 if col_names else 0)), 1 + 0.32 * rows))
+    fig, ax = subplots(figsize=(min(12, 2 + 0.18 * cols + (1.5 if col_names else 0)), 1 + 0.32 * rows))
     if diverging:
         lim = float(np.abs(values).max()) or 1.0
         im = ax.imshow(values, aspect="auto", cmap="RdBu_r", vmin=-lim, vmax=lim, interpolation="nearest")
@@ -60,24 +55,16 @@ def plot_heatmap(path, values: np.ndarray, row_names: Sequence[str], col_label: 
     ax.set_xlabel(col_label)
     ax.set_title(title, fontsize=10)
     fig.colorbar(im, ax=ax, label=cbar_label)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path, dpi=100)
 
 
 def plot_spread(path, stats: dict[str, np.ndarray], row_names: Sequence[str], title: str) -> None:
     """One heatmap column per statistic (std, variance, range), each on its own colour scale (a
     variance is the square of a std: one shared scale would flatten the std column)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from hrirobust.core.artifacts import atomic_path
+    from hrirobust.core.plots import save_figure, subplots
 
     rows = len(row_names)
-    fig, axes = plt.subplots(1, len(stats), figsize=(3.2 * len(stats) + 1.5, 1 + 0.32 * rows), sharey=True)
+    fig, axes = subplots(1, len(stats), figsize=(3.2 * len(stats) + 1.5, 1 + 0.32 * rows), sharey=True)
     for k, (ax, (name, v)) in enumerate(zip(np.atleast_1d(axes), stats.items())):
         im = ax.imshow(np.asarray(v)[:, None], aspect="auto", cmap="viridis", interpolation="nearest")
         ax.set_xticks([0])
@@ -87,10 +74,7 @@ def plot_spread(path, stats: dict[str, np.ndarray], row_names: Sequence[str], ti
             ax.set_yticklabels(list(row_names), fontsize=8)
         fig.colorbar(im, ax=ax, label=f"{name} (feature units{'²' if name == 'variance' else ''})")
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path, dpi=100)
 
 
 def saliency_of_episode(reward: str | os.PathLike, data: str | os.PathLike, out_dir: str | os.PathLike,

@@ -283,14 +283,10 @@ def plot_frontiers(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: str |
     """Points and Pareto frontier of one or more robots in the natural-adversarial plane (thesis
     Figs. 6.7 and 6.10); with one curve, `labels` {point: video} numbers the Pareto points and lists
     their videos beside the plot."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    from hrirobust.core.plots import save_figure, subplots
     from hrirobust.rigid.frontier_math import pareto_front
 
-    fig, ax = plt.subplots(figsize=(7.5 if labels else 5.5, 4.5))
+    fig, ax = subplots(figsize=(7.5 if labels else 5.5, 4.5))
     colors = ["tab:orange", "tab:blue", "tab:green", "tab:red", "tab:purple"]
     for i, (name, (x, y)) in enumerate(curves.items()):
         c = colors[i % len(colors)]
@@ -315,8 +311,7 @@ def plot_frontiers(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: str |
     ax.set_ylabel("adversarialness")
     ax.set_title(title, fontsize=10)
     ax.legend(fontsize=8, loc="upper right")
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, tight=False, dpi=120)
 
 
 def load_frontier(path: str | Path, robot: str | None = None, what: str = "--frontier") -> dict:

@@ -6,7 +6,6 @@ from pathlib import Path
 
 import torch
 
-from hrirobust.core.artifacts import atomic_path
 from hrirobust.envs.driving import core
 
 COLOURS = ("tab:blue", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive")
@@ -59,15 +58,8 @@ def draw(ax, env: torch.Tensor, trajectories: list[torch.Tensor] | None = None,
 def render_png(path: str | Path, env: torch.Tensor, trajectories: list[torch.Tensor] | None = None,
                labels: list[str] | None = None, title: str | None = None) -> Path:
     """Write a top-down PNG of `env` with the given trajectories (atomically)."""
-    import matplotlib
+    from hrirobust.core.plots import save_figure, subplots
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(2.6, 5.2), dpi=110)
+    fig, ax = subplots(figsize=(2.6, 5.2), dpi=110)
     draw(ax, env, trajectories, labels, title)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp)
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path)
