@@ -1,8 +1,29 @@
-"""Torch device selection with errors that say what is available."""
+"""Torch device selection with errors that say what is available, and CPU thread counts."""
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
+
 from hrirobust.core.errors import UsageError
+
+
+@contextlib.contextmanager
+def torch_threads(n: int) -> Iterator[None]:
+    """Run torch on `n` CPU threads inside the block (0: leave torch's setting), restoring the
+    process-wide count after it.
+
+    Acting with a small MLP on a batch of a few observations is fastest on one thread (extra
+    threads wait on each other), while minibatch updates may gain from more."""
+    import torch
+
+    before = torch.get_num_threads()
+    if n:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def resolve_device(name: str | None = "auto"):

@@ -28,11 +28,11 @@ import numpy as np
 import torch
 
 from hrirobust.core.config import check_positive
+from hrirobust.core.device import torch_threads
 from hrirobust.core.errors import UsageError
 from hrirobust.humans.mixture import MixtureVecEnv, population_members
 from hrirobust.palm.model import ADAPTABLE, PalmPolicy, pred_loss
 from hrirobust.palm.train import build_train_env, make_task
-from hrirobust.rl.policies import torch_threads
 
 
 @dataclasses.dataclass(frozen=True)

@@ -345,8 +345,8 @@ def train_palm(cfg: PalmConfig, out: str | Path | None = None) -> dict:
     """Train a robot with `cfg.method` on the population's `cfg.split` humans (Alg. 3) and, with
     `out`, write the palm-model artifact. Returns a summary (and "policy", the trained policy)."""
     from hrirobust.core import progress
+    from hrirobust.core.device import torch_threads
     from hrirobust.humans.population import load_population
-    from hrirobust.rl.policies import torch_threads
     from hrirobust.rl.ppo import train_ppo
 
     members, meta = load_population(cfg.population)

@@ -37,10 +37,11 @@ import torch.nn.functional as F
 from threadpoolctl import threadpool_limits
 
 from hrirobust.core import progress
+from hrirobust.core.device import torch_threads
 from hrirobust.core.errors import UsageError
 from hrirobust.core.rng import torch_seed
 from hrirobust.prefs.dataset import PairSet, PreferenceDataset
-from hrirobust.reward.model import RewardNet, standardiser, torch_threads
+from hrirobust.reward.model import RewardNet, standardiser
 
 SCHEDULES = ("batched", "thesis", "accumulate")
 INPUTS = ("auto", "standardised", "raw")

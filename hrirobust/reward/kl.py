@@ -17,11 +17,11 @@ import torch.nn.functional as F
 from torch import nn
 
 from hrirobust.core.config import check_positive
+from hrirobust.core.device import torch_threads
 from hrirobust.core.errors import UsageError
 from hrirobust.core.rng import torch_seed
 from hrirobust.core.trajectories import Trajectories
 from hrirobust.reward.data import load_data, source_name
-from hrirobust.reward.model import torch_threads
 
 
 @dataclasses.dataclass(frozen=True)

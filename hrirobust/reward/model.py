@@ -10,9 +10,8 @@ offset cancels in every preference, so it could only drift).
 
 from __future__ import annotations
 
-import contextlib
 import os
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -26,18 +25,6 @@ from hrirobust.core.rewards import RewardFn
 KIND = "reward"
 SCHEMA = 1
 WEIGHTS = "reward.safetensors"
-
-
-@contextlib.contextmanager
-def torch_threads(n: int) -> Iterator[None]:
-    """Run the block on `n` torch CPU threads (0: leave torch's setting), restoring it after."""
-    before = torch.get_num_threads()
-    if n:
-        torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
 
 
 class RewardNet(nn.Module):

@@ -31,6 +31,7 @@ import numpy as np
 
 from hrirobust.core.config import check_positive
 from hrirobust.core.errors import UsageError
+from hrirobust.core.rng import torch_seed
 from hrirobust.core.trajectories import PairTrajectories
 from hrirobust.rigid.naturalness import MeasureConfig
 from hrirobust.rl.ppo import PPOConfig
@@ -279,8 +280,7 @@ def train_adversary(robot, human, canonical: PairTrajectories, cfg: AdversaryCon
         wx = np.asarray(key_features(warm), dtype=np.float32)
         for _ in range(cfg.disc_warmup):
             measure.update(canon_x, wx)
-    with torch.random.fork_rng():
-        torch.manual_seed(cfg.seed)
+    with torch_seed(cfg.seed):  # the measure's updates in the callback draw from torch's generator
         res = train_ppo(env, pcfg, seed=cfg.seed, policies=res_pol, callback=disc_step)
     env.close()
     adv = res.policies["agent"]

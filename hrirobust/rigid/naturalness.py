@@ -746,7 +746,7 @@ def score_naturalness(cfg: NaturalnessConfig, canonical_path: str | os.PathLike,
         raise UsageError("--canonical/--other: need at least two real steps in each set to train a measure")
     mcfg = dataclasses.replace(cfg.measure, seed=cfg.seed)
     measure = make_measure(cfg.method, len(names), **dataclasses.asdict(mcfg))
-    from hrirobust.rl.policies import torch_threads
+    from hrirobust.core.device import torch_threads
 
     with torch_threads(1):
         stats = measure.fit(xc, xo, cfg.steps)

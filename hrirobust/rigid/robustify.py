@@ -25,6 +25,7 @@ import numpy as np
 
 from hrirobust.core.config import check_positive
 from hrirobust.core.errors import UsageError
+from hrirobust.core.rng import torch_seed
 from hrirobust.rl.ppo import PPOConfig
 
 
@@ -67,7 +68,6 @@ def train_robot(env_id: str, env_kwargs: dict, humans: Sequence, weights: Sequen
     Returns:
         {policy, history, metrics}
     """
-    import torch
 
     from hrirobust.envs.assistive import make_vec
     from hrirobust.humans.mixture import MixtureVecEnv
@@ -82,8 +82,7 @@ def train_robot(env_id: str, env_kwargs: dict, humans: Sequence, weights: Sequen
     env = MixtureVecEnv(task.unwrapped if hasattr(task, "unwrapped") else task, list(humans),
                         weights, learner="robot", deterministic=False, rng=np.random.default_rng([cfg.seed, 5]))
     aux = bc_aux_loss(expert, cfg.bc_weight) if expert is not None and cfg.bc_weight > 0 else None
-    with torch.random.fork_rng():
-        torch.manual_seed(cfg.seed)
+    with torch_seed(cfg.seed):
         res = train_ppo(env, pcfg, seed=cfg.seed, aux_loss=aux,
                         policies=None if init is None else {"agent": copy.deepcopy(init)})
     env.close()

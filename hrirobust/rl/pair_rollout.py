@@ -16,9 +16,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from hrirobust.core.device import torch_threads
 from hrirobust.core.errors import UsageError
 from hrirobust.core.trajectories import AGENTS, PairTrajectories
-from hrirobust.rl.policies import torch_threads
 
 
 def pair_rollout(env_id: str, robot, human, n_episodes: int, rng: np.random.Generator,

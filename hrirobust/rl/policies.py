@@ -12,7 +12,6 @@ activation) and, for single-agent artifacts, the same spec at the top level.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
 from collections.abc import Mapping, Sequence
@@ -210,20 +209,6 @@ def make_policies(env, cfg, seed: int) -> dict[str, Policy]:
             out[name] = Policy(space_spec(osp), space_spec(asp), cfg.hidden, cfg.activation, cfg.log_std_init)
         out[name].normalize_obs = cfg.norm_obs
     return out
-
-
-@contextlib.contextmanager
-def torch_threads(n: int):
-    """Run torch on `n` CPU threads inside the block, restoring the process-wide count after it.
-
-    Acting with a small MLP on a batch of a few observations is fastest on one thread (extra
-    threads wait on each other), while minibatch updates may gain from more."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
 
 
 def policy_from_spec(spec: Mapping[str, Any], state: Mapping[str, torch.Tensor] | None = None,

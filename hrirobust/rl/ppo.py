@@ -30,12 +30,13 @@ from torch import nn
 
 from hrirobust.core import progress
 from hrirobust.core.artifacts import is_artifact
+from hrirobust.core.device import torch_threads
 from hrirobust.core.errors import UsageError
 from hrirobust.core.rewards import RewardFn
 from hrirobust.rl import ppo_fast
 from hrirobust.rl.checkpoint import load_checkpoint, save_checkpoint
 from hrirobust.rl.collect import Collector
-from hrirobust.rl.policies import Policy, make_policies, torch_threads
+from hrirobust.rl.policies import Policy, make_policies
 from hrirobust.rl.vec import agent_spaces
 
 AuxLoss = Callable[[Policy, dict], torch.Tensor]

@@ -13,10 +13,11 @@ from pathlib import Path
 
 import numpy as np
 
+from hrirobust.core.device import torch_threads
 from hrirobust.core.errors import UsageError
 from hrirobust.core.rewards import RewardFn
 from hrirobust.core.trajectories import Trajectories
-from hrirobust.rl.policies import Policy, torch_threads
+from hrirobust.rl.policies import Policy
 from hrirobust.rl.vec import make_vec_env, real_next_obs
 
 
