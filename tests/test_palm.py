@@ -97,7 +97,7 @@ def test_encoder_sees_only_the_window(method):
 
 def test_expert_observation_rebuild_matches_what_the_itch_expert_saw():
     from hrirobust.envs.assistive.itch import ItchScratchingVecEnv
-    from hrirobust.palm.train import expert_obs
+    from hrirobust.palm.envs import expert_obs
 
     seen = ItchScratchingVecEnv(3, itch_s=0.7, itch_theta=-1.5708)  # as in co-optimisation: it sees the itch
     blind = ItchScratchingVecEnv(3, itch_s=0.7, itch_theta=-1.5708, robot_observes_target=False)
@@ -117,7 +117,7 @@ def test_expert_observation_rebuild_matches_what_the_itch_expert_saw():
 
 def test_training_tail_holds_each_rows_expert_action_on_the_learners_state(population):
     from hrirobust.humans.population import load_population
-    from hrirobust.palm.train import build_train_env
+    from hrirobust.palm.envs import build_train_env
 
     members, _ = load_population(population)
     train = [m for m in members if m["split"] == "train"]
@@ -255,7 +255,7 @@ def test_a_scripted_humans_push_is_the_prediction_target_and_what_the_window_rec
     apply (not the partner policy's action, which moves nothing), and the next window records it."""
     from hrirobust.envs.assistive.reacher2d import fingertip
     from hrirobust.humans.population import load_population
-    from hrirobust.palm.train import build_train_env
+    from hrirobust.palm.envs import build_train_env
 
     members, _ = load_population(population)
     train = [m for m in members if m["split"] == "train"]

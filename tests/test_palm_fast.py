@@ -125,7 +125,8 @@ def test_the_closed_form_step_is_taken_exactly_where_it_applies():
 
 def test_training_a_palm_robot_takes_the_closed_form_step_with_the_autograd_result(monkeypatch):
     from hrirobust.bench.palm import ENV_ID, _members
-    from hrirobust.palm.train import PalmConfig, build_train_env, make_palm_policy
+    from hrirobust.palm.envs import build_train_env
+    from hrirobust.palm.train import PalmConfig, make_palm_policy
     from hrirobust.rl.ppo import train_ppo
 
     calls = []

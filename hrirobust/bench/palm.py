@@ -51,9 +51,10 @@ def _members(n: int, seed: int) -> list[dict]:
 def run(quick: bool = False) -> dict:
     import torch
 
+    from hrirobust.palm.envs import build_train_env
     from hrirobust.palm.evaluate import AdaptConfig, adapt
     from hrirobust.palm.model import palm_aux_loss
-    from hrirobust.palm.train import PalmConfig, _palm_ppo, build_train_env, make_palm_policy
+    from hrirobust.palm.train import PalmConfig, _palm_ppo, make_palm_policy
     from hrirobust.rl import ppo_fast
     from hrirobust.rl.policies import make_policies
     from hrirobust.rl.ppo import PPOConfig, train_ppo

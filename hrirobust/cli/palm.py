@@ -116,8 +116,9 @@ def register(app: typer.Typer) -> None:
         """
         from hrirobust.core.artifacts import load_artifact
         from hrirobust.core.config import config_from_dict
+        from hrirobust.palm.artifact import KIND, SCHEMA, load_model, save_model
         from hrirobust.palm.evaluate import AdaptConfig, adapt, check_adaptable
-        from hrirobust.palm.train import KIND, SCHEMA, PalmConfig, load_model, save_model
+        from hrirobust.palm.train import PalmConfig
 
         fmt = check_format(fmt)
         cfg = AdaptConfig(episodes=episodes, steps=steps, lr=lr, seed=seed or 0)
@@ -166,13 +167,13 @@ def register(app: typer.Typer) -> None:
         from hrirobust.core.artifacts import atomic_file, to_csv
         from hrirobust.core.errors import UsageError
         from hrirobust.humans.population import load_population
+        from hrirobust.palm.artifact import load_model
         from hrirobust.palm.evaluate import (
             AdaptConfig,
             check_adaptable,
             evaluate_members,
             summarise,
         )
-        from hrirobust.palm.train import load_model
 
         fmt = check_format(fmt)
         install_progress(fmt)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 
 def load_model(path, what: str = "--model"):
-    """(policy, wrap, meta) of a palm-model artifact; see `hrirobust.palm.train.load_model`."""
-    from hrirobust.palm.train import load_model as _load
+    """(policy, wrap, meta) of a palm-model artifact; see `hrirobust.palm.artifact.load_model`."""
+    from hrirobust.palm.artifact import load_model as _load
 
     return _load(path, what)

@@ -30,8 +30,8 @@ import torch
 from hrirobust.core.config import check_positive
 from hrirobust.core.errors import UsageError
 from hrirobust.humans.mixture import MixtureVecEnv, population_members
+from hrirobust.palm.envs import build_train_env, make_task
 from hrirobust.palm.model import ADAPTABLE, PalmPolicy, pred_loss
-from hrirobust.palm.train import build_train_env, make_task
 from hrirobust.rl.policies import torch_threads
 
 

@@ -1,0 +1,56 @@
+"""The palm-model artifact: writing and loading a trained (or adapted) PALM robot.
+
+One concern: the artifact's format (kind "palm-model", schema 1): `policy.safetensors`, the
+policy spec, the learner env (`env_id`, `env_kwargs`, `window`) and the training members in the
+manifest's meta, and `train.csv` (one row per PPO iteration). Readers (`palm-eval`,
+`palm-adapt`, `hrirobust.palm.load_model`) load robots here without importing the trainer.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from hrirobust.palm.history import HistoryVecEnv
+from hrirobust.palm.model import PalmPolicy, palm_policy_from_spec
+
+KIND = "palm-model"
+SCHEMA = 1
+
+
+def save_model(out, policy: PalmPolicy, cfg: Any, env_id: str, env_kwargs: dict, members: list[dict],
+               history: list[dict], metrics: dict) -> None:
+    """Write the palm-model artifact of `policy`, trained by `cfg` (a `hrirobust.palm.train.PalmConfig`,
+    taken as it is so that this module needs no trainer) on `members`."""
+    from hrirobust.core.artifacts import write_artifact
+
+    with write_artifact(out, KIND, SCHEMA, config=cfg, inputs=[cfg.population]) as w:
+        w.save_tensors(policy.state_dict(), "policy.safetensors")
+        w.meta.update({"env_id": env_id, "env_kwargs": env_kwargs, "window": cfg.window, "method": cfg.method,
+                       "ablation": cfg.ablation, "c_kl": cfg.weights().c_kl, "spec": policy.spec(), "seed": cfg.seed,
+                       "population": str(cfg.population),
+                       "train_members": [{"name": m["name"], "params": m["params"], "c_p": m["c_p"]} for m in members]})
+        w.metrics.update(metrics)
+        if history:
+            w.save_csv(list(history), "train.csv")
+
+
+def load_model(path: str | Path, what: str = "--model"):
+    """A palm-model artifact: (policy, wrap, meta). `wrap(env)` gives a two-agent env the window
+    the policy reads (`HistoryVecEnv(env, window)`); `meta` holds `env_id` and `env_kwargs`."""
+    from hrirobust.core.artifacts import load_artifact
+
+    art = load_artifact(path, KIND, SCHEMA, what=what)
+    meta = dict(art.meta)
+    art.need("meta.env_id", str)
+    window = art.need("meta.window", int)
+    state = art.load_tensors("policy.safetensors")
+    with art.reading("meta.spec"):
+        policy = palm_policy_from_spec(art.need("meta.spec", dict), state, str(art.path / "policy.safetensors"))
+    policy.env_id, policy.agent = meta["env_id"], "robot"
+    policy.deployed = True  # consumers give it the window alone (`obs_dim`)
+
+    def wrap(env):
+        return HistoryVecEnv(env, window)
+
+    return policy, wrap, meta
