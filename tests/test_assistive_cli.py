@@ -9,7 +9,8 @@ import os
 import numpy as np
 import pytest
 
-from hrirobust.humans.population import load_member_policy, load_population, read_spec
+from hrirobust.humans.population import load_member_policy, load_population
+from hrirobust.humans.spec import read_spec
 
 POP = """
 env: hrirobust/ItchScratching-v0

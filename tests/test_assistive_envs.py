@@ -339,7 +339,8 @@ def test_food_hitting_the_person_costs_once():
 
 @pytest.mark.slow
 def test_cooptimize_on_ray(tmp_path):
-    from hrirobust.humans.population import CooptimizeConfig, cooptimize, load_population
+    from hrirobust.humans.cooptimize import CooptimizeConfig, cooptimize
+    from hrirobust.humans.population import load_population
 
     (tmp_path / "p.yaml").write_text("env: hrirobust/AssistiveReacher-v0\nreacher: {train: 1, test: 1}\n")
     cfg = CooptimizeConfig(population=str(tmp_path / "p.yaml"), steps=64, num_envs=2, n_steps=16, epochs=1,

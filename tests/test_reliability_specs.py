@@ -144,7 +144,7 @@ def test_bad_population_specs_are_refused_before_training(case, cli, tmp_path):
 
 
 def test_a_good_explicit_spec_still_reads(tmp_path):
-    from hrirobust.humans.population import read_spec
+    from hrirobust.humans.spec import read_spec
 
     p = tmp_path / "pop.yaml"
     p.write_text(REACHER + "members:\n  - {name: a, params: {alpha_h: 0.5, k_h: 1}, c_p: 3, seed: 7}\n"

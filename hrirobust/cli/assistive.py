@@ -50,7 +50,7 @@ def register(app: typer.Typer) -> None:
         --population pop.yaml --steps 200000 --jobs 2 --out runs/itch-pop
         """
         from hrirobust.core.config import resolve_config
-        from hrirobust.humans.population import CooptimizeConfig, cooptimize
+        from hrirobust.humans.cooptimize import CooptimizeConfig, cooptimize
 
         fmt = check_format(fmt)
         install_progress(fmt)

@@ -1,0 +1,273 @@
+"""Synthetic human populations by co-optimisation (thesis §5.4, eq. 5.3; §6.6).
+
+For every member of a population spec, a human and a robot PPO policy are trained together on the
+task's shared reward plus the human action penalty R_p = -c_p |a_H|^2 (the env's
+`reward_human_action` term, on the human's action as the policy outputs it). The member's hidden parameters
+(itch position, or alpha_H / k_H on the reacher) are fixed env parameters, so each pair learns
+one person; the robot policy is that person's co-optimised expert (PALM's behaviour-cloning
+target) and the human policy is the synthetic human.
+
+One concern: training the members of a population spec (`hrirobust.humans.spec`), each pair a
+job for the executor (`train_member`, module-level so process pools and Ray can run it), with
+retries below `min_success`, an optional shared base pair or warm start from another population,
+and writing the population artifact (`hrirobust.humans.population`, which loads it).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import dataclasses
+import time
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from hrirobust.core.config import check_positive, config_from_dict
+from hrirobust.core.errors import UsageError
+from hrirobust.humans.population import KIND, SCHEMA
+from hrirobust.humans.spec import check_member_envs, member_env_kwargs, read_spec
+from hrirobust.rl.ppo import PPOConfig
+
+
+def _member_ppo() -> PPOConfig:
+    """PPO defaults for one member: 100 x 100 networks as in the PALM paper's co-optimisation."""
+    return PPOConfig(total_steps=200_000, num_envs=8, n_steps=200, epochs=10, minibatch_size=256,
+                     hidden=(100, 100), checkpoint_every=0)
+
+
+@dataclasses.dataclass(frozen=True)
+class CooptimizeConfig:
+    env: str | None = None
+    """Two-agent env id (default: the population spec's `env`)."""
+    population: str = ""
+    """Population spec YAML file."""
+    ppo: PPOConfig = dataclasses.field(default_factory=_member_ppo)
+    """PPO settings of every member (`--set ppo.n_steps=40`); `--steps` is `ppo.total_steps` and
+    `--num-envs` is `ppo.num_envs`."""
+    eval_episodes: int = 16
+    """Evaluation episodes per member after training, run twice: with the policies' mean actions
+    (`eval_*`) and with sampled actions (`eval_*_stochastic`, the policies as PPO trained them;
+    scratching needs the tool to keep moving, which a pair's mean action does not do unless it was
+    fine-tuned with its noise capped, `ppo.max_log_std`)."""
+    executor: Literal["local", "ray"] = "local"
+    """local or ray: how members train in parallel."""
+    jobs: int = 1
+    """Members trained at once (processes, or Ray tasks)."""
+    address: str | None = None
+    """Ray cluster address (executor ray); default: start a local Ray."""
+    seed: int = 0
+    """Base seed; each member adds its own `seed`."""
+    base_steps: int = 0
+    """Train one shared base pair first, for this many steps, on the whole population (its hidden
+    parameters drawn per episode from the spec's regions), and start every member from it; then
+    `ppo.total_steps` is each member's fine-tuning budget. 0: every member starts from scratch."""
+    init_population: str | None = None
+    """Start every member from the member of the same name in this population artifact (its human
+    and robot) instead of a fresh or a base pair: `ppo.total_steps` of fine-tuning, e.g. with a
+    log-std ceiling (`ppo.max_log_std`) so that mean actions must do what exploration noise did.
+    The two populations' env and each member's parameters and c_p must match; members keep the
+    networks they had there (`ppo.hidden` does not apply). Excludes `base_steps`."""
+    min_success: float | None = None
+    """Success (mean actions, `eval_success`) a member must reach; a member below it is retrained
+    with a new seed up to `retries` times. Every member is marked `passed` against it."""
+    retries: int = 2
+    """Retraining attempts for a member below `min_success`."""
+    on_fail: Literal["error", "mark"] = "error"
+    """A member still below `min_success` after its retries: `error` fails the verb (nothing is
+    written), `mark` writes the population with that member's `passed` false."""
+
+    def __post_init__(self):
+        check_positive(self, "jobs")
+        check_positive(self, "eval_episodes", "retries", "base_steps", allow_zero=True)
+        if self.min_success is not None:
+            if not 0.0 <= self.min_success <= 1.0:
+                raise UsageError(f"--min-success {self.min_success} must be in [0, 1]")
+            if self.eval_episodes == 0:
+                raise UsageError("--min-success needs evaluation episodes; give --eval-episodes >= 1")
+        if self.init_population and self.base_steps:
+            raise UsageError("--base-steps and init_population both say where members start; give one of them")
+
+
+def train_member(job: dict) -> dict:
+    """Co-train one member's human and robot (module-level, so process pools and Ray can run it)."""
+    import torch
+
+    from hrirobust.envs.assistive import make_vec
+    from hrirobust.rl.ppo import train_ppo
+
+    cfg = config_from_dict(CooptimizeConfig, job["config"])
+    env_kwargs = member_env_kwargs(job["env_kwargs"], job)
+    seed = cfg.seed + job["seed"] + RETRY_SEED_STRIDE * job.get("attempt", 0)
+    t0 = time.perf_counter()
+    env = make_vec(job["env"], cfg.ppo.num_envs, **env_kwargs)
+    ppo = cfg.ppo if "total_steps" not in job else dataclasses.replace(cfg.ppo, total_steps=job["total_steps"])
+    init = None
+    if job.get("init") is not None:  # warm start from the shared base pair
+        from hrirobust.rl.policies import policy_from_spec
+
+        init = {a: policy_from_spec(job["init"]["specs"][a], job["init"]["states"][a]) for a in ("robot", "human")}
+    result = train_ppo(env, ppo, seed=seed, policies=init)
+    env.close()
+    wall = time.perf_counter() - t0
+    metrics = {"train_steps": result.global_step, "train_wall_s": round(wall, 1)}
+    last = result.history[-1] if result.history else {}
+    for k in ("rollout/ep_return", "rollout/success"):
+        if k in last:
+            metrics[k.replace("rollout/", "train_")] = float(last[k])
+    if cfg.eval_episodes:
+        pair = (result.policies["robot"], result.policies["human"])
+        metrics.update(evaluate_pair(job["env"], env_kwargs, *pair, cfg.eval_episodes, seed=10_000 + seed))
+        sampled = evaluate_pair(job["env"], env_kwargs, *pair, cfg.eval_episodes, seed=10_000 + seed,
+                                deterministic=False)
+        metrics.update({f"{k}_stochastic": v for k, v in sampled.items() if k != "eval_episodes"})
+    return {"name": job["name"], "metrics": metrics,
+            "specs": {a: p.spec() for a, p in result.policies.items()},
+            "states": {a: {k: v.detach().clone() for k, v in p.state_dict().items()} for a, p in result.policies.items()},
+            "torch_threads": torch.get_num_threads()}
+
+
+def evaluate_pair(env_id: str, env_kwargs: dict, robot, human, episodes: int, seed: int,
+                  deterministic: bool = True) -> dict:
+    """Episodes of a robot with a human policy (None: static human): mean return and success.
+
+    `deterministic=False` samples both policies' actions (seeded from `seed`).
+    """
+    from hrirobust.envs.assistive import make_vec
+
+    n = min(episodes, 16)
+    env = make_vec(env_id, n, **env_kwargs)
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    rets, succ, ret = [], [], np.zeros(n)
+    while len(rets) < episodes:
+        act = {"robot": robot.act(obs["robot"], deterministic, rng)}
+        act["human"] = (np.zeros((n, env.act_dims["human"])) if human is None
+                        else human.act(obs["human"], deterministic, rng))
+        obs, rew, term, trunc, info = env.step(act)
+        ret += rew
+        for i in np.flatnonzero(term | trunc):
+            rets.append(ret[i])
+            succ.append(bool(info["success"][i]))
+            ret[i] = 0.0
+    env.close()
+    return {"eval_return": float(np.mean(rets[:episodes])), "eval_success": float(np.mean(succ[:episodes])),
+            "eval_episodes": episodes}
+
+
+RETRY_SEED_STRIDE = 100_003
+"""Seed offset of a member's retraining attempt k (k * stride), far from other members' seeds."""
+
+
+def _passed(metrics: dict, min_success: float | None) -> bool | None:
+    if min_success is None or "eval_success" not in metrics:
+        return None
+    return bool(metrics["eval_success"] >= min_success)
+
+
+def cooptimize(cfg: CooptimizeConfig, out: str | Path) -> dict:
+    """Train every member of the population (through the executor) and write the population artifact.
+
+    With `min_success`, members below it are retrained with a new seed (up to `retries` times);
+    every member row records its `attempts` and whether it `passed`.
+    """
+    from hrirobust.core import progress
+    from hrirobust.core.artifacts import write_artifact
+    from hrirobust.core.executors import make_executor
+
+    spec = read_spec(cfg.population, cfg.env, cfg.seed)
+    check_member_envs(spec, cfg.population)
+    cfg = dataclasses.replace(cfg, env=spec["env"])
+    conf = dataclasses.asdict(cfg)
+    jobs = [{"config": conf, "env": spec["env"], "env_kwargs": spec["env_kwargs"], **m} for m in spec["members"]]
+    if cfg.init_population:
+        inits = init_members(cfg.init_population, spec)
+        jobs = [{**j, "init": inits[j["name"]]} for j in jobs]
+    t0 = time.perf_counter()
+    task = progress.task("human-cooptimize", total=len(jobs) + bool(cfg.base_steps))
+    results: list[dict | None] = [None] * len(jobs)
+    attempts = [0] * len(jobs)
+    base = None
+    with make_executor(cfg.executor, cfg.jobs, cfg.address) as ex:
+        if cfg.base_steps:
+            # the base pair lives in an env whose hidden parameters vary per episode: no member's params
+            base_kwargs = {k: v for k, v in spec["base_env_kwargs"].items() if k != "human_action_penalty"}
+            base = ex.submit(train_member, {
+                "config": conf, "env": spec["env"], "env_kwargs": {**spec["env_kwargs"], **base_kwargs},
+                "name": "base", "params": {}, "c_p": spec["base_env_kwargs"]["human_action_penalty"],
+                "seed": 0, "total_steps": cfg.base_steps}).result()
+            task.advance(1)
+            jobs = [{**j, "init": {"specs": base["specs"], "states": base["states"]}} for j in jobs]
+        # a member below min_success is resubmitted as soon as it is known, so the workers stay busy
+        pending = {ex.submit(train_member, {**jobs[i], "attempt": 0}): i for i in range(len(jobs))}
+        while pending:
+            done, _ = cf.wait(list(pending), return_when=cf.FIRST_COMPLETED)
+            for f in done:
+                i = pending.pop(f)
+                results[i] = f.result()
+                attempts[i] += 1
+                if _passed(results[i]["metrics"], cfg.min_success) is False and attempts[i] <= cfg.retries:
+                    pending[ex.submit(train_member, {**jobs[i], "attempt": attempts[i]})] = i
+                else:
+                    task.advance(1)
+    task.close()
+    wall = time.perf_counter() - t0
+    failed = [m["name"] for m, r in zip(spec["members"], results) if _passed(r["metrics"], cfg.min_success) is False]
+    if failed and cfg.on_fail == "error":
+        raise RuntimeError(f"{len(failed)} member(s) stayed below --min-success {cfg.min_success} after "
+                           f"{cfg.retries} retries: {', '.join(failed)}; raise the training budget, or keep "
+                           "them marked with --set on_fail=mark")
+    rows = []
+    inputs = [cfg.init_population] if cfg.init_population else []
+    with write_artifact(out, KIND, SCHEMA, config=cfg, inputs=inputs) as w:
+        for m, r, k in zip(spec["members"], results, attempts):
+            for agent in ("human", "robot"):
+                w.save_tensors(r["states"][agent], f"{m['name']}-{agent}.safetensors")
+            rows.append({**m, "metrics": r["metrics"], "specs": r["specs"], "attempts": k,
+                         "passed": _passed(r["metrics"], cfg.min_success)})
+        w.save_jsonl(rows, "members.jsonl")
+        w.meta.update({"env_id": spec["env"], "env_kwargs": spec["env_kwargs"], "splits": spec["splits"]})
+        if base is not None:
+            for agent in ("human", "robot"):
+                w.save_tensors(base["states"][agent], f"base-{agent}.safetensors")
+            w.meta["base"] = {"env_kwargs": spec["base_env_kwargs"], "metrics": base["metrics"]}
+        summary = _summary(rows, spec["splits"])
+        if cfg.min_success is not None:
+            summary["members_below_min_success"] = len(failed)
+        w.metrics.update({**summary, "wall_s": round(wall, 1), "members": len(rows)})
+    return {"out": str(out), "members": len(rows), "wall_s": round(wall, 1), **summary}
+
+
+def init_members(path: str | Path, spec: dict) -> dict[str, dict]:
+    """{member name: {"specs", "states"}} of population `path` for the members of `spec` (a
+    `read_spec` result), checked to be the same people: env, parameters and c_p."""
+    from hrirobust.core.artifacts import load_artifact
+
+    what = "--set init_population"
+    art = load_artifact(path, KIND, SCHEMA, what=what)
+    if art.meta.get("env_id") != spec["env"]:
+        raise UsageError(f"{what} {path} is a population of {art.meta.get('env_id')}, not {spec['env']}")
+    rows = {r["name"]: r for r in art.load_jsonl("members.jsonl")}
+    out = {}
+    for m in spec["members"]:
+        r = rows.get(m["name"])
+        if r is None:
+            raise UsageError(f"{what} {path} has no member {m['name']!r}; give the population spec it was "
+                             "trained from")
+        if dict(r["params"]) != dict(m["params"]) or float(r["c_p"]) != float(m["c_p"]):
+            raise UsageError(f"{what} {path}: member {m['name']!r} there has params {r['params']} and c_p "
+                             f"{r['c_p']}, the spec gives {m['params']} and {m['c_p']}; use the same spec and --seed")
+        out[m["name"]] = {"specs": r["specs"], "states": {a: art.load_tensors(f"{m['name']}-{a}.safetensors")
+                                                          for a in ("robot", "human")}}
+    return out
+
+
+def _summary(rows: list[dict], splits: dict) -> dict:
+    out = {}
+    for split, names in splits.items():
+        ms = [r["metrics"] for r in rows if r["name"] in names and "eval_success" in r["metrics"]]
+        for suffix in ("", "_stochastic"):
+            if ms and f"eval_success{suffix}" in ms[0]:
+                out[f"{split}/eval_success{suffix}"] = round(float(np.mean([m[f"eval_success{suffix}"] for m in ms])), 3)
+                out[f"{split}/eval_return{suffix}"] = round(float(np.mean([m[f"eval_return{suffix}"] for m in ms])), 2)
+    return out
