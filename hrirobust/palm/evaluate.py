@@ -31,8 +31,8 @@ from hrirobust.core.config import check_positive
 from hrirobust.core.device import torch_threads
 from hrirobust.core.errors import UsageError
 from hrirobust.humans.mixture import MixtureVecEnv, population_members
+from hrirobust.palm.envs import build_train_env, make_task
 from hrirobust.palm.model import ADAPTABLE, PalmPolicy, pred_loss
-from hrirobust.palm.train import build_train_env, make_task
 
 
 @dataclasses.dataclass(frozen=True)
