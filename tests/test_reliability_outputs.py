@@ -270,3 +270,15 @@ def test_deeply_nested_json_inputs_are_one_line(cli, tmp_path, verb, flag, name)
     code, _, err = cli(verb, flag, tmp_path / name, "--out", out)
     _one_line(code, err, name)
     assert not out.exists()
+
+
+@pytest.mark.parametrize("verb,name,ok,bad", [
+    ("palm-eval", "out", "e.csv", "e.txt"), ("palm-table", "out", "t.json", "t.png"),
+    ("ird-render", "out", "e.svg", "e.txt"), ("policy-eval", "out", "e.csv", "e.md")])
+def test_file_outputs_take_every_format_their_verb_writes(verb, name, ok, bad):
+    from hrirobust.cli._preflight import _check_suffix
+    from hrirobust.core.errors import UsageError
+
+    _check_suffix(verb, name, "--out", Path(ok))
+    with pytest.raises(UsageError, match="give a file name ending in"):
+        _check_suffix(verb, name, "--out", Path(bad))

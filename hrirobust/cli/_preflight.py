@@ -63,12 +63,12 @@ SIDE_OUTPUTS = {"rigid-compare": lambda out: [out.with_suffix(".png")]}
 """Files a verb writes beside its `--out`, from the out path."""
 FILE_SUFFIXES: dict[str, dict[str, tuple[str, ...]]] = {
     "policy-eval": {"out": (".json", ".csv")}, "policy-rollout": {"video": (".mp4", ".gif")},
-    "ird-render": {"out": (".png",)}, "render": {"out": (".mp4", ".gif")},
-    "palm-eval": {"out": (".json",)}, "palm-table": {"out": (".md",)}, "palm-plot": {"out": (".png",)},
-    "rigid-compare": {"out": (".md",)}, "reward-table": {"out": (".md",)},
-    "cos-generate": {"out": (".jsonl",), "markdown": (".md",)}, "cos-classify": {"out": (".jsonl",)},
+    "ird-render": {"out": (".png", ".pdf", ".svg")}, "render": {"out": (".mp4", ".gif")},
+    "palm-eval": {"out": (".json", ".csv")}, "palm-table": {"out": (".md", ".json")}, "palm-plot": {"out": (".png",)},
+    "rigid-compare": {"out": (".md",)},
 }
-"""The suffixes a file output may have, per verb and output (the format follows the suffix)."""
+"""The suffixes a file output may have, per verb and output, where the format follows the suffix
+(outputs of one format, such as a JSONL or Markdown file, take any name)."""
 NAME_LIMIT = 200
 """The longest file name an output may have: the file system's 255 less the `.tmp-NAME-XXXXXXXX`
 and `.NAME.lock` siblings written beside it."""
