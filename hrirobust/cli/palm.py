@@ -27,25 +27,6 @@ def _suffix(out: Path, allowed: tuple[str, ...]) -> str:
     return s
 
 
-def _read_evals(paths: list[Path]) -> list[dict]:
-    from hrirobust.core.errors import UsageError
-
-    out = []
-    for p in paths:
-        if Path(p).is_dir():
-            raise UsageError(f"--eval {p} is a directory; give a palm-eval --out FILE.json")
-        try:
-            d = json.loads(Path(p).read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise UsageError(f"--eval {p} does not exist; give a palm-eval --out FILE.json") from None
-        except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as e:
-            raise UsageError(f"--eval {p} is not palm-eval JSON ({type(e).__name__}); give a palm-eval --out FILE.json") from None
-        if not isinstance(d, dict) or d.get("kind") != "palm-eval" or not isinstance(d.get("members"), list):
-            raise UsageError(f"--eval {p} is not palm-eval JSON; give a palm-eval --out FILE.json")
-        out.append(d)
-    return out
-
-
 def _member(spec: str):
     from hrirobust.core.errors import UsageError
     from hrirobust.humans.partners import parse_partner
@@ -114,30 +95,13 @@ def register(app: typer.Typer) -> None:
         Example: hrirobust palm-adapt --model runs/palm/palm-s0 --human runs/reacher-pop#test0
         --episodes 25 --steps 5 --out runs/palm/palm-s0-test0
         """
-        from hrirobust.core.artifacts import load_artifact
-        from hrirobust.core.config import config_from_dict
-        from hrirobust.palm.artifact import KIND, SCHEMA, load_model, save_model
-        from hrirobust.palm.evaluate import AdaptConfig, adapt, check_adaptable
-        from hrirobust.palm.train import PalmConfig
+        from hrirobust.palm.artifact import load_model
+        from hrirobust.palm.evaluate import AdaptConfig, adapt_model, check_adaptable
 
         fmt = check_format(fmt)
         cfg = AdaptConfig(episodes=episodes, steps=steps, lr=lr, seed=seed or 0)
-        policy, _, meta = load_model(model)
-        check_adaptable(policy.method)
-        m = _member(human)
-        if m["env_id"] != meta["env_id"]:
-            from hrirobust.core.errors import UsageError
-
-            raise UsageError(f"--human {human} lives in {m['env_id']}, the model in {meta['env_id']}")
-        new, report = adapt(policy, meta, m, cfg)
-        art = load_artifact(model, KIND, SCHEMA, what="--model")
-        pcfg = config_from_dict(PalmConfig, art.manifest["config"])
-        metrics = {**{k: v for k, v in art.manifest.get("metrics", {}).items()}, "adapt_seconds": report["adapt_seconds"],
-                   "adapt_chosen_step": report["chosen_step"], "adapt_heldout_loss": min(report["heldout_loss"]),
-                   "adapt_heldout_loss_before": report["heldout_loss_before"]}
-        members = meta.get("train_members", [])
-        save_model(out, new, pcfg, meta["env_id"], meta["env_kwargs"],
-                   [{"name": x["name"], "params": x["params"], "c_p": x["c_p"]} for x in members], [], metrics)
+        check_adaptable(load_model(model)[0].method)  # before the member's policies are loaded
+        report = adapt_model(model, _member(human), cfg, out)
         emit({"out": str(out), **{k: v for k, v in report.items() if k != "heldout_loss"},
               "heldout_loss": min(report["heldout_loss"])}, fmt, title="palm-adapt")
 
@@ -164,47 +128,19 @@ def register(app: typer.Typer) -> None:
         Example: hrirobust palm-eval --model runs/palm/palm-s0 --population runs/reacher-pop
         --split test --adapt --out runs/palm/palm-s0-ood.json
         """
-        from hrirobust.core.artifacts import atomic_file, to_csv
         from hrirobust.core.errors import UsageError
-        from hrirobust.humans.population import load_population
-        from hrirobust.palm.artifact import load_model
-        from hrirobust.palm.evaluate import (
-            AdaptConfig,
-            check_adaptable,
-            evaluate_members,
-            summarise,
-        )
+        from hrirobust.palm.evaluate import AdaptConfig, evaluate_model
+        from hrirobust.palm.report import write_eval
 
         fmt = check_format(fmt)
         install_progress(fmt)
         if episodes < 1:
             raise UsageError(f"--episodes {episodes} must be at least 1")
+        _suffix(out, (".json", ".csv"))
         acfg = AdaptConfig(episodes=adapt_episodes, steps=adapt_steps, lr=adapt_lr, seed=seed or 0) if adapt else None
-        policy, _, meta = load_model(model)
-        suffix = _suffix(out, (".json", ".csv"))
-        if adapt:
-            check_adaptable(policy.method)
-        members, pmeta = load_population(population)
-        if pmeta["env_id"] != meta["env_id"]:
-            raise UsageError(f"--population {population} lives in {pmeta['env_id']}, the model in {meta['env_id']}")
-        chosen = [m for m in members if m["split"] == split]
-        if not chosen:
-            raise UsageError(f"--split {split}: the population has splits {', '.join(sorted({m['split'] for m in members}))}")
-        rows = evaluate_members(policy, meta, chosen, pmeta.get("env_kwargs", {}), episodes, seed or 0, acfg,
-                                latents=True, deterministic=deterministic)
-        summary = summarise(rows)
-        label = meta["method"] + ("" if meta.get("ablation", "none") == "none" else f"/{meta['ablation']}") + \
-            ("+adapt" if adapt else "")
-        doc = {"kind": "palm-eval", "model": str(model), "population": str(population), "split": split,
-               "method": meta["method"], "ablation": meta.get("ablation", "none"), "adapt": adapt, "label": label, "deterministic": deterministic,
-               "seed": meta.get("seed"), "env_id": meta["env_id"],
-               "summary": summary, "members": rows}
-        with atomic_file(out) as f:
-            if suffix == ".json":
-                f.write(json.dumps(doc, indent=1) + "\n")
-            else:
-                f.write(to_csv([{k: v for k, v in r.items() if k not in ("latents", "adapt")} for r in rows]))
-        emit({"out": str(out), "label": label, "split": split, **summary}, fmt, title="palm-eval")
+        doc = evaluate_model(model, population, split, episodes, seed or 0, acfg, deterministic)
+        write_eval(out, doc)
+        emit({"out": str(out), "label": doc["label"], "split": split, **doc["summary"]}, fmt, title="palm-eval")
 
     @app.command("palm-table")
     def palm_table(
@@ -221,10 +157,10 @@ def register(app: typer.Typer) -> None:
         --eval runs/palm/palm-s0-ood.json --out runs/palm/table.md
         """
         from hrirobust.core.artifacts import atomic_file
-        from hrirobust.palm.report import table_markdown, table_rows
+        from hrirobust.palm.report import read_evals, table_markdown, table_rows
 
         fmt = check_format(fmt)
-        docs = _read_evals(evals)
+        docs = read_evals(evals)
         suffix = _suffix(out, (".md", ".json"))
         rows = table_rows(docs)
         with atomic_file(out) as f:
@@ -246,9 +182,10 @@ def register(app: typer.Typer) -> None:
         --eval runs/palm/palm-s0-ood.json --out runs/palm/palm-latent.png
         """
         from hrirobust.palm.plots import plot_latents
+        from hrirobust.palm.report import read_evals
 
         fmt = check_format(fmt)
-        docs = _read_evals(evals)
+        docs = read_evals(evals)
         _suffix(out, (".png",))
         rows = [r for d in docs for r in d["members"]]
         plot_latents(rows, out, title or docs[0].get("label", ""))

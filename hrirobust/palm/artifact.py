@@ -35,6 +35,20 @@ def save_model(out, policy: PalmPolicy, cfg: Any, env_id: str, env_kwargs: dict,
             w.save_csv(list(history), "train.csv")
 
 
+def save_adapted(out, source: str | Path, policy: PalmPolicy, metrics: dict) -> None:
+    """Write `policy`, adapted from the palm-model at `source` (palm-adapt), as a palm-model at
+    `out`: the source's config and meta with the new weights and spec, its metrics with
+    `metrics` added; the source model and its population are the inputs."""
+    from hrirobust.core.artifacts import load_artifact, write_artifact
+
+    art = load_artifact(source, KIND, SCHEMA, what="--model")
+    inputs = [p for p in (art.meta.get("population"),) if p and Path(p).is_dir()] + [source]
+    with write_artifact(out, KIND, SCHEMA, config=art.config, inputs=inputs) as w:
+        w.save_tensors(policy.state_dict(), "policy.safetensors")
+        w.meta.update({**art.meta, "spec": policy.spec()})
+        w.metrics.update({**art.metrics, **metrics})
+
+
 def load_model(path: str | Path, what: str = "--model"):
     """A palm-model artifact: (policy, wrap, meta). `wrap(env)` gives a two-agent env the window
     the policy reads (`HistoryVecEnv(env, window)`); `meta` holds `env_id` and `env_kwargs`."""

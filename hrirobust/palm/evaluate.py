@@ -23,6 +23,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -149,6 +150,49 @@ def adapt(policy: PalmPolicy, meta: dict, member: dict, cfg: AdaptConfig) -> tup
               "heldout_loss_before": round(losses[0], 6), "heldout_loss": [round(v, 6) for v in losses[1:]],
               "chosen_step": chosen, "adapt_seconds": round(time.perf_counter() - t0, 3)}
     return new, report
+
+
+def adapt_model(model: str | Path, member: dict, cfg: AdaptConfig, out: str | Path) -> dict:
+    """palm-adapt: adapt the palm-model at `model` to `member` (a population member with its
+    policies, `humans.population.load_member`) and write the adapted palm-model at `out`;
+    returns the adaptation report (`adapt`)."""
+    from hrirobust.palm.artifact import load_model, save_adapted
+
+    policy, _, meta = load_model(model)
+    check_adaptable(policy.method)
+    if member["env_id"] != meta["env_id"]:
+        raise UsageError(f"--human {member['name']} lives in {member['env_id']}, the model in {meta['env_id']}")
+    new, report = adapt(policy, meta, member, cfg)
+    save_adapted(out, model, new, {"adapt_seconds": report["adapt_seconds"], "adapt_chosen_step": report["chosen_step"],
+                                   "adapt_heldout_loss": min(report["heldout_loss"]),
+                                   "adapt_heldout_loss_before": report["heldout_loss_before"]})
+    return report
+
+
+def evaluate_model(model: str | Path, population: str | Path, split: str, episodes: int, seed: int,
+                   acfg: AdaptConfig | None = None, deterministic: bool = True) -> dict:
+    """palm-eval: the palm-model at `model` with each member of `population`'s `split` (adapted
+    to each first with `acfg`); returns the palm-eval document (`palm.report.write_eval`)."""
+    from hrirobust.humans.population import load_population
+    from hrirobust.palm.artifact import load_model
+
+    policy, _, meta = load_model(model)
+    if acfg is not None:
+        check_adaptable(policy.method)
+    members, pmeta = load_population(population)
+    if pmeta["env_id"] != meta["env_id"]:
+        raise UsageError(f"--population {population} lives in {pmeta['env_id']}, the model in {meta['env_id']}")
+    chosen = [m for m in members if m["split"] == split]
+    if not chosen:
+        raise UsageError(f"--split {split}: the population has splits {', '.join(sorted({m['split'] for m in members}))}")
+    rows = evaluate_members(policy, meta, chosen, pmeta.get("env_kwargs", {}), episodes, seed, acfg,
+                            latents=True, deterministic=deterministic)
+    ablation = meta.get("ablation", "none")
+    label = meta["method"] + ("" if ablation == "none" else f"/{ablation}") + ("+adapt" if acfg is not None else "")
+    return {"kind": "palm-eval", "model": str(model), "population": str(population), "split": split,
+            "method": meta["method"], "ablation": ablation, "adapt": acfg is not None, "label": label,
+            "deterministic": deterministic, "seed": meta.get("seed"), "env_id": meta["env_id"],
+            "summary": summarise(rows), "members": rows}
 
 
 def _baseline_returns(meta: dict, pop_env_kwargs: dict, member: dict, episodes: int, seed: int,

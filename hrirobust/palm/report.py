@@ -1,11 +1,51 @@
-"""Tables of PALM evaluations in the shape of thesis Table 5.1."""
+"""palm-eval documents (their one JSON schema, written and read here) and the tables of them in
+the shape of thesis Table 5.1."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
+
+from hrirobust.core.artifacts import atomic_file, to_csv
+from hrirobust.core.errors import UsageError
 
 ORDER = ("palm+adapt", "palm", "palm/no-pred", "palm/no-kl", "palm/frozen", "rma-param", "rma-onehot",
          "mlp", "rnn", "lili", "rili")
+
+
+EVAL_KIND = "palm-eval"
+
+
+def write_eval(out: str | Path, doc: dict) -> None:
+    """Write a palm-eval document (`palm.evaluate.evaluate_model`) atomically: the whole document
+    as `.json`, or one row per member (latents and adaptation reports left out) as `.csv`."""
+    out = Path(out)
+    with atomic_file(out) as f:
+        if out.suffix.lower() == ".csv":
+            f.write(to_csv([{k: v for k, v in r.items() if k not in ("latents", "adapt")} for r in doc["members"]]))
+        else:
+            f.write(json.dumps(doc, indent=1) + "\n")
+
+
+def read_evals(paths: list[Path]) -> list[dict]:
+    """The palm-eval JSON documents at `paths`, each checked to be one (a one-line UsageError)."""
+    out = []
+    for p in paths:
+        hint = "give a palm-eval --out FILE.json"
+        if Path(p).is_dir():
+            raise UsageError(f"--eval {p} is a directory; {hint}")
+        try:
+            d = json.loads(Path(p).read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise UsageError(f"--eval {p} does not exist; {hint}") from None
+        except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as e:
+            raise UsageError(f"--eval {p} is not palm-eval JSON ({type(e).__name__}); {hint}") from None
+        if not isinstance(d, dict) or d.get("kind") != EVAL_KIND or not isinstance(d.get("members"), list):
+            raise UsageError(f"--eval {p} is not palm-eval JSON; {hint}")
+        out.append(d)
+    return out
 
 
 def table_rows(docs: list[dict]) -> list[dict]:
