@@ -290,15 +290,16 @@ def test_palm_recipes_cover_every_method_ablation_and_seed_and_itch_reuses_a_pop
         steps = {s.name for s in recipe.steps}
         for label in labels:
             for seed in range(3):
-                assert {f"train-{label}-s{seed}", f"eval-{label}-s{seed}"} <= steps, (name, label, seed)
-        assert "--adapt" in recipe.step("eval-palm-s0").run
+                evaluation = f"eval-palm@s{seed}" if label == "palm" else f"eval@{label}-s{seed}"
+                assert {f"train@{label}-s{seed}", evaluation} <= steps, (name, label, seed)
+        assert "--adapt" in recipe.step("eval-palm@s0").run
 
     # the itch recipe's train_args reach every training (and only the trainings)
     cap = "--set ppo.max_log_std_start=-2.0 --set ppo.max_log_std=-2.0"
     recipe = load_recipe(root / "palm-itch.yaml", {"out": "runs/palm-test", "train_args": cap})
-    trains = [s for s in recipe.steps if s.name.startswith("train-")]
+    trains = [s for s in recipe.steps if s.name.startswith("train@")]
     assert len(trains) == 3 * len(labels) and all(cap in s.run for s in trains)
-    assert not any(cap in s.run for s in recipe.steps if not s.name.startswith("train-"))
+    assert not any(cap in s.run for s in recipe.steps if not s.name.startswith("train@"))
 
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("PATH", str(Path(sys.executable).parent) + os.pathsep + os.environ["PATH"])

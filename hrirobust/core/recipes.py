@@ -60,6 +60,7 @@ import concurrent.futures as cf
 import contextlib
 import dataclasses
 import hashlib
+import itertools
 import json
 import os
 import re
@@ -81,11 +82,16 @@ from hrirobust.core.config import load_yaml_text
 from hrirobust.core.errors import UsageError
 from hrirobust.core.locks import held_elsewhere
 
-_VAR = re.compile(r"(?<!\$)\{([A-Za-z_][A-Za-z0-9_]*)(!q)?\}")
+_VARNAME = r"(item(?:\.[A-Za-z0-9_]+)+|[A-Za-z_][A-Za-z0-9_]*)"
+"""A var's name, or a field of a template's item (`item.seed`, `item.model.lr`)."""
+_VAR = re.compile(r"(?<!\$)\{" + _VARNAME + r"(!q)?\}")
 # `{var}` at the start of a YAML value would parse as a flow mapping; protect it before parsing
-_VAR_RAW = re.compile(r"(?<![$\{])\{([A-Za-z_][A-Za-z0-9_]*)(!q)?\}(?!\})")
-_TOKEN = re.compile(r"HRIVAR\.([A-Za-z_][A-Za-z0-9_]*)(\.Q)?\.HRIVAR")
+_VAR_RAW = re.compile(r"(?<![$\{])\{" + _VARNAME + r"(!q)?\}(?!\})")
+_TOKEN = re.compile(r"HRIVAR(Q?)\.([A-Za-z0-9_.]+?)\.HRIVAR")
 _NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
+_KEY = re.compile(r"^[A-Za-z0-9_.-]+$")
+"""What may follow `@` in the name of an expanded step."""
+_WHOLE_VAR = re.compile(r"^\{([A-Za-z_][A-Za-z0-9_]*)\}$")
 LOCK_VERSION = 2
 """2: artifacts are identified by their manifest less its creation time."""
 LOCK_KIND = "hrirobust-recipe-lock"
@@ -104,6 +110,8 @@ class Step:
     outs: tuple[str, ...] = ()
     line: int = 0
     """Line of the step in its recipe file (1-based; 0 when unknown)."""
+    group: str = ""
+    """The template (`foreach`/`matrix`) this step was expanded from ("": a plain step)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -114,6 +122,8 @@ class Recipe:
     lock_path: Path
     workdir: Path = dataclasses.field(default_factory=Path.cwd)
     """Where the steps run; every out lies inside it."""
+    groups: Mapping[str, tuple[str, ...]] = dataclasses.field(default_factory=dict)
+    """Each `foreach`/`matrix` template's name -> the names of its expanded steps."""
 
     def step(self, name: str) -> Step:
         for s in self.steps:
@@ -122,7 +132,14 @@ class Recipe:
         raise UsageError(
             f"--only {name!r}: no such step in {self.path}; steps: "
             + ", ".join(s.name for s in self.steps)
+            + (f"; templates: {', '.join(self.groups)}" if self.groups else "")
         )
+
+    def select(self, name: str) -> list[str]:
+        """The steps `name` stands for: that step, or every expansion of the template `name`."""
+        if name in self.groups and not any(s.name == name for s in self.steps):
+            return list(self.groups[name])
+        return [self.step(name).name]
 
 
 def substitute(text: str, variables: Mapping[str, Any], where: str = "", shell: bool = True) -> str:
@@ -156,9 +173,7 @@ def _expand(text: str, variables: Mapping[str, Any], where: str = "", shell: boo
             break
         key, last = m.group(1), m.end()
         if key not in variables:
-            raise UsageError(
-                f"{where}unknown variable {{{key}}}; define it under 'vars' or pass --set {key}=..."
-            )
+            raise UsageError(f"{where}{_unknown(key, variables)}")
         value = str(variables[key])
         if m.group(2) and shell:
             quoted.append((size, key, ""))
@@ -168,6 +183,18 @@ def _expand(text: str, variables: Mapping[str, Any], where: str = "", shell: boo
         parts.append(value)
         size += len(value)
     return "".join(parts), quoted
+
+
+def _unknown(key: str, variables: Mapping[str, Any]) -> str:
+    """Why `{key}` has no value: an item field the items lack, or a var that is not defined."""
+    fields = sorted(k for k in variables if k == "item" or k.startswith("item."))
+    if key == "item" or key.startswith("item."):
+        if not fields:
+            return (f"{{{key}}} is an item of a template, but this step has no 'foreach' or "
+                    "'matrix'")
+        return f"unknown item field {{{key}}}; this step's items have: " + ", ".join(
+            f"{{{k}}}" for k in fields)
+    return f"unknown variable {{{key}}}; define it under 'vars' or pass --set {key}=..."
 
 
 _UNSAFE = {
@@ -327,7 +354,7 @@ def _resolve_vars(raw: Mapping[str, Any], where: str) -> tuple[dict[str, Any], d
 
 def _untoken(data: Any) -> Any:
     if isinstance(data, str):
-        return _TOKEN.sub(lambda m: "{" + m.group(1) + ("!q" if m.group(2) else "") + "}", data)
+        return _TOKEN.sub(lambda m: "{" + m.group(2) + ("!q" if m.group(1) else "") + "}", data)
     if isinstance(data, list):
         return [_untoken(v) for v in data]
     if isinstance(data, dict):
@@ -359,13 +386,126 @@ def _str_list(value: Any, where: str, field: str) -> list[str]:
     raise UsageError(f"{where}'{field}' must be a list of paths, got {value!r}")
 
 
+def _make_step(name: str, s: Mapping[str, Any], variables: Mapping[str, Any],
+               inner: Mapping[str, list[_Quoted]], line: int, where: str, group: str = "") -> Step:
+    """One step from its raw mapping `s` with `variables` substituted (an expansion's item
+    fields among them); the quoting rule is checked on its command."""
+    sw = f"{where}step '{name}': "
+    command, quoted = _expand(s["run"].strip(), variables, sw, inner=inner)
+    _check_quoting(command, quoted, sw)
+    return Step(
+        name=name,
+        run=command,
+        deps=tuple(substitute(d, variables, sw, shell=False)
+                   for d in _str_list(s.get("deps"), sw, "deps")),
+        outs=tuple(_norm(substitute(o, variables, sw, shell=False))
+                   for o in _str_list(s.get("outs"), sw, "outs")),
+        line=line,
+        group=group,
+    )
+
+
+_SCALAR = (str, int, float, bool)
+
+
+def _source(value: Any, variables: Mapping[str, Any], where: str, what: str) -> list | dict:
+    """What a `foreach`, a `matrix` or one of its dimensions ranges over: a list or mapping
+    written in place, or `{var}` naming a var that holds one (a var given as text, as `--set`
+    gives it, is read as YAML: `--set 'seeds=[0, 1]'`)."""
+    if isinstance(value, str) and (m := _WHOLE_VAR.match(value.strip())):
+        if m.group(1) not in variables:
+            raise UsageError(f"{where}{what}: {_unknown(m.group(1), variables)}")
+        value = variables[m.group(1)]
+        if isinstance(value, str):
+            try:
+                value = load_yaml_text(value, f"var '{m.group(1)}'")
+            except yaml.YAMLError:
+                pass
+    if not isinstance(value, (list, dict)):
+        raise UsageError(f"{where}{what} must be a list, a mapping, or {{var}} naming one; "
+                         f"got {value!r}")
+    if not value:
+        raise UsageError(f"{where}{what} is empty, so the step would expand to nothing; give it "
+                         "at least one item")
+    return value
+
+
+def _key_part(value: Any, fallback: str, where: str) -> str:
+    """The part of an expanded step's name that an item gives: a scalar's text, else `fallback`
+    (its index, as DVC names items that are mappings or lists)."""
+    key = str(value) if isinstance(value, _SCALAR) else fallback
+    if not _KEY.match(key):
+        raise UsageError(f"{where}item {value!r} cannot name a step (letters, digits, '_', '-', "
+                         "'.'); give the items as a mapping whose keys name them")
+    return key
+
+
+def _combinations(s: Mapping[str, Any], variables: Mapping[str, Any],
+                  where: str) -> list[tuple[str, Any]]:
+    """(key, item) of each expansion of a template: for `foreach` over a list the item is each
+    element (key: its text, or its index when it is a mapping or list), over a mapping each
+    value (key: its key); for `matrix` the item is a mapping of dimension -> value for each
+    combination (key: the dimensions' parts joined by '-'; a mapping dimension's parts are its
+    keys, a list dimension's its values, or NAME + index for values that are not scalars)."""
+    if "foreach" in s and "matrix" in s:
+        raise UsageError(f"{where}give 'foreach' or 'matrix', not both")
+    if "foreach" in s:
+        items = _source(s["foreach"], variables, where, "'foreach'")
+        if isinstance(items, dict):
+            return [(_key_part(str(k), "", where), v) for k, v in items.items()]
+        return [(_key_part(v, str(i), where), v) for i, v in enumerate(items)]
+    dims = _source(s["matrix"], variables, where, "'matrix'")
+    if not isinstance(dims, dict):
+        raise UsageError(f"{where}'matrix' must be a mapping of name: list of values")
+    axes = []
+    for dim, values in dims.items():
+        if not isinstance(dim, str) or not re.match(r"^[A-Za-z_][A-Za-z0-9_]*$", dim):
+            raise UsageError(f"{where}matrix dimension {dim!r} needs a name of letters, digits, '_'")
+        values = _source(values, variables, where, f"matrix dimension '{dim}'")
+        if isinstance(values, dict):
+            axes.append([(dim, _key_part(str(k), "", where), v) for k, v in values.items()])
+        else:
+            axes.append([(dim, _key_part(v, f"{dim}{i}", where), v) for i, v in enumerate(values)])
+    return [("-".join(part for _, part, _ in combo), {dim: v for dim, _, v in combo})
+            for combo in itertools.product(*axes)]
+
+
+def _item_vars(key: str, item: Any, variables: Mapping[str, Any], inner: Mapping[str, list[_Quoted]],
+               where: str) -> tuple[dict[str, Any], dict[str, list[_Quoted]]]:
+    """The vars an expansion adds: `key`, and `item` (a scalar) or `item.FIELD` (each field of a
+    mapping, each index of a list, nested: `item.model.lr`). Text in an item may use the
+    recipe's vars, substituted as in a var's value."""
+    found: dict[str, Any] = {"key": key}
+    quoted_in: dict[str, list[_Quoted]] = {}
+
+    def walk(name: str, value: Any) -> None:
+        if isinstance(value, dict):
+            for k, v in value.items():
+                walk(f"{name}.{k}", v)
+        elif isinstance(value, list):
+            for k, v in enumerate(value):
+                walk(f"{name}.{k}", v)
+        elif isinstance(value, str):
+            found[name], quoted = _expand(value, variables, f"{where}{{{name}}}: ", inner=inner)
+            if quoted:
+                quoted_in[name] = quoted
+        elif isinstance(value, _SCALAR):
+            found[name] = value
+        else:
+            raise UsageError(f"{where}{{{name}}} is {value!r}; an item holds text, numbers, "
+                             "booleans, lists and mappings")
+
+    walk("item", item)
+    return found, quoted_in
+
+
 def parse_recipe(text: str, path: str | os.PathLike = "<recipe>",
                  overrides: Mapping[str, Any] | None = None,
                  workdir: str | os.PathLike | None = None) -> Recipe:
     """Parse recipe YAML text into a validated `Recipe` (DAG checked, vars substituted, outs
     bounded to `workdir`, the current directory by default)."""
     path = Path(path)
-    text = _VAR_RAW.sub(lambda m: f"HRIVAR.{m.group(1)}{'.Q' if m.group(2) else ''}.HRIVAR", text)
+    text = _VAR_RAW.sub(lambda m: f"HRIVAR{'Q' if m.group(2) else ''}.{m.group(1)}.HRIVAR", text)
     try:
         data = _untoken(load_yaml_text(text, str(path)))
     except yaml.YAMLError as e:
@@ -395,39 +535,47 @@ def parse_recipe(text: str, path: str | os.PathLike = "<recipe>",
         raise UsageError(f"{path}: 'steps' must be a non-empty list of steps")
     lines = _step_lines(text)
     steps: list[Step] = []
+    groups: dict[str, tuple[str, ...]] = {}
     seen: set[str] = set()
     for i, s in enumerate(raw_steps):
         line = lines[i] if i < len(lines) else 0
         where = f"{path} line {line}: " if line else f"{path} step {i + 1}: "
         if not isinstance(s, dict):
             raise UsageError(f"{where}a step is a mapping with name, run, deps, outs")
-        bad = set(s) - {"name", "run", "deps", "outs", "description"}
+        bad = set(s) - {"name", "run", "deps", "outs", "description", "foreach", "matrix"}
         if bad:
             raise UsageError(
                 f"{where}unknown step key(s) {', '.join(sorted(map(str, bad)))}; "
-                "expected name, run, deps, outs"
+                "expected name, run, deps, outs (and foreach or matrix for a template"
+                + (", with run, deps and outs beside it: there is no 'do:')" if "do" in bad else ")")
             )
         name = s.get("name")
         if not isinstance(name, str) or not _NAME.match(name):
             raise UsageError(f"{where}step needs a 'name' of letters, digits, '_', '-', '.'")
-        if name in seen:
+        if name in seen or name in groups:
             raise UsageError(f"{where}duplicate step name '{name}'")
-        seen.add(name)
         run = s.get("run")
         if not isinstance(run, str) or not run.strip():
             raise UsageError(f"{where}step '{name}' needs a 'run' command")
-        sw = f"{where}step '{name}': "
-        command, quoted = _expand(run.strip(), variables, sw, inner=inner)
-        _check_quoting(command, quoted, sw)
-        steps.append(Step(
-            name=name,
-            run=command,
-            deps=tuple(substitute(d, variables, sw, shell=False)
-                       for d in _str_list(s.get("deps"), sw, "deps")),
-            outs=tuple(_norm(substitute(o, variables, sw, shell=False))
-                       for o in _str_list(s.get("outs"), sw, "outs")),
-            line=line,
-        ))
+        if "foreach" not in s and "matrix" not in s:
+            seen.add(name)
+            steps.append(_make_step(name, s, variables, inner, line, where))
+            continue
+        expanded = []
+        for key, item in _combinations(s, variables, f"{where}step '{name}': "):
+            full = f"{name}@{key}"
+            if full in seen:
+                raise UsageError(f"{where}step '{name}': two of its items expand to the same step "
+                                 f"'{full}'; give each item a different value or key")
+            seen.add(full)
+            item_vars, item_inner = _item_vars(key, item, variables, inner, f"{where}step '{full}': ")
+            steps.append(_make_step(full, s, {**variables, **item_vars}, {**inner, **item_inner},
+                                    line, where, group=name))
+            expanded.append(full)
+        groups[name] = tuple(expanded)
+    # a dep naming a template stands for all of its expanded steps
+    steps = [dataclasses.replace(st, deps=tuple(dict.fromkeys(
+        e for d in st.deps for e in (groups[d] if d in groups else (d,))))) for st in steps]
     lock = data.get("lock")
     lock_path = Path(substitute(str(lock), variables, shell=False)) if lock else _default_lock(path, steps)
     root = Path(os.path.realpath(workdir if workdir is not None else os.getcwd()))
@@ -438,7 +586,7 @@ def parse_recipe(text: str, path: str | os.PathLike = "<recipe>",
             if problem:
                 raise UsageError(f"{where}step '{s.name}': out '{o}' {problem}; a failed or "
                                  "interrupted step removes its outs, so they must be its own files")
-    recipe = Recipe(path, variables, tuple(steps), lock_path, root)
+    recipe = Recipe(path, variables, tuple(steps), lock_path, root, groups)
     topological_order(recipe)
     return recipe
 
@@ -931,11 +1079,12 @@ def run_recipe(
 
 
 def _plan(recipe: Recipe, only: str | None) -> list[str]:
-    """The names of the steps a run covers, in dependency order: all, or just `only`."""
+    """The names of the steps a run covers, in dependency order: all, or just `only` (a step,
+    or a template: all of its expanded steps)."""
     if only is None:
         return topological_order(recipe)
-    recipe.step(only)  # a UsageError listing the steps when there is no such step
-    return [only]
+    chosen = set(recipe.select(only))  # a UsageError listing the steps when there is no such step
+    return [n for n in topological_order(recipe) if n in chosen]
 
 
 def _foreign_outs(recipe: Recipe, selected: list[str], lock: _Lock) -> list[tuple[str, str]]:
