@@ -28,6 +28,12 @@ vars:
   # e.g. --set "rl_args=--set max_log_std_start=-1.5 --set max_log_std=-1.5" to hold the
   # action log std, so the deterministic evaluation scores what training learned (used for Itch)
   rl_args: ""
+  # the rewards: which labels, which feature view, and how each is fitted (see the description)
+  datasets:
+    full: {prefs: prefs-oracle, features: full}
+    causal: {prefs: prefs-oracle, features: causal}
+    stochastic: {prefs: prefs-stochastic, features: full}
+  modes: {thesis: --schedule thesis --inputs raw, fast: --schedule batched --inputs standardised}
 steps:
   - name: expert
     run: hrirobust policy-train --env {env!q} --reward true --steps {expert_steps} --seed {seed} --fresh {rl_args} --out {out!q}/expert
@@ -43,129 +49,35 @@ steps:
     deps: [expert]
     outs: ["{out}/prefs-stochastic"]
 
-  - name: reward-full-thesis
+  # one step per (dataset, mode): reward@full-thesis ... reward@stochastic-fast, then pref@..., eval@...
+  - name: reward
+    matrix: {data: "{datasets}", mode: "{modes}"}
     run: >-
-      pids=""; for s in 0 1 2; do hrirobust reward-fit --prefs {out!q}/prefs-oracle --features full --schedule thesis --inputs raw --hidden 128,64 --lr {reward_lr} --weight-decay {reward_wd} --patience 10 --max-epochs 100 --seed $s --out {out!q}/reward-full-thesis-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
-    deps: [prefs-oracle]
-    outs: ["{out}/reward-full-thesis-s0", "{out}/reward-full-thesis-s1", "{out}/reward-full-thesis-s2"]
-  - name: reward-full-fast
+      pids=""; for s in 0 1 2; do hrirobust reward-fit --prefs {out!q}/{item.data.prefs} --features {item.data.features} {item.mode} --hidden 128,64 --lr {reward_lr} --weight-decay {reward_wd} --patience 10 --max-epochs 100 --seed $s --out {out!q}/reward-{key}-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
+    deps: ["{item.data.prefs}"]
+    outs: ["{out}/reward-{key}-s0", "{out}/reward-{key}-s1", "{out}/reward-{key}-s2"]
+  - name: pref
+    matrix: {data: "{datasets}", mode: "{modes}"}
     run: >-
-      pids=""; for s in 0 1 2; do hrirobust reward-fit --prefs {out!q}/prefs-oracle --features full --schedule batched --inputs standardised --hidden 128,64 --lr {reward_lr} --weight-decay {reward_wd} --patience 10 --max-epochs 100 --seed $s --out {out!q}/reward-full-fast-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
-    deps: [prefs-oracle]
-    outs: ["{out}/reward-full-fast-s0", "{out}/reward-full-fast-s1", "{out}/reward-full-fast-s2"]
-  - name: reward-causal-thesis
-    run: >-
-      pids=""; for s in 0 1 2; do hrirobust reward-fit --prefs {out!q}/prefs-oracle --features causal --schedule thesis --inputs raw --hidden 128,64 --lr {reward_lr} --weight-decay {reward_wd} --patience 10 --max-epochs 100 --seed $s --out {out!q}/reward-causal-thesis-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
-    deps: [prefs-oracle]
-    outs: ["{out}/reward-causal-thesis-s0", "{out}/reward-causal-thesis-s1", "{out}/reward-causal-thesis-s2"]
-  - name: reward-causal-fast
-    run: >-
-      pids=""; for s in 0 1 2; do hrirobust reward-fit --prefs {out!q}/prefs-oracle --features causal --schedule batched --inputs standardised --hidden 128,64 --lr {reward_lr} --weight-decay {reward_wd} --patience 10 --max-epochs 100 --seed $s --out {out!q}/reward-causal-fast-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
-    deps: [prefs-oracle]
-    outs: ["{out}/reward-causal-fast-s0", "{out}/reward-causal-fast-s1", "{out}/reward-causal-fast-s2"]
-  - name: reward-stochastic-thesis
-    run: >-
-      pids=""; for s in 0 1 2; do hrirobust reward-fit --prefs {out!q}/prefs-stochastic --features full --schedule thesis --inputs raw --hidden 128,64 --lr {reward_lr} --weight-decay {reward_wd} --patience 10 --max-epochs 100 --seed $s --out {out!q}/reward-stochastic-thesis-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
-    deps: [prefs-stochastic]
-    outs: ["{out}/reward-stochastic-thesis-s0", "{out}/reward-stochastic-thesis-s1", "{out}/reward-stochastic-thesis-s2"]
-  - name: reward-stochastic-fast
-    run: >-
-      pids=""; for s in 0 1 2; do hrirobust reward-fit --prefs {out!q}/prefs-stochastic --features full --schedule batched --inputs standardised --hidden 128,64 --lr {reward_lr} --weight-decay {reward_wd} --patience 10 --max-epochs 100 --seed $s --out {out!q}/reward-stochastic-fast-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
-    deps: [prefs-stochastic]
-    outs: ["{out}/reward-stochastic-fast-s0", "{out}/reward-stochastic-fast-s1", "{out}/reward-stochastic-fast-s2"]
-  - name: pref-full-thesis
-    run: >-
-      pids=""; for s in 0 1 2; do hrirobust policy-train --env {env!q} --reward {out!q}/reward-full-thesis-s$s --steps {steps} --seed $s --fresh {rl_args} --out {out!q}/pref-full-thesis-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
-    deps: [reward-full-thesis]
-    outs: ["{out}/pref-full-thesis-s0", "{out}/pref-full-thesis-s1", "{out}/pref-full-thesis-s2"]
-  - name: pref-full-fast
-    run: >-
-      pids=""; for s in 0 1 2; do hrirobust policy-train --env {env!q} --reward {out!q}/reward-full-fast-s$s --steps {steps} --seed $s --fresh {rl_args} --out {out!q}/pref-full-fast-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
-    deps: [reward-full-fast]
-    outs: ["{out}/pref-full-fast-s0", "{out}/pref-full-fast-s1", "{out}/pref-full-fast-s2"]
-  - name: pref-causal-thesis
-    run: >-
-      pids=""; for s in 0 1 2; do hrirobust policy-train --env {env!q} --reward {out!q}/reward-causal-thesis-s$s --steps {steps} --seed $s --fresh {rl_args} --out {out!q}/pref-causal-thesis-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
-    deps: [reward-causal-thesis]
-    outs: ["{out}/pref-causal-thesis-s0", "{out}/pref-causal-thesis-s1", "{out}/pref-causal-thesis-s2"]
-  - name: pref-causal-fast
-    run: >-
-      pids=""; for s in 0 1 2; do hrirobust policy-train --env {env!q} --reward {out!q}/reward-causal-fast-s$s --steps {steps} --seed $s --fresh {rl_args} --out {out!q}/pref-causal-fast-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
-    deps: [reward-causal-fast]
-    outs: ["{out}/pref-causal-fast-s0", "{out}/pref-causal-fast-s1", "{out}/pref-causal-fast-s2"]
-  - name: pref-stochastic-thesis
-    run: >-
-      pids=""; for s in 0 1 2; do hrirobust policy-train --env {env!q} --reward {out!q}/reward-stochastic-thesis-s$s --steps {steps} --seed $s --fresh {rl_args} --out {out!q}/pref-stochastic-thesis-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
-    deps: [reward-stochastic-thesis]
-    outs: ["{out}/pref-stochastic-thesis-s0", "{out}/pref-stochastic-thesis-s1", "{out}/pref-stochastic-thesis-s2"]
-  - name: pref-stochastic-fast
-    run: >-
-      pids=""; for s in 0 1 2; do hrirobust policy-train --env {env!q} --reward {out!q}/reward-stochastic-fast-s$s --steps {steps} --seed $s --fresh {rl_args} --out {out!q}/pref-stochastic-fast-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
-    deps: [reward-stochastic-fast]
-    outs: ["{out}/pref-stochastic-fast-s0", "{out}/pref-stochastic-fast-s1", "{out}/pref-stochastic-fast-s2"]
-  - name: eval-full-thesis
+      pids=""; for s in 0 1 2; do hrirobust policy-train --env {env!q} --reward {out!q}/reward-{key}-s$s --steps {steps} --seed $s --fresh {rl_args} --out {out!q}/pref-{key}-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
+    deps: ["reward@{key}"]
+    outs: ["{out}/pref-{key}-s0", "{out}/pref-{key}-s1", "{out}/pref-{key}-s2"]
+  - name: eval
+    matrix: {data: "{datasets}", mode: "{modes}"}
     run: >-
       pids=""; for s in 0 1 2; do (
-      hrirobust reward-eval returns --reward {out!q}/reward-full-thesis-s$s --trajectories {out!q}/pref-full-thesis-s$s --trajectories {out!q}/expert --episodes {episodes} --seed {seed} --out {out!q}/eval/full-thesis-s$s-returns &&
-      hrirobust reward-eval epic --reward {out!q}/reward-full-thesis-s$s --reward true --coverage {out!q}/prefs-oracle --coverage {out!q}/pref-full-thesis-s$s --episodes {episodes} --seed {seed} --out {out!q}/eval/full-thesis-s$s-epic &&
-      hrirobust reward-eval kl --reward {out!q}/reward-full-thesis-s$s --trajectories {out!q}/prefs-oracle --trajectories {out!q}/pref-full-thesis-s$s --episodes 50 --seed {seed} --out {out!q}/eval/full-thesis-s$s-kl ) & pids="$pids $!"; done;
+      hrirobust reward-eval returns --reward {out!q}/reward-{key}-s$s --trajectories {out!q}/pref-{key}-s$s --trajectories {out!q}/expert --episodes {episodes} --seed {seed} --out {out!q}/eval/{key}-s$s-returns &&
+      hrirobust reward-eval epic --reward {out!q}/reward-{key}-s$s --reward true --coverage {out!q}/{item.data.prefs} --coverage {out!q}/pref-{key}-s$s --episodes {episodes} --seed {seed} --out {out!q}/eval/{key}-s$s-epic &&
+      hrirobust reward-eval kl --reward {out!q}/reward-{key}-s$s --trajectories {out!q}/{item.data.prefs} --trajectories {out!q}/pref-{key}-s$s --episodes 50 --seed {seed} --out {out!q}/eval/{key}-s$s-kl ) & pids="$pids $!"; done;
       for p in $pids; do wait $p || exit 1; done &&
-      hrirobust reward-eval saliency --reward {out!q}/reward-full-thesis-s0 --trajectories {out!q}/pref-full-thesis-s0 --episodes 1 --seed {seed} --out {out!q}/eval/full-thesis-s0-saliency
-    deps: [pref-full-thesis, expert, prefs-oracle]
-    outs: ["{out}/eval/full-thesis-s0-returns", "{out}/eval/full-thesis-s0-epic", "{out}/eval/full-thesis-s0-kl", "{out}/eval/full-thesis-s1-returns", "{out}/eval/full-thesis-s1-epic", "{out}/eval/full-thesis-s1-kl", "{out}/eval/full-thesis-s2-returns", "{out}/eval/full-thesis-s2-epic", "{out}/eval/full-thesis-s2-kl", "{out}/eval/full-thesis-s0-saliency"]
-  - name: eval-full-fast
-    run: >-
-      pids=""; for s in 0 1 2; do (
-      hrirobust reward-eval returns --reward {out!q}/reward-full-fast-s$s --trajectories {out!q}/pref-full-fast-s$s --trajectories {out!q}/expert --episodes {episodes} --seed {seed} --out {out!q}/eval/full-fast-s$s-returns &&
-      hrirobust reward-eval epic --reward {out!q}/reward-full-fast-s$s --reward true --coverage {out!q}/prefs-oracle --coverage {out!q}/pref-full-fast-s$s --episodes {episodes} --seed {seed} --out {out!q}/eval/full-fast-s$s-epic &&
-      hrirobust reward-eval kl --reward {out!q}/reward-full-fast-s$s --trajectories {out!q}/prefs-oracle --trajectories {out!q}/pref-full-fast-s$s --episodes 50 --seed {seed} --out {out!q}/eval/full-fast-s$s-kl ) & pids="$pids $!"; done;
-      for p in $pids; do wait $p || exit 1; done &&
-      hrirobust reward-eval saliency --reward {out!q}/reward-full-fast-s0 --trajectories {out!q}/pref-full-fast-s0 --episodes 1 --seed {seed} --out {out!q}/eval/full-fast-s0-saliency
-    deps: [pref-full-fast, expert, prefs-oracle]
-    outs: ["{out}/eval/full-fast-s0-returns", "{out}/eval/full-fast-s0-epic", "{out}/eval/full-fast-s0-kl", "{out}/eval/full-fast-s1-returns", "{out}/eval/full-fast-s1-epic", "{out}/eval/full-fast-s1-kl", "{out}/eval/full-fast-s2-returns", "{out}/eval/full-fast-s2-epic", "{out}/eval/full-fast-s2-kl", "{out}/eval/full-fast-s0-saliency"]
-  - name: eval-causal-thesis
-    run: >-
-      pids=""; for s in 0 1 2; do (
-      hrirobust reward-eval returns --reward {out!q}/reward-causal-thesis-s$s --trajectories {out!q}/pref-causal-thesis-s$s --trajectories {out!q}/expert --episodes {episodes} --seed {seed} --out {out!q}/eval/causal-thesis-s$s-returns &&
-      hrirobust reward-eval epic --reward {out!q}/reward-causal-thesis-s$s --reward true --coverage {out!q}/prefs-oracle --coverage {out!q}/pref-causal-thesis-s$s --episodes {episodes} --seed {seed} --out {out!q}/eval/causal-thesis-s$s-epic &&
-      hrirobust reward-eval kl --reward {out!q}/reward-causal-thesis-s$s --trajectories {out!q}/prefs-oracle --trajectories {out!q}/pref-causal-thesis-s$s --episodes 50 --seed {seed} --out {out!q}/eval/causal-thesis-s$s-kl ) & pids="$pids $!"; done;
-      for p in $pids; do wait $p || exit 1; done &&
-      hrirobust reward-eval saliency --reward {out!q}/reward-causal-thesis-s0 --trajectories {out!q}/pref-causal-thesis-s0 --episodes 1 --seed {seed} --out {out!q}/eval/causal-thesis-s0-saliency
-    deps: [pref-causal-thesis, expert, prefs-oracle]
-    outs: ["{out}/eval/causal-thesis-s0-returns", "{out}/eval/causal-thesis-s0-epic", "{out}/eval/causal-thesis-s0-kl", "{out}/eval/causal-thesis-s1-returns", "{out}/eval/causal-thesis-s1-epic", "{out}/eval/causal-thesis-s1-kl", "{out}/eval/causal-thesis-s2-returns", "{out}/eval/causal-thesis-s2-epic", "{out}/eval/causal-thesis-s2-kl", "{out}/eval/causal-thesis-s0-saliency"]
-  - name: eval-causal-fast
-    run: >-
-      pids=""; for s in 0 1 2; do (
-      hrirobust reward-eval returns --reward {out!q}/reward-causal-fast-s$s --trajectories {out!q}/pref-causal-fast-s$s --trajectories {out!q}/expert --episodes {episodes} --seed {seed} --out {out!q}/eval/causal-fast-s$s-returns &&
-      hrirobust reward-eval epic --reward {out!q}/reward-causal-fast-s$s --reward true --coverage {out!q}/prefs-oracle --coverage {out!q}/pref-causal-fast-s$s --episodes {episodes} --seed {seed} --out {out!q}/eval/causal-fast-s$s-epic &&
-      hrirobust reward-eval kl --reward {out!q}/reward-causal-fast-s$s --trajectories {out!q}/prefs-oracle --trajectories {out!q}/pref-causal-fast-s$s --episodes 50 --seed {seed} --out {out!q}/eval/causal-fast-s$s-kl ) & pids="$pids $!"; done;
-      for p in $pids; do wait $p || exit 1; done &&
-      hrirobust reward-eval saliency --reward {out!q}/reward-causal-fast-s0 --trajectories {out!q}/pref-causal-fast-s0 --episodes 1 --seed {seed} --out {out!q}/eval/causal-fast-s0-saliency
-    deps: [pref-causal-fast, expert, prefs-oracle]
-    outs: ["{out}/eval/causal-fast-s0-returns", "{out}/eval/causal-fast-s0-epic", "{out}/eval/causal-fast-s0-kl", "{out}/eval/causal-fast-s1-returns", "{out}/eval/causal-fast-s1-epic", "{out}/eval/causal-fast-s1-kl", "{out}/eval/causal-fast-s2-returns", "{out}/eval/causal-fast-s2-epic", "{out}/eval/causal-fast-s2-kl", "{out}/eval/causal-fast-s0-saliency"]
-  - name: eval-stochastic-thesis
-    run: >-
-      pids=""; for s in 0 1 2; do (
-      hrirobust reward-eval returns --reward {out!q}/reward-stochastic-thesis-s$s --trajectories {out!q}/pref-stochastic-thesis-s$s --trajectories {out!q}/expert --episodes {episodes} --seed {seed} --out {out!q}/eval/stochastic-thesis-s$s-returns &&
-      hrirobust reward-eval epic --reward {out!q}/reward-stochastic-thesis-s$s --reward true --coverage {out!q}/prefs-stochastic --coverage {out!q}/pref-stochastic-thesis-s$s --episodes {episodes} --seed {seed} --out {out!q}/eval/stochastic-thesis-s$s-epic &&
-      hrirobust reward-eval kl --reward {out!q}/reward-stochastic-thesis-s$s --trajectories {out!q}/prefs-stochastic --trajectories {out!q}/pref-stochastic-thesis-s$s --episodes 50 --seed {seed} --out {out!q}/eval/stochastic-thesis-s$s-kl ) & pids="$pids $!"; done;
-      for p in $pids; do wait $p || exit 1; done &&
-      hrirobust reward-eval saliency --reward {out!q}/reward-stochastic-thesis-s0 --trajectories {out!q}/pref-stochastic-thesis-s0 --episodes 1 --seed {seed} --out {out!q}/eval/stochastic-thesis-s0-saliency
-    deps: [pref-stochastic-thesis, expert, prefs-stochastic]
-    outs: ["{out}/eval/stochastic-thesis-s0-returns", "{out}/eval/stochastic-thesis-s0-epic", "{out}/eval/stochastic-thesis-s0-kl", "{out}/eval/stochastic-thesis-s1-returns", "{out}/eval/stochastic-thesis-s1-epic", "{out}/eval/stochastic-thesis-s1-kl", "{out}/eval/stochastic-thesis-s2-returns", "{out}/eval/stochastic-thesis-s2-epic", "{out}/eval/stochastic-thesis-s2-kl", "{out}/eval/stochastic-thesis-s0-saliency"]
-  - name: eval-stochastic-fast
-    run: >-
-      pids=""; for s in 0 1 2; do (
-      hrirobust reward-eval returns --reward {out!q}/reward-stochastic-fast-s$s --trajectories {out!q}/pref-stochastic-fast-s$s --trajectories {out!q}/expert --episodes {episodes} --seed {seed} --out {out!q}/eval/stochastic-fast-s$s-returns &&
-      hrirobust reward-eval epic --reward {out!q}/reward-stochastic-fast-s$s --reward true --coverage {out!q}/prefs-stochastic --coverage {out!q}/pref-stochastic-fast-s$s --episodes {episodes} --seed {seed} --out {out!q}/eval/stochastic-fast-s$s-epic &&
-      hrirobust reward-eval kl --reward {out!q}/reward-stochastic-fast-s$s --trajectories {out!q}/prefs-stochastic --trajectories {out!q}/pref-stochastic-fast-s$s --episodes 50 --seed {seed} --out {out!q}/eval/stochastic-fast-s$s-kl ) & pids="$pids $!"; done;
-      for p in $pids; do wait $p || exit 1; done &&
-      hrirobust reward-eval saliency --reward {out!q}/reward-stochastic-fast-s0 --trajectories {out!q}/pref-stochastic-fast-s0 --episodes 1 --seed {seed} --out {out!q}/eval/stochastic-fast-s0-saliency
-    deps: [pref-stochastic-fast, expert, prefs-stochastic]
-    outs: ["{out}/eval/stochastic-fast-s0-returns", "{out}/eval/stochastic-fast-s0-epic", "{out}/eval/stochastic-fast-s0-kl", "{out}/eval/stochastic-fast-s1-returns", "{out}/eval/stochastic-fast-s1-epic", "{out}/eval/stochastic-fast-s1-kl", "{out}/eval/stochastic-fast-s2-returns", "{out}/eval/stochastic-fast-s2-epic", "{out}/eval/stochastic-fast-s2-kl", "{out}/eval/stochastic-fast-s0-saliency"]
+      hrirobust reward-eval saliency --reward {out!q}/reward-{key}-s0 --trajectories {out!q}/pref-{key}-s0 --episodes 1 --seed {seed} --out {out!q}/eval/{key}-s0-saliency
+    deps: ["pref@{key}", expert, "{item.data.prefs}"]
+    outs: ["{out}/eval/{key}-s0-returns", "{out}/eval/{key}-s0-epic", "{out}/eval/{key}-s0-kl",
+           "{out}/eval/{key}-s1-returns", "{out}/eval/{key}-s1-epic", "{out}/eval/{key}-s1-kl",
+           "{out}/eval/{key}-s2-returns", "{out}/eval/{key}-s2-epic", "{out}/eval/{key}-s2-kl", "{out}/eval/{key}-s0-saliency"]
 
   # one row per (reward, mode): mean +- std over the seeds; the thesis' row of this env beside
   - name: table
     run: hrirobust reward-table --eval {out!q}/eval --out {out!q}/table.md
-    deps: [eval-full-thesis, eval-full-fast, eval-causal-thesis, eval-causal-fast, eval-stochastic-thesis, eval-stochastic-fast]
+    deps: [eval]
     outs: ["{out}/table.md"]

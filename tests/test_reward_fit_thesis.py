@@ -183,8 +183,8 @@ def test_causal_confusion_recipe_runs_both_modes_with_three_seeds():
 
     recipe = load_recipe(Path(__file__).parents[1] / "recipes" / "causal-confusion.yaml", {"out": "runs/cc-test"})
     topological_order(recipe)  # deps resolve, no cycle
-    fits = {s.name: s for s in recipe.steps if s.name.startswith("reward-")}
-    assert set(fits) == {f"reward-{r}-{m}" for r in ("full", "causal", "stochastic") for m in ("thesis", "fast")}
+    fits = {s.name: s for s in recipe.steps if s.name.startswith("reward@")}
+    assert set(fits) == {f"reward@{r}-{m}" for r in ("full", "causal", "stochastic") for m in ("thesis", "fast")}
     for name, step in fits.items():
         assert len(step.outs) == 3
         assert ("--schedule thesis --inputs raw" if name.endswith("thesis") else "--schedule batched") in step.run
@@ -195,7 +195,7 @@ def test_causal_confusion_recipe_runs_both_modes_with_three_seeds():
     recipe = load_recipe(Path(__file__).parents[1] / "recipes" / "causal-confusion.yaml",
                          {"out": "runs/cc-test", "rl_args": cap})
     trains = [s for s in recipe.steps if "policy-train" in s.run]
-    assert {s.name for s in trains} == {"expert"} | {f"pref-{r}-{m}" for r in ("full", "causal", "stochastic")
+    assert {s.name for s in trains} == {"expert"} | {f"pref@{r}-{m}" for r in ("full", "causal", "stochastic")
                                                      for m in ("thesis", "fast")}
     assert all(s.run.count(cap) == 1 for s in trains)  # a PREF step loops over its 3 seeds
     assert not any(cap in s.run for s in recipe.steps if s not in trains)

@@ -30,6 +30,36 @@ used). In a bare word the value is never run, whatever it holds (`$(...)`, backq
 newlines); a command that runs its arguments as code (`eval`, `sh -c`, `ssh`) still does. In
 deps and outs `{var!q}` is the plain value.
 
+A step with `foreach` or `matrix` is a template (DVC's `foreach:` and `matrix:` stages; `run`,
+`deps` and `outs` sit beside it, there is no `do:`): it expands to one step per item or
+combination, named `TEMPLATE@KEY`, each an ordinary step (its own lock entry, skipped on its
+own; the vars, quoting and out rules above hold for each)::
+
+    vars:
+      seeds: {s0: 0, s1: 1}
+    steps:
+      - name: train                  # train@palm-s0, train@palm-s1, train@mlp-s0, train@mlp-s1
+        matrix: {model: [palm, mlp], seed: "{seeds}"}
+        run: hrirobust palm-train --method {item.model} --seed {item.seed} --out runs/{key}
+        outs: ["runs/{key}"]
+      - name: plot                   # plot@palm, plot@mlp
+        foreach: [palm, mlp]
+        run: hrirobust palm-plot --eval runs/{item}-s0 --out runs/{item}.png
+        deps: ["train@{item}-s0"]
+        outs: ["runs/{item}.png"]
+
+`foreach` ranges over a list (`{item}` is each element, or `{item.FIELD}` of a mapping element;
+the key is the element's text, or its index when it is not a scalar) or a mapping (the key is
+each key; `{item}` or `{item.FIELD}` its value). `matrix` maps names to lists (or mappings)
+and ranges over their cross product: `{item.NAME}` is each name's value, and the key joins the
+values' texts (a mapping's keys; NAME + index for a value that is not a scalar) with '-'.
+`{key}` is the key in both, fields nest (`{item.model.lr}`, `{item.lst.0}`), text in an item
+may use vars, and either may be `{var}`, a var that holds the list or mapping (given with
+`--set` as YAML: `--set 'seeds=[0, 1]'`). A dep may name a template, standing for all of its
+steps, or one expansion; `--only TEMPLATE` runs all of its steps (as `dvc repro TEMPLATE`
+does), `--only TEMPLATE@KEY` one. An empty list, an unknown `{item.FIELD}` and two items that
+give the same name are refused when the recipe is parsed.
+
 Outs must lie inside the working directory and must not be it, contain the recipe or contain the
 lock file; anything else is refused when the recipe is parsed, since outs are what a run removes.
 
