@@ -154,6 +154,25 @@ def test_each_expansion_is_cached_on_its_own_and_only_selects_a_template(workdir
     assert [r.status for r in results] == ["ran"] * 7
 
 
+def test_pasted_steps_rewritten_as_a_template_do_not_run_again(workdir):
+    """A lock written by the pasted recipe names the old steps; an expansion with the same
+    command and outs is up to date, and takes the old entry over when it next runs."""
+    pasted = "steps:\n" + "".join(
+        f"  - name: train-{m}\n    run: echo {m} > {m}.txt\n    outs: [{m}.txt]\n" for m in ("a", "b"))
+    run_recipe(_parse(pasted))
+    template = _parse("""
+        steps:
+          - name: train
+            foreach: [a, b]
+            run: echo {item} > {item}.txt
+            outs: ["{item}.txt"]
+    """)
+    assert template.lock_path == _parse(pasted).lock_path
+    assert [r.status for r in run_recipe(template)] == ["up to date", "up to date"]
+    run_recipe(template, only="train@a", force=True)
+    assert set(read_lock(template.lock_path)) == {"train@a", "train-b"}
+
+
 def test_recipe_show_and_dry_run_list_the_expanded_steps(workdir, cli):
     (workdir / "r.yaml").write_text(textwrap.dedent(MATRIX))
     code, out, err = cli("recipe", "show", "r.yaml", "--format", "json")
@@ -334,3 +353,11 @@ def test_every_recipe_parses_and_dry_runs(tmp_path, monkeypatch, cli):
         assert code == 0, (path, err)
         assert all(s.name in out_ for s in recipe.steps), path
     assert not (ROOT / out).exists()
+
+
+def test_a_template_error_is_one_line_on_the_command_line(workdir, cli):
+    (workdir / "r.yaml").write_text("steps:\n  - name: t\n    foreach: []\n    run: echo {item}\n")
+    code, out, err = cli("recipe", "show", "r.yaml")
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert code == 2 and len(lines) == 1 and "Traceback" not in err, err
+    assert lines[0].startswith("hrirobust: error: ") and "'foreach' is empty" in lines[0]

@@ -36,7 +36,7 @@ def register(app: typer.Typer) -> None:
             "--adopt", help="Let steps replace outs that exist but this recipe did not write "
             "(each is set aside and put back if its step fails).")] = False,
         dry_run: Annotated[bool, typer.Option("--dry-run", help="Show what would run; run nothing.")] = False,
-        only: Annotated[Optional[str], typer.Option("--only", help="Run only this step.")] = None,
+        only: Annotated[Optional[str], typer.Option("--only", help="Run only this step, or every step of a foreach/matrix template (TEMPLATE: all of TEMPLATE@KEY).")] = None,
         jobs: Annotated[int, typer.Option("--jobs", "-j", help="Independent steps run at once.")] = 1,
         executor: Annotated[str, typer.Option("--executor", help="local or ray.")] = "local",
         address: Annotated[Optional[str], typer.Option("--address", help="Ray cluster address (default: start a local Ray).")] = None,
@@ -95,8 +95,8 @@ def register(app: typer.Typer) -> None:
 
     @group.command("show")
     def show(file: RecipeFile, sets: VarSets = None, fmt: Format = "human") -> None:
-        """Show the recipe's DAG (each step and what it depends on) and which steps are up to
-        date.
+        """Show the recipe's DAG (each step, with foreach/matrix templates expanded, and what it
+        depends on) and which steps are up to date.
 
         Example: hrirobust recipe show recipes/quickstart.yaml --set out=runs/qs
         """

@@ -892,7 +892,7 @@ def dep_paths(recipe: Recipe, step: Step) -> list[str]:
 
 def step_status(recipe: Recipe, step: Step, lock: Mapping[str, Any]) -> tuple[bool, str]:
     """(up_to_date, reason) of a step against its lock entry and the files now on disk."""
-    entry = lock.get(step.name)
+    entry = lock.get(step.name) or _renamed_entry(step, lock)
     if entry is None:
         return False, "never ran"
     if entry.get("cmd") != command_hash(step):
@@ -907,6 +907,15 @@ def step_status(recipe: Recipe, step: Step, lock: Mapping[str, Any]) -> tuple[bo
         if entry.get("outs", {}).get(o) != h:
             return False, f"out {o} changed"
     return True, "up to date"
+
+
+def _renamed_entry(step: Step, lock: Mapping[str, Any]) -> Mapping[str, Any] | None:
+    """The lock entry of `step` under another name: one with its command and exactly its outs
+    (no two steps share an out, so it is this step renamed, e.g. pasted steps rewritten as a
+    template, whose expansions need not run again)."""
+    cmd, outs = command_hash(step), set(step.outs)
+    return next((e for e in lock.values()
+                 if isinstance(e, dict) and e.get("cmd") == cmd and set(_entry_outs(e)) == outs), None)
 
 
 def _lock_entry(recipe: Recipe, step: Step) -> dict[str, Any]:
@@ -1258,6 +1267,10 @@ def _finish(recipe: Recipe, started: _Started, fut: cf.Future, lock: _Lock) -> S
 def _record(recipe: Recipe, step: Step, lock: _Lock) -> None:
     """Write `step`'s lock entry now, so that a later failure or interruption keeps it."""
     lock.steps[step.name] = _lock_entry(recipe, step)
+    names = {s.name for s in recipe.steps}
+    for gone in [n for n, e in lock.steps.items()  # the entry of this step under an old name
+                 if n not in names and set(_entry_outs(e)) <= set(step.outs) and _entry_outs(e)]:
+        del lock.steps[gone]
     lock.claimed -= set(step.outs)  # the entry lists them now
     lock.save()
 
