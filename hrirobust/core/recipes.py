@@ -65,8 +65,10 @@ lock file; anything else is refused when the recipe is parsed, since outs are wh
 
 A lock file beside the outputs records, for each step that succeeded, the hash of its command,
 of each dep and of each out (an artifact by its manifest less its creation time, so an identical
-rerun is not a change); a step whose command, deps and outs are unchanged is skipped. Before a
-stale step runs its outs are cleared (as DVC does). A failed step stops its dependents, removes
+rerun is not a change); a step whose command, deps and outs are unchanged is skipped. A step
+with no entry of its own uses the entry of a step of another name with its command and exactly
+its outs (a renamed step, e.g. pasted steps rewritten as a template), and takes it over when it
+next runs. Before a stale step runs its outs are cleared (as DVC does). A failed step stops its dependents, removes
 the outs it created or changed, and leaves its lock entry untouched; so does a step that was
 running when the run was interrupted: SIGINT and SIGTERM are forwarded to each running step's
 process group (each step runs in its own session), the runner waits for the steps to end,
