@@ -9,9 +9,10 @@ description: >
   3 seeds -> in-distribution (train humans) and out-of-distribution (test humans) normalised
   reward (R - R_random) / (R_expert - R_random), PALM also after test-time adaptation (Alg. 4:
   {adapt_episodes} episodes, {adapt_steps} steps, lr {adapt_lr}) -> table.md in the shape of Table
-  5.1 and latent-*.png (Fig. 5.7). Every (method, seed) is its own step
-  (train@palm-s0, eval@mlp-s2: a matrix), so --jobs N / --executor ray fan them out. Smaller run (docs/palm.md): --set n_train=12 --set n_test=4 --set
-  pop_base_steps=500000 --set pop_steps=200000 --set steps=100000 --set episodes=10.
+  5.1 and latent-*.png (Fig. 5.7). Every (method, seed) is its own step (a matrix: train@palm-s0,
+  eval@mlp-s2, ...), so --jobs N / --executor ray fan them out. Smaller run (docs/palm.md): --set
+  n_train=12 --set n_test=4 --set pop_base_steps=500000 --set pop_steps=200000 --set steps=100000
+  --set episodes=10.
 vars:
   out: runs/palm-reacher
   n_train: 36
@@ -36,8 +37,7 @@ vars:
     lili: --method lili --ablation none, rili: --method rili --ablation none}
   others: [palm-no-pred, palm-no-kl, palm-frozen, rma-param, rma-onehot, mlp, rnn, lili, rili]  # all but PALM (eval-palm adapts)
   seeds: {s0: 0, s1: 1, s2: 2}
-  # the table's inputs in the order of Table 5.1, one line per seed
-  evals: >-
+  evals: >-  # the table's inputs in the order of Table 5.1, one line per seed
     --eval {out!q}/eval/palm-s0-id.json --eval {out!q}/eval/palm-s0-ood.json --eval {out!q}/eval/palm+adapt-s0-ood.json --eval {out!q}/eval/palm-no-pred-s0-id.json --eval {out!q}/eval/palm-no-pred-s0-ood.json --eval {out!q}/eval/palm-no-kl-s0-id.json --eval {out!q}/eval/palm-no-kl-s0-ood.json --eval {out!q}/eval/palm-frozen-s0-id.json --eval {out!q}/eval/palm-frozen-s0-ood.json --eval {out!q}/eval/rma-param-s0-id.json --eval {out!q}/eval/rma-param-s0-ood.json --eval {out!q}/eval/rma-onehot-s0-id.json --eval {out!q}/eval/rma-onehot-s0-ood.json --eval {out!q}/eval/mlp-s0-id.json --eval {out!q}/eval/mlp-s0-ood.json --eval {out!q}/eval/rnn-s0-id.json --eval {out!q}/eval/rnn-s0-ood.json --eval {out!q}/eval/lili-s0-id.json --eval {out!q}/eval/lili-s0-ood.json --eval {out!q}/eval/rili-s0-id.json --eval {out!q}/eval/rili-s0-ood.json
     --eval {out!q}/eval/palm-s1-id.json --eval {out!q}/eval/palm-s1-ood.json --eval {out!q}/eval/palm+adapt-s1-ood.json --eval {out!q}/eval/palm-no-pred-s1-id.json --eval {out!q}/eval/palm-no-pred-s1-ood.json --eval {out!q}/eval/palm-no-kl-s1-id.json --eval {out!q}/eval/palm-no-kl-s1-ood.json --eval {out!q}/eval/palm-frozen-s1-id.json --eval {out!q}/eval/palm-frozen-s1-ood.json --eval {out!q}/eval/rma-param-s1-id.json --eval {out!q}/eval/rma-param-s1-ood.json --eval {out!q}/eval/rma-onehot-s1-id.json --eval {out!q}/eval/rma-onehot-s1-ood.json --eval {out!q}/eval/mlp-s1-id.json --eval {out!q}/eval/mlp-s1-ood.json --eval {out!q}/eval/rnn-s1-id.json --eval {out!q}/eval/rnn-s1-ood.json --eval {out!q}/eval/lili-s1-id.json --eval {out!q}/eval/lili-s1-ood.json --eval {out!q}/eval/rili-s1-id.json --eval {out!q}/eval/rili-s1-ood.json
     --eval {out!q}/eval/palm-s2-id.json --eval {out!q}/eval/palm-s2-ood.json --eval {out!q}/eval/palm+adapt-s2-ood.json --eval {out!q}/eval/palm-no-pred-s2-id.json --eval {out!q}/eval/palm-no-pred-s2-ood.json --eval {out!q}/eval/palm-no-kl-s2-id.json --eval {out!q}/eval/palm-no-kl-s2-ood.json --eval {out!q}/eval/palm-frozen-s2-id.json --eval {out!q}/eval/palm-frozen-s2-ood.json --eval {out!q}/eval/rma-param-s2-id.json --eval {out!q}/eval/rma-param-s2-ood.json --eval {out!q}/eval/rma-onehot-s2-id.json --eval {out!q}/eval/rma-onehot-s2-ood.json --eval {out!q}/eval/mlp-s2-id.json --eval {out!q}/eval/mlp-s2-ood.json --eval {out!q}/eval/rnn-s2-id.json --eval {out!q}/eval/rnn-s2-ood.json --eval {out!q}/eval/lili-s2-id.json --eval {out!q}/eval/lili-s2-ood.json --eval {out!q}/eval/rili-s2-id.json --eval {out!q}/eval/rili-s2-ood.json
