@@ -207,6 +207,11 @@ def test_recipe_show_and_dry_run_list_the_expanded_steps(workdir, cli):
     ("""
         steps:
           - name: t
+            run: echo {key}
+     """, "{key} is the key of a template's expansion"),
+    ("""
+        steps:
+          - name: t
             matrix: {x: [a-b, a], y: [c, b-c]}
             run: echo {item.x} {item.y}
      """, "two of its items expand to the same step 't@a-b-c'"),

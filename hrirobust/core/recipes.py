@@ -68,11 +68,11 @@ of each dep and of each out (an artifact by its manifest less its creation time,
 rerun is not a change); a step whose command, deps and outs are unchanged is skipped. A step
 with no entry of its own uses the entry of a step of another name with its command and exactly
 its outs (a renamed step, e.g. pasted steps rewritten as a template), and takes it over when it
-next runs. Before a stale step runs its outs are cleared (as DVC does). A failed step stops its dependents, removes
-the outs it created or changed, and leaves its lock entry untouched; so does a step that was
-running when the run was interrupted: SIGINT and SIGTERM are forwarded to each running step's
-process group (each step runs in its own session), the runner waits for the steps to end,
-removes their partial outs and leaves their lock entries as they were.
+next runs. Before a stale step runs its outs are cleared (as DVC does). A failed step stops its
+dependents, removes the outs it created or changed, and leaves its lock entry untouched; so does a
+step that was running when the run was interrupted: SIGINT and SIGTERM are forwarded to each
+running step's process group (each step runs in its own session), the runner waits for the steps
+to end, removes their partial outs and leaves their lock entries as they were.
 
 A recipe owns only what it wrote: the outs its lock lists (those of steps that succeeded, and
 those a step claimed just before it started, so that what a killed run left is still the
@@ -220,6 +220,8 @@ def _expand(text: str, variables: Mapping[str, Any], where: str = "", shell: boo
 def _unknown(key: str, variables: Mapping[str, Any]) -> str:
     """Why `{key}` has no value: an item field the items lack, or a var that is not defined."""
     fields = sorted(k for k in variables if k == "item" or k.startswith("item."))
+    if key == "key":
+        return "{key} is the key of a template's expansion, but this step has no 'foreach' or 'matrix'"
     if key == "item" or key.startswith("item."):
         if not fields:
             return (f"{{{key}}} is an item of a template, but this step has no 'foreach' or "
