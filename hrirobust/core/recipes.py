@@ -470,7 +470,7 @@ def _key_part(value: Any, fallback: str, where: str) -> str:
     key = str(value) if isinstance(value, _SCALAR) else fallback
     if not _KEY.match(key):
         raise UsageError(f"{where}item {value!r} cannot name a step (letters, digits, '_', '-', "
-                         "'.'); give the items as a mapping whose keys name them")
+                         "'.'); key it by a name that can: a mapping of name: item")
     return key
 
 
