@@ -357,7 +357,8 @@ def _rigid_naturalness(d: Path, get):
 
 
 def _load_rigid_naturalness(p):
-    from hrirobust.rigid.naturalness import KIND, SCHEMA, load_measure
+    from hrirobust.rigid.measures import load_measure
+    from hrirobust.rigid.naturalness import KIND, SCHEMA
 
     return load_measure(p, kind=KIND, schema=SCHEMA)
 

@@ -11,7 +11,8 @@ import pytest
 import torch
 
 from hrirobust.core.errors import UsageError
-from hrirobust.rigid import naturalness as nat
+from hrirobust.rigid import features as feat
+from hrirobust.rigid import measures as nat
 
 torch.set_num_threads(1)
 
@@ -139,13 +140,13 @@ def test_bad_settings_are_usage_errors():
 # --- key features -----------------------------------------------------------------------------
 
 def test_key_feature_names_match_columns():
-    for env_id, spec in nat.KEY_FEATURES.items():
+    for env_id, spec in feat.KEY_FEATURES.items():
         d = 1 + max(c for _, c in spec.state + spec.velocity)
         o = np.random.default_rng(0).normal(size=(5, 7, d + 1))
-        x = nat.key_features_from_obs(env_id, o, o + 1)
-        assert x.shape == (5, 7, len(nat.key_feature_names(env_id))) and x.dtype == np.float32
+        x = feat.key_features_from_obs(env_id, o, o + 1)
+        assert x.shape == (5, 7, len(feat.key_feature_names(env_id))) and x.dtype == np.float32
     with pytest.raises(UsageError):
-        nat.key_feature_names("hrirobust/Reacher-v0")
+        feat.key_feature_names("hrirobust/Reacher-v0")
 
 
 def test_itch_key_features_read_pose_velocity_and_forces():
@@ -156,16 +157,16 @@ def test_itch_key_features_read_pose_velocity_and_forces():
     tool0, q0 = env.tool_pos.copy(), env.qpos[:, env.h_qadr].copy()
     a = {"robot": np.full((2, 7), 0.5, np.float32), "human": np.full((2, 10), -0.5, np.float32)}
     obs2 = env.step(a)[0]
-    x = nat.key_features_from_obs("hrirobust/ItchScratching-v0", obs["human"], obs2["human"])
-    names = nat.key_feature_names("hrirobust/ItchScratching-v0")
+    x = feat.key_features_from_obs("hrirobust/ItchScratching-v0", obs["human"], obs2["human"])
+    names = feat.key_feature_names("hrirobust/ItchScratching-v0")
     col = {n: i for i, n in enumerate(names)}
     assert len(names) == x.shape[1] == 41
     xyz = [f"tool_pos_{c}" for c in "xyz"]
     assert np.allclose(x[:, [col[n] for n in xyz]], tool0, atol=1e-5)
     assert np.allclose(x[:, [col["vel_" + n] for n in xyz]], env.tool_pos - tool0, atol=1e-5)
-    joints = [col["joint_" + j] for j in nat._ITCH_JOINTS]
+    joints = [col["joint_" + j] for j in feat._ITCH_JOINTS]
     assert np.allclose(x[:, joints], q0, atol=1e-5)
-    assert np.allclose(x[:, [col["vel_joint_" + j] for j in nat._ITCH_JOINTS]], env.qpos[:, env.h_qadr] - q0, atol=1e-5)
+    assert np.allclose(x[:, [col["vel_joint_" + j] for j in feat._ITCH_JOINTS]], env.qpos[:, env.h_qadr] - q0, atol=1e-5)
     assert np.abs(env.qpos[:, env.h_qadr] - q0).max() > 0  # the human moved
     assert np.allclose(x[:, [col["force_on_human"], col["force_at_target"]]], obs["human"][:, 32:34])
     assert not any(n.startswith("target") or "minus_target" in n for n in names)
@@ -199,8 +200,8 @@ def _pair(tmp_path, name="pairs", env="hrirobust/AssistiveReacher-v0", episodes=
 
 def test_reacher_key_features_from_a_rollout(tmp_path):
     _, t = _pair(tmp_path)
-    x = nat.key_features(t)
-    names = nat.key_feature_names(t.env_id)
+    x = feat.key_features(t)
+    names = feat.key_feature_names(t.env_id)
     assert x.shape == (int(t.mask.sum()), len(names)) == (8 * 12, 9)
     col = {n: i for i, n in enumerate(names)}
     # fingertip = (fingertip - human) + human equals the robot's own fingertip observation
@@ -208,7 +209,7 @@ def test_reacher_key_features_from_a_rollout(tmp_path):
     assert np.allclose(x[:, [col["fingertip_x"], col["fingertip_y"]]], tip, atol=1e-5)
     m = nat.make_measure("mmd", 9)
     m.fit(x, x + 0.1)
-    fn = nat.state_cost_fn(m, t.env_id)
+    fn = feat.state_cost_fn(m, t.env_id)
     flat = t.human_obs.reshape(-1, t.human_obs.shape[-1]), t.human_next_obs.reshape(-1, t.human_obs.shape[-1])
     assert np.allclose(fn(flat[0], None, flat[1], None), m.cost(x))
 

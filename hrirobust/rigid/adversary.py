@@ -6,7 +6,7 @@ robot, an adversary pi'_H maximises
     -R(pi_R, pi'_H) - lambda * D(pi'_H || pi_H)
 
 with R the robot's task reward (the env reward less the human's own action penalty) and D a
-naturalness cost from `hrirobust.rigid.naturalness` (LS-GAN, KL or MMD). As in GAIL, training
+naturalness cost from `hrirobust.rigid.measures` (LS-GAN, KL or MMD). As in GAIL, training
 interleaves one PPO iteration of the human (`hrirobust.rl.ppo.train_ppo`, robot frozen as the
 fixed partner of a `FixedPartnerVecEnv`; the discriminator runs in its `callback` hook) and
 discriminator steps on the states that iteration visited against the canonical ones
@@ -62,7 +62,7 @@ class AdversaryConfig:
     lam: float = 1.0
     """lambda of eq. 6.10: the weight of the naturalness cost (0: purely adversarial)."""
     method: str = "lsgan"
-    """Naturalness measure: lsgan, kl or mmd (`hrirobust.rigid.naturalness`)."""
+    """Naturalness measure: lsgan, kl or mmd (`hrirobust.rigid.measures`)."""
     ppo: PPOConfig = dataclasses.field(default_factory=_adversary_ppo)
     """The adversary's PPO (`--set ppo.total_steps=...`)."""
     disc_steps: int = 4
@@ -120,7 +120,7 @@ class AdversaryVecEnv:
     """
 
     def __init__(self, inner, measure, env_id: str, lam: float):
-        from hrirobust.rigid.naturalness import key_features_from_obs
+        from hrirobust.rigid.features import key_features_from_obs
 
         self.inner, self.measure, self.env_id, self.lam = inner, measure, env_id, float(lam)
         self._feat = key_features_from_obs
@@ -172,7 +172,7 @@ def check_canonical(canonical: PairTrajectories, robot=None, human=None) -> None
     """Usage errors for a canonical dataset that cannot serve: not a two-agent task, too few
     steps, or policies of other spaces than its env's."""
     from hrirobust.envs.assistive import TWO_AGENT
-    from hrirobust.rigid.naturalness import key_feature_names
+    from hrirobust.rigid.features import key_feature_names
 
     if canonical.env_id not in TWO_AGENT:
         raise UsageError(f"--canonical: its env {canonical.env_id!r} is not a two-agent assistive task")
@@ -192,11 +192,12 @@ def check_canonical(canonical: PairTrajectories, robot=None, human=None) -> None
 
 
 def new_measure(method: str, canonical: PairTrajectories, seed: int = 0):
-    from hrirobust.rigid import naturalness
+    from hrirobust.rigid.features import key_feature_names
+    from hrirobust.rigid.measures import METHODS, make_measure
 
-    if method not in naturalness.METHODS:
-        raise UsageError(f"--method {method!r} is not one of {', '.join(naturalness.METHODS)}")
-    return naturalness.make_measure(method, len(naturalness.key_feature_names(canonical.env_id)), seed=seed)
+    if method not in METHODS:
+        raise UsageError(f"--method {method!r} is not one of {', '.join(METHODS)}")
+    return make_measure(method, len(key_feature_names(canonical.env_id)), seed=seed)
 
 
 def train_adversary(robot, human, canonical: PairTrajectories, cfg: AdversaryConfig, init=None,
@@ -219,7 +220,7 @@ def train_adversary(robot, human, canonical: PairTrajectories, cfg: AdversaryCon
 
     from hrirobust.envs.assistive import make_vec
     from hrirobust.envs.assistive.wrappers import FixedPartnerVecEnv
-    from hrirobust.rigid.naturalness import key_features
+    from hrirobust.rigid.features import key_features
     from hrirobust.rl.ppo import train_ppo
 
     check_canonical(canonical, robot, human)
@@ -303,8 +304,8 @@ def episode_robot_returns(trajs: PairTrajectories) -> np.ndarray:
 
 def score_trajs(trajs: PairTrajectories, canonical: PairTrajectories, measure, cfg: AdversaryConfig) -> dict[str, Any]:
     """Naturalness (fraction of states classed canonical) and adversarialness of rolled-out episodes."""
+    from hrirobust.rigid.features import key_features
     from hrirobust.rigid.frontier_math import adversarialness
-    from hrirobust.rigid.naturalness import key_features
 
     x = np.asarray(key_features(trajs), dtype=np.float32)
     r = episode_robot_returns(trajs)
@@ -322,7 +323,7 @@ def write_adversary(out, res: dict, canonical: PairTrajectories, cfg: AdversaryC
     """An adversary as a "policy" artifact (agent "human", so `render --human` and `pair-rollout
     --human` take it) with its run's measure (`measure.npz`) and metrics in the manifest."""
     from hrirobust.core.artifacts import write_artifact
-    from hrirobust.rigid.naturalness import save_measure
+    from hrirobust.rigid.measures import save_measure
     from hrirobust.rl.policies import KIND, SCHEMA
 
     pol = res["policy"]
