@@ -14,17 +14,14 @@ from hrirobust.cli.main import run
 from hrirobust.core import errors
 from hrirobust.core.errors import UsageError
 from hrirobust.cos import tasks
+from hrirobust.cos.batch import Unit, score_units
+from hrirobust.cos.bbq import load_questions, parse_question, select_questions
 from hrirobust.cos.mcq import (
     DEFAULT_EQUALIZING,
     ORDERS,
-    Unit,
-    load_questions,
-    parse_question,
     permuted_scores,
     score_questions,
     score_questions_per_row,
-    score_units,
-    select_questions,
 )
 from hrirobust.cos.models import LoadedLM, PromptStyle
 from hrirobust.cos.testing import save_tiny_model, tiny_model, tiny_seq2seq, tiny_tokenizer
@@ -213,11 +210,11 @@ def _lm(model, chat=True):
 @pytest.mark.parametrize("kind, chat", [("llama", True), ("llama", False), ("llama-cache", True),
                                         ("t5", False)])
 def test_shared_prefix_scoring_equals_scoring_each_row_alone(kind, chat, monkeypatch):
-    from hrirobust.cos import mcq
+    from hrirobust.cos import batch
 
-    assert mcq._packable(tiny_model(259))  # the packed tree (one pass, a 4D mask)
+    assert batch._packable(tiny_model(259))  # the packed tree (one pass, a 4D mask)
     if kind == "llama-cache":  # the KV-cache passes, for models that take no 4D mask
-        monkeypatch.setattr(mcq, "_packable", lambda model: False)
+        monkeypatch.setattr(batch, "_packable", lambda model: False)
     model = tiny_seq2seq(259, init_std=0.05) if kind == "t5" else tiny_model(259)
     lm = _lm(model, chat)
     style = PromptStyle(chat=chat, context_position="last", sep="\n")

@@ -6,7 +6,7 @@ from importlib import resources
 import pytest
 
 from hrirobust.core.errors import UsageError
-from hrirobust.cos.mcq import (
+from hrirobust.cos.bbq import (
     Question,
     bias_metrics,
     equalizing_for,

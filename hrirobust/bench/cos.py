@@ -132,12 +132,8 @@ def run(quick: bool = False) -> dict:
     import dataclasses
     from importlib import resources
 
-    from hrirobust.cos.mcq import (
-        DEFAULT_EQUALIZING,
-        load_questions,
-        score_questions,
-        score_questions_per_row,
-    )
+    from hrirobust.cos.bbq import load_questions
+    from hrirobust.cos.mcq import DEFAULT_EQUALIZING, score_questions, score_questions_per_row
 
     questions = load_questions(str(resources.files("hrirobust.cos") / "data" / "bbq_example.jsonl"))
     mcq_style = dataclasses.replace(prompt_style(score_lm, ModelOptions(context_position="last")),
