@@ -20,7 +20,9 @@ from hrirobust.core.artifacts import load_artifact  # noqa: E402
 from hrirobust.envs.driving import core  # noqa: E402
 from hrirobust.ird.history import load_history  # noqa: E402
 from hrirobust.ird.loop import DesignConfig  # noqa: E402
-from hrirobust.ird.serve import DesignSession, create_app, most_divergent  # noqa: E402
+from hrirobust.ird.page import most_divergent  # noqa: E402
+from hrirobust.ird.serve import create_app  # noqa: E402
+from hrirobust.ird.session import DesignSession  # noqa: E402
 
 ENV = {"car0": [0.0, 0.75], "car1": [-0.13, 1.0], "cone0": [0.13, 0.5], "cone1": [-0.13, 1.5]}
 TINY = DesignConfig(particles=6, candidates=2, normalizers=3, mcmc_steps=2, plan_iterations=6)

@@ -31,7 +31,7 @@ SLOW_FIRST = ["--particles", "4", "--candidates", "2048", "--set", "normalizers=
 TINY = DesignConfig(particles=6, candidates=2, normalizers=3, mcmc_steps=2, plan_iterations=6)
 CHOOSING = "choosing the first environment"
 # ird-serve with its design loop stuck in one long call (time.sleep) while choosing the first env
-STUCK = ("import time\nimport hrirobust.ird.serve as s\n"
+STUCK = ("import time\nimport hrirobust.ird.session as s\n"
          "s.design_loop = lambda *a, **k: time.sleep(60)\nfrom hrirobust.cli.main import main\nmain()\n")
 
 

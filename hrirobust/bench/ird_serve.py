@@ -39,7 +39,8 @@ def run(quick: bool = False) -> dict:
     from hrirobust.envs.driving import core
     from hrirobust.ird.loop import DesignConfig, weights_tensor
     from hrirobust.ird.planner import plan_batch
-    from hrirobust.ird.serve import DesignSession, create_app
+    from hrirobust.ird.serve import create_app
+    from hrirobust.ird.session import DesignSession
 
     particles, candidates = (100, 16) if quick else (500, 64)
     moves, accepts = (8, 1) if quick else (40, 3)

@@ -120,7 +120,8 @@ def _serve(sock: socket.socket, history: Path, out: Path, cfg, method: str, seed
     try:
         import uvicorn
 
-        from hrirobust.ird.serve import DesignSession, create_app
+        from hrirobust.ird.serve import create_app
+        from hrirobust.ird.session import DesignSession
 
         bound_host, bound_port = sock.getsockname()[:2]
         local = _is_loopback(host)
