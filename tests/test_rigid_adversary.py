@@ -74,7 +74,7 @@ def test_the_adversary_takes_the_measure_settings_of_rigid_naturalness():
 
     from hrirobust.core.config import resolve_config
     from hrirobust.rigid.adversary import AdversaryConfig, new_measure
-    from hrirobust.rigid.naturalness import MeasureConfig
+    from hrirobust.rigid.measures import MeasureConfig
 
     cfg = resolve_config(AdversaryConfig, None, ["measure.cost_form=eq6.6", "measure.lr=0.01", "seed=3"])
     assert cfg.measure == dataclasses.replace(MeasureConfig(), cost_form="eq6.6", lr=0.01)

@@ -35,7 +35,7 @@ import numpy as np
 from hrirobust.core.artifacts import is_artifact, load_artifact, manifest_sha256, write_artifact
 from hrirobust.core.errors import UsageError
 from hrirobust.rigid.adversary import AdversaryConfig
-from hrirobust.rigid.naturalness import MeasureConfig
+from hrirobust.rigid.measures import MeasureConfig
 
 KIND = "rigid-frontier"
 SCHEMA = 1
