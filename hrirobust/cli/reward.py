@@ -167,40 +167,13 @@ def register(app: typer.Typer) -> None:
         Example: hrirobust reward-iterate --prefs runs/cc/prefs-oracle --reward runs/cc/reward-full-s0
         --policy runs/cc/pref-full-s0 --rounds 50 --out runs/cc/iterate
         """
-        from hrirobust.core.artifacts import load_artifact, write_artifact
-        from hrirobust.core.errors import UsageError
-        from hrirobust.prefs.dataset import load_dataset
-        from hrirobust.reward.fit import FitConfig
-        from hrirobust.reward.iterate import KIND, SCHEMA, IterateConfig, iterate, plot_rounds
+        from hrirobust.reward.iterate import IterateConfig, run_iterate
 
         fmt = check_format(fmt)
         install_progress(fmt)
         given = {"rounds": rounds, "new": new, "reward_epochs": reward_epochs,
                  "policy_iterations": policy_iterations, "acquisition": acquisition, "seed": seed}
         cfg = IterateConfig(**{k: v for k, v in given.items() if v is not None})
-        if out.exists() and (not out.is_dir() or any(out.iterdir())):
-            raise UsageError(f"--out {out} exists and is not empty; choose a new folder")
-        ds = load_dataset(prefs)
-        start = load_artifact(reward, "reward", what="--reward")
-        fc = start.config
-        fit_cfg = FitConfig(features=fc.get("features", "full"), hidden=tuple(start.meta["hidden"]),
-                            lr=fc.get("lr", 1e-2), weight_decay=fc.get("weight_decay", 1e-4),
-                            schedule=schedule or "batched", seed=cfg.seed)
-
-        def write_summary(records: list[dict]) -> None:
-            """OUT/summary of the rounds so far (rewritten after every round; `rounds_done`)."""
-            last = records[-1]
-            done = int(last["round"])
-            with write_artifact(out / "summary", KIND, SCHEMA, config=cfg, inputs=[prefs, reward, policy]) as w:
-                w.save_csv(records, "rounds.csv")
-                plot_rounds(records, w.file("rounds.png"))
-                w.meta["final_reward"] = str(out / f"round-{done}" / "reward") if done else str(reward)
-                w.meta["final_policy"] = str(out / f"round-{done}" / "policy") if done else str(policy)
-                w.meta["schedule"] = fit_cfg.schedule
-                w.metrics["rounds_done"] = done
-                w.metrics.update({f"final/{k}": v for k, v in last.items() if k != "round"})
-                w.metrics.update({f"start/{k}": v for k, v in records[0].items() if k != "round"})
-
-        records = iterate(ds, reward, policy, fit_cfg, cfg, out, on_round=write_summary)
+        records = run_iterate(prefs, reward, policy, cfg, out, schedule)
         emit({"out": str(out), **{f"round {r['round']}": f"test err {r['test_error']:.3f}, true {r['true_return']:.2f}, "
                                   f"success {r['success']:.2f}" for r in records}}, fmt)

@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from hrirobust.core import progress
+from hrirobust.core.artifacts import write_artifact
 from hrirobust.core.config import check_positive
 from hrirobust.core.errors import UsageError
 from hrirobust.core.trajectories import Trajectories
@@ -184,6 +185,47 @@ def _record(k: int, ds: PreferenceDataset, net, x, mask, ev: dict[str, Any]) -> 
     return {"round": k, "train_pairs": len(ds.splits["train"]), "test_accuracy": te["accuracy"],
             "test_error": 1.0 - te["accuracy"], "learned_return": ev.get("learned_return_mean"),
             "true_return": ev.get("true_return_mean"), "success": ev.get("success_rate")}
+
+
+def write_summary(out: str | os.PathLike, records: list[dict], cfg: IterateConfig, fit_cfg: FitConfig,
+                  inputs: tuple[Any, Any, Any]) -> None:
+    """OUT/summary of the rounds so far (rounds.csv, rounds.png, the final reward and policy,
+    `rounds_done`), rewritten after every round so a stopped run keeps the rounds it finished.
+    `inputs`: the (prefs, reward, policy) the run started from."""
+    out = Path(out)
+    _, reward, policy = inputs
+    last = records[-1]
+    done = int(last["round"])
+    with write_artifact(out / "summary", KIND, SCHEMA, config=cfg, inputs=list(inputs)) as w:
+        w.save_csv(records, "rounds.csv")
+        plot_rounds(records, w.file("rounds.png"))
+        w.meta["final_reward"] = str(out / f"round-{done}" / "reward") if done else str(reward)
+        w.meta["final_policy"] = str(out / f"round-{done}" / "policy") if done else str(policy)
+        w.meta["schedule"] = fit_cfg.schedule
+        w.metrics["rounds_done"] = done
+        w.metrics.update({f"final/{k}": v for k, v in last.items() if k != "round"})
+        w.metrics.update({f"start/{k}": v for k, v in records[0].items() if k != "round"})
+
+
+def run_iterate(prefs: str | os.PathLike, reward: str | os.PathLike, policy: str | os.PathLike,
+                cfg: IterateConfig, out: str | os.PathLike, schedule: str | None = None) -> list[dict]:
+    """reward-iterate: the loop from the preference set, reward and policy at these paths, the
+    reward fine-tuned as it was fitted (its features, width, lr, weight decay) with `schedule`
+    (default batched); OUT/summary is rewritten after every round. Returns the round records."""
+    from hrirobust.core.artifacts import load_artifact
+    from hrirobust.prefs.dataset import load_dataset
+
+    out = Path(out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise UsageError(f"--out {out} exists and is not empty; choose a new folder")
+    ds = load_dataset(prefs)
+    start = load_artifact(reward, "reward", what="--reward")
+    fc = start.config
+    fit_cfg = FitConfig(features=fc.get("features", "full"), hidden=tuple(start.need("meta.hidden", list)),
+                        lr=fc.get("lr", 1e-2), weight_decay=fc.get("weight_decay", 1e-4),
+                        schedule=schedule or "batched", seed=cfg.seed)
+    return iterate(ds, reward, policy, fit_cfg, cfg, out,
+                   on_round=lambda records: write_summary(out, records, cfg, fit_cfg, (prefs, reward, policy)))
 
 
 def plot_rounds(records: list[dict], path: str | os.PathLike) -> None:
