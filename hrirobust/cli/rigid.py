@@ -164,26 +164,13 @@ def register(app: typer.Typer) -> None:
         Example: hrirobust rigid-personalize --human runs/rigid/pop#s0 --out runs/rigid/robot
         """
         from hrirobust.core.config import resolve_config
-        from hrirobust.humans.partners import load_partner, member_env
+        from hrirobust.humans.partners import load_partner, member_humans
         from hrirobust.rigid.robustify import RobotConfig, save_robot, train_robot
 
         fmt = check_format(fmt)
         cfg = resolve_config(RobotConfig, config, sets or [], bc_weight=bc_weight, seed=seed,
                              **{"ppo.total_steps": steps})
-        envs = [member_env(h, "--human") for h in human]
-        if any(e is None for e in envs):
-            raise UsageError("--human: give population members (POPULATION#member), whose env the robot is trained in")
-        env_id, env_kwargs = envs[0]
-        if any(e[0] != env_id for e in envs):
-            raise UsageError(f"--human: the members live in different envs ({', '.join(sorted({e[0] for e in envs}))})")
-        from hrirobust.humans.partners import parse_partner
-        from hrirobust.humans.population import load_member
-
-        def member(spec):  # (human, its hidden parameters and c_p): each episode is that person
-            m = load_member(*parse_partner(spec, "--human"), what="--human")
-            return m["human"], {**m["params"], "human_action_penalty": float(m["c_p"])}
-
-        humans = [member(h) for h in human]
+        env_id, env_kwargs, humans = member_humans(human)
         ex = load_partner(expert or human[0], "robot")
         install_progress(fmt)
         res = train_robot(env_id, env_kwargs, humans, None, cfg, expert=ex)
@@ -215,45 +202,19 @@ def register(app: typer.Typer) -> None:
         Example: hrirobust rigid-robustify --robot runs/rigid/robot --frontier runs/rigid/frontier
         --human runs/rigid/pop#s0 --rate 0.15 --out runs/rigid/robust-gt
         """
-        import math
-
         from hrirobust.core.config import resolve_config
-        from hrirobust.humans.partners import load_partner, member_env
-        from hrirobust.rigid.frontier import load_frontier
-        from hrirobust.rigid.robustify import RobotConfig, pick_failures, save_robot, train_robot
-        from hrirobust.rl.policies import load_policy
+        from hrirobust.rigid.robustify import RobotConfig, parse_band, robust_gt, save_robot
 
         fmt = check_format(fmt)
-        if not math.isfinite(rate) or not 0 < rate < 1:
-            raise UsageError(f"--rate {rate} must be in (0, 1)")
-        if count < 1:
-            raise UsageError(f"--count {count} must be at least 1")
-        try:
-            lo, hi = (float(v) for v in band.split(","))
-        except ValueError as e:
-            raise UsageError(f"--band {band!r}: give LO,HI, two numbers in [0, 1]") from e
-        if not 0 <= lo <= hi <= 1:
-            raise UsageError(f"--band {band!r}: give LO,HI with 0 <= LO <= HI <= 1")
+        lo_hi = parse_band(band, rate, count)
         cfg = resolve_config(RobotConfig, config, sets or [], seed=seed, **{"ppo.total_steps": steps})
-        fr = load_frontier(frontier, robot)
-        env = member_env(human, "--human")
-        env_id, env_kwargs = (env if env is not None else (fr["meta"]["env_id"], fr["meta"]["env_kwargs"]))
-        if env_id != fr["meta"]["env_id"]:
-            raise UsageError(f"--human {human} lives in {env_id}, the frontier in {fr['meta']['env_id']}")
-        picked = pick_failures(fr["rows"], (lo, hi), count=count)
-        advs = [load_policy(Path(frontier) / "runs" / r["name"], agent="human", what="--frontier") for r in picked]
-        h = load_partner(human, "human")
-        r0 = load_partner(robot, "robot", single_agent_ok=True)
-        ex = load_partner(expert, "robot") if expert else (load_partner(human, "robot") if env else None)
-        weights = [1.0 - rate] + [rate / len(advs)] * len(advs)
         install_progress(fmt)
-        res = train_robot(env_id, env_kwargs, [(a, {}) for a in (h, *advs)], weights, cfg, expert=ex, init=r0,
-                          eval_human=h)
+        res, env_id, env_kwargs, picked = robust_gt(robot, frontier, human, expert, rate, count, lo_hi, cfg)
         save_robot(out, res, env_id, env_kwargs,
                    config={"robot": robot, "frontier": str(frontier), "human": human, "rate": rate,
                            "picked": [r["name"] for r in picked], **__import__("dataclasses").asdict(cfg)},
                    inputs=_inputs(robot, human, frontier, expert), meta={"method": "robust-gt"})
-        emit({"out": str(out), "adversaries": len(advs), **res["metrics"]}, fmt, title="rigid-robustify")
+        emit({"out": str(out), "adversaries": len(picked), **res["metrics"]}, fmt, title="rigid-robustify")
 
     @app.command("rigid-compare")
     def rigid_compare(

@@ -65,6 +65,25 @@ def member_env(spec: str | None, what: str = "POPULATION#member") -> tuple[str, 
     return m["env_id"], m["env_kwargs"]
 
 
+def member_humans(specs: list[str], what: str = "--human") -> tuple[str, dict, list[tuple]]:
+    """(env id, env kwargs, humans) of population members `specs` (POPULATION#member, all of one
+    env): each human is (its policy, its hidden parameters and c_p), so each episode with it is
+    that person (`humans.mixture.MixtureVecEnv`'s partners)."""
+    from hrirobust.humans.population import load_member
+
+    envs = [member_env(h, what) for h in specs]
+    if any(e is None for e in envs):
+        raise UsageError(f"{what}: give population members (POPULATION#member), whose env the robot is trained in")
+    env_id, env_kwargs = envs[0]
+    if any(e[0] != env_id for e in envs):
+        raise UsageError(f"{what}: the members live in different envs ({', '.join(sorted({e[0] for e in envs}))})")
+    humans = []
+    for spec in specs:
+        m = load_member(*parse_partner(spec, what), what=what)
+        humans.append((m["human"], {**m["params"], "human_action_penalty": float(m["c_p"])}))
+    return env_id, env_kwargs, humans
+
+
 def recorded_env(spec: str | None) -> tuple[str, dict] | None:
     """(env_id, env_kwargs) an agent spec carries: a population member's (`member_env`), or those a
     policy artifact recorded when it was trained in a non-default env (a RIGID adversary's

@@ -17,8 +17,10 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 import time
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -114,6 +116,47 @@ def pick_failures(rows: list[dict], band: tuple[float, float] = (0.2, 0.8), coun
         raise UsageError(f"the frontier has no adversary with naturalness in [{band[0]}, {band[1]}]; "
                          "widen --band or compute more frontier points")
     return sorted(inside, key=lambda r: float(r["robot_return"]))[:count]
+
+
+def parse_band(band: str, rate: float, count: int) -> tuple[float, float]:
+    """The naturalness band "LO,HI" of Robust GT's adversaries, with its rate and count checked."""
+    if not math.isfinite(rate) or not 0 < rate < 1:
+        raise UsageError(f"--rate {rate} must be in (0, 1)")
+    if count < 1:
+        raise UsageError(f"--count {count} must be at least 1")
+    try:
+        lo, hi = (float(v) for v in band.split(","))
+    except ValueError as e:
+        raise UsageError(f"--band {band!r}: give LO,HI, two numbers in [0, 1]") from e
+    if not 0 <= lo <= hi <= 1:
+        raise UsageError(f"--band {band!r}: give LO,HI with 0 <= LO <= HI <= 1")
+    return lo, hi
+
+
+def robust_gt(robot: str, frontier: str | Path, human: str, expert: str | None, rate: float, count: int,
+              band: tuple[float, float], cfg: RobotConfig) -> tuple[dict, str, dict, list[dict]]:
+    """Robust GT (thesis §6.5): continue `robot` with the `count` frontier adversaries of
+    naturalness in `band` that hurt it most, each drawn `rate / count` of the episodes, the
+    original `human` the rest. Returns (the `train_robot` result, env id, env kwargs, the
+    frontier rows of the adversaries picked)."""
+    from hrirobust.humans.partners import load_partner, member_env
+    from hrirobust.rigid.frontier import load_frontier
+    from hrirobust.rl.policies import load_policy
+
+    fr = load_frontier(frontier, robot)
+    env = member_env(human, "--human")
+    env_id, env_kwargs = env if env is not None else (fr["meta"]["env_id"], fr["meta"]["env_kwargs"])
+    if env_id != fr["meta"]["env_id"]:
+        raise UsageError(f"--human {human} lives in {env_id}, the frontier in {fr['meta']['env_id']}")
+    picked = pick_failures(fr["rows"], band, count=count)
+    advs = [load_policy(Path(frontier) / "runs" / r["name"], agent="human", what="--frontier") for r in picked]
+    h = load_partner(human, "human")
+    r0 = load_partner(robot, "robot", single_agent_ok=True)
+    ex = load_partner(expert, "robot") if expert else (load_partner(human, "robot") if env else None)
+    weights = [1.0 - rate] + [rate / len(advs)] * len(advs)
+    res = train_robot(env_id, env_kwargs, [(a, {}) for a in (h, *advs)], weights, cfg, expert=ex, init=r0,
+                      eval_human=h)
+    return res, env_id, env_kwargs, picked
 
 
 def save_robot(out, res: dict, env_id: str, env_kwargs: dict, config: Any, inputs=(), meta: dict | None = None) -> None:
