@@ -99,3 +99,40 @@ def test_resume_of_a_checkpoint_written_before_the_option_existed(tmp_path):
 def test_config_rejects_bad_ceiling_values(kw):
     with pytest.raises(UsageError, match="max_log_std"):
         dataclasses.replace(TINY, **kw)
+
+
+def test_a_log_std_schedule_is_called_before_every_iteration_and_after_the_last():
+    seen = []
+    cfg = dataclasses.replace(TINY, total_steps=4 * 1024)
+
+    def schedule(policies, it, n_iter):
+        seen.append((it, n_iter, sorted(policies)))
+        with torch.no_grad():
+            for p in policies.values():
+                p.log_std.fill_(-3.0 + 0.1 * it)
+
+    res = train_ppo(PointGoalVec(16), cfg, 0, log_std_schedule=schedule)
+    n = len(res.history)
+    assert seen == [(i, n, ["agent"]) for i in range(n + 1)]
+    assert float(res.policies["agent"].log_std.detach().max()) == pytest.approx(-3.0 + 0.1 * n)
+
+
+def test_the_rigid_exploration_floor_anneals_back_to_the_warm_start():
+    import gymnasium as gym
+    import numpy as np
+
+    from hrirobust.rigid.adversary import exploration_floor
+    from hrirobust.rl.policies import Policy, space_spec
+
+    box = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+    p = Policy(space_spec(box), space_spec(box), (4,))
+    with torch.no_grad():
+        p.log_std.copy_(torch.tensor([-2.5, 0.5]))
+    floor = exploration_floor(p, -1.0)
+    floor({"agent": p}, 0, 5)
+    assert p.log_std.tolist() == pytest.approx([-1.0, 0.5])  # the low dimension starts at the floor
+    floor({"agent": p}, 2, 5)
+    assert p.log_std.tolist() == pytest.approx([-1.75, 0.5])
+    floor({"agent": p}, 5, 5)
+    assert p.log_std.tolist() == pytest.approx([-2.5, 0.5])  # back to the warm start's own
+    assert exploration_floor(p, -3.0) is None  # nothing below the floor: no schedule

@@ -207,6 +207,29 @@ def new_measure(method: str, canonical: PairTrajectories, seed: int = 0, setting
     return make_measure(method, len(key_feature_names(canonical.env_id)), **cfg)
 
 
+def exploration_floor(start, floor: float | None):
+    """The `min_log_std` schedule of a warm start (`rl.ppo.LogStdSchedule`), or None: where the
+    start's action log std is below `floor`, the run starts at the floor and anneals linearly
+    back to the start's own value by its last iteration (those dimensions are scheduled, not
+    learned); the others are left to PPO."""
+    import torch
+
+    if floor is None or not hasattr(start, "log_std"):
+        return None
+    orig = start.log_std.detach().clone()
+    low = orig < float(floor)
+    if not bool(low.any()):
+        return None
+
+    def schedule(policies, it: int, n_iter: int) -> None:
+        frac = 1.0 - min(it, n_iter - 1) / max(n_iter - 1, 1)
+        with torch.no_grad():
+            for p in policies.values():
+                p.log_std[low] = orig[low] + (float(floor) - orig[low]) * frac
+
+    return schedule
+
+
 def train_adversary(robot, human, canonical: PairTrajectories, cfg: AdversaryConfig, init=None,
                     measure=None) -> dict[str, Any]:
     """Train one adversary (eq. 6.10) against the frozen `robot` and score it.
@@ -223,7 +246,6 @@ def train_adversary(robot, human, canonical: PairTrajectories, cfg: AdversaryCon
         {policy, measure, history, metrics}; metrics: lambda, naturalness, canonical_naturalness,
         robot_return, adversarialness, success, cost_mean, train_steps, wall_s, cpu_s.
     """
-    import torch
 
     from hrirobust.envs.assistive import make_vec
     from hrirobust.envs.assistive.wrappers import FixedPartnerVecEnv
@@ -237,14 +259,7 @@ def train_adversary(robot, human, canonical: PairTrajectories, cfg: AdversaryCon
     if measure is None:
         measure = new_measure(cfg.method, canonical, cfg.seed, cfg.measure)
     start = copy.deepcopy(init if init is not None else human)
-    sched = None
-    if cfg.min_log_std is not None and hasattr(start, "log_std"):
-        orig = start.log_std.detach().clone()
-        low = orig < float(cfg.min_log_std)
-        if bool(low.any()):
-            sched = (orig, low, float(cfg.min_log_std))
-            with torch.no_grad():
-                start.log_std[low] = float(cfg.min_log_std)
+    floor = exploration_floor(start, cfg.min_log_std)
     pcfg = cfg.ppo
     task = make_vec(env_id, pcfg.num_envs, **dict(canonical.env_kwargs))
     # the robot acts as it will when the adversary is scored (sampled by default, as PPO trained it)
@@ -252,17 +267,9 @@ def train_adversary(robot, human, canonical: PairTrajectories, cfg: AdversaryCon
                                deterministic=cfg.deterministic, rng=np.random.default_rng([cfg.seed, 11]))
     env = AdversaryVecEnv(inner, measure, env_id, cfg.lam)
     gen = np.random.default_rng([cfg.seed, 17])
-    res_pol = {"agent": start}  # train_ppo trains this very module, so the schedule can reach it
-
-    n_iter = max(1, -(-pcfg.total_steps // pcfg.batch_size))
+    res_pol = {"agent": start}
 
     def disc_step(it: int, row: dict) -> None:
-        if sched is not None:  # the exploration floor, annealed back to the warm start's std
-            orig, low, floor = sched
-            with torch.no_grad():
-                frac = 1.0 - min(it, n_iter - 1) / max(n_iter - 1, 1)
-                start_ls = res_pol["agent"].log_std
-                start_ls[low] = orig[low] + (floor - orig[low]) * frac
         visited = env.take_states()
         stats = None
         for _ in range(cfg.disc_steps):
@@ -282,7 +289,7 @@ def train_adversary(robot, human, canonical: PairTrajectories, cfg: AdversaryCon
         for _ in range(cfg.disc_warmup):
             measure.update(canon_x, wx)
     with torch_seed(cfg.seed):  # the measure's updates in the callback draw from torch's generator
-        res = train_ppo(env, pcfg, seed=cfg.seed, policies=res_pol, callback=disc_step)
+        res = train_ppo(env, pcfg, seed=cfg.seed, policies=res_pol, callback=disc_step, log_std_schedule=floor)
     env.close()
     adv = res.policies["agent"]
     adv.env_id, adv.agent = env_id, "human"

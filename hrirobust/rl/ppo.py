@@ -152,7 +152,8 @@ class PPOResult:
 def train_ppo(env, cfg: PPOConfig, seed: int = 0, *, reward_fn: RewardFn | Mapping[str, RewardFn] | None = None,
               aux_loss: AuxLoss | Mapping[str, AuxLoss] | None = None, policies: Mapping[str, Policy] | None = None,
               frozen: tuple[str, ...] = (), checkpoint: str | Path | None = None,
-              callback: Callable[[int, dict], None] | None = None) -> PPOResult:
+              callback: Callable[[int, dict], None] | None = None,
+              log_std_schedule: LogStdSchedule | None = None) -> PPOResult:
     """Train one policy per agent of `env` with PPO.
 
     Args:
@@ -167,6 +168,9 @@ def train_ppo(env, cfg: PPOConfig, seed: int = 0, *, reward_fn: RewardFn | Mappi
         checkpoint: directory for resumable checkpoints; an existing one written with the same
             config is resumed from.
         callback: called after every iteration with (iteration, stats row); may raise to stop.
+        log_std_schedule: sets the trained policies' action log std before every iteration and
+            once after the last (see `LogStdSchedule`); `cfg.max_log_std`'s ceiling is applied
+            after it.
     """
     t_start = time.perf_counter()
     if env.num_envs != cfg.num_envs:
@@ -184,6 +188,12 @@ def train_ppo(env, cfg: PPOConfig, seed: int = 0, *, reward_fn: RewardFn | Mappi
     start_it, history = 0, []
     if checkpoint is not None and is_artifact(checkpoint):
         start_it, history = load_checkpoint(checkpoint, cfg, pols, opts, collector.scalers, gen)
+    schedules = [s for s in (log_std_schedule, ceiling_schedule(cfg)) if s is not None]
+
+    def hold_log_std(it: int) -> None:
+        for s in schedules:
+            s({n: pols[n] for n in trained}, it, n_iter)
+
     task = progress.task("ppo", total=cfg.total_steps)
     task.advance(start_it * cfg.batch_size)
     with torch_threads(cfg.threads):
@@ -194,8 +204,7 @@ def train_ppo(env, cfg: PPOConfig, seed: int = 0, *, reward_fn: RewardFn | Mappi
             for o in opts.values():
                 for g in o.param_groups:
                     g["lr"] = lr
-            if cfg.max_log_std is not None:
-                cap_log_std([pols[n] for n in trained], log_std_ceiling(cfg, it, n_iter))
+            hold_log_std(it)
             rollout = collector.collect(gen)
             t_rollout = time.perf_counter() - t_iter
             row: dict[str, float] = {"iteration": it + 1, "global_step": (it + 1) * cfg.batch_size, "train/lr": lr}
@@ -221,8 +230,7 @@ def train_ppo(env, cfg: PPOConfig, seed: int = 0, *, reward_fn: RewardFn | Mappi
             if callback is not None:
                 callback(it + 1, row)
     task.close()
-    if cfg.max_log_std is not None:
-        cap_log_std([pols[n] for n in trained], log_std_ceiling(cfg, n_iter, n_iter))
+    hold_log_std(n_iter)
     for p in pols.values():
         p.eval()
     return PPOResult(pols, history, n_iter * cfg.batch_size, time.perf_counter() - t_start, start_it)
@@ -235,6 +243,20 @@ def make_optimizer(policy: Policy, cfg: PPOConfig) -> torch.optim.Adam:
         return torch.optim.Adam(policy.parameters(), lr=cfg.lr, eps=1e-5, fused=True)
     except RuntimeError:  # torch < 2.4: fused Adam is CUDA-only
         return torch.optim.Adam(policy.parameters(), lr=cfg.lr, eps=1e-5)
+
+
+LogStdSchedule = Callable[[Mapping[str, Policy], int, int], None]
+"""A log-std schedule: called as `schedule(policies, it, n_iter)` before iteration `it` (0-based)
+of `n_iter`, and with `it = n_iter` after the last, it sets the trained policies' action log std
+in place (a floor, a ceiling, an annealing). A function of the iteration only, so a resumed run
+follows it."""
+
+
+def ceiling_schedule(cfg: PPOConfig) -> LogStdSchedule | None:
+    """The `max_log_std` ceiling of `cfg` as a schedule (None when it has none)."""
+    if cfg.max_log_std is None:
+        return None
+    return lambda policies, it, n_iter: cap_log_std(policies.values(), log_std_ceiling(cfg, it, n_iter))
 
 
 def log_std_ceiling(cfg: PPOConfig, it: int, n_iter: int) -> float:
