@@ -19,6 +19,7 @@ from torch import nn
 from hrirobust.core.config import check_positive
 from hrirobust.core.device import torch_threads
 from hrirobust.core.errors import UsageError
+from hrirobust.core.nets import mlp
 from hrirobust.core.rng import torch_seed
 from hrirobust.core.trajectories import Trajectories
 from hrirobust.reward.data import load_data, source_name
@@ -53,13 +54,7 @@ class KLConfig:
 
 
 def _mlp(n_in: int, hidden: Sequence[int]) -> nn.Module:
-    layers: list[nn.Module] = []
-    d = n_in
-    for h in hidden:
-        layers += [nn.Linear(d, h), nn.ReLU()]
-        d = h
-    layers.append(nn.Linear(d, 1))
-    return nn.Sequential(*layers)
+    return mlp(n_in, hidden, 1, act=nn.ReLU)
 
 
 def discriminator_kl(p: np.ndarray, q: np.ndarray, cfg: KLConfig = KLConfig(),

@@ -20,6 +20,7 @@ from torch import nn
 
 from hrirobust.core.artifacts import load_artifact, load_state
 from hrirobust.core.errors import UsageError
+from hrirobust.core.nets import mlp
 from hrirobust.core.rewards import RewardFn
 
 KIND = "reward"
@@ -33,13 +34,7 @@ class RewardNet(nn.Module):
     def __init__(self, n_in: int, hidden: Sequence[int] = (128, 64), mean: torch.Tensor | None = None,
                  std: torch.Tensor | None = None):
         super().__init__()
-        layers: list[nn.Module] = []
-        d = n_in
-        for h in hidden:
-            layers += [nn.Linear(d, h), nn.LeakyReLU()]
-            d = h
-        layers.append(nn.Linear(d, 1, bias=False))
-        self.mlp = nn.Sequential(*layers)
+        self.mlp = mlp(n_in, hidden, 1, act=nn.LeakyReLU, out_bias=False)
         self.register_buffer("mean", torch.zeros(n_in) if mean is None else mean.float().clone())
         self.register_buffer("std", torch.ones(n_in) if std is None else std.float().clone())
 

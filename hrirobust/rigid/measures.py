@@ -58,6 +58,7 @@ from torch import nn
 from hrirobust.core.artifacts import ArtifactWriter, check_arrays, load_artifact, load_state
 from hrirobust.core.config import check_positive, check_seed
 from hrirobust.core.errors import UsageError
+from hrirobust.core.nets import mlp
 
 __all__ = [
     "METHODS", "MeasureConfig", "Measure", "LSGANMeasure", "KLMeasure", "MMDMeasure",
@@ -228,12 +229,7 @@ class Measure:
 # --- discriminators ---------------------------------------------------------------------------
 
 def _mlp(n_in: int, hidden: Sequence[int]) -> nn.Sequential:
-    layers: list[nn.Module] = []
-    for h in hidden:
-        layers += [nn.Linear(n_in, h), nn.LeakyReLU(0.2)]
-        n_in = h
-    layers.append(nn.Linear(n_in, 1))
-    return nn.Sequential(*layers)
+    return mlp(n_in, hidden, 1, act=lambda: nn.LeakyReLU(0.2))
 
 
 class _Discriminator(Measure):
