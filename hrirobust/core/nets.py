@@ -32,3 +32,32 @@ def mlp(n_in: int, hidden: Sequence[int], n_out: int, act: Callable | None = Non
         if not last or last_act:
             layers.append(act())
     return nn.Sequential(*layers)
+
+
+class BestState:
+    """Early stopping with best-state keeping for one module's training loop.
+
+    Call `update(val_loss, epoch)` after every epoch: it keeps a copy of the module's state
+    whenever the loss is lower than the best so far (or equal, with `ties_improve`, the
+    papers' rule), and returns True once `patience` epochs in a row brought no improvement.
+    `restore()` loads the best state back. Before any update the best is the initial state.
+    """
+
+    def __init__(self, module, patience: int | None, min_delta: float = 0.0, ties_improve: bool = False):
+        self.module, self.patience, self.min_delta, self.ties_improve = module, patience, min_delta, ties_improve
+        self.loss, self.epoch, self.bad = float("inf"), 0, 0
+        self.state = self._copy()
+
+    def _copy(self) -> dict:
+        return {k: v.detach().clone() for k, v in self.module.state_dict().items()}
+
+    def update(self, loss: float, epoch: int = 0) -> bool:
+        """Record one epoch's validation loss; whether to stop now (never, with patience None)."""
+        if loss <= self.loss - self.min_delta if self.ties_improve else loss < self.loss - self.min_delta:
+            self.loss, self.epoch, self.bad, self.state = loss, epoch, 0, self._copy()
+            return False
+        self.bad += 1
+        return self.patience is not None and self.bad >= self.patience
+
+    def restore(self) -> None:
+        self.module.load_state_dict(self.state)

@@ -39,6 +39,7 @@ from threadpoolctl import threadpool_limits
 from hrirobust.core import progress
 from hrirobust.core.device import torch_threads
 from hrirobust.core.errors import UsageError
+from hrirobust.core.nets import BestState
 from hrirobust.core.rng import torch_seed
 from hrirobust.prefs.dataset import PairSet, PreferenceDataset
 from hrirobust.reward.model import RewardNet, standardiser
@@ -249,10 +250,10 @@ def _fit(ds: PreferenceDataset, columns: np.ndarray, cfg: FitConfig, epochs: int
         step = (_per_pair_step if cfg.schedule == "accumulate" else _batched_step)(net, x, mask, pairs, label, opt)
         run_epoch = _minibatch_epochs(step, len(pairs), cfg.batch_size(len(pairs)), cfg.seed, device)
     n_epochs = epochs if epochs is not None else cfg.max_epochs
-    best = (float("inf"), 0, {k: v.detach().clone() for k, v in net.state_dict().items()})
+    # the papers' rule counts an equal loss as no worse (learn_reward: `val_loss > min`)
+    best = BestState(net, None if epochs is not None else cfg.patience, ties_improve=thesis)
     history: list[dict] = []
     t0 = time.perf_counter()
-    bad = 0
     with progress.task(f"reward-fit ({cfg.schedule})", total=n_epochs) as bar:
         for epoch in range(1, n_epochs + 1):
             net.train()
@@ -262,28 +263,21 @@ def _fit(ds: PreferenceDataset, columns: np.ndarray, cfg: FitConfig, epochs: int
             history.append({"epoch": epoch, "train_loss": train_loss,
                             "val_loss": v["loss"], "val_accuracy": v["accuracy"]})
             bar.advance(1, loss=train_loss, val=v["loss"])
-            # the papers' rule counts an equal loss as no worse (learn_reward: `val_loss > min`)
-            better = v["loss"] <= best[0] if thesis else v["loss"] < best[0]
-            if better:
-                best = (v["loss"], epoch, {k: t.detach().clone() for k, t in net.state_dict().items()})
-                bad = 0
-            else:
-                bad += 1
-                if epochs is None and bad >= cfg.patience:
-                    break
+            if best.update(v["loss"], epoch):
+                break
     seconds = time.perf_counter() - t0
-    net.load_state_dict(best[2])
+    best.restore()
     net.eval()
     net = net.cpu()
     x, mask = x.cpu(), mask.cpu()
-    metrics: dict = {"epochs": len(history), "best_epoch": best[1], "fit_seconds": seconds,
+    metrics: dict = {"epochs": len(history), "best_epoch": best.epoch, "fit_seconds": seconds,
                      "batch_pairs": cfg.batch_size(len(pairs)),
                      "optimizer_steps": cfg_steps(cfg, len(pairs)) * len(history)}
     for name, ps in ds.splits.items():
         for k, val_ in evaluate_pairs(net, x, mask, ps).items():
             metrics[f"{name}/{k}"] = val_
     inputs = ("raw" if bool((net.mean == 0).all() and (net.std == 1).all()) else "standardised")
-    return FitResult(net=net, columns=np.asarray(columns), epochs=len(history), best_epoch=best[1],
+    return FitResult(net=net, columns=np.asarray(columns), epochs=len(history), best_epoch=best.epoch,
                      seconds=seconds, history=history, metrics=metrics,
                      meta={"schedule": cfg.schedule, "inputs": inputs, "warm_start": init is not None})
 

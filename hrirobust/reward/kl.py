@@ -19,7 +19,7 @@ from torch import nn
 from hrirobust.core.config import check_positive
 from hrirobust.core.device import torch_threads
 from hrirobust.core.errors import UsageError
-from hrirobust.core.nets import mlp
+from hrirobust.core.nets import BestState, mlp
 from hrirobust.core.rng import torch_seed
 from hrirobust.core.trajectories import Trajectories
 from hrirobust.reward.data import load_data, source_name
@@ -105,8 +105,8 @@ def _discriminator_kl(p, q, cfg: KLConfig, groups_p, groups_q, seed: int) -> dic
         net = _mlp(xtr.shape[1], cfg.hidden)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     gen = torch.Generator().manual_seed(seed)
-    best, best_state, bad = float("inf"), None, 0
-    for _ in range(cfg.max_epochs):
+    best = BestState(net, cfg.patience, min_delta=1e-5)
+    for epoch in range(1, cfg.max_epochs + 1):
         net.train()
         order = torch.randperm(len(xtr), generator=gen)
         for start in range(0, len(order), cfg.batch):
@@ -121,20 +121,16 @@ def _discriminator_kl(p, q, cfg: KLConfig, groups_p, groups_q, seed: int) -> dic
         net.eval()
         with torch.no_grad():
             v = float((F.binary_cross_entropy_with_logits(net(xva).squeeze(-1), yva, reduction="none") * wva).sum())
-        if v < best - 1e-5:
-            best, best_state, bad = v, {k: x.clone() for k, x in net.state_dict().items()}, 0
-        else:
-            bad += 1
-            if bad >= cfg.patience:
-                break
-    net.load_state_dict(best_state)
+        if best.update(v, epoch):
+            break
+    best.restore()
     with torch.no_grad():
         lp = net(t(pva)).squeeze(-1).numpy()
         lq = net(t(qva)).squeeze(-1).numpy()
     kl_pq, kl_qp = float(-lp.mean()), float(lq.mean())
     acc = 0.5 * float((lp < 0).mean()) + 0.5 * float((lq > 0).mean())
     return {"kl_pq": kl_pq, "kl_qp": kl_qp, "kl": kl_pq + kl_qp, "discriminator_accuracy": acc,
-            "heldout_loss": best}
+            "heldout_loss": best.loss}
 
 
 def state_action_samples(trajs: Trajectories) -> tuple[np.ndarray, np.ndarray]:
