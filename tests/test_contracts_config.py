@@ -63,14 +63,21 @@ def _resolve(verb: str, tmp: Path, extra: list[str]) -> tuple[type, dict] | None
     return record[0] if record else None
 
 
-def _leaves(cls, prefix: str = ""):
+def config_fields(cls, prefix: str = ""):
+    """(dotted key, type) of every leaf field of a config dataclass, sections flattened."""
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
         tp = hints[f.name]
         if isinstance(tp, type) and dataclasses.is_dataclass(tp):
-            yield from _leaves(tp, f"{prefix}{f.name}.")
+            yield from config_fields(tp, f"{prefix}{f.name}.")
         else:
-            yield f"{prefix}{f.name}"
+            yield f"{prefix}{f.name}", tp
+
+
+def config_class(verb: str, tmp: Path):
+    """The dataclass the verb resolves its config into, or None (no --set, or none resolved)."""
+    found = _resolve(verb, tmp, []) if _has(verb, "sets") else None
+    return found[0] if found else None
 
 
 def _get(raw: dict, key: str):
@@ -94,7 +101,7 @@ def _cases() -> list[tuple[str, str]]:
                 continue
             given = {p.name for p in _params(verb) if p.required}  # flags the sample argv gives
             given |= {a[2:].replace("-", "_") for a in EXTRA.get(verb, []) if a.startswith("--")}
-            out += [(verb, k) for k in _leaves(found[0]) if k.rsplit(".", 1)[-1] not in given]
+            out += [(verb, k) for k, _ in config_fields(found[0]) if k.rsplit(".", 1)[-1] not in given]
     return out
 
 

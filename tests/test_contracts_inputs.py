@@ -10,14 +10,13 @@ input is covered without new test code; a case that cannot apply is listed in `N
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
-import typing
 from pathlib import Path
 
 import pytest
 from test_contracts_cli import VERBS, _argv, _has, _is_path, _one_line, _params
+from test_contracts_config import config_class, config_fields
 
 import hrirobust
 
@@ -39,41 +38,9 @@ NOT_APPLICABLE: dict[tuple[str, str], str] = {
 NO_OUT_CASE = {("policy-train", "init"): "--init may be the --out (documented in-place continuation)"}
 
 
-def _config_class(verb: str, tmp: Path):
-    """The dataclass the verb resolves its config into, or None (no --set)."""
-    import hrirobust.core.config as C
-    from hrirobust.cli.main import run
-
-    if not _has(verb, "sets"):
-        return None
-    seen = []
-    real = C._merge
-
-    def spy(into, cls, layer, source, prefix=""):
-        if not prefix and not seen:
-            seen.append(cls)
-        return real(into, cls, layer, source, prefix)
-
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(C, "_merge", spy)
-        mp.chdir(tmp)
-        run(_argv(verb, tmp) + ["--set", "zz_probe=1"])
-    return seen[0] if seen else None
-
-
-def _fields(cls, prefix: str = ""):
-    hints = typing.get_type_hints(cls)
-    for f in dataclasses.fields(cls):
-        tp = hints[f.name]
-        if isinstance(tp, type) and dataclasses.is_dataclass(tp):
-            yield from _fields(tp, f"{prefix}{f.name}.")
-        else:
-            yield f"{prefix}{f.name}", tp
-
-
 def _config_inputs(cls) -> list[str]:
     out = []
-    for key, tp in _fields(cls):
+    for key, tp in config_fields(cls):
         if key.rsplit(".", 1)[-1] in NOT_INPUTS:
             continue
         if "Path" in str(tp) or key.rsplit(".", 1)[-1] in INPUT_KEYS:
@@ -90,7 +57,7 @@ def _cases() -> list[tuple[str, str, str]]:
         for verb in VERBS:
             flags = [p.name for p in _params(verb) if p.name not in NOT_INPUTS and _is_path(verb, p)]
             cases += [(verb, "flag", n) for n in flags]
-            cls = _config_class(verb, Path(t))
+            cls = config_class(verb, Path(t))
             if cls is not None:
                 cases += [(verb, "set", k) for k in _config_inputs(cls)]
     return cases
