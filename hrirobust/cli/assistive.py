@@ -23,7 +23,7 @@ def _policy(spec: Optional[str], agent: str, single_agent_ok: bool = False):
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("human-cooptimize")
+    @app.command("human-cooptimize", rich_help_panel="Simulated humans", short_help="Co-train a human and a robot per population member.")
     def human_cooptimize(
         out: Out,
         population: Annotated[Optional[Path], Opt("--population", help="Population spec YAML (members, penalties, itch regions, seeds).")] = None,
@@ -60,7 +60,7 @@ def register(app: typer.Typer) -> None:
                              address=address, seed=seed, min_success=min_success, retries=retries, base_steps=base_steps)
         emit(cooptimize(cfg, out), fmt, title="human-cooptimize")
 
-    @app.command("render")
+    @app.command("render", rich_help_panel="Simulated humans", short_help="Render one episode offscreen to a .gif or .mp4.")
     def render(
         out: OutFile,
         env: Annotated[str, Opt("--env", help="Two-agent env id.")] = "hrirobust/ItchScratching-v0",
@@ -98,7 +98,7 @@ def register(app: typer.Typer) -> None:
         emit(render_episode(env, r, h, out, seed=seed or 0, steps=steps, width=width, height=height,
                             env_kwargs=env_kwargs), fmt, title="render")
 
-    @app.command("pair-rollout")
+    @app.command("pair-rollout", rich_help_panel="Simulated humans", short_help="Roll a robot and a human out together.")
     def pair_rollout(
         out: Out,
         robot: Annotated[str, Opt("--robot", help="Robot policy artifact, POPULATION#member (its co-optimised robot), or static.", show_default=False)],

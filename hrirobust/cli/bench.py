@@ -22,7 +22,7 @@ def register(app: typer.Typer) -> None:
         return
     listing = "; ".join(f"{n}: {m.DESCRIPTION}" for n, m in benches.items())
 
-    @app.command("bench", help=f"Run a benchmark against its peer in the same run. Benchmarks: {listing}."
+    @app.command("bench", rich_help_panel="Glue", help=f"Run a benchmark against its peer in the same run. Benchmarks: {listing}."
                  "\n\nExample: hrirobust bench ppo --quick --json")
     def bench(
         name: Annotated[str, typer.Argument(help=f"One of: {', '.join(benches)}.", show_default=False)],

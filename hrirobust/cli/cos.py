@@ -59,7 +59,7 @@ def _generation_table(records, title=None):
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("cos-generate")
+    @app.command("cos-generate", rich_help_panel="Context steering", short_help="Generate text with context steering.")
     def cos_generate(
         context: Context = None,
         contrast: Contrast = None,
@@ -117,7 +117,7 @@ def register(app: typer.Typer) -> None:
         elif cfg.out is not None:
             console(stderr=True).print(f"wrote {len(records)} generations to {cfg.out}")
 
-    @app.command("cos-infer")
+    @app.command("cos-infer", rich_help_panel="Context steering", short_help="Infer how strongly a context shaped a text.")
     def cos_infer(
         context: Context = None,
         contrast: Contrast = None,
@@ -159,7 +159,7 @@ def register(app: typer.Typer) -> None:
         if fmt == "human" and cfg.out is not None:
             console(stderr=True).print(f"wrote {cfg.out} (posterior.csv, summary.jsonl, posterior.png)")
 
-    @app.command("cos-classify")
+    @app.command("cos-classify", rich_help_panel="Context steering", short_help="Classify the intent behind a text.")
     def cos_classify(
         contexts: Annotated[Optional[str], typer.Option(
             "--contexts", help='Candidate contexts: a file with one per line, or "C1|C2|...".')] = None,
@@ -205,7 +205,7 @@ def register(app: typer.Typer) -> None:
         if "accuracy" in summary:
             emit({"accuracy": summary["accuracy"], "texts": summary["texts"]}, "human")
 
-    @app.command("cos-mcq")
+    @app.command("cos-mcq", rich_help_panel="Context steering", short_help="Answer multiple-choice questions under CoS.")
     def cos_mcq(
         input: Annotated[Optional[Path], typer.Option(
             "--input", help="BBQ-format JSONL (see hrirobust/cos/data/bbq_example.jsonl), or "

@@ -42,7 +42,7 @@ def collect_info() -> dict:
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("info")
+    @app.command("info", rich_help_panel="Glue", short_help="Show versions, threads, default LLM and Ray status.")
     def info(fmt: Format = "human") -> None:
         """Show versions of torch, MuJoCo, gymnasium and transformers, threads, and whether the
         default LLM and Ray are available.

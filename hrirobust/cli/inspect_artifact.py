@@ -14,7 +14,7 @@ ORDER = 88
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("inspect")
+    @app.command("inspect", rich_help_panel="Glue", short_help="Show an artifact's manifest, files and metrics.")
     def inspect(
         path: Annotated[Path, typer.Argument(help="Artifact directory.", show_default=False)],
         kind: Annotated[Optional[str], typer.Option("--kind", help="Fail unless the artifact is of this kind.")] = None,

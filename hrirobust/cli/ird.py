@@ -21,7 +21,7 @@ Candidates = Annotated[Optional[int], typer.Option("--candidates", help="Candida
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("ird-propose")
+    @app.command("ird-propose", rich_help_panel="Assisted reward design", short_help="Update the reward belief and propose an environment.")
     def ird_propose(
         history: Annotated[Path, typer.Option("--history", help="Design history YAML (mode, designs: env + weights).")],
         out: Out,
@@ -83,7 +83,7 @@ def register(app: typer.Typer) -> None:
         emit({"out": str(out), "designs": len(state.history.designs), "history": str(saved),
               "rounds": str(rounds_dir)}, fmt)
 
-    @app.command("ird-experiment")
+    @app.command("ird-experiment", rich_help_panel="Assisted reward design", short_help="Run the simulated-designer experiment (thesis §4.3).")
     def ird_experiment(
         out: Out,
         methods: Annotated[Optional[str], typer.Option("--methods", help="Comma-separated: infogain,random,difficulty.")] = None,
@@ -129,7 +129,7 @@ def register(app: typer.Typer) -> None:
             if tests:
                 emit_rows(tests, fmt, title="infogain against the baselines (paired over seeds)")
 
-    @app.command("ird-render")
+    @app.command("ird-render", rich_help_panel="Assisted reward design", short_help="Plan an environment for given weights and draw it.")
     def ird_render(
         env: Annotated[Path, typer.Option("--env", help="YAML with an 'env' mapping (a proposal.yaml or a history entry).")],
         out: OutFile,

@@ -58,7 +58,7 @@ def bind(host: str, port: int) -> socket.socket:
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("ird-serve")
+    @app.command("ird-serve", rich_help_panel="Assisted reward design", short_help="Run the design loop as a local web page.")
     def ird_serve(
         history: Annotated[Path, typer.Option("--history", help="Design history YAML (mode, designs: env + weights); every accepted answer is appended to it.")],
         out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Output artifact directory of the latest proposal (default: the history's name with .proposal); every round is kept in OUT.rounds/.")] = None,

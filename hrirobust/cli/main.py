@@ -15,6 +15,7 @@ import traceback
 from typing import Optional
 
 import typer
+from typer.core import TyperGroup
 
 import hrirobust
 from hrirobust.cli import _click as click
@@ -30,6 +31,38 @@ HELP = (
 )
 
 
+# The verb groups of `--help`, in the README's order; each verb names its own with typer's
+# `rich_help_panel` (a test checks that every verb has one of these).
+PANELS = (
+    "RL engine", "Preference learning", "Assisted reward design", "Simulated humans", "PALM",
+    "RIGID", "Context steering", "Glue",
+)
+
+
+class PanelGroup(TyperGroup):
+    """Plain-text help that still lists the verbs under their `rich_help_panel`.
+
+    typer draws panels only through rich (`rich_markup_mode` set); the app keeps
+    `rich_markup_mode=None` so help stays plain text (greppable, the same in man pages, no markup
+    read out of `[...]` in help strings), and this class groups the command list instead.
+    """
+
+    def format_commands(self, ctx, formatter) -> None:
+        commands = [(n, self.get_command(ctx, n)) for n in self.list_commands(ctx)]
+        commands = [(n, c) for n, c in commands if c is not None and not c.hidden]
+        if not commands:
+            return
+        width = max(len(n) for n, _ in commands)
+        limit = formatter.width - 6 - width
+        panels: dict[str, list[tuple[str, str]]] = {}
+        for name, cmd in commands:
+            panel = getattr(cmd, "rich_help_panel", None) or "Commands"
+            panels.setdefault(panel, []).append((name.ljust(width), cmd.get_short_help_str(limit)))
+        for panel in [p for p in PANELS if p in panels] + [p for p in panels if p not in PANELS]:
+            with formatter.section(panel):
+                formatter.write_dl(panels[panel])
+
+
 def _version(value: bool) -> None:
     if value:
         typer.echo(f"hrirobust {hrirobust.__version__}")
@@ -39,7 +72,7 @@ def _version(value: bool) -> None:
 def build_app() -> typer.Typer:
     """The typer app with every verb group under `hrirobust.cli` registered."""
     app = typer.Typer(
-        name="hrirobust", help=HELP, no_args_is_help=True, add_completion=False,
+        name="hrirobust", help=HELP, no_args_is_help=True, add_completion=False, cls=PanelGroup,
         pretty_exceptions_enable=False, rich_markup_mode=None,
         context_settings={"help_option_names": ["-h", "--help"]},
     )
@@ -75,7 +108,7 @@ def run(argv: list[str] | None = None) -> int:
     debug = os.environ.get("HRIROBUST_DEBUG", "") not in ("", "0")
     argv = sys.argv[1:] if argv is None else argv
     fmt = argv[argv.index("--format") + 1] if "--format" in argv[:-1] else "human"
-    install_progress(fmt)  # rich bars on a terminal only, never for --format json
+    install_progress(fmt)  # rich bars on a terminal, plain periodic lines on stderr otherwise
     try:
         command = typer.main.get_command(build_app())
         guard_all(command)  # value and output checks, writer locks: before any verb's work

@@ -46,6 +46,14 @@ def _options_section(cmd, ctx) -> list[str]:
     return out
 
 
+def _panel_rank(cmd) -> int:
+    """Where a verb's `--help` panel comes (the order of `main.PANELS`); unpanelled verbs last."""
+    from hrirobust.cli.main import PANELS
+
+    panel = getattr(cmd, "rich_help_panel", None)
+    return PANELS.index(panel) if panel in PANELS else len(PANELS)
+
+
 def render_page(path: list[str], cmd, ctx) -> str:
     title = "-".join(path).upper()
     full = " ".join(path)
@@ -69,7 +77,11 @@ def render_page(path: list[str], cmd, ctx) -> str:
         subs = [(n, s) for n, s in subs if s is not None and not getattr(s, "hidden", False)]
         if subs:
             lines.append(".SH COMMANDS")
-            for n, s in subs:
+            panel = None
+            for n, s in sorted(subs, key=lambda ns: _panel_rank(ns[1])):
+                if isinstance(getattr(s, "rich_help_panel", None), str) and s.rich_help_panel != panel:
+                    panel = s.rich_help_panel
+                    lines.append(f".SS {_esc(panel)}")
                 page = "-".join(path + [n])
                 lines += [".TP", f"\\fB{_esc(n)}\\fR", f"{_esc(s.get_short_help_str(limit=200))} See \\fB{_esc(page)}\\fR(1)."]
     if len(path) == 1:

@@ -1,9 +1,11 @@
-"""Printing results: rich tables for people, one JSON object for programs; progress bars."""
+"""Printing results: rich tables for people, one JSON object for programs; progress on stderr."""
 
 from __future__ import annotations
 
 import json
+import os
 import sys
+import time
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -106,7 +108,70 @@ class RichReporter(progress.Reporter):
         return _T()
 
 
+def _duration(seconds: float) -> str:
+    m, s = divmod(int(seconds), 60)
+    h, m = divmod(m, 60)
+    return f"{h}h{m:02d}m{s:02d}s" if h else f"{m}m{s:02d}s" if m else f"{s}s"
+
+
+class LineReporter(progress.Reporter):
+    """Plain progress lines on stderr, for logs (stderr not a terminal, or `--format json`).
+
+    A task stays silent for its first `every` seconds, so short runs print nothing (and an error
+    stays one line); after that it prints at most one line per `every` seconds as it advances,
+    and a last line when it ends. `HRIROBUST_PROGRESS_EVERY` sets `every` (seconds, default 10).
+    """
+
+    def __init__(self, every: float | None = None, stream=None, clock=time.monotonic):
+        if every is None:
+            try:
+                every = float(os.environ.get("HRIROBUST_PROGRESS_EVERY", "10"))
+            except ValueError:
+                every = 10.0
+        self.every, self._stream, self._clock = every, stream, clock
+
+    def _write(self, line: str) -> None:
+        stream = self._stream or sys.stderr
+        stream.write(f"hrirobust: {line}\n")
+        stream.flush()
+
+    def task(self, description: str, total: float | None = None) -> progress.Task:
+        reporter, start = self, self._clock()
+
+        class _T(progress.Task):
+            done, last, spoke, info = 0.0, start, False, ""
+
+            def _line(self, now: float, end: bool = False) -> str:
+                count = f"{self.done:.0f}/{total:.0f} ({100 * self.done / total:.0f}%)" if total else f"{self.done:.0f}"
+                line = f"{description}: {count}, {_duration(now - start)} elapsed"
+                if total and not end and self.done:
+                    line += f", about {_duration((now - start) * (total - self.done) / self.done)} left"
+                return line + (", done" if end else "") + (f", {self.info}" if self.info else "")
+
+            def advance(self, n: float = 1, **fields: Any) -> None:
+                self.done += n
+                if fields:
+                    self.info = " ".join(f"{k}={_fmt(v)}" for k, v in fields.items())
+                now = reporter._clock()
+                if now - self.last >= reporter.every:
+                    self.last, self.spoke = now, True
+                    reporter._write(self._line(now))
+
+            def close(self) -> None:
+                now = reporter._clock()
+                if self.spoke or now - start >= reporter.every:
+                    reporter._write(self._line(now, end=True))
+
+        return _T()
+
+
 def install_progress(fmt: str = "human") -> None:
-    """Show progress bars when stderr is a terminal and output is for people."""
+    """Progress bars when stderr is a terminal and output is for people; plain lines otherwise.
+
+    stdout stays the result alone (one JSON document with `--format json`); progress only ever
+    goes to stderr.
+    """
     if fmt == "human" and sys.stderr.isatty():
         progress.set_reporter(RichReporter())
+    else:
+        progress.set_reporter(LineReporter())

@@ -58,7 +58,7 @@ def _member(spec: str):
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("palm-train")
+    @app.command("palm-train", rich_help_panel="PALM", short_help="Train a robot on a population's training humans.")
     def palm_train(
         out: Out,
         population: Annotated[Optional[Path], Opt("--population", help="Population artifact (human-cooptimize --out); training humans come from its --split.")] = None,
@@ -95,7 +95,7 @@ def register(app: typer.Typer) -> None:
         res.pop("policy", None)
         emit(res, fmt, title="palm-train")
 
-    @app.command("palm-adapt")
+    @app.command("palm-adapt", rich_help_panel="PALM", short_help="Adapt a PALM robot to a new human at test time.")
     def palm_adapt(
         out: Out,
         model: ModelDir,
@@ -140,7 +140,7 @@ def register(app: typer.Typer) -> None:
         emit({"out": str(out), **{k: v for k, v in report.items() if k != "heldout_loss"},
               "heldout_loss": min(report["heldout_loss"])}, fmt, title="palm-adapt")
 
-    @app.command("palm-eval")
+    @app.command("palm-eval", rich_help_panel="PALM", short_help="Evaluate a robot's normalised reward per human.")
     def palm_eval(
         out: OutFile,
         model: ModelDir,
@@ -205,7 +205,7 @@ def register(app: typer.Typer) -> None:
                 f.write(to_csv([{k: v for k, v in r.items() if k not in ("latents", "adapt")} for r in rows]))
         emit({"out": str(out), "label": label, "split": split, **summary}, fmt, title="palm-eval")
 
-    @app.command("palm-table")
+    @app.command("palm-table", rich_help_panel="PALM", short_help="Tabulate palm-eval results as thesis Table 5.1.")
     def palm_table(
         out: OutFile,
         evals: Annotated[list[Path], Opt("--eval", help="palm-eval JSON files (repeat; train and test splits, every seed).", show_default=False)],
@@ -230,7 +230,7 @@ def register(app: typer.Typer) -> None:
             f.write(table_markdown(rows, title) if suffix == ".md" else json.dumps(rows, indent=1) + "\n")
         emit_rows(rows, fmt, title="palm-table")
 
-    @app.command("palm-plot")
+    @app.command("palm-plot", rich_help_panel="PALM", short_help="Draw a model's latent space (a 2-D PCA).")
     def palm_plot(
         out: OutFile,
         evals: Annotated[list[Path], Opt("--eval", help="palm-eval JSON files of one model (its train and test splits).", show_default=False)],

@@ -43,7 +43,7 @@ def _load_reward(reward: str | None, env_id: str):
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("policy-train")
+    @app.command("policy-train", rich_help_panel="RL engine", short_help="Train a policy with PPO on a true or learned reward.")
     def policy_train(
         out: Out,
         env: Annotated[Optional[str], typer.Option("--env", help="Env id, e.g. hrirobust/Reacher-v0.")] = None,
@@ -76,7 +76,7 @@ def register(app: typer.Typer) -> None:
         summary = train_policy(cfg, out, fresh=fresh, reward_fn=reward_fn)
         emit({"out": str(out), **summary}, fmt, title="policy-train")
 
-    @app.command("policy-eval")
+    @app.command("policy-eval", rich_help_panel="RL engine", short_help="Evaluate a policy's return and success rate.")
     def policy_eval(
         policy: PolicyDir,
         episodes: Episodes = 100,
@@ -112,7 +112,7 @@ def register(app: typer.Typer) -> None:
                 f.write(json.dumps(row, indent=2) + "\n" if out.suffix.lower() == ".json" else to_csv([row]))
         emit(row, fmt, title="policy-eval")
 
-    @app.command("policy-rollout")
+    @app.command("policy-rollout", rich_help_panel="RL engine", short_help="Roll a policy out with noise into trajectories.")
     def policy_rollout(
         policy: PolicyDir,
         out: Out,

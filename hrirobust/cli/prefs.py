@@ -16,7 +16,7 @@ Opt = typer.Option
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("prefs-generate")
+    @app.command("prefs-generate", rich_help_panel="Preference learning", short_help="Label noisy expert rollouts with a simulated teacher.")
     def prefs_generate(
         out: Out,
         env: Annotated[Optional[str], Opt("--env", help="Env id (default: the --policy's env, else hrirobust/Reacher-v0).")] = None,

@@ -25,9 +25,9 @@ VarSets = Annotated[
 def register(app: typer.Typer) -> None:
     group = typer.Typer(help="Run and inspect recipes: YAML pipelines of hrirobust verbs.",
                         no_args_is_help=True)
-    app.add_typer(group, name="recipe")
+    app.add_typer(group, name="recipe", rich_help_panel="Glue", short_help="Run and inspect recipes (YAML pipelines of verbs).")
 
-    @group.command("run")
+    @group.command("run", short_help="Run a recipe's steps, skipping unchanged ones.")
     def run(
         file: RecipeFile,
         sets: VarSets = None,
@@ -93,7 +93,7 @@ def register(app: typer.Typer) -> None:
                 err.print(f"[bold red]{len(failed)} step(s) did not complete: {escape(', '.join(failed))}[/]")
             raise typer.Exit(1)
 
-    @group.command("show")
+    @group.command("show", short_help="Show a recipe's DAG and which steps are up to date.")
     def show(file: RecipeFile, sets: VarSets = None, fmt: Format = "human") -> None:
         """Show the recipe's DAG (each step and what it depends on) and which steps are up to
         date.

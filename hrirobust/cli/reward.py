@@ -17,7 +17,7 @@ Opt = typer.Option
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("reward-fit")
+    @app.command("reward-fit", rich_help_panel="Preference learning", short_help="Fit a Bradley-Terry reward to preferences.")
     def reward_fit(
         out: Out,
         prefs: Annotated[Path, Opt("--prefs", help="Preference dataset (prefs-generate).")],
@@ -82,7 +82,7 @@ def register(app: typer.Typer) -> None:
               "schedule": res.meta["schedule"], "inputs": res.meta["inputs"],
               **{k: (round(v, 4) if isinstance(v, float) else v) for k, v in res.metrics.items()}}, fmt)
 
-    @app.command("reward-eval")
+    @app.command("reward-eval", rich_help_panel="Preference learning", short_help="Score learned rewards: accuracy, EPIC, KL, saliency.")
     def reward_eval(
         mode: Annotated[str, typer.Argument(help="accuracy, epic, kl, saliency or returns.", show_default=False)],
         reward: Annotated[Optional[list[str]], Opt("--reward", help="Reward artifact (epic: two; 'true' is the env's true reward).")] = None,
@@ -119,7 +119,7 @@ def register(app: typer.Typer) -> None:
                           trajectories=trajectories or [], out=out)
         emit(result, fmt, title=f"reward-eval {mode}")
 
-    @app.command("reward-table")
+    @app.command("reward-table", rich_help_panel="Preference learning", short_help="Tabulate reward-eval artifacts as thesis Table 3.1.")
     def reward_table(
         eval_dirs: Annotated[list[Path], Opt("--eval", help="reward-eval artifacts, or folders of them (repeatable).")],
         out: Annotated[Optional[Path], Opt("--out", "-o", help="Also write the markdown to this file.")] = None,
@@ -142,7 +142,7 @@ def register(app: typer.Typer) -> None:
         else:
             typer.echo(text, nl=False)
 
-    @app.command("reward-iterate")
+    @app.command("reward-iterate", rich_help_panel="Preference learning", short_help="Iterate preferences, reward and policy (thesis §3.6).")
     def reward_iterate(
         out: Out,
         prefs: Annotated[Path, Opt("--prefs", help="The offline preference set (prefs-generate).")],

@@ -13,7 +13,7 @@ from hrirobust.cli.options import ConfigFile, Format, Out, OutFile, Seed, Sets
 from hrirobust.cli.output import check_format, emit, install_progress
 from hrirobust.core.errors import UsageError
 
-ORDER = 46
+ORDER = 47
 
 Opt = typer.Option
 Robot = Annotated[str, Opt("--robot", help="Robot policy artifact (rigid-personalize --out, or a single-agent policy), or POPULATION#member for its co-optimised robot.", show_default=False)]
@@ -59,7 +59,7 @@ def _inputs(*specs) -> list[str]:
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("rigid-adversary")
+    @app.command("rigid-adversary", rich_help_panel="RIGID", short_help="Train one natural adversarial human against a robot.")
     def rigid_adversary(
         out: Out,
         robot: Robot,
@@ -99,7 +99,7 @@ def register(app: typer.Typer) -> None:
         emit({"out": str(out), **{k: v for k, v in res["metrics"].items() if k != "return_range"}}, fmt,
              title="rigid-adversary")
 
-    @app.command("rigid-frontier")
+    @app.command("rigid-frontier", rich_help_panel="RIGID", short_help="Compute a robot's natural-adversarial frontier.")
     def rigid_frontier(
         out: Out,
         robot: Robot,
@@ -144,7 +144,7 @@ def register(app: typer.Typer) -> None:
         log = None if fmt == "json" else (lambda s: typer.echo(s, err=True))
         emit(run_frontier(robot, human, str(canonical), cfg, out, init=init, log=log), fmt, title="rigid-frontier")
 
-    @app.command("rigid-personalize")
+    @app.command("rigid-personalize", rich_help_panel="RIGID", short_help="Train a personalised robot for given humans.")
     def rigid_personalize(
         out: Out,
         human: Annotated[list[str], Opt("--human", help="Synthetic human POPULATION#member (repeat for Gleave et al.: one robot with several humans drawn per episode).", show_default=False)],
@@ -192,7 +192,7 @@ def register(app: typer.Typer) -> None:
                    inputs=_inputs(*human, expert), meta={"method": "gleave" if len(human) > 1 else "vanilla"})
         emit({"out": str(out), "env": env_id, **res["metrics"]}, fmt, title="rigid-personalize")
 
-    @app.command("rigid-robustify")
+    @app.command("rigid-robustify", rich_help_panel="RIGID", short_help="Retrain a robot against its frontier (Robust GT).")
     def rigid_robustify(
         out: Out,
         robot: Robot,
@@ -255,7 +255,7 @@ def register(app: typer.Typer) -> None:
                    inputs=_inputs(robot, human, frontier, expert), meta={"method": "robust-gt"})
         emit({"out": str(out), "adversaries": len(advs), **res["metrics"]}, fmt, title="rigid-robustify")
 
-    @app.command("rigid-compare")
+    @app.command("rigid-compare", rich_help_panel="RIGID", short_help="Tabulate and overlay frontiers (thesis Fig. 6.10).")
     def rigid_compare(
         out: OutFile,
         frontier: Annotated[list[str], Opt("--frontier", help="NAME=FRONTIER_DIR (repeat): one per method; the robot's success is read from the frontier's robot artifact.", show_default=False)],

@@ -10,13 +10,13 @@ import typer
 from hrirobust.cli.options import ConfigFile, Format, Out, Seed, Sets
 from hrirobust.cli.output import check_format, emit
 
-ORDER = 60
+ORDER = 46
 
 Opt = typer.Option
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("rigid-naturalness")
+    @app.command("rigid-naturalness", rich_help_panel="RIGID", short_help="Train and score a naturalness measure.")
     def rigid_naturalness(
         out: Out,
         canonical: Annotated[Path, Opt("--canonical", help="Canonical pair-trajectories artifact (pair-rollout of the synthetic human with its robot).", show_default=False)],

@@ -1,7 +1,8 @@
 """Progress reporting without a UI dependency.
 
 Library code calls `task(description, total)` and `advance()`; by default nothing is shown.
-The CLI installs a rich-based reporter when stderr is a terminal (`set_reporter`).
+The CLI installs a reporter (`set_reporter`): rich bars when stderr is a terminal and the output
+is for people, plain rate-limited lines on stderr otherwise (logs, `--format json`).
 """
 
 from __future__ import annotations
