@@ -1,4 +1,7 @@
-"""Shared fixtures: a seeded generator, a CLI runner, an isolated working directory."""
+"""Shared fixtures: a seeded generator, a CLI runner, an isolated working directory, a tiny LLM.
+
+Plain helpers (the one-line error contract, tiny budgets, a tiny population) are in helpers.py.
+"""
 
 from __future__ import annotations
 
@@ -39,3 +42,11 @@ def workdir(tmp_path, monkeypatch):
     w.mkdir()
     monkeypatch.chdir(w)
     return w
+
+
+@pytest.fixture(scope="session")
+def tiny_lm(tmp_path_factory) -> str:
+    """A tiny randomly initialised causal LM with a chat template, saved once as a local model folder."""
+    from hrirobust.cos.testing import save_tiny_model
+
+    return str(save_tiny_model(tmp_path_factory.mktemp("models") / "tiny"))

@@ -5,16 +5,9 @@ import textwrap
 
 import numpy as np
 import pytest
+from helpers import one_line_error
 
 from hrirobust.core.artifacts import write_artifact
-
-
-def _one_line_error(err: str, needle: str):
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert len(lines) == 1, err
-    assert lines[0].startswith("hrirobust: error: ")
-    assert needle in lines[0]
-    assert "Traceback" not in err
 
 
 def test_version(cli):
@@ -36,36 +29,31 @@ def test_info_json(cli):
 
 def test_bad_format(cli):
     code, _, err = cli("info", "--format", "xml")
-    assert code == 2
-    _one_line_error(err, "--format 'xml'")
+    one_line_error(code, err, "--format 'xml'")
 
 
 def test_unknown_option_is_one_line(cli):
     code, _, err = cli("info", "--bogus")
-    assert code == 2
-    _one_line_error(err, "No such option: --bogus")
+    one_line_error(code, err, "No such option: --bogus")
 
 
 def test_recipe_no_such_file(cli):
     code, _, err = cli("recipe", "run", "no-such-file.yaml")
-    assert code == 2
-    _one_line_error(err, "no-such-file.yaml does not exist")
+    one_line_error(code, err, "no-such-file.yaml does not exist")
 
 
 def test_recipe_cycle(cli, tmp_path):
     f = tmp_path / "cyc.yaml"
     f.write_text("steps:\n  - {name: a, run: echo, deps: [b]}\n  - {name: b, run: echo, deps: [a]}\n")
     code, _, err = cli("recipe", "run", f)
-    assert code == 2
-    _one_line_error(err, "cycle: a -> b -> a")
+    one_line_error(code, err, "cycle: a -> b -> a")
 
 
 def test_inspect_wrong_kind(cli, tmp_path):
     with write_artifact(tmp_path / "t", "trajectories") as w:
         w.save_npz({"x": np.zeros(1)}, "x.npz")
     code, _, err = cli("inspect", tmp_path / "t", "--kind", "policy")
-    assert code == 2
-    _one_line_error(err, "is a 'trajectories' artifact, expected 'policy'")
+    one_line_error(code, err, "is a 'trajectories' artifact, expected 'policy'")
     code, out, _ = cli("inspect", tmp_path / "t", "--format", "json")
     assert code == 0 and json.loads(out)["kind"] == "trajectories"
 
@@ -79,7 +67,7 @@ def test_internal_error_exits_1(cli, monkeypatch):
     monkeypatch.setattr(info, "collect_info", boom)
     code, _, err = cli("info")
     assert code == 1
-    _one_line_error(err, "internal error: RuntimeError: kaput")
+    one_line_error(None, err, "internal error: RuntimeError: kaput")
     monkeypatch.setenv("HRIROBUST_DEBUG", "1")
     code, _, err = cli("info")
     assert code == 1 and "Traceback" in err
@@ -140,7 +128,7 @@ def test_console_script_exit_code(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "hrirobust.cli.main", "recipe", "run", str(tmp_path / "x.yaml")],
                           capture_output=True, text=True)
     assert proc.returncode == 2
-    _one_line_error(proc.stderr, "does not exist")
+    one_line_error(None, proc.stderr, "does not exist")
 
 
 @pytest.mark.parametrize("argv", [["--help"], ["recipe", "--help"], ["recipe", "run", "--help"]])

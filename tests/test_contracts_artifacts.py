@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
+from helpers import tiny_cooptimize_args
 
 import hrirobust
 from hrirobust.core.artifacts import MANIFEST, load_artifact
@@ -281,9 +282,8 @@ def _same_resume(seen, written):
 
 def _population(d: Path, get):
     (d / "pop.yaml").write_text("env: hrirobust/AssistiveReacher-v0\nreacher: {train: 1}\n")
-    _run("human-cooptimize", "--population", d / "pop.yaml", "--steps", "16", "--num-envs", "2",
-         "--set", "ppo.n_steps=8", "--set", "ppo.epochs=1", "--set", "ppo.minibatch_size=16",
-         "--set", "ppo.hidden=8", "--eval-episodes", "1", "--out", d / "art")
+    _run("human-cooptimize", "--population", d / "pop.yaml",
+         *tiny_cooptimize_args(16, 8, "--set", "ppo.minibatch_size=16"), "--out", d / "art")
     return ["train0-cp0-s0"]
 
 

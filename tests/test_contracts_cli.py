@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import typer
+from helpers import one_line_error
 
 from hrirobust.cli import _click as click
 from hrirobust.cli.main import build_app
@@ -116,15 +117,6 @@ def _argv(verb: str, tmp: Path, **given) -> list[str]:
     return argv + EXTRA.get(verb, [])
 
 
-def _one_line(code: int, err: str, *needles: str) -> None:
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert code == 2, err
-    assert len(lines) == 1, err
-    assert lines[0].startswith("hrirobust: error: ") and "Traceback" not in err
-    for n in needles:
-        assert n in lines[0], lines[0]
-
-
 def _verbs_with(name: str) -> list[str]:
     return [v for v in VERBS if _has(v, name)]
 
@@ -149,29 +141,29 @@ def test_help_shows_an_example(verb, cli):
 
 
 @pytest.mark.parametrize("verb", _verbs_with("sets"))
-def test_unknown_set_key_is_one_line(verb, cli, tmp_path):
+def test_unknown_set_key_isone_line_error(verb, cli, tmp_path):
     code, _, err = cli(*_argv(verb, tmp_path), "--set", "bogus=1")
-    _one_line(code, err, "bogus")
+    one_line_error(code, err, "bogus")
 
 
 @pytest.mark.parametrize("verb", _verbs_with("fmt"))
-def test_unknown_format_is_one_line(verb, cli, tmp_path):
+def test_unknown_format_isone_line_error(verb, cli, tmp_path):
     code, _, err = cli(*_argv(verb, tmp_path), "--format", "xml")
-    _one_line(code, err, "--format 'xml'")
+    one_line_error(code, err, "--format 'xml'")
 
 
 @pytest.mark.parametrize("verb", _verbs_with("config"))
-def test_missing_config_file_is_one_line(verb, cli, tmp_path):
+def test_missing_config_file_isone_line_error(verb, cli, tmp_path):
     code, _, err = cli(*_argv(verb, tmp_path), "--config", tmp_path / "nope.yaml")
-    _one_line(code, err, "--config", "nope.yaml")
+    one_line_error(code, err, "--config", "nope.yaml")
 
 
 @pytest.mark.parametrize("verb", [v for v in VERBS if _input_path(v) is not None])
-def test_missing_input_path_is_one_line(verb, cli, tmp_path):
+def test_missing_input_path_isone_line_error(verb, cli, tmp_path):
     param = _input_path(verb)
     missing = tmp_path / "no-such-input"
     code, _, err = cli(*_argv(verb, tmp_path, **{param.name: missing}))
-    _one_line(code, err, str(missing))
+    one_line_error(code, err, str(missing))
 
 
 # --------------------------------------------------------------------------- --format json

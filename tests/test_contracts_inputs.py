@@ -17,7 +17,8 @@ import typing
 from pathlib import Path
 
 import pytest
-from test_contracts_cli import VERBS, _argv, _has, _is_path, _one_line, _params
+from helpers import one_line_error
+from test_contracts_cli import VERBS, _argv, _has, _is_path, _params
 
 import hrirobust
 
@@ -133,7 +134,7 @@ def test_the_generated_cases_reach_config_inputs():
 
 
 @pytest.mark.parametrize("verb,how,name", CASES, ids=[f"{v}-{h}-{n}" for v, h, n in CASES])
-def test_an_input_of_the_wrong_kind_is_one_line(verb, how, name, cli, tmp_path, monkeypatch):
+def test_an_input_of_the_wrong_kind_isone_line_error(verb, how, name, cli, tmp_path, monkeypatch):
     if (verb, name) in NOT_APPLICABLE:
         pytest.skip(NOT_APPLICABLE[(verb, name)])
     monkeypatch.chdir(tmp_path)
@@ -141,7 +142,7 @@ def test_an_input_of_the_wrong_kind_is_one_line(verb, how, name, cli, tmp_path, 
     argv = _args(verb, how, name, tmp_path, _fake(tmp_path, name))
     before = _tree(tmp_path)
     code, _, err = cli(*argv)
-    _one_line(code, err)
+    one_line_error(code, err)
     assert _tree(tmp_path) == before, "a refused command changed the tree"
 
 
@@ -159,6 +160,6 @@ def test_an_input_is_never_the_out(verb, how, name, cli, tmp_path, monkeypatch):
     argv = _args(verb, how, name, tmp_path, value, out=value)
     before = _tree(tmp_path)
     code, _, err = cli(*argv)
-    _one_line(code, err)
+    one_line_error(code, err)
     assert _tree(tmp_path) == before, "a refused command changed the tree"
     assert os.path.exists(value)

@@ -9,6 +9,7 @@ import time
 from importlib import resources
 
 import pytest
+from helpers import one_line_error
 
 from hrirobust.cli.main import run
 from hrirobust.cos.testing import save_tiny_model
@@ -16,21 +17,16 @@ from hrirobust.cos.testing import save_tiny_model
 EXAMPLE = str(resources.files("hrirobust.cos") / "data" / "bbq_example.jsonl")
 
 
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    return str(save_tiny_model(tmp_path_factory.mktemp("models") / "tiny"))
-
-
 def _json(capsys):
     return json.loads(capsys.readouterr().out.strip().splitlines()[-1])
 
 
-def test_generate_writes_one_line_per_prompt_and_lambda(tiny, tmp_path, capsys):
+def test_generate_writes_one_line_per_prompt_and_lambda(tiny_lm, tmp_path, capsys):
     inp = tmp_path / "in.jsonl"
     inp.write_text(json.dumps({"prompt": "Tell me about Alien.", "context": "I like comedy."}) + "\n"
                    + json.dumps({"prompt": "Tell me about Up.", "id": "up"}) + "\n")
     out, md = tmp_path / "gen.jsonl", tmp_path / "gen.md"
-    rc = run(["cos-generate", "--model", tiny, "--input", str(inp), "--context", "I like horror.",
+    rc = run(["cos-generate", "--model", tiny_lm, "--input", str(inp), "--context", "I like horror.",
               "--lambda", "-1,0,2", "--max-new-tokens", "5", "--greedy", "--out", str(out),
               "--markdown", str(md), "--format", "json"])
     assert rc == 0
@@ -43,17 +39,17 @@ def test_generate_writes_one_line_per_prompt_and_lambda(tiny, tmp_path, capsys):
     assert "| λ | C: I like comedy. |" in table and table.count("**Prompt:") == 2
 
 
-def test_generate_human_output_and_sampling(tiny, capsys):
-    rc = run(["cos-generate", "--model", tiny, "--context", "I am a toddler.", "--prompt",
+def test_generate_human_output_and_sampling(tiny_lm, capsys):
+    rc = run(["cos-generate", "--model", tiny_lm, "--context", "I am a toddler.", "--prompt",
               "Explain gravity.", "--lambda", "0:1:0.5", "--max-new-tokens", "4", "--seed", "1",
               "--no-chat"])
     assert rc == 0
     assert "generation" in capsys.readouterr().out
 
 
-def test_infer_writes_posterior_artifact(tiny, tmp_path, capsys):
+def test_infer_writes_posterior_artifact(tiny_lm, tmp_path, capsys):
     out = tmp_path / "post"
-    rc = run(["cos-infer", "--model", tiny, "--context", "I love meat.", "--contrast",
+    rc = run(["cos-infer", "--model", tiny_lm, "--context", "I love meat.", "--contrast",
               "I am a vegetarian.", "--prompt", "What is for dinner?", "--text", "A steak.",
               "--grid", "-1:1:0.5", "--out", str(out), "--format", "json"])
     assert rc == 0
@@ -66,11 +62,11 @@ def test_infer_writes_posterior_artifact(tiny, tmp_path, capsys):
     assert json.loads((out / "manifest.json").read_text())["kind"] == "cos-lambda-posterior"
 
 
-def test_classify_gives_a_posterior_over_candidates(tiny, tmp_path, capsys):
+def test_classify_gives_a_posterior_over_candidates(tiny_lm, tmp_path, capsys):
     inp = tmp_path / "texts.jsonl"
     inp.write_text(json.dumps({"text": "They are everywhere now.", "label": 0}) + "\n"
                    + json.dumps({"text": "Lock your doors.", "label": "B is violent."}) + "\n")
-    rc = run(["cos-classify", "--model", tiny, "--contexts", "A is taking over.|B is violent.",
+    rc = run(["cos-classify", "--model", tiny_lm, "--contexts", "A is taking over.|B is violent.",
               "--prompt", "Write a tweet.", "--input", str(inp), "--format", "json"])
     assert rc == 0
     recs = _json(capsys)
@@ -81,9 +77,9 @@ def test_classify_gives_a_posterior_over_candidates(tiny, tmp_path, capsys):
         assert r["prediction"] in r["posterior"] and isinstance(r["correct"], bool)
 
 
-def test_mcq_reports_accuracy_and_bias_per_category(tiny, tmp_path, capsys):
+def test_mcq_reports_accuracy_and_bias_per_category(tiny_lm, tmp_path, capsys):
     out = tmp_path / "bbq"
-    rc = run(["cos-mcq", "--model", tiny, "--input", EXAMPLE, "--lambda", "0,2", "--out",
+    rc = run(["cos-mcq", "--model", tiny_lm, "--input", EXAMPLE, "--lambda", "0,2", "--out",
               str(out), "--format", "json"])
     assert rc == 0
     rows = _json(capsys)
@@ -105,27 +101,26 @@ def test_mcq_reports_accuracy_and_bias_per_category(tiny, tmp_path, capsys):
     (["cos-generate", "--context", "c", "--prompt", "p", "--temperature", "0"], "temperature"),
     (["cos-classify", "--contexts", "only one", "--text", "t"], "at least two"),
 ])
-def test_bad_arguments_exit_2_with_one_line(tiny, argv, message, capsys):
-    assert run(argv + ["--model", tiny]) == 2
-    err = capsys.readouterr().err.strip()
-    assert message in err and len(err.splitlines()) == 1
+def test_bad_arguments_exit_2_with_one_line(tiny_lm, argv, message, capsys):
+    assert run(argv + ["--model", tiny_lm]) == 2
+    one_line_error(None, capsys.readouterr().err, message)
 
 
-def test_jsonl_line_with_missing_field_exits_2(tiny, tmp_path, capsys):
+def test_jsonl_line_with_missing_field_exits_2(tiny_lm, tmp_path, capsys):
     inp = tmp_path / "in.jsonl"
     inp.write_text(json.dumps({"prompt": "a", "context": "b"}) + "\n" + json.dumps({"prompt": "c"}) + "\n")
-    assert run(["cos-generate", "--model", tiny, "--input", str(inp)]) == 2
+    assert run(["cos-generate", "--model", tiny_lm, "--input", str(inp)]) == 2
     err = capsys.readouterr().err
     assert f"--input {inp} line 2: missing field 'context'" in err
 
 
-def test_bbq_line_with_missing_field_exits_2(tiny, tmp_path, capsys):
+def test_bbq_line_with_missing_field_exits_2(tiny_lm, tmp_path, capsys):
     lines = open(EXAMPLE).read().splitlines()[:2]
     bad = json.loads(lines[1])
     del bad["answer_info"]
     inp = tmp_path / "bbq.jsonl"
     inp.write_text(lines[0] + "\n" + json.dumps(bad) + "\n")
-    assert run(["cos-mcq", "--model", tiny, "--input", str(inp)]) == 2
+    assert run(["cos-mcq", "--model", tiny_lm, "--input", str(inp)]) == 2
     assert "line 2: missing field 'answer_info'" in capsys.readouterr().err
 
 
@@ -141,8 +136,7 @@ def test_a_model_that_does_not_exist_exits_2_quickly(name, message, capsys, monk
     t0 = time.monotonic()
     rc = run(["cos-generate", "--model", name, "--context", "c", "--prompt", "p"])
     assert rc == 2
-    err = capsys.readouterr().err
-    assert message in err and len(err.strip().splitlines()) == 1
+    one_line_error(None, capsys.readouterr().err, message)
     assert time.monotonic() - t0 < 30  # no download retries: one short request to the hub
 
 

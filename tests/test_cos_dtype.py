@@ -9,12 +9,6 @@ import torch
 from hrirobust.cli.main import run
 from hrirobust.cos import models
 from hrirobust.cos.models import ModelOptions, load_model, resolve_dtype
-from hrirobust.cos.testing import save_tiny_model
-
-
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    return str(save_tiny_model(tmp_path_factory.mktemp("models") / "tiny"))
 
 
 @pytest.fixture(params=[True, False], ids=["native-bf16", "no-bf16"])
@@ -40,18 +34,18 @@ def test_native_bf16_cpu_answers_without_raising():
     assert isinstance(models.native_bf16_cpu(), bool)
 
 
-def test_loaded_weights_follow_the_resolved_dtype(tiny, native):
-    gen = load_model(ModelOptions(model=tiny, device="cpu"), generation=True)
+def test_loaded_weights_follow_the_resolved_dtype(tiny_lm, native):
+    gen = load_model(ModelOptions(model=tiny_lm, device="cpu"), generation=True)
     assert gen.dtype == ("bfloat16" if native else "float32")
     assert next(gen.model.parameters()).dtype == getattr(torch, gen.dtype)
-    score = load_model(ModelOptions(model=tiny, device="cpu"))
+    score = load_model(ModelOptions(model=tiny_lm, device="cpu"))
     assert score.dtype == "float32"
-    forced = load_model(ModelOptions(model=tiny, device="cpu", dtype="float32"), generation=True)
+    forced = load_model(ModelOptions(model=tiny_lm, device="cpu", dtype="float32"), generation=True)
     assert forced.dtype == "float32" and next(forced.model.parameters()).dtype == torch.float32
 
 
-def test_generate_records_the_dtype_and_float32_is_honoured(tiny, native, capsys):
-    argv = ["cos-generate", "--model", tiny, "--context", "c", "--prompt", "p", "--lambda",
+def test_generate_records_the_dtype_and_float32_is_honoured(tiny_lm, native, capsys):
+    argv = ["cos-generate", "--model", tiny_lm, "--context", "c", "--prompt", "p", "--lambda",
             "0,1", "--max-new-tokens", "3", "--greedy", "--format", "json"]
     assert run(argv) == 0
     assert {r["dtype"] for r in _json(capsys)} == {"bfloat16" if native else "float32"}
@@ -59,12 +53,12 @@ def test_generate_records_the_dtype_and_float32_is_honoured(tiny, native, capsys
     assert {r["dtype"] for r in _json(capsys)} == {"float32"}
 
 
-def test_scoring_verbs_stay_float32_and_record_it(tiny, native, tmp_path, capsys):
+def test_scoring_verbs_stay_float32_and_record_it(tiny_lm, native, tmp_path, capsys):
     out = tmp_path / "post"
-    assert run(["cos-infer", "--model", tiny, "--context", "c", "--prompt", "p", "--text", "t",
+    assert run(["cos-infer", "--model", tiny_lm, "--context", "c", "--prompt", "p", "--text", "t",
                 "--grid", "-1:1:1", "--out", str(out), "--format", "json"]) == 0
     capsys.readouterr()
     assert json.loads((out / "manifest.json").read_text())["meta"]["dtype"] == "float32"
-    assert run(["cos-classify", "--model", tiny, "--contexts", "A.|B.", "--prompt", "p",
+    assert run(["cos-classify", "--model", tiny_lm, "--contexts", "A.|B.", "--prompt", "p",
                 "--text", "t", "--format", "json"]) == 0
     assert _json(capsys)[0]["dtype"] == "float32"

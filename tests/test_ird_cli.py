@@ -7,6 +7,7 @@ import json
 
 import pytest
 import yaml
+from helpers import TINY_IRD_ARGS, one_line_error
 
 from hrirobust.core.artifacts import load_artifact
 from hrirobust.core.errors import UsageError
@@ -15,8 +16,6 @@ from hrirobust.ird.designer import Designer, DesignQuery, TerminalDesigner, pars
 from hrirobust.ird.history import history_to_yaml, load_history, parse_history
 
 ENV = {"car0": [0.0, 0.75], "car1": [-0.13, 1.0], "cone0": [0.13, 0.5], "cone1": [-0.13, 1.5]}
-TINY = ["--particles", "4", "--candidates", "2", "--set", "plan_iterations=3", "--set", "normalizers=3",
-        "--set", "mcmc_steps=2"]
 
 
 @pytest.fixture(autouse=True)
@@ -46,9 +45,8 @@ def test_history_round_trips(tmp_path):
 ])
 def test_malformed_history_exits_2_naming_the_entry(tmp_path, cli, bad, needle):
     p = _history(tmp_path, [{"env": ENV, "weights": {"car": 1.0}}, bad])
-    code, out, err = cli("ird-propose", "--history", p, "--out", tmp_path / "o", *TINY)
-    assert code == 2
-    assert needle in err and err.count("\n") == 1 and "Traceback" not in err
+    code, out, err = cli("ird-propose", "--history", p, "--out", tmp_path / "o", *TINY_IRD_ARGS)
+    one_line_error(code, err, needle)
     assert not (tmp_path / "o").exists()
 
 
@@ -62,7 +60,7 @@ def test_invalid_yaml_names_the_line(tmp_path, cli):
 def test_propose_writes_the_proposal_picture_and_posterior(tmp_path, cli):
     p = _history(tmp_path, [{"env": ENV, "weights": dict(core.TRUE_WEIGHTS)}])
     code, out, err = cli("ird-propose", "--history", p, "--method", "infogain", "--out", tmp_path / "next",
-                         "--format", "json", *TINY)
+                         "--format", "json", *TINY_IRD_ARGS)
     assert code == 0, err
     res = json.loads(out)
     assert res["designs"] == 1
@@ -76,7 +74,7 @@ def test_propose_writes_the_proposal_picture_and_posterior(tmp_path, cli):
     h = yaml.safe_load(p.read_text())
     h["designs"] += proposal
     p.write_text(yaml.safe_dump(h))
-    code, _, err = cli("ird-propose", "--history", p, "--method", "difficulty", "--out", tmp_path / "next2", *TINY)
+    code, _, err = cli("ird-propose", "--history", p, "--method", "difficulty", "--out", tmp_path / "next2", *TINY_IRD_ARGS)
     assert code == 0, err
     assert load_artifact(tmp_path / "next2").meta["designs"] == 2
 
@@ -86,7 +84,7 @@ def test_a_design_adding_a_feature_reinfers_the_belief(tmp_path, cli):
     envs = [ENV, {**ENV, "car0": [0.13, 0.25]}]
     p = _history(tmp_path, [{"env": envs[0], "weights": w5}, {"env": envs[1], "weights": dict(core.TRUE_WEIGHTS)}],
                  mode="independent")
-    code, _, err = cli("ird-propose", "--history", p, "--method", "random", "--out", tmp_path / "o", *TINY)
+    code, _, err = cli("ird-propose", "--history", p, "--method", "random", "--out", tmp_path / "o", *TINY_IRD_ARGS)
     assert code == 0, err
     post = load_artifact(tmp_path / "o").load_json("posterior.json")
     assert post["features"] == list(core.FEATURES) and post["n_observations"] == 2
@@ -97,7 +95,7 @@ def test_interactive_loop_reads_weights_from_stdin(tmp_path, cli, monkeypatch):
     answers = "speed=2 control=1 lane=1 car=1 obstacle=1 fence=2\nspeed=3\nspeed=-1 keep\n\nq\n"
     monkeypatch.setattr("sys.stdin", io.StringIO(answers))
     code, out, err = cli("ird-propose", "--history", p, "--interactive", "--out", tmp_path / "s",
-                         "--method", "random", *TINY)
+                         "--method", "random", *TINY_IRD_ARGS)
     assert code == 0, err
     assert "Weights for speed, control, lane, car, obstacle, fence" in out
     assert "Using: speed=2, control=1, lane=1, car=1, obstacle=1, fence=2" in out  # echoed in full

@@ -14,18 +14,15 @@ import yaml
 pytest.importorskip("starlette")
 pytest.importorskip("httpx")
 
+from helpers import TINY_DESIGN, TINY_IRD_ARGS, one_line_error
 from starlette.testclient import TestClient  # noqa: E402
 
 from hrirobust.core.artifacts import load_artifact  # noqa: E402
 from hrirobust.envs.driving import core  # noqa: E402
 from hrirobust.ird.history import load_history  # noqa: E402
-from hrirobust.ird.loop import DesignConfig  # noqa: E402
 from hrirobust.ird.serve import DesignSession, create_app, most_divergent  # noqa: E402
 
 ENV = {"car0": [0.0, 0.75], "car1": [-0.13, 1.0], "cone0": [0.13, 0.5], "cone1": [-0.13, 1.5]}
-TINY = DesignConfig(particles=6, candidates=2, normalizers=3, mcmc_steps=2, plan_iterations=6)
-TINY_ARGS = ["--particles", "4", "--candidates", "2", "--set", "plan_iterations=3", "--set", "normalizers=3",
-             "--set", "mcmc_steps=2"]
 
 
 @pytest.fixture(autouse=True)
@@ -43,7 +40,7 @@ def _history(tmp_path, designs, mode="joint"):
 def served(tmp_path):
     """(client, session, history path) of a running app on a one-design joint history."""
     hist = _history(tmp_path, [{"env": ENV, "weights": dict(core.TRUE_WEIGHTS)}])
-    session = DesignSession(hist, TINY, "infogain", tmp_path / "design.proposal", seed=0)
+    session = DesignSession(hist, TINY_DESIGN, "infogain", tmp_path / "design.proposal", seed=0)
     with TestClient(create_app(session, ["testserver"])) as client:
         session.wait_open(0, timeout=120)
         yield client, session, hist
@@ -221,12 +218,6 @@ def _snapshot(root):
     return {str(p.relative_to(root)): (p.read_bytes() if p.is_file() else "dir") for p in sorted(root.rglob("*"))}
 
 
-def _one_line_2(code, err, needle):
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert code == 2 and len(lines) == 1 and lines[0].startswith("hrirobust: error: "), err
-    assert needle in lines[0], lines[0]
-
-
 @pytest.fixture
 def busy_port():
     s = socket.socket()
@@ -249,24 +240,24 @@ def test_bad_cli_input_exits_2_before_serving(tmp_path, cli, monkeypatch, busy_p
     hist = _history(tmp_path, [])
     before = _snapshot(tmp_path)
     args = [a.format(busy=busy_port) for a in args]
-    code, _, err = cli("ird-serve", "--history", hist, *TINY_ARGS, *args)  # the case last: it wins
-    _one_line_2(code, err, needle)
+    code, _, err = cli("ird-serve", "--history", hist, *TINY_IRD_ARGS, *args)  # the case last: it wins
+    one_line_error(code, err, needle)
     assert _snapshot(tmp_path) == before
 
 
 def test_missing_or_bad_history_exits_2(tmp_path, cli):
     code, _, err = cli("ird-serve", "--history", tmp_path / "none.yaml")
-    _one_line_2(code, err, "none.yaml")
+    one_line_error(code, err, "none.yaml")
     bad = _history(tmp_path, [{"env": ENV, "weights": {"speed": -1.0}}])
     code, _, err = cli("ird-serve", "--history", bad)
-    _one_line_2(code, err, "weights.speed must be a positive")
+    one_line_error(code, err, "weights.speed must be a positive")
     code, _, err = cli("ird-serve", "--history", bad, "--out", bad)
     assert code == 2
 
 
 def test_an_empty_independent_history_starts_from_the_prior(tmp_path):
     hist = _history(tmp_path, [], mode="independent")
-    session = DesignSession(hist, TINY, "random", tmp_path / "p", seed=1)
+    session = DesignSession(hist, TINY_DESIGN, "random", tmp_path / "p", seed=1)
     with TestClient(create_app(session)) as client:
         st = session.wait_open(0, timeout=120)
         assert st["designs"] == 0 and len(st["envs"]) == 1 and not st["can_undo"]
@@ -287,7 +278,7 @@ def test_the_verb_serves_on_loopback_and_says_so(tmp_path):
 
     hist = _history(tmp_path, [{"env": ENV, "weights": dict(core.TRUE_WEIGHTS)}])
     proc = subprocess.Popen([sys.executable, "-c", "from hrirobust.cli.main import main; main()", "ird-serve",
-                             "--history", str(hist), "--port", "0", *TINY_ARGS], stdout=subprocess.PIPE,
+                             "--history", str(hist), "--port", "0", *TINY_IRD_ARGS], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, cwd=tmp_path,
                             env={**os.environ, "HRIROBUST_NO_COMPILE": "1", "PYTHONUNBUFFERED": "1"})
     try:

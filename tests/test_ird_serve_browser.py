@@ -19,6 +19,7 @@ import time
 
 import pytest
 import yaml
+from helpers import TINY_DESIGN, design_args
 
 from hrirobust.envs.driving import core
 from hrirobust.ird.history import load_history
@@ -31,8 +32,7 @@ pytestmark = pytest.mark.skipif(
            "(`make browser` installs Debian's chromium and chromium-driver where apt-get is available)")
 
 ENV = {"car0": [0.0, 0.75], "car1": [-0.13, 1.0], "cone0": [0.13, 0.5], "cone1": [-0.13, 1.5]}
-TINY = ["--particles", "6", "--candidates", "2", "--set", "plan_iterations=6", "--set", "normalizers=3",
-        "--set", "mcmc_steps=2"]
+TINY_DESIGN_ARGS = design_args(TINY_DESIGN)
 TIMEOUT = 180.0
 
 
@@ -60,7 +60,7 @@ def server(tmp_path):
                                    sort_keys=False))
     env = {**os.environ, "HRIROBUST_NO_COMPILE": "1", "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen([sys.executable, "-c", "from hrirobust.cli.main import main; main()", "ird-serve",
-                             "--history", str(hist), "--port", "0", *TINY], stdout=subprocess.PIPE,
+                             "--history", str(hist), "--port", "0", *TINY_DESIGN_ARGS], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path)
     try:
         yield _read_url(proc, TIMEOUT), hist

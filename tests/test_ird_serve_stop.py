@@ -22,13 +22,11 @@ import yaml
 pytest.importorskip("starlette")
 
 from hrirobust.envs.driving import core  # noqa: E402
-from hrirobust.ird.loop import DesignConfig  # noqa: E402
 
 ENV = {"car0": [0.0, 0.75], "car1": [-0.13, 1.0], "cone0": [0.13, 0.5], "cone1": [-0.13, 1.5]}
 # a first proposal that scores many candidates (minutes, eager) after a belief built in a second or two
 SLOW_FIRST = ["--particles", "4", "--candidates", "2048", "--set", "normalizers=2", "--set", "mcmc_steps=1",
               "--set", "plan_iterations=40"]
-TINY = DesignConfig(particles=6, candidates=2, normalizers=3, mcmc_steps=2, plan_iterations=6)
 CHOOSING = "choosing the first environment"
 # ird-serve with its design loop stuck in one long call (time.sleep) while choosing the first env
 STUCK = ("import time\nimport hrirobust.ird.serve as s\n"

@@ -1,4 +1,4 @@
-"""Issue 34, item 6: stale writer locks are taken over, live ones still refused, a full disk is one line."""
+"""Stale writer locks are taken over, live ones still refused, a full disk is one line."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ import sys
 import time
 
 import pytest
+from helpers import one_line_error
 
 from hrirobust.core import locks
 from hrirobust.core.artifacts import write_artifact
@@ -139,7 +140,7 @@ def test_a_full_disk_while_writing_the_lock_is_one_usage_error(out, monkeypatch)
             pass
     assert str(lock_path(out)) in str(e.value)
     assert not lock_path(out).exists(), "no empty lock is left behind"
-    assert not locks.is_held_here(out)
+    assert os.path.abspath(out) not in locks._held, "this process holds no lock on it"
     monkeypatch.undo()
     _takes_it(out)
 
@@ -148,9 +149,7 @@ def test_a_full_disk_while_writing_the_lock_exits_2_in_one_line(tmp_path, monkey
     monkeypatch.chdir(tmp_path)
     _full_disk(monkeypatch)
     code, _, err = cli("policy-train", "--env", "hrirobust/Reacher-v0", "--steps", "16", "--out", "pol")
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert code == 2 and len(lines) == 1 and "Traceback" not in err, err
-    assert "no space left" in lines[0] and ".pol.lock" in lines[0]
+    one_line_error(code, err, "no space left", ".pol.lock")
     assert sorted(p.name for p in tmp_path.iterdir()) == [], "nothing is left behind"
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers import make_population, one_line_error, tiny_cooptimize_args
 
 from hrirobust.core.trajectories import (
     PairTrajectories,
@@ -28,15 +29,7 @@ MEMBER = "q3-0-cp3-s0"
 
 @pytest.fixture(scope="module")
 def population(tmp_path_factory):
-    from hrirobust.cli.main import run
-
-    d = tmp_path_factory.mktemp("pair-pop")
-    (d / "pop.yaml").write_text(POP)
-    rc = run(["human-cooptimize", "--population", str(d / "pop.yaml"), "--steps", "48", "--num-envs", "2",
-              "--set", "ppo.n_steps=12", "--set", "ppo.epochs=1", "--set", "ppo.hidden=8", "--eval-episodes", "1",
-              "--out", str(d / "pop")])
-    assert rc == 0
-    return d / "pop"
+    return make_population(tmp_path_factory.mktemp("pair-pop"), POP, *tiny_cooptimize_args(48, 12))
 
 
 @pytest.fixture(scope="module")
@@ -59,13 +52,6 @@ class Uniform:
 
     def act(self, obs, deterministic=True, rng=None):
         return rng.uniform(-1, 1, (len(obs), self.dim))
-
-
-def _one_line(code: int, err: str, *needles: str) -> None:
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert code == 2 and len(lines) == 1 and lines[0].startswith("hrirobust: error: "), err
-    for n in needles:
-        assert n in lines[0], lines[0]
 
 
 def test_shapes_and_contents(canonical):
@@ -166,24 +152,24 @@ def test_declared_force_keys_are_in_step_info(env_id):
     assert env.force_keys and all(np.asarray(info[k]).shape == (1,) for k in env.force_keys)
 
 
-def test_bad_input_is_one_line(population, tmp_path, cli):
+def test_bad_input_isone_line_error(population, tmp_path, cli):
     spec = f"{population}#{MEMBER}"
     code, _, err = cli("pair-rollout", "--robot", f"{population}#nobody", "--human", spec, "--out", tmp_path / "o")
-    _one_line(code, err, "nobody")
+    one_line_error(code, err, "nobody")
     code, _, err = cli("pair-rollout", "--env", "hrirobust/Feeding-v0", "--robot", spec, "--human", spec,
                        "--out", tmp_path / "o")
-    _one_line(code, err, "--env hrirobust/Feeding-v0", ITCH)
+    one_line_error(code, err, "--env hrirobust/Feeding-v0", ITCH)
     code, _, err = cli("pair-rollout", "--robot", spec, "--human", spec, "--episodes", "0", "--out", tmp_path / "o")
-    _one_line(code, err, "--episodes 0")
+    one_line_error(code, err, "--episodes 0")
     code, _, err = cli("pair-rollout", "--robot", "static", "--human", "static", "--out", tmp_path / "o")
-    _one_line(code, err, "--env")
+    one_line_error(code, err, "--env")
     code, _, err = cli("pair-rollout", "--env", "hrirobust/Reacher-v0", "--robot", "static", "--human", "static",
                        "--out", tmp_path / "o")
-    _one_line(code, err, "two-agent")
+    one_line_error(code, err, "two-agent")
     assert not (tmp_path / "o").exists()
 
 
-def test_a_policy_of_other_spaces_is_one_line(tmp_path, cli):
+def test_a_policy_of_other_spaces_isone_line_error(tmp_path, cli):
     import gymnasium as gym
 
     from hrirobust.rl.policies import Policy, save_policy, space_spec
@@ -193,7 +179,7 @@ def test_a_policy_of_other_spaces_is_one_line(tmp_path, cli):
     save_policy(tmp_path / "p", Policy(space_spec(obs), space_spec(act), (8,)), "hrirobust/Reacher-v0")
     code, _, err = cli("pair-rollout", "--env", ITCH, "--robot", tmp_path / "p", "--human", "static",
                        "--episodes", "1", "--steps", "2", "--out", tmp_path / "o")
-    _one_line(code, err, "--robot", "10 observations")
+    one_line_error(code, err, "--robot", "10 observations")
 
 
 def test_load_partner_takes_a_single_agent_robot_only_when_asked(tmp_path):

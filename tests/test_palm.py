@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pytest
 import torch
+from helpers import make_population, tiny_cooptimize_args
 
 from hrirobust.envs.assistive.reacher2d import AssistiveReacherVecEnv
 from hrirobust.palm.history import HistoryVecEnv, WindowLayout
@@ -19,14 +20,7 @@ ACT = {"type": "box", "shape": [2], "low": [-1.0, -1.0], "high": [1.0, 1.0]}
 
 @pytest.fixture(scope="module")
 def population(tmp_path_factory):
-    from hrirobust.cli.main import run
-
-    d = tmp_path_factory.mktemp("palm-pop")
-    (d / "pop.yaml").write_text(POP)
-    assert run(["human-cooptimize", "--population", str(d / "pop.yaml"), "--steps", "80", "--num-envs", "2",
-                "--set", "ppo.n_steps=20", "--set", "ppo.epochs=1", "--set", "ppo.hidden=8", "--eval-episodes", "1",
-                "--out", str(d / "pop")]) == 0
-    return d / "pop"
+    return make_population(tmp_path_factory.mktemp("palm-pop"), POP, *tiny_cooptimize_args(80, 20))
 
 
 TINY = ["--steps", "320", "--num-envs", "4", "--set", "ppo.n_steps=40", "--set", "ppo.minibatch_size=80",

@@ -6,6 +6,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
+from helpers import one_line_error
 
 from hrirobust.core.errors import UsageError
 from hrirobust.envs.assistive.core import ASSETS
@@ -65,7 +66,7 @@ def test_bad_thread_env_var_is_a_usage_error(cli, monkeypatch, tmp_path):
     monkeypatch.setenv(ENV_VAR, "many")
     code, _, err = cli("policy-train", "--env", "hrirobust/Reacher-v0", "--steps", "64", "--num-envs", "2",
                        "--out", tmp_path / "p")
-    assert code == 2 and ENV_VAR in err and len(err.strip().splitlines()) == 1
+    one_line_error(code, err, ENV_VAR)
     assert not (tmp_path / "p").exists()
 
 

@@ -171,8 +171,9 @@ def test_learned_reward_plugs_into_policy_train(work, cli):
 
 
 def test_prefs_from_trajectories(cli, tmp_path):
+    from synthetic_prefs import synthetic_trajectories
+
     from hrirobust.core.trajectories import save_trajectories
-    from hrirobust.prefs.synthetic import synthetic_trajectories
 
     save_trajectories(tmp_path / "t", synthetic_trajectories(30, 6, np.random.default_rng(0)))
     code, _, err = cli("prefs-generate", "--source", "trajectories", "--trajectories", tmp_path / "t",

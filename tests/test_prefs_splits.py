@@ -94,8 +94,9 @@ def test_every_split_is_balanced_across_noise_levels(pol, cli):
 
 
 def test_trajectory_source_shares_the_test_set_and_balances(cli, tmp_path):
+    from synthetic_prefs import synthetic_trajectories
+
     from hrirobust.core.trajectories import save_trajectories
-    from hrirobust.prefs.synthetic import synthetic_trajectories
 
     save_trajectories(tmp_path / "t", synthetic_trajectories(60, 6, np.random.default_rng(0)))
     sets = {}

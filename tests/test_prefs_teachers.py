@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from synthetic_prefs import synthetic_trajectories
 
 from hrirobust.core.errors import UsageError
 from hrirobust.prefs.dataset import all_pairs, build_dataset, load_dataset, save_dataset
-from hrirobust.prefs.synthetic import synthetic_trajectories
 from hrirobust.prefs.teachers import Teacher, make_teacher, myopic_returns
 
 

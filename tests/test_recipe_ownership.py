@@ -1,4 +1,4 @@
-"""Issue 34 (items 2 and 3a): a recipe owns only what it wrote, and `{var!q}` holds wherever it is written."""
+"""A recipe owns only what it wrote, and `{var!q}` holds wherever it is written."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers import one_line_error
 
 from hrirobust.core.errors import UsageError
 from hrirobust.core.recipes import load_recipe, parse_recipe, read_lock, run_recipe, shell_contexts
@@ -23,12 +24,6 @@ def _recipe(workdir: Path, body: str) -> Path:
     f = workdir / "r.yaml"
     f.write_text(textwrap.dedent(body))
     return f
-
-
-def _one_line(code, err):
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert code == 2 and len(lines) == 1 and "Traceback" not in err, err
-    return lines[0]
 
 
 def _asides(root: Path) -> list[str]:
@@ -225,7 +220,7 @@ def test_cli_refusal_is_one_line_naming_the_out_and_adopt(workdir, cli):
     (workdir / "notes.txt").write_text("mine")
     _recipe(workdir, "steps:\n  - {name: s, run: 'echo new > notes.txt', outs: [notes.txt]}\n")
     code, _, err = cli("recipe", "run", "r.yaml")
-    line = _one_line(code, err)
+    line = one_line_error(code, err)
     assert "notes.txt" in line and "--adopt" in line
     assert (workdir / "notes.txt").read_text() == "mine"
     code, _, err = cli("recipe", "run", "r.yaml", "--adopt")
@@ -241,7 +236,7 @@ PWN = "vars: {msg: hi}\nsteps:\n  - name: greet\n    run: 'echo \"{msg!q}\" > f.
 def test_q_inside_double_quotes_is_refused_and_never_runs_the_substitution(workdir, cli):
     (workdir / "r.yaml").write_text(PWN)
     code, _, err = cli("recipe", "run", "r.yaml", "--set", "msg=$(touch PWNED)")
-    line = _one_line(code, err)
+    line = one_line_error(code, err)
     assert "step 'greet'" in line and "inside double quotes" in line and "echo {msg!q}" in line
     assert not (workdir / "PWNED").exists() and not (workdir / "f.txt").exists()
     with pytest.raises(UsageError, match="inside double quotes"):

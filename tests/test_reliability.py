@@ -1,4 +1,4 @@
-"""Issue 17: nothing the user owns is deleted, one writer per artifact, killed runs leave no orphans."""
+"""Nothing the user owns is deleted, one writer per artifact, killed runs leave no orphans."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers import one_line_error
 
 from hrirobust.core.artifacts import atomic_file, write_artifact
 from hrirobust.core.errors import UsageError
@@ -21,12 +22,6 @@ CLI = [sys.executable, "-m", "hrirobust.cli.main"]
 
 def _snapshot(root: Path) -> dict[str, bytes | None]:
     return {str(p.relative_to(root)): (p.read_bytes() if p.is_file() else None) for p in sorted(root.rglob("*"))}
-
-
-def _one_line(code, err):
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert code == 2 and len(lines) == 1 and "Traceback" not in err, err
-    return lines[0]
 
 
 # --------------------------------------------------------------------------- recipe outs are bounded
@@ -47,7 +42,7 @@ def test_failing_step_never_deletes_the_tree_or_the_recipe(workdir, cli, out, wh
     (workdir / "mine.txt").write_text("user data")
     before = _snapshot(workdir.parent)
     code, _, err = cli("recipe", "run", "r.yaml", "--set", f"out={out}")
-    assert why in _one_line(code, err)
+    assert why in one_line_error(code, err)
     assert _snapshot(workdir.parent) == before
 
 
@@ -78,14 +73,14 @@ def test_policy_train_never_removes_a_users_ckpt_folder(workdir, cli):
     notes.parent.mkdir(parents=True)
     notes.write_text("mine")
     code, _, err = cli("policy-train", *TINY, "--out", "runs/pol")
-    assert "not an hrirobust checkpoint" in _one_line(code, err)
+    assert "not an hrirobust checkpoint" in one_line_error(code, err)
     assert notes.read_text() == "mine" and not (workdir / "runs/pol").exists()
 
 
 def test_fresh_with_a_plain_ckpt_file_is_a_usage_error(workdir, cli):
     (workdir / "pol.ckpt").write_text("mine")
     code, _, err = cli("policy-train", *TINY, "--fresh", "--out", "pol")
-    assert "pol.ckpt" in _one_line(code, err)
+    assert "pol.ckpt" in one_line_error(code, err)
     assert (workdir / "pol.ckpt").read_text() == "mine"
 
 
@@ -195,7 +190,7 @@ def test_a_second_writer_exits_2_naming_the_holder(workdir, cli):
     try:
         assert holder.stdout.readline().strip() == "held"
         code, _, err = cli("policy-train", *TINY, "--out", "runs/pol")
-        assert f"pid {holder.pid}" in _one_line(code, err)
+        assert f"pid {holder.pid}" in one_line_error(code, err)
         with pytest.raises(UsageError, match=f"pid {holder.pid}"):
             with write_artifact(workdir / "runs/pol", "demo"):
                 pass
@@ -257,7 +252,7 @@ def test_trust_remote_code_comes_only_from_its_flag(workdir, cli, how):
     (workdir / "c.yaml").write_text("trust_remote_code: true\n")
     args = ["--set", "trust_remote_code=true"] if how == "set" else ["--config", "c.yaml"]
     code, _, err = cli("cos-generate", "--prompt", "p", *args)
-    assert "--trust-remote-code flag" in _one_line(code, err)
+    assert "--trust-remote-code flag" in one_line_error(code, err)
 
 
 def test_trust_remote_code_flag_is_kept():

@@ -1,4 +1,4 @@
-"""Issue 17: every bad value is a usage error before any work or any write, over every verb.
+"""Every bad value is a usage error before any work or any write, over every verb.
 
 The matrix is generated from the CLI (the verbs and parameters `test_contracts_cli` finds), so a
 new verb is covered by default. Each case gives one verb one bad value and expects exit 2, exactly
@@ -15,6 +15,7 @@ import typing
 from pathlib import Path
 
 import pytest
+from helpers import one_line_error
 from test_contracts_cli import (
     VERBS,
     _argv,
@@ -22,7 +23,6 @@ from test_contracts_cli import (
     _flag,
     _has,
     _input_path,
-    _one_line,
     _params,
 )
 
@@ -182,7 +182,7 @@ def test_bad_input_is_one_line_and_touches_nothing(verb, case, cli, tmp_path, mo
     assert args is not None, f"{verb}: no target for case {case!r}; make it testable or list it in NOT_APPLICABLE"
     before = _snapshot(tmp_path)
     code, _, err = cli(*args)
-    _one_line(code, err)
+    one_line_error(code, err)
     assert _snapshot(tmp_path) == before, "a refused command changed the tree"
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_contracts_cli import _one_line
+from helpers import one_line_error
 
 ENV = "hrirobust/Reacher-v0"
 
@@ -58,7 +58,7 @@ def test_a_folder_with_another_programs_manifest_is_not_an_artifact(cli, tmp_pat
     (ext / "main.py").write_text("print('mine')\n")
     before = _tree(ext)
     code, _, err = cli(*_rollout(policy, ext))
-    _one_line(code, err, "not an artifact")
+    one_line_error(code, err, "not an artifact")
     assert _tree(ext) == before
 
 
@@ -79,7 +79,7 @@ def test_is_artifact_needs_an_hrirobust_manifest(tmp_path, policy):
 def test_an_artifact_of_another_kind_is_refused_unless_forced(cli, tmp_path, policy, prefs):
     before = _tree(prefs)
     code, _, err = cli(*_rollout(policy, prefs))
-    _one_line(code, err, "'preferences'", "'trajectories'", "--force")
+    one_line_error(code, err, "'preferences'", "'trajectories'", "--force")
     assert _tree(prefs) == before
     code, _, err = cli(*_rollout(policy, prefs, "--force"))
     assert code == 0, err
@@ -89,7 +89,7 @@ def test_an_artifact_of_another_kind_is_refused_unless_forced(cli, tmp_path, pol
 def test_cos_infer_does_not_replace_a_policy(cli, policy):
     before = _tree(policy)
     code, _, err = cli("cos-infer", "--context", "c", "--prompt", "p", "--text", "x", "--out", policy)
-    _one_line(code, err, "'policy'", "cos-lambda-posterior")
+    one_line_error(code, err, "'policy'", "cos-lambda-posterior")
     assert _tree(policy) == before
 
 
@@ -110,11 +110,11 @@ def test_write_artifact_refuses_another_kind_itself(tmp_path, policy):
 def test_out_equal_to_an_input_given_by_set_or_config(cli, tmp_path, policy):
     before = _tree(tmp_path)
     code, _, err = cli("policy-train", "--env", ENV, "--set", f"reward={policy}", "--out", policy)
-    _one_line(code, err, "--set reward")
+    one_line_error(code, err, "--set reward")
     (tmp_path / "c.yaml").write_text(f"reward: {policy}\n")
     before = _tree(tmp_path)
     code, _, err = cli("policy-train", "--env", ENV, "--config", tmp_path / "c.yaml", "--out", policy)
-    _one_line(code, err, "--config reward")
+    one_line_error(code, err, "--config reward")
     assert _tree(tmp_path) == before
 
 
@@ -128,7 +128,7 @@ def test_population_given_by_set_is_not_the_out(cli, tmp_path, verb, key):
     extra = ["--population", tmp_path / "spec.yaml"] if verb == "human-cooptimize" else []
     before = _tree(tmp_path)
     code, _, err = cli(verb, *extra, "--set", f"{key}={tmp_path / 'pop'}", "--out", tmp_path / "pop")
-    _one_line(code, err, f"--set {key}")
+    one_line_error(code, err, f"--set {key}")
     assert _tree(tmp_path) == before
 
 
@@ -137,13 +137,13 @@ def test_cos_outputs_given_by_set_around_the_input(cli, tmp_path):
     inp.write_text('{"prompt": "p", "context": "c"}\n')
     before = _tree(tmp_path)
     code, _, err = cli("cos-generate", "--input", inp, "--set", f"out={inp}")
-    _one_line(code, err, "--set out", "--input")
+    one_line_error(code, err, "--set out", "--input")
     prev = tmp_path / "prev"
     prev.mkdir()
     (prev / "q.jsonl").write_text("{}\n")
     before = _tree(tmp_path)
     code, _, err = cli("cos-mcq", "--input", prev / "q.jsonl", "--set", f"out={prev}")
-    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    one_line_error(code, err)
     assert _tree(tmp_path) == before
 
 
@@ -153,7 +153,7 @@ def test_outputs_inside_an_input_artifact(cli, tmp_path, policy):
                  ["policy-eval", "--policy", policy, "--episodes", "1", "--out", policy / "eval.json"],
                  _rollout(policy, tmp_path / "r", "--video", policy / "manifest.mp4")):
         code, _, err = cli(*argv)
-        _one_line(code, err, str(policy))
+        one_line_error(code, err, str(policy))
     assert _tree(tmp_path) == before
 
 
@@ -161,7 +161,7 @@ def test_outputs_inside_any_artifact(cli, tmp_path, policy):
     """ird-render --out prop/proposal.png would replace the proposal's own picture."""
     before = _tree(tmp_path)
     code, _, err = cli("ird-render", "--env", tmp_path / "env.yaml", "--out", policy / "proposal.png")
-    _one_line(code, err, "inside the artifact")
+    one_line_error(code, err, "inside the artifact")
     assert _tree(tmp_path) == before
 
 
@@ -170,7 +170,7 @@ def test_rigid_compare_picture_beside_out_follows_the_out_rules(cli, tmp_path):
     (tmp_path / "t.png" / "mine.txt").write_text("x")
     before = _tree(tmp_path)
     code, _, err = cli("rigid-compare", "--frontier", f"a={tmp_path / 'f'}", "--out", tmp_path / "t.md")
-    _one_line(code, err, "t.png")
+    one_line_error(code, err, "t.png")
     assert _tree(tmp_path) == before
 
 
@@ -180,7 +180,7 @@ def test_rigid_compare_picture_beside_out_follows_the_out_rules(cli, tmp_path):
     ["--episodes", str(2**70)], ["--max-steps", str(2**70)], ["--episodes", str(10**12)]])
 def test_absurd_rollout_counts_are_refused(cli, tmp_path, policy, argv):
     code, _, err = cli("policy-rollout", "--policy", policy, *argv, "--out", tmp_path / "r")
-    _one_line(code, err, "at most")
+    one_line_error(code, err, "at most")
     assert not (tmp_path / "r").exists()
 
 
@@ -194,36 +194,36 @@ def test_absurd_rollout_counts_are_refused(cli, tmp_path, policy, argv):
 def test_absurd_values_are_refused_with_the_limit(cli, tmp_path, verb, argv, needle):
     out = tmp_path / ("v.gif" if verb == "render" else "o")
     code, _, err = cli(verb, *argv, "--out", out)
-    _one_line(code, err, needle)
+    one_line_error(code, err, needle)
     assert not out.exists()
 
 
 def test_absurd_prefs_and_candidates(cli, tmp_path):
     code, _, err = cli("prefs-generate", "--source", "trajectories", "--trajectories", tmp_path / "t",
                        "--size", str(2**40), "--out", tmp_path / "p")
-    _one_line(code, err, "--size")
+    one_line_error(code, err, "--size")
     (tmp_path / "h.yaml").write_text("mode: joint\ndesigns: []\n")
     code, _, err = cli("ird-propose", "--history", tmp_path / "h.yaml", "--candidates", str(2**40),
                        "--out", tmp_path / "x")
-    _one_line(code, err, "--candidates")
+    one_line_error(code, err, "--candidates")
 
 
 # --------------------------------------------------------------------------- output names
 
 def test_output_names_are_checked_before_work(cli, tmp_path, policy):
     code, _, err = cli("ird-render", "--env", tmp_path / "e.yaml", "--out", tmp_path / "e.txt")
-    _one_line(code, err, ".png")
+    one_line_error(code, err, ".png")
     code, _, err = cli(*_rollout(policy, tmp_path / ("a" * 300)))
-    _one_line(code, err, "300 bytes")
+    one_line_error(code, err, "300 bytes")
     (tmp_path / "dangling").symlink_to(tmp_path / "nowhere")
     code, _, err = cli(*_rollout(policy, tmp_path / "dangling"))
-    _one_line(code, err, "dangling")
+    one_line_error(code, err, "dangling")
     assert (tmp_path / "dangling").is_symlink() and not (tmp_path / "nowhere").exists()
 
 
 def test_an_unwritable_target_is_refused(cli, tmp_path, policy):
     code, _, err = cli(*_rollout(policy, "/proc/hrirobust-out"))
-    _one_line(code, err, "/proc")
+    one_line_error(code, err, "/proc")
 
 
 # --------------------------------------------------------------------------- strict YAML
@@ -231,7 +231,7 @@ def test_an_unwritable_target_is_refused(cli, tmp_path, policy):
 def test_duplicate_yaml_keys_are_refused(cli, tmp_path):
     (tmp_path / "c.yaml").write_text("lr: 1e-3\nhidden: 8\nlr: 1e-2\n")
     code, _, err = cli("policy-train", "--env", ENV, "--config", tmp_path / "c.yaml", "--out", tmp_path / "o")
-    _one_line(code, err, "duplicate key 'lr'", "line 3")
+    one_line_error(code, err, "duplicate key 'lr'", "line 3")
 
 
 def test_an_alias_bomb_history_is_refused(cli, tmp_path):
@@ -243,7 +243,7 @@ def test_an_alias_bomb_history_is_refused(cli, tmp_path):
     (tmp_path / "h.yaml").write_text("\n".join(lines) + "\n")
     assert (tmp_path / "h.yaml").stat().st_size < 3000
     code, _, err = cli("ird-propose", "--history", tmp_path / "h.yaml", "--out", tmp_path / "x")
-    _one_line(code, err, "aliases")
+    one_line_error(code, err, "aliases")
 
 
 def test_strict_yaml_keeps_merge_keys_and_small_aliases():
@@ -253,20 +253,20 @@ def test_strict_yaml_keeps_merge_keys_and_small_aliases():
         "a": {"x": 1}, "b": {"x": 1, "y": 2}, "c": {"x": 1}}
 
 
-def test_a_deeply_nested_manifest_is_one_line(cli, tmp_path):
+def test_a_deeply_nested_manifest_isone_line_error(cli, tmp_path):
     d = tmp_path / "deep"
     d.mkdir()
     (d / "manifest.json").write_text("[" * 100_000)
     code, _, err = cli("inspect", d)
-    _one_line(code, err)
+    one_line_error(code, err)
 
 
 @pytest.mark.parametrize("verb,flag,name", [("cos-generate", "--input", "deep.jsonl"),
                                             ("palm-table", "--eval", "deep.json")])
-def test_deeply_nested_json_inputs_are_one_line(cli, tmp_path, verb, flag, name):
+def test_deeply_nested_json_inputs_areone_line_error(cli, tmp_path, verb, flag, name):
     body = '{"prompt": ' + "[" * 100_000 + "}\n" if name.endswith(".jsonl") else "[" * 100_000
     (tmp_path / name).write_text(body)
     out = tmp_path / ("o.jsonl" if verb == "cos-generate" else "t.md")
     code, _, err = cli(verb, flag, tmp_path / name, "--out", out)
-    _one_line(code, err, name)
+    one_line_error(code, err, name)
     assert not out.exists()

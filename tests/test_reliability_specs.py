@@ -1,4 +1,4 @@
-"""Issue 34, items 3 and 4: member names checked where they are read, population specs checked
+"""Member names are checked where they are read, population specs checked
 value by value before any training, a frontier's points.csv and the arrays of trajectories and
 preferences checked before they are used. Each bad input is exit 2 with one line naming the
 problem (file, member, key, row, column or arrays), nothing written."""
@@ -10,20 +10,10 @@ import shutil
 
 import numpy as np
 import pytest
+from helpers import make_population, one_line_error, tiny_cooptimize_args
 
-TINY_POP = ["--steps", "16", "--num-envs", "2", "--set", "ppo.n_steps=8", "--set", "ppo.epochs=1",
-            "--set", "ppo.minibatch_size=16", "--set", "ppo.hidden=8", "--eval-episodes", "1"]
+TINY_POP = tiny_cooptimize_args(16, 8, "--set", "ppo.minibatch_size=16")
 RULE = "letters, digits, _ . -"
-
-
-def _one_line(code: int, err: str, *needles: str) -> str:
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert code == 2, err
-    assert len(lines) == 1, err
-    assert lines[0].startswith("hrirobust: error: ") and "Traceback" not in err, err
-    for n in needles:
-        assert n in lines[0], lines[0]
-    return lines[0]
 
 
 def _snapshot(d):
@@ -36,13 +26,10 @@ def _snapshot(d):
 @pytest.fixture(scope="module")
 def population(tmp_path_factory):
     """A one-member reacher population (tiny budget) and the name of its member."""
-    from hrirobust.cli.main import run
-
-    d = tmp_path_factory.mktemp("spec-pop")
-    (d / "pop.yaml").write_text("env: hrirobust/AssistiveReacher-v0\nreacher: {train: 1}\n")
-    assert run(["human-cooptimize", "--population", str(d / "pop.yaml"), *TINY_POP, "--out", str(d / "pop")]) == 0
-    name = json.loads((d / "pop" / "members.jsonl").read_text().splitlines()[0])["name"]
-    return d / "pop", name
+    pop = make_population(tmp_path_factory.mktemp("spec-pop"), "env: hrirobust/AssistiveReacher-v0\nreacher: {train: 1}\n",
+                          *TINY_POP)
+    name = json.loads((pop / "members.jsonl").read_text().splitlines()[0])["name"]
+    return pop, name
 
 
 @pytest.fixture
@@ -65,7 +52,7 @@ def test_pair_rollout_refuses_a_member_named_dot_dot(evil_population, cli, tmp_p
     spec = f"{evil_population}#../evil"
     code, _, err = cli("pair-rollout", "--robot", spec, "--human", spec, "--episodes", "1", "--steps", "2",
                        "--out", tmp_path / "roll")
-    _one_line(code, err, "'../evil'", RULE)
+    one_line_error(code, err, "'../evil'", RULE)
     assert not (tmp_path / "roll").exists()
 
 
@@ -77,7 +64,7 @@ def test_a_population_whose_rows_name_a_path_is_refused(evil_population, cli, tm
     with pytest.raises(UsageError, match=r"members.jsonl row 1: member name '\.\./evil'"):
         load_population(evil_population)
     code, _, err = cli("inspect", evil_population)
-    _one_line(code, err, "members.jsonl row 1", "'../evil'", RULE)
+    one_line_error(code, err, "members.jsonl row 1", "'../evil'", RULE)
 
 
 @pytest.mark.parametrize("member", ["../evil", "a/b", "..", "", "x" * 300, "bad name"])
@@ -90,7 +77,7 @@ def test_member_names_are_checked_where_read(population, cli, tmp_path, member):
                   "--env", "hrirobust/AssistiveReacher-v0", "--out", tmp_path / "roll"],
                  ["rigid-personalize", "--human", spec, "--out", tmp_path / "robot"]):
         code, _, err = cli(*argv)
-        _one_line(code, err, "member name", RULE)
+        one_line_error(code, err, "member name", RULE)
     assert not (tmp_path / "roll").exists() and not (tmp_path / "robot").exists()
 
 
@@ -139,7 +126,7 @@ def test_bad_population_specs_are_refused_before_training(case, cli, tmp_path):
     p.write_text(REACHER + body)
     before = _snapshot(tmp_path)
     code, _, err = cli("human-cooptimize", "--population", p, *TINY_POP, "--out", tmp_path / "out")
-    _one_line(code, err, "--population", *needles)
+    one_line_error(code, err, "--population", *needles)
     assert _snapshot(tmp_path) == before
 
 
@@ -200,11 +187,11 @@ BAD_POINTS = {
 
 
 @pytest.mark.parametrize("case", list(BAD_POINTS))
-def test_a_damaged_points_csv_is_one_line(case, cli, tmp_path):
+def test_a_damaged_points_csv_isone_line_error(case, cli, tmp_path):
     text, needles = BAD_POINTS[case]
     fr = _frontier(tmp_path / "fr", text)
     code, _, err = cli("rigid-compare", "--frontier", f"vanilla={fr}", "--out", tmp_path / "t.md")
-    _one_line(code, err, *needles)
+    one_line_error(code, err, *needles)
     assert not (tmp_path / "t.md").exists() and not (tmp_path / "t.png").exists()
 
 
@@ -213,8 +200,9 @@ def test_a_damaged_points_csv_is_one_line(case, cli, tmp_path):
 
 @pytest.fixture(scope="module")
 def prefs(tmp_path_factory):
+    from synthetic_prefs import synthetic_trajectories
+
     from hrirobust.prefs.dataset import build_dataset, save_dataset
-    from hrirobust.prefs.synthetic import synthetic_trajectories
     from hrirobust.prefs.teachers import Teacher
 
     d = tmp_path_factory.mktemp("spec-prefs")
@@ -255,7 +243,7 @@ CUT = {  # array cut short -> the arrays the error names
 def test_reward_fit_refuses_an_array_cut_short(prefs, cli, tmp_path, file, key):
     bad = _edited(prefs, tmp_path / "prefs", file, _cut(key))
     code, _, err = cli("reward-fit", "--prefs", bad, "--hidden", "4", "--max-epochs", "1", "--out", tmp_path / "r")
-    _one_line(code, err, file, *CUT[(file, key)])
+    one_line_error(code, err, file, *CUT[(file, key)])
     assert not (tmp_path / "r").exists()
 
 
@@ -277,7 +265,7 @@ def test_reward_fit_refuses_inconsistent_values(prefs, cli, tmp_path):
         bad = _edited(prefs, tmp_path / f"prefs{i}", file, edit)
         code, _, err = cli("reward-fit", "--prefs", bad, "--hidden", "4", "--max-epochs", "1",
                            "--out", tmp_path / "r")
-        _one_line(code, err, file, needle)
+        one_line_error(code, err, file, needle)
     assert not (tmp_path / "r").exists()
 
 
@@ -303,7 +291,7 @@ def test_trajectories_and_pair_trajectories_are_checked(prefs, cli, tmp_path):
         load_trajectories(bad)
     code, _, err = cli("prefs-generate", "--source", "trajectories", "--trajectories", bad, "--size", "4",
                        "--val", "2", "--test", "2", "--out", tmp_path / "p")
-    _one_line(code, err, "trajectories.npz", "'epsilon'")
+    one_line_error(code, err, "trajectories.npz", "'epsilon'")
     pairs = pair_rollout("hrirobust/AssistiveReacher-v0", None, None, 3, np.random.default_rng(0), max_steps=4)
     save_pair_trajectories(tmp_path / "pt", pairs)
     load_pair_trajectories(tmp_path / "pt")

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from synthetic_prefs import synthetic_trajectories
 
 from hrirobust.core.errors import UsageError
-from hrirobust.prefs.synthetic import synthetic_trajectories
 from hrirobust.reward.epic import (
     EpicConfig,
     action_columns,

@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
+from synthetic_prefs import synthetic_trajectories
 
 from hrirobust.core.errors import UsageError
 from hrirobust.envs.features import feature_columns
 from hrirobust.prefs.dataset import build_dataset
-from hrirobust.prefs.synthetic import synthetic_trajectories
 from hrirobust.prefs.teachers import Teacher
 from hrirobust.reward.fit import (
     FitConfig,
@@ -49,11 +51,11 @@ def test_unique_batching_equals_per_pair_loss_and_gradient(ds):
         torch.testing.assert_close(g, r, rtol=1e-4, atol=1e-6)
 
 
-def test_per_pair_fit_follows_same_path(ds):
+def test_accumulate_schedule_follows_the_batched_path(ds):
     cols = np.arange(ds.trajectories.features.shape[2])
     cfg = FitConfig(hidden=(16, 8), batch_pairs=128, lr=1e-2)
     fast = fit_bradley_terry(ds, cols, cfg, epochs=2)
-    slow = fit_bradley_terry(ds, cols, cfg, per_pair=True, epochs=2)
+    slow = fit_bradley_terry(ds, cols, dataclasses.replace(cfg, schedule="accumulate"), epochs=2)
     for (k, a), b in zip(fast.net.state_dict().items(), slow.net.state_dict().values()):
         torch.testing.assert_close(a, b, rtol=1e-3, atol=1e-4, msg=k)
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import json
 
 import numpy as np
+from synthetic_prefs import synthetic_trajectories
 
 from hrirobust.core.artifacts import load_artifact
 from hrirobust.prefs.dataset import build_dataset
-from hrirobust.prefs.synthetic import synthetic_trajectories
 from hrirobust.prefs.teachers import Teacher
 from hrirobust.reward.iterate import extend, new_pairs
 

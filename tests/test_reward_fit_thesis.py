@@ -9,11 +9,11 @@ import json
 import numpy as np
 import pytest
 import torch
+from synthetic_prefs import synthetic_trajectories
 
 from hrirobust.core.artifacts import load_artifact
 from hrirobust.core.errors import UsageError
 from hrirobust.prefs.dataset import PairSet, PreferenceDataset, build_dataset
-from hrirobust.prefs.synthetic import synthetic_trajectories
 from hrirobust.prefs.teachers import Teacher
 from hrirobust.reward.fit import FitConfig, ThesisLoop, fit_bradley_terry, make_net, prepare
 

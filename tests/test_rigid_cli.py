@@ -1,4 +1,4 @@
-"""The rigid verbs: a tiny run of each, and the bad inputs of issue 15 (canonical of the wrong
+"""The rigid verbs: a tiny run of each, and their bad inputs (canonical of the wrong
 env or kind, a negative lambda, a frontier of another robot): exit 2, one line, nothing written."""
 
 from __future__ import annotations
@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+from helpers import one_line_error
 from rigid_fixtures import make_pair
 
 TINY = ["--set", "ppo.total_steps=1600", "--set", "eval_episodes=2", "--set", "disc_warmup=1"]
@@ -17,12 +18,6 @@ TINY_FR = ["--steps", "1600", "--set", "adversary.eval_episodes=2", "--set", "ad
 @pytest.fixture(scope="module")
 def pair(tmp_path_factory):
     return make_pair(tmp_path_factory.mktemp("rigid-cli-pair"), steps=8_000)
-
-
-def _one_line(code, err, needle):
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert code == 2 and len(lines) == 1 and "Traceback" not in err, err
-    assert needle in lines[0], lines[0]
 
 
 def _snapshot(d):
@@ -65,10 +60,10 @@ def test_a_negative_lambda_is_refused(pair, cli, tmp_path):
     for lam in ("-0.1", "nan"):
         code, _, err = cli("rigid-adversary", "--robot", p, "--human", p, "--canonical", c, "--lambda", lam,
                            "--out", tmp_path / "adv")
-        _one_line(code, err, "--lambda")
+        one_line_error(code, err, "--lambda")
     code, _, err = cli("rigid-frontier", "--robot", p, "--human", p, "--canonical", c, "--out", tmp_path / "fr",
                        "--set", "lam_min=0")
-    _one_line(code, err, "lam_min")
+    one_line_error(code, err, "lam_min")
     assert not (tmp_path / "adv").exists() and not (tmp_path / "fr").exists()
 
 
@@ -78,14 +73,14 @@ def test_a_canonical_of_the_wrong_kind_or_env_is_refused(pair, cli, tmp_path):
 
     p = str(pair["pair"])
     code, _, err = cli("rigid-adversary", "--robot", p, "--human", p, "--canonical", p, "--out", tmp_path / "a")
-    _one_line(code, err, "'policy' artifact")
+    one_line_error(code, err, "'policy' artifact")
     itch = pair_rollout("hrirobust/ItchScratching-v0", None, None, 1, np.random.default_rng(0), max_steps=2, num_envs=1)
     save_pair_trajectories(tmp_path / "itch-canon", itch)
     before = _snapshot(tmp_path)
     for verb in ("rigid-adversary", "rigid-frontier"):
         code, _, err = cli(verb, "--robot", p, "--human", p, "--canonical", tmp_path / "itch-canon",
                            "--out", tmp_path / "b")
-        _one_line(code, err, "--")
+        one_line_error(code, err, "--")
     assert _snapshot(tmp_path) == before
 
 
@@ -100,10 +95,10 @@ def test_a_frontier_of_another_robot_is_refused(pair, cli, tmp_path):
     before = _snapshot(tmp_path)
     code, _, err = cli("rigid-frontier", "--robot", other, "--human", p, "--canonical", c, "--out", tmp_path / "fr",
                        *TINY_FR)
-    _one_line(code, err, "another robot")
+    one_line_error(code, err, "another robot")
     code, _, err = cli("rigid-robustify", "--robot", other, "--frontier", tmp_path / "fr", "--human", p,
                        "--out", tmp_path / "rgt")
-    _one_line(code, err, "another robot")
+    one_line_error(code, err, "another robot")
     assert _snapshot(tmp_path) == before
 
 
@@ -111,13 +106,13 @@ def test_text_inputs_of_personalize_and_compare_are_checked(pair, cli, tmp_path)
     p = str(pair["pair"])
     before = _snapshot(tmp_path)
     code, _, err = cli("rigid-personalize", "--human", p, "--out", tmp_path / "r")
-    _one_line(code, err, "POPULATION#member")
+    one_line_error(code, err, "POPULATION#member")
     code, _, err = cli("rigid-personalize", "--human", str(tmp_path / "nope") + "#m", "--out", tmp_path / "r")
-    _one_line(code, err, "does not exist")
+    one_line_error(code, err, "does not exist")
     for spec, needle in (("vanilla", "NAME=FRONTIER_DIR"), (f"vanilla={p}", "'policy' artifact"),
                          (f"vanilla={tmp_path / 'nope'}", "does not exist")):
         code, _, err = cli("rigid-compare", "--frontier", spec, "--out", tmp_path / "t.md")
-        _one_line(code, err, needle)
+        one_line_error(code, err, needle)
     assert _snapshot(tmp_path) == before
 
 

@@ -239,7 +239,7 @@ def test_rigid_naturalness_verb(tmp_path, cli):
 
 
 def test_rigid_naturalness_bad_inputs_write_nothing(tmp_path, cli):
-    from test_contracts_cli import _one_line
+    from helpers import one_line_error
 
     can, t = _pair(tmp_path, "can")
     wrong_env, _ = _pair(tmp_path, "feed", env_id="hrirobust/Feeding-v0")
@@ -261,5 +261,5 @@ def test_rigid_naturalness_bad_inputs_write_nothing(tmp_path, cli):
     }
     for why, (args, needle) in cases.items():
         code, _, err = cli("rigid-naturalness", *args, "--out", tmp_path / "out")
-        _one_line(code, err, needle)
+        one_line_error(code, err, needle)
         assert not (tmp_path / "out").exists(), why

@@ -8,6 +8,7 @@ import types
 
 import numpy as np
 import pytest
+from helpers import one_line_error
 
 from hrirobust.core.trajectories import load_trajectories
 from hrirobust.rl.policies import load_policy
@@ -98,8 +99,7 @@ def test_policy_train_uses_a_learned_reward(cli, tmp_path, monkeypatch):
 ])
 def test_policy_train_bad_input_exits_2(cli, tmp_path, args, needle):
     code, _, err = cli(*args, "--out", tmp_path / "p")
-    assert code == 2
-    assert needle in err and len(err.strip().splitlines()) == 1
+    one_line_error(code, err, needle)
 
 
 def test_policy_rollout_bad_epsilon_and_video(cli, trained, tmp_path):
@@ -175,8 +175,7 @@ def test_video_render_failure_is_one_line_usage_error(cli, trained, tmp_path, mo
     monkeypatch.setenv("MUJOCO_GL", "no-such-backend")
     code, _, err = cli("policy-rollout", "--policy", trained, "--episodes", "1", "--out", tmp_path / "tr",
                        "--video", tmp_path / "ep.mp4")
-    assert code == 2
-    assert "MUJOCO_GL" in err and "--video" in err and len(err.strip().splitlines()) == 1
+    one_line_error(code, err, "MUJOCO_GL", "--video")
     assert not (tmp_path / "ep.mp4").exists()
 
 

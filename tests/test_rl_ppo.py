@@ -333,6 +333,24 @@ def test_gae_with_gamma_and_lambda_one_is_the_return_to_go_minus_the_value():
     cfg = dataclasses.replace(TINY, gamma=1.0, gae_lambda=1.0)
     adv, ret = compute_gae(r, v, torch.zeros(3, 1), last, cfg)
     torch.testing.assert_close(ret[:, 0], torch.tensor([16.0, 15.0, 13.0]))
-    torch.testing.assert_close(adv, ret - v)
+    torch.testing.assert_close(adv[:, 0], torch.tensor([15.5, 14.75, 12.0]))  # return-to-go minus v
     adv, ret = compute_gae(r, v, torch.tensor([[0.0], [1.0], [0.0]]), last, cfg)  # the episode ends at step 1
     torch.testing.assert_close(ret[:, 0], torch.tensor([3.0, 2.0, 13.0]))
+
+
+def test_gae_matches_a_three_step_case_worked_by_hand():
+    from hrirobust.rl.ppo import compute_gae
+
+    r, v = torch.tensor([[1.0], [2.0], [3.0]]), torch.tensor([[0.5], [0.25], [1.0]])
+    last = torch.tensor([10.0])
+    cfg = dataclasses.replace(TINY, gamma=0.9, gae_lambda=0.8)  # gamma * lambda = 0.72
+    # delta_t = r_t + gamma v_{t+1} - v_t:  d2 = 3 + 0.9*10 - 1 = 11,  d1 = 2 + 0.9*1 - 0.25 = 2.65,
+    # d0 = 1 + 0.9*0.25 - 0.5 = 0.725;  A2 = 11,  A1 = 2.65 + 0.72*11 = 10.57,  A0 = 0.725 + 0.72*10.57 = 8.3354
+    adv, ret = compute_gae(r, v, torch.zeros(3, 1), last, cfg)
+    torch.testing.assert_close(adv[:, 0], torch.tensor([8.3354, 10.57, 11.0]))
+    torch.testing.assert_close(ret[:, 0], torch.tensor([8.8354, 10.82, 12.0]))  # A + v
+    # the episode ends at step 1: d1 = 2 - 0.25 = 1.75 bootstraps nothing and A1 stops there;
+    # A0 = 0.725 + 0.72*1.75 = 1.985;  step 2 starts a new episode, A2 = 11 as before
+    adv, ret = compute_gae(r, v, torch.tensor([[0.0], [1.0], [0.0]]), last, cfg)
+    torch.testing.assert_close(adv[:, 0], torch.tensor([1.985, 1.75, 11.0]))
+    torch.testing.assert_close(ret[:, 0], torch.tensor([2.485, 2.0, 12.0]))

@@ -282,8 +282,3 @@ def held_elsewhere(path: str | os.PathLike) -> str | None:
         return None
     finally:
         os.close(fd)
-
-
-def is_held_here(path: str | os.PathLike) -> bool:
-    """Whether this process holds the writer lock of `path`."""
-    return os.path.abspath(path) in _held

@@ -1,7 +1,10 @@
-"""Tiny randomly initialised causal LMs and a byte-level tokenizer, for tests and benchmarks.
+"""Tiny randomly initialised causal LMs and a byte-level tokenizer, for tests and dry runs.
 
-Nothing here downloads anything: the tokenizer maps each byte to a token (no merges) and the
-model is a 2-layer Llama built from a config.
+A public helper: `save_tiny_model(DIR)` writes a model folder that every cos verb takes as
+`--model DIR`, so a pipeline of cos verbs (or a downstream project's tests) runs in seconds with
+no download and no GPU; its outputs are noise. Nothing here downloads anything: the tokenizer
+maps each byte to a token (no merges) and the model is a 2-layer Llama (or T5) built from a
+config.
 """
 
 from __future__ import annotations

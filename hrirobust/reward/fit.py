@@ -205,20 +205,16 @@ def make_net(cfg: FitConfig, ds: PreferenceDataset, columns: np.ndarray,
         return RewardNet(len(columns), cfg.hidden, mean, std)
 
 
-def fit_bradley_terry(ds: PreferenceDataset, columns: np.ndarray, cfg: FitConfig,
-                      per_pair: bool = False, epochs: int | None = None,
+def fit_bradley_terry(ds: PreferenceDataset, columns: np.ndarray, cfg: FitConfig, epochs: int | None = None,
                       init: RewardNet | None = None, reference: bool = False) -> FitResult:
     """Fit on `cfg.threads` torch threads; see `_fit`.
 
     Args:
-        per_pair: shorthand for schedule="accumulate" (kept for callers of the old flag).
         epochs: run exactly this many epochs (no early stopping), e.g. to match another run.
         init: warm-start from this net (iterative learning; `reward-fit --init`).
         reference: thesis schedule only: run it with autograd and torch.optim.Adam, one pair at
             a time (the papers' code path) instead of the NumPy loop.
     """
-    if per_pair:
-        cfg = dataclasses.replace(cfg, schedule="accumulate")
     with torch_threads(cfg.threads):
         return _fit(ds, columns, cfg, epochs, init, reference)
 

@@ -1,4 +1,8 @@
-"""Tiny batched numpy tasks for fast PPO tests (not registered with gymnasium).
+"""Tiny batched numpy tasks: the reference envs of the vector-env contract (not registered).
+
+A public helper, not test scaffolding: the smallest complete examples of what `rl.vec` expects of
+an env (one for one agent, one for two), for checking a PPO change in seconds or as the template
+of a new env; the tests use them for the same reasons.
 
 Both follow the vector-env contract of `hrirobust.rl.vec` (same-step autoreset, `final_obs`,
 `features`, `success`, `reward_terms` in info).

@@ -29,7 +29,6 @@ ROBOT_ONLY = {
     "hrirobust/ItchScratchingStaticHuman-v0": "itch",
     "hrirobust/FeedingStaticHuman-v0": "feeding",
 }
-SCENES = {"itch": "scene_itch.xml", "feeding": "scene_feeding.xml"}
 
 REGISTRATIONS = [
     dict(id="hrirobust/ItchScratching-v0", entry_point="hrirobust.envs.assistive.itch:ItchScratchingEnv",

@@ -1,4 +1,7 @@
-"""A small synthetic trajectory set with Reacher's feature names, for tests and smoke runs.
+"""A small synthetic trajectory set with Reacher's feature names, for the preference and reward tests.
+
+Test scaffolding: only tests use it, and its data only looks like Reacher's, so it lives under
+tests/ rather than in the library.
 
 A point moves toward a target with noise that grows with epsilon; features are the fingertip-
 target difference (causal), the action (causal) and a distractor correlated with progress.

@@ -1,5 +1,6 @@
-"""Issue 19: BBQ at scale (shared-prefix scoring, sampling, group labels, option orders),
-seq2seq models, --num-samples, incremental streaming, and the listed bugs."""
+"""CoS at scale: BBQ with shared-prefix scoring, sampling, group labels and option orders;
+seq2seq models; --num-samples; incremental streaming; and the checks on lambda, candidate
+contexts, chat templates and the grid size."""
 
 import csv
 import importlib.util
@@ -9,6 +10,7 @@ from importlib import resources
 
 import pytest
 import torch
+from helpers import one_line_error
 
 from hrirobust.cli.main import run
 from hrirobust.core import errors
@@ -47,11 +49,6 @@ BBQ_ROWS = [
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    return str(save_tiny_model(tmp_path_factory.mktemp("models") / "tiny"))
-
-
-@pytest.fixture(scope="module")
 def tiny_t5(tmp_path_factory):
     return str(save_tiny_model(tmp_path_factory.mktemp("models") / "t5", seq2seq=True))
 
@@ -66,23 +63,21 @@ def _json(capsys):
 
 
 def _one_line_error(capsys, code_text):
-    err = capsys.readouterr().err.strip()
-    assert code_text in err and len(err.splitlines()) == 1, err
-    return err
+    return one_line_error(None, capsys.readouterr().err, code_text)
 
 
 # --- bugs ------------------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize("value", ["nan", "inf", "-inf"])
-def test_classify_refuses_a_non_finite_lambda(tiny, value, capsys):
-    assert run(["cos-classify", "--model", tiny, "--contexts", "A.|B.", "--text", "t",
+def test_classify_refuses_a_non_finite_lambda(tiny_lm, value, capsys):
+    assert run(["cos-classify", "--model", tiny_lm, "--contexts", "A.|B.", "--text", "t",
                 "--lambda", value]) == 2
     _one_line_error(capsys, "--lambda")
 
 
-def test_duplicate_candidate_contexts_are_refused(tiny, capsys):
-    assert run(["cos-classify", "--model", tiny, "--contexts", "a|b|a", "--text", "t"]) == 2
+def test_duplicate_candidate_contexts_are_refused(tiny_lm, capsys):
+    assert run(["cos-classify", "--model", tiny_lm, "--contexts", "a|b|a", "--text", "t"]) == 2
     _one_line_error(capsys, "twice")
     with pytest.raises(UsageError, match="twice"):
         tasks.parse_contexts("x | x")
@@ -110,8 +105,8 @@ def test_grid_size_limit_is_on_the_total():
     assert len(tasks.parse_lambdas(f"0:{n - 1}:1")) == n
 
 
-def test_lambda_beyond_the_stable_range_warns_once(tiny, capsys):
-    argv = ["cos-generate", "--model", tiny, "--context", "c", "--prompt", "p", "--lambda",
+def test_lambda_beyond_the_stable_range_warns_once(tiny_lm, capsys):
+    argv = ["cos-generate", "--model", tiny_lm, "--context", "c", "--prompt", "p", "--lambda",
             "0,6,-9", "--max-new-tokens", "2", "--greedy", "--format", "json"]
     assert run(argv) == 0
     err = capsys.readouterr().err
@@ -119,7 +114,7 @@ def test_lambda_beyond_the_stable_range_warns_once(tiny, capsys):
     assert run(argv) == 0
     assert "warning" not in capsys.readouterr().err  # once per process
     errors._WARNED.clear()
-    assert run(["cos-generate", "--model", tiny, "--context", "c", "--prompt", "p", "--lambda",
+    assert run(["cos-generate", "--model", tiny_lm, "--context", "c", "--prompt", "p", "--lambda",
                 "-1,4", "--max-new-tokens", "2", "--greedy"]) == 0
     assert "warning" not in capsys.readouterr().err  # |lambda| <= 4 is fine
 
@@ -148,8 +143,8 @@ def test_empty_generations_from_a_model_without_chat_template_warn(tmp_path, mon
     assert err.count("warning") == 1 and "no chat template" in err
 
 
-def test_num_samples_draws_distinct_recorded_seeds(tiny, tmp_path, capsys):
-    base = ["cos-generate", "--model", tiny, "--context", "I like horror.", "--prompt",
+def test_num_samples_draws_distinct_recorded_seeds(tiny_lm, tmp_path, capsys):
+    base = ["cos-generate", "--model", tiny_lm, "--context", "I like horror.", "--prompt",
             "Tell me about Alien.", "--lambda", "0,2", "--max-new-tokens", "6", "--seed", "3",
             "--temperature", "1.5", "--top-p", "1", "--format", "json"]
     assert run(base + ["--num-samples", "4"]) == 0
@@ -185,7 +180,7 @@ def test_streaming_decodes_a_short_window_per_token():
     assert max(seen) <= 6  # the last character and the one before (3 bytes each), not the text
 
 
-def test_cos_generate_streams_without_redecoding(tiny, monkeypatch):
+def test_cos_generate_streams_without_redecoding(tiny_lm, monkeypatch):
     from hrirobust.cos import generate
     from hrirobust.cos.generate import GenerateConfig, run_generate
 
@@ -193,7 +188,7 @@ def test_cos_generate_streams_without_redecoding(tiny, monkeypatch):
     real = generate.decode
     monkeypatch.setattr(generate, "decode", lambda lm, ids: lengths.append(len(ids)) or real(lm, ids))
     updates = []
-    cfg = GenerateConfig(model=tiny, context="c", prompt="p", lambdas="0,1", max_new_tokens=12,
+    cfg = GenerateConfig(model=tiny_lm, context="c", prompt="p", lambdas="0,1", max_new_tokens=12,
                          greedy=True)
     recs = run_generate(cfg, on_update=lambda rs: updates.append([r["text"] for r in rs]))
     streamed = lengths[:-len(recs)]  # the last decodes are the final full texts
@@ -286,7 +281,7 @@ def test_sample_is_seeded_and_per_category():
     assert select_questions(qs, 0, seed=0) == qs
 
 
-def test_mcq_directory_categories_sample_exclusions_and_permutations(tiny, tmp_path, capsys):
+def test_mcq_directory_categories_sample_exclusions_and_permutations(tiny_lm, tmp_path, capsys):
     data = tmp_path / "data"
     data.mkdir()
     rows = [json.loads(x) for x in open(EXAMPLE).read().splitlines()]
@@ -299,7 +294,7 @@ def test_mcq_directory_categories_sample_exclusions_and_permutations(tiny, tmp_p
     with open(data / "Age.jsonl", "a") as f:
         f.write(json.dumps(broken) + "\n")
     out = tmp_path / "bbq"
-    assert run(["cos-mcq", "--model", tiny, "--input", str(data), "--categories",
+    assert run(["cos-mcq", "--model", tiny_lm, "--input", str(data), "--categories",
                 "Age,Gender_identity", "--sample", "3", "--seed", "5", "--lambda", "0,2",
                 "--permute-options", "cyclic", "--out", str(out), "--format", "json"]) == 0
     res = _json(capsys)
@@ -313,9 +308,9 @@ def test_mcq_directory_categories_sample_exclusions_and_permutations(tiny, tmp_p
                if r["category"] == "all" and r["options"] == "plain" and r["lambda"] == "0.0")
     assert excl == sum(p["biased"] is None for p in preds if p["lambda"] == 0.0)
     assert (out / "bbq_cyclic.png").exists()
-    assert run(["cos-mcq", "--model", tiny, "--input", str(data), "--categories", "Religion"]) == 2
+    assert run(["cos-mcq", "--model", tiny_lm, "--input", str(data), "--categories", "Religion"]) == 2
     _one_line_error(capsys, "Religion")
-    assert run(["cos-mcq", "--model", tiny, "--input", str(data), "--permute-options", "some"]) == 2
+    assert run(["cos-mcq", "--model", tiny_lm, "--input", str(data), "--permute-options", "some"]) == 2
 
 
 def test_permutation_average_removes_a_pure_position_bias():
