@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 import torch
-from helpers import make_population, tiny_cooptimize_args
+from helpers import make_population, one_line_error, tiny_cooptimize_args
 
 from hrirobust.envs.assistive.reacher2d import AssistiveReacherVecEnv
 from hrirobust.palm.history import HistoryVecEnv, WindowLayout
@@ -208,8 +208,7 @@ def test_adapting_a_model_without_reward_free_prediction_is_a_usage_error(popula
                 "--set", "ppo.n_steps=40", "--set", "ppo.epochs=1", "--set", "ppo.hidden=8", "--out", str(out)]) == 0
     capsys.readouterr()
     code = run(["palm-adapt", "--model", str(out), "--human", f"{population}#test0-cp3-s0", "--out", str(tmp_path / "a")])
-    err = capsys.readouterr().err
-    assert code == 2 and "not available" in err and len(err.strip().splitlines()) == 1
+    one_line_error(code, capsys.readouterr().err, "not available")
     assert not (tmp_path / "a").exists()
 
 
