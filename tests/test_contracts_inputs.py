@@ -15,7 +15,8 @@ import os
 from pathlib import Path
 
 import pytest
-from test_contracts_cli import VERBS, _argv, _has, _is_path, _one_line, _params
+from helpers import one_line_error
+from test_contracts_cli import VERBS, _argv, _has, _is_path, _params
 from test_contracts_config import config_class, config_fields
 
 import hrirobust
@@ -108,7 +109,7 @@ def test_an_input_of_the_wrong_kind_is_one_line(verb, how, name, cli, tmp_path, 
     argv = _args(verb, how, name, tmp_path, _fake(tmp_path, name))
     before = _tree(tmp_path)
     code, _, err = cli(*argv)
-    _one_line(code, err)
+    one_line_error(code, err)
     assert _tree(tmp_path) == before, "a refused command changed the tree"
 
 
@@ -126,6 +127,6 @@ def test_an_input_is_never_the_out(verb, how, name, cli, tmp_path, monkeypatch):
     argv = _args(verb, how, name, tmp_path, value, out=value)
     before = _tree(tmp_path)
     code, _, err = cli(*argv)
-    _one_line(code, err)
+    one_line_error(code, err)
     assert _tree(tmp_path) == before, "a refused command changed the tree"
     assert os.path.exists(value)
