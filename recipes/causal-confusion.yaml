@@ -13,7 +13,7 @@ description: >
   for Reacher); 18 PREF policies in all. The thesis' Feeding row: --set env=hrirobust/FeedingStaticHuman-v0
   --set reward_lr=1e-3 --set reward_wd=1e-5; Itch: env=hrirobust/ItchScratchingStaticHuman-v0,
   reward_lr=1e-3, reward_wd=1e-3, expert_steps=3000000 (PPO needs 3M on the static-human itch) and
-  rl_args="--set max_log_std_start=-1.5 --set max_log_std=-1.5" (docs/prefs.md).
+  rl_args="--set ppo.max_log_std_start=-1.5 --set ppo.max_log_std=-1.5" (docs/prefs.md).
 vars:
   out: runs/causal-confusion
   env: hrirobust/Reacher-v0
@@ -25,7 +25,7 @@ vars:
   reward_lr: 1e-2
   reward_wd: 1e-4
   # extra policy-train options for the expert and every PREF policy (the same RL for GT and PREF),
-  # e.g. --set "rl_args=--set max_log_std_start=-1.5 --set max_log_std=-1.5" to hold the
+  # e.g. --set "rl_args=--set ppo.max_log_std_start=-1.5 --set ppo.max_log_std=-1.5" to hold the
   # action log std, so the deterministic evaluation scores what training learned (used for Itch)
   rl_args: ""
   # the rewards: which labels, which feature view, and how each is fitted (see the description)

@@ -241,7 +241,7 @@ def test_bench_envs_quick(cli, monkeypatch):
 @pytest.mark.parametrize("env_id", ["hrirobust/ItchScratchingStaticHuman-v0", "hrirobust/FeedingStaticHuman-v0"])
 def test_reward_learning_verbs_run_on_static_human_envs(cli, tmp_path, env_id):
     code, _, err = cli("policy-train", "--env", env_id, "--reward", "true", "--steps", "256", "--num-envs", "4",
-                       "--set", "n_steps=32", "--set", "eval_episodes=1", "--out", tmp_path / "pt")
+                       "--set", "ppo.n_steps=32", "--set", "eval_episodes=1", "--out", tmp_path / "pt")
     assert code == 0, err
     code, _, err = cli("prefs-generate", "--policy", tmp_path / "pt", "--size", "6", "--val", "4", "--test", "4",
                        "--max-steps", "20", "--out", tmp_path / "prefs")

@@ -67,7 +67,7 @@ def test_line_reporter_is_quiet_at_first_then_rate_limited():
 def test_json_output_keeps_stdout_one_document_and_progress_on_stderr(cli, tmp_path, monkeypatch):
     monkeypatch.setenv("HRIROBUST_PROGRESS_EVERY", "0")  # every advance prints: a long run, shortened
     code, out, err = cli("policy-train", "--env", "hrirobust/Reacher-v0", "--reward", "true", "--steps", "256",
-                         "--num-envs", "4", "--set", "n_steps=32", "--set", "hidden=[16,16]",
+                         "--num-envs", "4", "--set", "ppo.n_steps=32", "--set", "ppo.hidden=[16,16]",
                          "--set", "eval_episodes=2", "--out", tmp_path / "pol", "--format", "json")
     assert code == 0, err
     json.loads(out)  # stdout: the result alone

@@ -256,7 +256,7 @@ TINY_RIGID = ["--set", "ppo.total_steps=8", "--set", "ppo.num_envs=2", "--set", 
 TINY_RIGID_FR = ["--rounds", "1", "--per-round", "2", "--seeds", "1", "--no-videos",
                  *[a.replace("ppo.", "adversary.ppo.") for a in TINY_RIGID],
                  "--set", "adversary.eval_episodes=1", "--set", "adversary.disc_warmup=1"]
-TINY_PPO = ["--set", "n_steps=8", "--set", "epochs=1", "--set", "minibatch_size=16", "--set", "hidden=8"]
+TINY_PPO = ["--set", "ppo.n_steps=8", "--set", "ppo.epochs=1", "--set", "ppo.minibatch_size=16", "--set", "ppo.hidden=8"]
 
 JSON_RUNS = {
     "info": lambda i, t: [],

@@ -163,7 +163,7 @@ def test_help_has_examples(cli):
 
 def test_learned_reward_plugs_into_policy_train(work, cli):
     code, out, err = cli("policy-train", "--env", ENV, "--reward", work / "rew-causal", "--steps", "256",
-                         "--num-envs", "4", "--set", "minibatch_size=64", "--set", "eval_episodes=2",
+                         "--num-envs", "4", "--set", "ppo.minibatch_size=64", "--set", "eval_episodes=2",
                          "--fresh", "--out", work / "pref", "--format", "json")
     assert code == 0, err
     res = json.loads(out)

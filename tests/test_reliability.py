@@ -64,8 +64,8 @@ def test_failing_step_removes_only_its_own_outs(workdir):
 
 # --------------------------------------------------------------------------- checkpoints carry a marker
 
-TINY = ["--env", "hrirobust/Reacher-v0", "--steps", "16", "--num-envs", "2", "--set", "n_steps=8", "--set", "epochs=1",
-        "--set", "minibatch_size=16", "--set", "hidden=8", "--set", "eval_episodes=0", "--set", "checkpoint_every=1"]
+TINY = ["--env", "hrirobust/Reacher-v0", "--steps", "16", "--num-envs", "2", "--set", "ppo.n_steps=8", "--set", "ppo.epochs=1",
+        "--set", "ppo.minibatch_size=16", "--set", "ppo.hidden=8", "--set", "eval_episodes=0", "--set", "ppo.checkpoint_every=1"]
 
 
 def test_policy_train_never_removes_a_users_ckpt_folder(workdir, cli):

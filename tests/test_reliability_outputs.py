@@ -187,8 +187,8 @@ def test_absurd_rollout_counts_are_refused(cli, tmp_path, policy, argv):
 @pytest.mark.parametrize("verb,argv,needle", [
     ("policy-train", ["--env", ENV, "--steps", str(2**70)], "--steps"),
     ("policy-train", ["--env", ENV, "--num-envs", str(2**40)], "--num-envs"),
-    ("policy-train", ["--env", ENV, "--set", "lr=1e308"], "learning rate is at most"),
-    ("policy-train", ["--env", ENV, "--set", "num_envs=1099511627776"], "num_envs"),
+    ("policy-train", ["--env", ENV, "--set", "ppo.lr=1e308"], "learning rate is at most"),
+    ("policy-train", ["--env", ENV, "--set", "ppo.num_envs=1099511627776"], "num_envs"),
     ("render", ["--env", "hrirobust/AssistiveReacher-v0", "--width", "65536"], "--width"),
 ])
 def test_absurd_values_are_refused_with_the_limit(cli, tmp_path, verb, argv, needle):

@@ -191,7 +191,7 @@ def test_causal_confusion_recipe_runs_both_modes_with_three_seeds():
     assert recipe.step("table").run.startswith("hrirobust reward-table")
 
     # rl_args reach the expert (GT) and every PREF policy, the same RL for both, and nothing else
-    cap = "--set max_log_std_start=-1.5 --set max_log_std=-1.5"
+    cap = "--set ppo.max_log_std_start=-1.5 --set ppo.max_log_std=-1.5"
     recipe = load_recipe(Path(__file__).parents[1] / "recipes" / "causal-confusion.yaml",
                          {"out": "runs/cc-test", "rl_args": cap})
     trains = [s for s in recipe.steps if "policy-train" in s.run]

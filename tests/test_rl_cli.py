@@ -22,7 +22,7 @@ def trained(tmp_path_factory):
 
     out = tmp_path_factory.mktemp("rl") / "pol"
     rc = run(["policy-train", "--env", ENV, "--reward", "true", "--steps", "2048", "--num-envs", "8",
-              "--set", "n_steps=64", "--set", "hidden=[16,16]", "--set", "eval_episodes=4", "--out", str(out),
+              "--set", "ppo.n_steps=64", "--set", "ppo.hidden=[16,16]", "--set", "eval_episodes=4", "--out", str(out),
               "--format", "json"])
     assert rc == 0
     return out
@@ -32,8 +32,8 @@ def test_policy_train_writes_a_policy_artifact(trained):
     manifest = json.loads((trained / "manifest.json").read_text())
     assert manifest["kind"] == "policy"
     assert manifest["metrics"]["env_steps"] == 2048
-    assert manifest["config"]["gamma"] == 0.9  # Reacher preset
-    assert manifest["config"]["hidden"] == [16, 16]
+    assert manifest["config"]["ppo"]["gamma"] == 0.9  # Reacher preset (the ppo section)
+    assert manifest["config"]["ppo"]["hidden"] == [16, 16]
     assert (trained / "train.csv").exists()
     assert not (trained.parent / "pol.ckpt").exists()
     assert load_policy(trained).env_id == ENV
@@ -83,7 +83,7 @@ def test_policy_train_uses_a_learned_reward(cli, tmp_path, monkeypatch):
     (tmp_path / "rew").mkdir()
     (tmp_path / "rew" / "manifest.json").write_text("{}")
     code, out, err = cli("policy-train", "--env", ENV, "--reward", tmp_path / "rew", "--steps", "1024",
-                         "--num-envs", "8", "--set", "n_steps=64", "--set", "eval_episodes=2",
+                         "--num-envs", "8", "--set", "ppo.n_steps=64", "--set", "eval_episodes=2",
                          "--out", tmp_path / "pol", "--format", "json")
     assert code == 0, err
     assert calls and calls[0] == (8, 13)
@@ -94,7 +94,7 @@ def test_policy_train_uses_a_learned_reward(cli, tmp_path, monkeypatch):
 @pytest.mark.parametrize("args, needle", [
     (["policy-train", "--env", "hrirobust/Nope-v0", "--steps", "64"], "--env"),
     (["policy-train", "--env", ENV, "--reward", "/no/such/reward", "--steps", "64"], "--reward"),
-    (["policy-train", "--env", ENV, "--set", "lr=-1"], "lr"),
+    (["policy-train", "--env", ENV, "--set", "ppo.lr=-1"], "lr"),
     (["policy-train", "--env", ENV, "--set", "bogus=1"], "bogus"),
 ])
 def test_policy_train_bad_input_exits_2(cli, tmp_path, args, needle):
@@ -122,8 +122,8 @@ def test_policy_train_resumes_after_a_kill(cli, tmp_path, monkeypatch):
     import hrirobust.rl.ppo as ppo
 
     real = ppo.train_ppo
-    args = ["policy-train", "--env", ENV, "--steps", "2048", "--num-envs", "8", "--set", "n_steps=32",
-            "--set", "checkpoint_every=2", "--set", "eval_episodes=0", "--out", tmp_path / "pol", "--format", "json"]
+    args = ["policy-train", "--env", ENV, "--steps", "2048", "--num-envs", "8", "--set", "ppo.n_steps=32",
+            "--set", "ppo.checkpoint_every=2", "--set", "eval_episodes=0", "--out", tmp_path / "pol", "--format", "json"]
 
     def killed(*a, **kw):
         def cb(it, row):
@@ -185,7 +185,7 @@ def test_lunar_lander_trains_rolls_out_and_renders(cli, tmp_path):
 
     pol = tmp_path / "lunar"
     code, out, err = cli("policy-train", "--env", "hrirobust/LunarLander-v0", "--reward", "true", "--steps", "512",
-                         "--num-envs", "4", "--set", "n_steps=128", "--set", "eval_episodes=2", "--out", pol,
+                         "--num-envs", "4", "--set", "ppo.n_steps=128", "--set", "eval_episodes=2", "--out", pol,
                          "--format", "json")
     assert code == 0, err
     row = json.loads(out.strip().splitlines()[-1])
@@ -204,7 +204,7 @@ def test_lunar_lander_trains_rolls_out_and_renders(cli, tmp_path):
 def test_policy_train_warm_starts_from_init(cli, trained, tmp_path):
     """--init starts from the artifact's weights and observation statistics: with a vanishing lr they stay."""
     code, _, err = cli("policy-train", "--env", ENV, "--init", trained, "--steps", "512", "--num-envs", "8",
-                       "--set", "n_steps=64", "--set", "hidden=[16,16]", "--set", "lr=1e-12",
+                       "--set", "ppo.n_steps=64", "--set", "ppo.hidden=[16,16]", "--set", "ppo.lr=1e-12",
                        "--set", "eval_episodes=0", "--out", tmp_path / "ft")
     assert code == 0, err
     a, b = load_policy(trained), load_policy(tmp_path / "ft")
@@ -218,11 +218,36 @@ def test_policy_train_warm_starts_from_init(cli, trained, tmp_path):
 
 
 @pytest.mark.parametrize("extra, needle", [
-    (["--set", "hidden=[16,16]", "--env", "hrirobust/LunarLander-v0"], "not hrirobust/LunarLander-v0"),
-    (["--set", "hidden=[32,32]"], "hidden"),
+    (["--set", "ppo.hidden=[16,16]", "--env", "hrirobust/LunarLander-v0"], "not hrirobust/LunarLander-v0"),
+    (["--set", "ppo.hidden=[32,32]"], "hidden"),
 ])
 def test_policy_train_init_mismatch_exits_2(cli, trained, tmp_path, extra, needle):
     args = ["policy-train", "--env", ENV, "--init", trained, "--steps", "64", "--out", tmp_path / "x", *extra]
     code, _, err = cli(*args)
     assert code == 2 and needle in err, err
     assert not (tmp_path / "x").exists()
+
+
+def test_flat_ppo_keys_are_deprecated_aliases_of_the_ppo_section(tmp_path):
+    """policy-train took PPO keys at the top level before its `ppo:` section; they still work, for
+    one release, with a warning naming the new key (file and --set alike)."""
+    import warnings
+
+    from hrirobust.rl.train import resolve_train_config
+
+    (tmp_path / "c.yaml").write_text("gamma: 0.5\nppo:\n  epochs: 3\n")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        cfg = resolve_train_config(tmp_path / "c.yaml", ["lr=0.001", "ppo.n_steps=16"], env=ENV, total_steps=4096)
+    assert (cfg.ppo.gamma, cfg.ppo.epochs, cfg.ppo.lr, cfg.ppo.n_steps, cfg.ppo.total_steps) == (0.5, 3, 0.001, 16, 4096)
+    assert cfg.ppo.num_envs == 64  # the Reacher preset, under the file and --set
+    said = sorted(str(w.message) for w in caught if issubclass(w.category, FutureWarning))
+    assert said == ["config key 'gamma' (from --config " + str(tmp_path / "c.yaml") + ") is deprecated: use 'ppo.gamma'",
+                    "config key 'lr' (from --set) is deprecated: use 'ppo.lr'"]
+
+
+def test_a_deprecated_key_warns_in_one_line_and_still_trains(cli, tmp_path):
+    code, _, err = cli("policy-train", "--env", ENV, "--steps", "64", "--num-envs", "2", "--set", "n_steps=32",
+                       "--set", "ppo.hidden=[8]", "--set", "eval_episodes=0", "--out", tmp_path / "p")
+    assert code == 0, err
+    assert "hrirobust: warning: config key 'n_steps' (from --set) is deprecated: use 'ppo.n_steps'" in err.splitlines()

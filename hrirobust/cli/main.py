@@ -12,6 +12,7 @@ import os
 import pkgutil
 import sys
 import traceback
+import warnings
 from typing import Optional
 
 import typer
@@ -98,6 +99,11 @@ def build_app() -> typer.Typer:
     return app
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Library warnings (deprecated config keys, ...) as one line on stderr, like errors."""
+    sys.stderr.write(f"hrirobust: warning: {message}\n")
+
+
 def _fail(message: str, code: int) -> int:
     sys.stderr.write(f"hrirobust: error: {message}\n")
     return code
@@ -109,6 +115,8 @@ def run(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     fmt = argv[argv.index("--format") + 1] if "--format" in argv[:-1] else "human"
     install_progress(fmt)  # rich bars on a terminal, plain periodic lines on stderr otherwise
+    shown = warnings.showwarning
+    warnings.showwarning = _show_warning
     try:
         command = typer.main.get_command(build_app())
         guard_all(command)  # value and output checks, writer locks: before any verb's work
@@ -147,6 +155,7 @@ def run(argv: list[str] | None = None) -> int:
             )
         return 1
     finally:
+        warnings.showwarning = shown
         progress.set_reporter(None)
 
 

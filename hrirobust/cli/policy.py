@@ -60,7 +60,9 @@ def register(app: typer.Typer) -> None:
         """Train a policy with batched PPO on the env's true reward or a learned reward artifact.
 
         Hyperparameters start from the env's preset (see docs/rl.md) and can be changed with
-        --config / --set (keys of PolicyTrainConfig: lr, gamma, n_steps, epochs, hidden, ...).
+        --config / --set (keys of PolicyTrainConfig: env, reward, seed, eval_episodes, init, and
+        the ppo section: ppo.lr, ppo.gamma, ppo.n_steps, ppo.epochs, ppo.hidden, ...; the flat
+        PPO keys of earlier releases still work, with a warning).
         A checkpoint OUT.ckpt is written every checkpoint_every iterations; rerunning the same
         command after a kill resumes from it.
 

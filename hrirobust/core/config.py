@@ -14,6 +14,7 @@ import math
 import os
 import types
 import typing
+import warnings
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any, TypeVar
@@ -312,6 +313,7 @@ def resolve_config(
     sets: Iterable[str] = (),
     *,
     presets: Mapping[str, Any] | None = None,
+    aliases: Mapping[str, str] | None = None,
     **flags: Any,
 ) -> T:
     """Build `cls` from its defaults, presets, a YAML file, `--set` pairs and flags (in that order).
@@ -322,6 +324,9 @@ def resolve_config(
         sets: `key=value` strings; `section.key=value` reaches into a section.
         presets: a mapping applied above the defaults and below the file (e.g. per-env
             hyperparameters).
+        aliases: deprecated keys and the (dotted) keys they stand for now, e.g. `{"lr": "ppo.lr"}`:
+            a file or `--set` key that is one is read as its new key, with a `FutureWarning`
+            naming both (flags are the caller's and are not aliased).
         flags: CLI flags; None means "not given". A key may be dotted via `**{"kl.lr": x}`.
     """
     if not dataclasses.is_dataclass(cls):
@@ -335,8 +340,25 @@ def resolve_config(
     layers.append(("flags", {k: v for k, v in flags.items() if v is not None}))
     raw: dict[str, Any] = {}
     for source, layer in layers:
+        if aliases and source != "flags":
+            layer = _unalias(layer, aliases, source)
         _merge(raw, cls, layer, source)
     return _build(cls, raw)
+
+
+def _unalias(layer: Mapping[str, Any], aliases: Mapping[str, str], source: str) -> dict[str, Any]:
+    """`layer` with its deprecated top-level keys (see `resolve_config`) renamed, nesting a
+    dotted new key (`ppo.lr`) into its section."""
+    out: dict[str, Any] = {}
+    for key, value in layer.items():
+        head, dot, rest = str(key).partition(".")
+        new = aliases.get(head.strip().replace("-", "_"))
+        if new is None:
+            out[key] = value
+            continue
+        warnings.warn(f"config key '{head}' (from {source}) is deprecated: use '{new}'", FutureWarning, stacklevel=3)
+        out[new + dot + rest] = value
+    return out
 
 
 SEED_LIMIT = 2**32

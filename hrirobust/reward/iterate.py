@@ -164,7 +164,7 @@ def iterate(ds: PreferenceDataset, reward_dir: str | os.PathLike, policy_dir: st
             shape = {"hidden": tuple(pol.hidden), "activation": pol.activation}
             probe = resolve_train_config(None, list(policy_sets), env=ds.env_id, **shape)
             pcfg = resolve_train_config(None, list(policy_sets), env=ds.env_id, reward=str(rdir), init=pol_path,
-                                        total_steps=cfg.policy_iterations * probe.batch_size,
+                                        total_steps=cfg.policy_iterations * probe.ppo.batch_size,
                                         seed=cfg.seed + k, eval_episodes=cfg.eval_episodes, **shape)
             pdir = out / f"round-{k}" / "policy"
             train_policy(pcfg, pdir, fresh=True, reward_fn=LoadedReward(rdir).reward_fn())

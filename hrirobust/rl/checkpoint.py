@@ -13,6 +13,7 @@ import os
 import shutil
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import torch
 
@@ -56,9 +57,31 @@ def remove_checkpoint(path: str | os.PathLike) -> bool:
     return True
 
 
+def _strip(d: Any) -> Any:
+    """A JSON config less the keys a resumed run may change, in every section."""
+    if isinstance(d, dict):
+        return {k: _strip(v) for k, v in d.items() if k not in NOT_IN_KEY}
+    return d
+
+
+def _with_defaults(saved: Any, default: Any) -> Any:
+    """`saved` with the keys it lacks taken from `default`, in every section (a key added to the
+    config after a checkpoint was written matches it at its default)."""
+    if not (isinstance(saved, dict) and isinstance(default, dict)):
+        return saved
+    return {**default, **{k: _with_defaults(v, default.get(k)) for k, v in saved.items()}}
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        out.update(_flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}": v})
+    return out
+
+
 def config_key(cfg) -> dict:
     """The config as JSON would store it, less the keys a resumed run may change."""
-    return json.loads(json.dumps({k: v for k, v in dataclasses.asdict(cfg).items() if k not in NOT_IN_KEY}))
+    return _strip(json.loads(json.dumps(dataclasses.asdict(cfg))))
 
 
 def save_checkpoint(path: str | os.PathLike, cfg, iteration: int, history: list, pols: Mapping,
@@ -86,13 +109,11 @@ def load_checkpoint(path: str | os.PathLike, cfg, pols: Mapping, opts: Mapping[s
     """Restore policies, optimisers, reward scalers and generator in place; returns (iteration,
     history). A checkpoint written with another config is a UsageError naming the keys that differ."""
     art = load_artifact(path, KIND, SCHEMA, what="checkpoint")
-    saved, now = {k: v for k, v in art.config.items() if k not in NOT_IN_KEY}, config_key(cfg)
-    # a key added to the config after the checkpoint was written matches it at its default
-    defaults = json.loads(json.dumps({f.name: f.default for f in dataclasses.fields(cfg)
-                                      if f.default is not dataclasses.MISSING}))
-    saved = {**{k: defaults[k] for k in now if k not in saved and k in defaults}, **saved}
+    saved, now = _strip(art.config), config_key(cfg)
+    saved = _with_defaults(saved, config_key(type(cfg)()))
     if saved != now:
-        diff = sorted(k for k in set(saved) | set(now) if saved.get(k) != now.get(k))
+        flat_saved, flat_now = _flat(saved), _flat(now)
+        diff = sorted(k for k in set(flat_saved) | set(flat_now) if flat_saved.get(k) != flat_now.get(k))
         raise UsageError(f"checkpoint {path} was written with a different config ({', '.join(diff)} differ); "
                          "remove it to start afresh or rerun with the same config")
     for n, p in pols.items():

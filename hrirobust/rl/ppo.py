@@ -23,7 +23,7 @@ import math
 import time
 from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import torch
 from torch import nn
@@ -153,7 +153,7 @@ def train_ppo(env, cfg: PPOConfig, seed: int = 0, *, reward_fn: RewardFn | Mappi
               aux_loss: AuxLoss | Mapping[str, AuxLoss] | None = None, policies: Mapping[str, Policy] | None = None,
               frozen: tuple[str, ...] = (), checkpoint: str | Path | None = None,
               callback: Callable[[int, dict], None] | None = None,
-              log_std_schedule: LogStdSchedule | None = None) -> PPOResult:
+              log_std_schedule: LogStdSchedule | None = None, checkpoint_config: Any = None) -> PPOResult:
     """Train one policy per agent of `env` with PPO.
 
     Args:
@@ -171,6 +171,9 @@ def train_ppo(env, cfg: PPOConfig, seed: int = 0, *, reward_fn: RewardFn | Mappi
         log_std_schedule: sets the trained policies' action log std before every iteration and
             once after the last (see `LogStdSchedule`); `cfg.max_log_std`'s ceiling is applied
             after it.
+        checkpoint_config: the config recorded in the checkpoint and compared on resume
+            (default `cfg`): a caller's whole config (env, reward, ...) when a checkpoint of
+            another of its runs must not be resumed.
     """
     t_start = time.perf_counter()
     if env.num_envs != cfg.num_envs:
@@ -186,8 +189,9 @@ def train_ppo(env, cfg: PPOConfig, seed: int = 0, *, reward_fn: RewardFn | Mappi
     gen = torch.Generator().manual_seed(int(seed))
     n_iter = math.ceil(cfg.total_steps / cfg.batch_size)
     start_it, history = 0, []
+    key_cfg = checkpoint_config if checkpoint_config is not None else cfg
     if checkpoint is not None and is_artifact(checkpoint):
-        start_it, history = load_checkpoint(checkpoint, cfg, pols, opts, collector.scalers, gen)
+        start_it, history = load_checkpoint(checkpoint, key_cfg, pols, opts, collector.scalers, gen)
     schedules = [s for s in (log_std_schedule, ceiling_schedule(cfg)) if s is not None]
 
     def hold_log_std(it: int) -> None:
@@ -226,7 +230,7 @@ def train_ppo(env, cfg: PPOConfig, seed: int = 0, *, reward_fn: RewardFn | Mappi
             task.advance(cfg.batch_size, ret=row.get("rollout/ep_return", float("nan")))
             due = checkpoint is not None and cfg.checkpoint_every and (it + 1) % cfg.checkpoint_every == 0
             if due and it + 1 < n_iter:  # after the last iteration the caller writes the result instead
-                save_checkpoint(checkpoint, cfg, it + 1, history, pols, opts, collector.scalers, gen)
+                save_checkpoint(checkpoint, key_cfg, it + 1, history, pols, opts, collector.scalers, gen)
             if callback is not None:
                 callback(it + 1, row)
     task.close()

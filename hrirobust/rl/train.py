@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+import warnings
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -22,7 +23,7 @@ from hrirobust.rl.ppo import PPOConfig, train_ppo
 
 
 @dataclasses.dataclass(frozen=True)
-class PolicyTrainConfig(PPOConfig):
+class PolicyTrainConfig:
     env: str = "hrirobust/Reacher-v0"
     """Registered env id."""
     reward: str = "true"
@@ -35,14 +36,15 @@ class PolicyTrainConfig(PPOConfig):
     """Warm start: a policy artifact (policy-train --out) of the same env whose weights and
     observation statistics this run starts from (fine-tuning, curricula, continuing a run past
     its step budget); the optimiser and the learning-rate schedule start afresh."""
+    ppo: PPOConfig = dataclasses.field(default_factory=PPOConfig)
+    """PPO's hyperparameters (`--set ppo.lr=...`), from the env's preset (`ENV_PRESETS`)."""
 
     def __post_init__(self):
-        super().__post_init__()
         if self.eval_episodes < 0:
             raise UsageError(f"config key 'eval_episodes' = {self.eval_episodes} must be at least 0 (0: skip)")
 
 
-# Hyperparameters per env; a YAML file, --set and flags override them.
+# PPO hyperparameters per env (the `ppo` section's preset); a YAML file, --set and flags override them.
 ENV_PRESETS: dict[str, dict[str, Any]] = {
     "hrirobust/Reacher-v0": dict(total_steps=1_000_000, num_envs=64, n_steps=32, epochs=10, minibatch_size=512,
                                  gamma=0.9, gae_lambda=0.95, lr=3e-4, ent_coef=0.0),
@@ -59,10 +61,21 @@ ENV_PRESETS: dict[str, dict[str, Any]] = {
 }
 
 
+FLAT_KEYS: dict[str, str] = {f.name: f"ppo.{f.name}" for f in dataclasses.fields(PPOConfig)}
+"""PPO keys given at the top level (`--set lr=...`, `lr:` in a file), as policy-train took them
+before its `ppo:` section: still read, as deprecated aliases of `ppo.KEY` (one release)."""
+
+
 def resolve_train_config(config_file=None, sets: Iterable[str] = (), **flags) -> PolicyTrainConfig:
-    """defaults < env preset < YAML file < --set < flags (the env itself may come from any layer)."""
-    first = resolve_config(PolicyTrainConfig, config_file, sets, **flags)
-    return resolve_config(PolicyTrainConfig, config_file, sets, presets=ENV_PRESETS.get(first.env), **flags)
+    """defaults < env preset < YAML file < --set < flags (the env itself may come from any layer).
+    Flags may name PPO keys flat (`total_steps=`, `num_envs=`): they are the `ppo` section's."""
+    flags = {FLAT_KEYS.get(k, k): v for k, v in flags.items()}
+    first = resolve_config(PolicyTrainConfig, config_file, sets, aliases=FLAT_KEYS, **flags)
+    preset = ENV_PRESETS.get(first.env)
+    with warnings.catch_warnings():  # said once, by the first pass
+        warnings.simplefilter("ignore", FutureWarning)
+        return resolve_config(PolicyTrainConfig, config_file, sets, presets={"ppo": preset} if preset else None,
+                              aliases=FLAT_KEYS, **flags)
 
 
 def load_init(path: str, env_id: str, hidden, activation: str):
@@ -112,8 +125,8 @@ def train_policy(cfg: PolicyTrainConfig, out: Path, fresh: bool = False,
     # a user's OUT.ckpt (file or folder) is never resumed from, overwritten or removed
     check_checkpoint_path(ckpt)
     with writer_lock(out), writer_lock(ckpt, "checkpoint"):
-        init = load_init(cfg.init, cfg.env, cfg.hidden, cfg.activation) if cfg.init else None
-        env = make_vec_env(cfg.env, cfg.num_envs)
+        init = load_init(cfg.init, cfg.env, cfg.ppo.hidden, cfg.ppo.activation) if cfg.init else None
+        env = make_vec_env(cfg.env, cfg.ppo.num_envs)
         _check_autoreset(env, cfg.env)
         if fresh:
             remove_checkpoint(ckpt)
@@ -136,13 +149,14 @@ def _check_autoreset(env, env_id: str) -> None:
 
 def _train(cfg, out, ckpt, env, init, reward_fn, save_policy, evaluate) -> dict[str, Any]:
     t0 = time.perf_counter()
-    res = train_ppo(env, cfg, cfg.seed, reward_fn=reward_fn, policies=init, checkpoint=ckpt)
+    res = train_ppo(env, cfg.ppo, cfg.seed, reward_fn=reward_fn, policies=init, checkpoint=ckpt,
+                    checkpoint_config=cfg)
     train_s = time.perf_counter() - t0
     last = res.history[-1] if res.history else {}
     summary: dict[str, Any] = {
         "env": cfg.env, "reward": cfg.reward, "env_steps": res.global_step, "iterations": len(res.history),
         "resumed_from_iteration": res.resumed_from, "train_wall_s": round(train_s, 2),
-        "steps_per_s": round((res.global_step - res.resumed_from * cfg.batch_size) / max(train_s, 1e-9), 1),
+        "steps_per_s": round((res.global_step - res.resumed_from * cfg.ppo.batch_size) / max(train_s, 1e-9), 1),
         "train_ep_return": last.get("rollout/ep_return"),
     }
     if cfg.eval_episodes > 0:
