@@ -4,11 +4,15 @@ An artifact is what every verb reads and writes. The manifest records the kind, 
 version, the hrirobust version, the resolved config, the sha256 of each input artifact's
 manifest and the creation time, so an artifact describes itself and its provenance.
 
-Writes go to a temporary sibling directory; the manifest is written last and the directory is
-renamed into place only when complete, so a killed writer never leaves a directory that loads,
-and an existing artifact is replaced only by a complete new one. A writer holds the out's writer
-lock (`core.locks`) while it writes, and first removes what killed writes of the same out left
-beside it (`clean_stale`).
+Writes go to a temporary sibling directory (`core.atomic`); the manifest is written last and the
+directory is renamed into place only when complete, so a killed writer never leaves a directory
+that loads, and an existing artifact is replaced only by a complete new one. A writer holds the
+out's writer lock (`core.locks`) while it writes, and first removes what killed writes of the
+same out left beside it (`clean_stale`).
+
+One concern: the artifact itself (its manifest, reading and writing it). The checks loaders
+and writers make before they trust data live in `core.artifact_checks`, atomic replacement in
+`core.atomic`; both are re-exported here, where callers import them from.
 
 Nothing here unpickles: tensors are safetensors or `.npz` loaded with `allow_pickle=False`.
 """
@@ -16,7 +20,6 @@ Nothing here unpickles: tensors are safetensors or `.npz` loaded with `allow_pic
 from __future__ import annotations
 
 import contextlib
-import contextvars
 import csv
 import dataclasses
 import datetime as _dt
@@ -24,10 +27,6 @@ import hashlib
 import io
 import json
 import os
-import re
-import shutil
-import tempfile
-import uuid
 from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -35,12 +34,30 @@ from typing import Any
 import numpy as np
 
 from hrirobust import __version__
+from hrirobust.core.artifact_checks import (
+    MANIFEST,
+    MANIFEST_LIMIT,
+    artifact_kind,
+    check_arrays,
+    check_manifest,
+    check_out,
+    enclosing_artifact,
+    inside,
+    is_artifact,
+    is_ours,
+    load_state,
+    replacing_other_kinds,
+    short_repr,
+)
+from hrirobust.core.atomic import atomic_dir, atomic_file, atomic_path, clean_stale
 from hrirobust.core.errors import UsageError
-from hrirobust.core.locks import writer_lock
 
-MANIFEST = "manifest.json"
-_TMP_PREFIX = ".tmp-"
-_OLD_PREFIX = ".old-"
+__all__ = [
+    "MANIFEST", "MANIFEST_LIMIT", "Artifact", "ArtifactWriter", "artifact_kind", "atomic_file",
+    "atomic_path", "check_arrays", "check_manifest", "check_out", "clean_stale", "enclosing_artifact",
+    "inside", "is_artifact", "is_ours", "load_artifact", "load_state", "manifest_sha256",
+    "replacing_other_kinds", "sha256_file", "to_csv", "write_artifact",
+]
 
 
 def _jsonable(value: Any) -> Any:
@@ -105,7 +122,7 @@ class Artifact:
         types = types if isinstance(types, tuple) else (types,)
         if not isinstance(value, types) or (isinstance(value, bool) and bool not in types):
             want = " or ".join(t.__name__ for t in types)
-            raise UsageError(f"{self.path / MANIFEST}: '{key}' is {_short(value)}, not a {want}; the manifest "
+            raise UsageError(f"{self.path / MANIFEST}: '{key}' is {short_repr(value)}, not a {want}; the manifest "
                              f"was edited or damaged: re-create the {self.kind} artifact")
         return value
 
@@ -182,78 +199,6 @@ class Artifact:
             return list(csv.DictReader(f))
 
 
-def inside(root: str | os.PathLike, name: str, what: str) -> Path:
-    """`root / name`, refused (UsageError) unless it stays inside `root` after resolving `..`
-    and symbolic links: names read from manifests and member names are data, not paths."""
-    root = Path(root)
-    if not isinstance(name, str) or not name or Path(name).is_absolute() or ".." in Path(name).parts:
-        raise UsageError(f"{what}: the name {_short(name)} is not a relative path inside it; the artifact "
-                         "was edited or damaged: re-create it")
-    p = root / name
-    real_root = os.path.realpath(root)
-    real = os.path.realpath(p)
-    if real != real_root and not real.startswith(real_root.rstrip(os.sep) + os.sep):
-        raise UsageError(f"{what}: {name} leads outside the artifact (to {real}); re-create it")
-    return p
-
-
-def _short(value: Any, limit: int = 60) -> str:
-    """`repr(value)`, cut to `limit` characters for error lines."""
-    text = repr(value)
-    return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
-def check_arrays(arrays: Mapping[str, np.ndarray], shapes: Mapping[str, tuple[Any, ...]],
-                 where: str | os.PathLike) -> None:
-    """Check named arrays against shape patterns; a UsageError names the file and the array.
-
-    Each pattern is a tuple with one entry per dimension: an int (that size), None (any size),
-    or a name such as "N" (any size, the same wherever that name appears); a last entry `...`
-    allows any further dimensions. So `{"obs": ("N", "T", ...), "lengths": ("N",)}` says both
-    arrays hold the same episodes. An array missing from `arrays` is an error; extra arrays are
-    allowed.
-    """
-    sizes: dict[str, tuple[str, int]] = {}
-    for key, pattern in shapes.items():
-        if key not in arrays:
-            raise UsageError(f"{where} has no array '{key}' (it has {', '.join(sorted(arrays)) or 'none'}); "
-                             "re-create the artifact")
-        a = arrays[key]
-        open_end = bool(pattern) and pattern[-1] is Ellipsis
-        pattern = pattern[:-1] if open_end else pattern
-        if a.ndim < len(pattern) or (a.ndim != len(pattern) and not open_end):
-            raise UsageError(f"{where}: array '{key}' has shape {a.shape}, expected {len(pattern)}"
-                             f"{' or more' if open_end else ''} dimension(s); re-create the artifact")
-        if a.dtype.kind not in "biuf":
-            raise UsageError(f"{where}: array '{key}' holds {a.dtype}, not numbers; re-create the artifact")
-        for dim, (want, got) in enumerate(zip(pattern, a.shape)):
-            if isinstance(want, int) and got != want:
-                raise UsageError(f"{where}: array '{key}' has shape {a.shape}, expected size {want} in "
-                                 f"dimension {dim}; re-create the artifact")
-            if isinstance(want, str):
-                first = sizes.setdefault(want, (key, got))
-                if first[1] != got:
-                    raise UsageError(f"{where}: array '{key}' has {got} in dimension {dim} but '{first[0]}' has "
-                                     f"{first[1]}; one was cut short or edited: re-create the artifact")
-
-
-def load_state(module: Any, state: Mapping[str, Any], where: str | os.PathLike) -> None:
-    """`module.load_state_dict(state)`, with missing, unexpected or mis-shaped weights a
-    one-line UsageError naming `where` and the first such tensor."""
-    own = module.state_dict()
-    missing = [k for k in own if k not in state]
-    extra = [k for k in state if k not in own]
-    if missing or extra:
-        what = f"lacks '{missing[0]}'" if missing else f"has an unexpected '{extra[0]}'"
-        raise UsageError(f"{where} {what}: the weights do not fit this model; re-create the artifact")
-    for k, v in own.items():
-        got = tuple(getattr(state[k], "shape", ()))
-        if got != tuple(v.shape):
-            raise UsageError(f"{where}: weight '{k}' has shape {got}, the model expects {tuple(v.shape)}; "
-                             "re-create the artifact")
-    module.load_state_dict(dict(state))
-
-
 def _read_json(path: Path) -> Any:
     try:
         text = Path(path).read_text(encoding="utf-8")
@@ -274,65 +219,6 @@ def _read_json(path: Path) -> Any:
 def manifest_sha256(path: str | os.PathLike) -> str:
     """sha256 of an artifact's manifest: the identity recorded by artifacts built from it."""
     return sha256_file(Path(path) / MANIFEST)
-
-
-_MANIFEST_TYPES: dict[str, tuple[type, ...]] = {
-    "kind": (str,), "schema": (int,), "hrirobust_version": (str,), "created": (str,), "config": (dict,),
-    "inputs": (dict,), "files": (list,), "meta": (dict,), "metrics": (dict,),
-}
-
-
-def check_manifest(manifest: dict, where: str | os.PathLike) -> None:
-    """A UsageError naming the first key of a (hand-edited) manifest whose value has the wrong type."""
-    for key, types in _MANIFEST_TYPES.items():
-        if key in manifest and (not isinstance(manifest[key], types) or isinstance(manifest[key], bool)):
-            want = " or ".join(t.__name__ for t in types)
-            raise UsageError(f"{where}: '{key}' is {manifest[key]!r}, not a {want}; the manifest was edited "
-                             "or damaged: re-create the artifact")
-    if not all(isinstance(f, str) for f in manifest.get("files", [])):
-        raise UsageError(f"{where}: 'files' must list file names; re-create the artifact")
-
-
-def is_ours(manifest: Any) -> bool:
-    """Whether a parsed `manifest.json` is an hrirobust manifest: a mapping with a string
-    'kind', an integer 'schema' and the 'hrirobust_version' that wrote it. Browser extensions,
-    web apps and other tools also write files of that name."""
-    return (isinstance(manifest, dict) and isinstance(manifest.get("kind"), str)
-            and isinstance(manifest.get("schema"), int) and not isinstance(manifest.get("schema"), bool)
-            and isinstance(manifest.get("hrirobust_version"), str))
-
-
-MANIFEST_LIMIT = 16 << 20
-"""A manifest larger than this is not one hrirobust wrote."""
-
-
-def artifact_kind(path: str | os.PathLike) -> str | None:
-    """The kind of the hrirobust artifact at `path`, or None when `path` is not one (no
-    manifest, an unreadable one, or another program's `manifest.json`)."""
-    m = Path(path) / MANIFEST
-    try:
-        if not m.is_file() or m.stat().st_size > MANIFEST_LIMIT:
-            return None
-        manifest = json.loads(m.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError, RecursionError):
-        return None
-    return manifest["kind"] if is_ours(manifest) else None
-
-
-def is_artifact(path: str | os.PathLike) -> bool:
-    """Whether `path` is a directory holding an hrirobust manifest (see `is_ours`)."""
-    return artifact_kind(path) is not None
-
-
-def enclosing_artifact(path: str | os.PathLike) -> Path | None:
-    """The nearest strict ancestor of `path` that is an hrirobust artifact, if any."""
-    p = Path(os.path.abspath(path)).parent
-    while True:
-        if is_artifact(p):
-            return p
-        if p.parent == p:
-            return None
-        p = p.parent
 
 
 def load_artifact(
@@ -484,43 +370,6 @@ def to_csv(rows: list[Mapping]) -> str:
     return buf.getvalue()
 
 
-_REPLACE_KINDS: contextvars.ContextVar[bool] = contextvars.ContextVar("replace_kinds", default=False)
-
-
-@contextlib.contextmanager
-def replacing_other_kinds() -> Iterator[None]:
-    """Let `write_artifact` replace an artifact of another kind (the CLI's `--force`)."""
-    token = _REPLACE_KINDS.set(True)
-    try:
-        yield
-    finally:
-        _REPLACE_KINDS.reset(token)
-
-
-def check_out(out: Path, kind: str | Iterable[str] | None = None, flag: str = "--out") -> None:
-    """Refuse to write an artifact over what is not ours: an existing file, a symbolic link, a
-    non-empty directory that is not an hrirobust artifact, or (unless `replacing_other_kinds`)
-    an artifact of a kind other than `kind`."""
-    if out.is_symlink():
-        raise UsageError(f"{flag} {out} is a symbolic link; give the path of a directory to write")
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"{flag} {out} is an existing file; give a directory path")
-    if not out.is_dir():
-        return
-    existing = artifact_kind(out)
-    if existing is None and any(out.iterdir()):
-        raise UsageError(
-            f"{flag} {out} is a non-empty directory that is not an artifact; refusing to "
-            "replace it: choose another path or remove it"
-        )
-    kinds = [kind] if isinstance(kind, str) else list(kind) if kind is not None else None
-    if existing is not None and kinds is not None and existing not in kinds and not _REPLACE_KINDS.get():
-        raise UsageError(
-            f"{flag} {out} is a '{existing}' artifact, and this writes a '{'/'.join(kinds)}' one; choose "
-            "another path, or give --force to replace it"
-        )
-
-
 @contextlib.contextmanager
 def write_artifact(
     out: str | os.PathLike,
@@ -543,109 +392,7 @@ def write_artifact(
     """
     out = Path(out)
     check_out(out, kind)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with writer_lock(out):
-        clean_stale(out)
-        tmp = Path(tempfile.mkdtemp(prefix=f"{_TMP_PREFIX}{out.name}-", dir=out.parent))
-        try:
-            writer = ArtifactWriter(tmp, kind, schema, config, inputs)
-            yield writer
-            writer._write_manifest()
-            _replace_dir(tmp, out)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
-
-
-# tempfile's random part: 8 characters of [a-z0-9_]; uuid4().hex[:8] for the moved-aside copy
-_RAND = "[a-z0-9_]{8}"
-
-
-def clean_stale(out: str | os.PathLike) -> list[Path]:
-    """Remove what killed writes of `out` left beside it; returns the removed paths.
-
-    Only names that this module makes for `out` are touched: `.tmp-NAME-XXXXXXXX[SUFFIX]`
-    (an unfinished write) and `.old-NAME-XXXXXXXX` (an older artifact moved aside). When a kill
-    fell between moving the old artifact aside and moving the new one in, `out` is missing and
-    the old one is moved back instead of removed. The caller holds `out`'s writer lock, so no
-    live writer owns these names.
-    """
-    out = Path(out)
-    if not out.parent.is_dir():
-        return []
-    name, suffix = re.escape(out.name), re.escape(out.suffix)
-    tmp_re = re.compile(rf"^{re.escape(_TMP_PREFIX)}{name}-{_RAND}({suffix})?$")
-    old_re = re.compile(rf"^{re.escape(_OLD_PREFIX)}{name}-[0-9a-f]{{8}}$")
-    removed = []
-    olds = []
-    for p in out.parent.iterdir():
-        if tmp_re.match(p.name):
-            removed.append(p)
-        elif old_re.match(p.name):
-            olds.append(p)
-    if olds and not out.exists() and not out.is_symlink():
-        newest = max(olds, key=lambda p: p.stat().st_mtime)
-        os.replace(newest, out)
-        olds.remove(newest)
-    for p in removed + olds:
-        if p.is_dir() and not p.is_symlink():
-            shutil.rmtree(p, ignore_errors=True)
-        else:
-            with contextlib.suppress(FileNotFoundError):
-                p.unlink()
-    return removed + olds
-
-
-def _replace_dir(new: Path, out: Path) -> None:
-    """Move `new` to `out`; an existing `out` is moved aside first and removed after."""
-    old = None
-    if out.exists():
-        old = out.parent / f"{_OLD_PREFIX}{out.name}-{uuid.uuid4().hex[:8]}"
-        os.replace(out, old)
-    try:
-        os.replace(new, out)
-    except BaseException:
-        if old is not None:
-            os.replace(old, out)
-        raise
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
-
-
-def _umask_mode() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return 0o666 & ~mask
-
-
-@contextlib.contextmanager
-def atomic_file(path: str | os.PathLike, mode: str = "w") -> Iterator[Any]:
-    """Open a temporary sibling of `path` for writing; rename it into place on success.
-
-    For verbs whose output is a single file (a PNG, a JSONL table) rather than an artifact.
-    """
-    with atomic_path(path) as tmp:
-        with open(tmp, mode, encoding=None if "b" in mode else "utf-8") as f:
-            yield f
-
-
-@contextlib.contextmanager
-def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
-    """Like `atomic_file` but yields a temporary path for libraries that write by name
-    (matplotlib's `savefig`, video writers). The suffix is kept so formats are inferred."""
-    path = Path(path)
-    if path.is_dir():
-        raise UsageError(f"--out {path} is a directory; give a file path")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with writer_lock(path):
-        clean_stale(path)
-        fd, tmp = tempfile.mkstemp(prefix=f"{_TMP_PREFIX}{path.name}-", suffix=path.suffix, dir=path.parent)
-        os.close(fd)
-        try:
-            yield Path(tmp)
-            os.chmod(tmp, _umask_mode())
-            os.replace(tmp, path)
-        except BaseException:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(tmp)
-            raise
+    with atomic_dir(out) as tmp:
+        writer = ArtifactWriter(tmp, kind, schema, config, inputs)
+        yield writer
+        writer._write_manifest()
