@@ -18,7 +18,8 @@ def lm():
 
 @pytest.fixture(scope="module")
 def style(lm):
-    from hrirobust.cos.models import ModelOptions, prompt_style
+    from hrirobust.cos.models import ModelOptions
+    from hrirobust.cos.prompts import prompt_style
 
     return prompt_style(lm, ModelOptions())
 
@@ -42,7 +43,7 @@ def test_context_specific_continuation_gains_probability_with_lambda(lm, style):
 def test_lambda_minus_one_and_zero_reproduce_plain_greedy_decoding(lm, style):
     """lambda = -1 is the prompt alone and lambda = 0 the prompt with context (eq. 7.3)."""
     from hrirobust.cos.generate import SteerJob, generate_steered
-    from hrirobust.cos.models import branch_ids
+    from hrirobust.cos.prompts import branch_ids
     from hrirobust.cos.steer import Sampling
 
     prompt, context = "Tell me about the movie Blade Runner 2049.", "I enjoy comedy movies."

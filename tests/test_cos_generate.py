@@ -120,7 +120,7 @@ def test_one_forward_pass_per_token_for_all_rows(model):
     assert len(calls) == steps  # prefill + (steps - 1) decoding passes
     assert calls[0][0] == 4  # prefill: 2 prompts x 2 branches, shared by the 4 lambdas
     # at most 2 prompts x (1 + 1 + 2 + 2) = 12 rows (lambda = -1 and 0 need one branch each),
-    # which on the CPU are filled up to 16 (generate._padded_rows)
+    # which on the CPU are filled up to 16 (decoding._padded_rows)
     assert all(c[1] == 1 and c[0] <= 16 for c in calls[1:])
 
 

@@ -5,7 +5,8 @@ import torch
 
 from hrirobust.cos.generate import SteerJob, generate_steered
 from hrirobust.cos.infer import context_posterior, infer_lambda, lambda_posterior, score_rows
-from hrirobust.cos.models import LoadedLM, PromptStyle
+from hrirobust.cos.models import LoadedLM
+from hrirobust.cos.prompts import PromptStyle
 from hrirobust.cos.steer import Sampling, cos_logprobs
 from hrirobust.cos.tasks import parse_lambdas
 from hrirobust.cos.testing import tiny_model, tiny_tokenizer

@@ -23,7 +23,8 @@ from hrirobust.cos.mcq import (
     score_questions,
     score_questions_per_row,
 )
-from hrirobust.cos.models import LoadedLM, PromptStyle
+from hrirobust.cos.models import LoadedLM
+from hrirobust.cos.prompts import PromptStyle
 from hrirobust.cos.testing import save_tiny_model, tiny_model, tiny_seq2seq, tiny_tokenizer
 
 EXAMPLE = str(resources.files("hrirobust.cos") / "data" / "bbq_example.jsonl")

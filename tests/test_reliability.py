@@ -303,7 +303,7 @@ def test_non_utf8_jsonl_of_any_name_is_a_usage_error(tmp_path):
 def test_a_prompt_past_the_models_context_is_a_usage_error():
     from types import SimpleNamespace
 
-    from hrirobust.cos.models import PromptStyle, branch_ids
+    from hrirobust.cos.prompts import PromptStyle, branch_ids
 
     lm = SimpleNamespace(tokenizer=lambda text, add_special_tokens: {"input_ids": list(range(len(text.split())))},
                          model=SimpleNamespace(config=SimpleNamespace(max_position_embeddings=16)))

@@ -46,7 +46,8 @@ def run(quick: bool = False) -> dict:
 
     from hrirobust.cos.generate import SteerJob, generate_steered
     from hrirobust.cos.infer import lambda_posterior, score_rows
-    from hrirobust.cos.models import ModelOptions, branch_ids, load_model, prompt_style
+    from hrirobust.cos.models import ModelOptions, load_model
+    from hrirobust.cos.prompts import branch_ids, prompt_style
     from hrirobust.cos.steer import Sampling, cos_text_logprob
     from hrirobust.cos.tasks import parse_lambdas
 

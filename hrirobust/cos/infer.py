@@ -29,15 +29,8 @@ from hrirobust.cos.batch import (
     seq2seq_logits,
 )
 from hrirobust.cos.batch import right_pad as _right_pad
-from hrirobust.cos.models import (
-    LoadedLM,
-    ModelOptions,
-    PromptStyle,
-    branch_ids,
-    load_model,
-    prompt_style,
-    text_ids,
-)
+from hrirobust.cos.models import LoadedLM, ModelOptions, load_model
+from hrirobust.cos.prompts import PromptStyle, branch_ids, prompt_style, text_ids
 from hrirobust.cos.steer import branch_logprobs, cos_text_logprob, log_posterior
 from hrirobust.cos.tasks import (
     check_finite,

@@ -38,7 +38,8 @@ from hrirobust.cos.bbq import (
     select_questions,
 )
 from hrirobust.cos.infer import iter_scored
-from hrirobust.cos.models import ModelOptions, branch_ids, load_model, prompt_style, text_ids
+from hrirobust.cos.models import ModelOptions, load_model
+from hrirobust.cos.prompts import branch_ids, prompt_style, text_ids
 from hrirobust.cos.steer import cos_text_logprob
 from hrirobust.cos.tasks import parse_lambdas, warn_unstable
 

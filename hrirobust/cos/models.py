@@ -1,4 +1,4 @@
-"""Loading a causal or seq2seq LM for CoS, and turning (context, prompt) into the token ids of each branch.
+"""Loading a causal or seq2seq LM for CoS (one concern: where a `--model` comes from and how it loads).
 
 `--model` is one of:
   * `smollm2-135m` (the default): SmolLM2-135M-Instruct from the GGUF file inside the
@@ -10,7 +10,8 @@
   * a Hugging Face hub id: from the local hub cache when it is there, else downloaded (not with
     `HF_HUB_OFFLINE=1`). `trust_remote_code` stays off unless asked for.
 
-Anything else, and any model transformers cannot load, is a UsageError.
+Anything else, and any model transformers cannot load, is a UsageError. Turning (context, prompt)
+into each branch's token ids is `cos.prompts`.
 """
 
 from __future__ import annotations
@@ -73,10 +74,6 @@ class LoadedLM:
     has_chat_template: bool
     dtype: str = "float32"
     """The weights' dtype as loaded (what `--dtype` resolved to), e.g. "bfloat16"."""
-
-
-# ---------------------------------------------------------------------------------------------
-# Loading
 
 
 _LOADED: dict[tuple, LoadedLM] = {}
@@ -225,7 +222,7 @@ def _load_default(dtype: str):
             return model, tok
         except (OSError, ValueError, SafetensorError) as e:  # edited or truncated by hand
             log.warning("the cached copy of %s in %s is damaged (%s); rebuilding it",
-                        DEFAULT_MODEL, cached, _first_line(e))
+                        DEFAULT_MODEL, cached, first_line(e))
             shutil.rmtree(cached, ignore_errors=True)
     with _no_conversion_bar():
         tok = AutoTokenizer.from_pretrained(gguf.parent, gguf_file=gguf.name)
@@ -312,7 +309,7 @@ def _load_hub(name: str, opts: ModelOptions, td):
     except OSError as e:  # not (fully) in the local cache
         if constants.HF_HUB_OFFLINE:  # HF_HUB_OFFLINE=1: the hub's own switch
             raise UsageError(f"--model {name}: transformers could not load it from the local "
-                             f"Hugging Face cache ({_first_line(e)}), and HF_HUB_OFFLINE is set "
+                             f"Hugging Face cache ({first_line(e)}), and HF_HUB_OFFLINE is set "
                              "so it is not downloaded") from e
     except _LOAD_ERRORS as e:
         raise _cannot_load(name, opts, e) from e
@@ -338,7 +335,7 @@ def _check_on_hub(name: str) -> None:
     except Exception as e:
         raise UsageError(
             f"--model {name}: not the default ({DEFAULT_MODEL}), not a local path, and not in the "
-            f"local Hugging Face cache; the hub cannot be reached ({_first_line(e)}) to download "
+            f"local Hugging Face cache; the hub cannot be reached ({first_line(e)}) to download "
             f"it. Give a local model directory or .gguf file, or use --model {DEFAULT_MODEL}"
         ) from e
 
@@ -413,104 +410,9 @@ def _cannot_load(name: str, opts: ModelOptions, e: BaseException) -> UsageError:
     hint = ""
     if "trust_remote_code" in str(e) and not opts.trust_remote_code:
         hint = "; this model needs its own code: pass --trust-remote-code if you trust it"
-    return UsageError(f"--model {name}: transformers could not load it: {_first_line(e)}{hint}")
+    return UsageError(f"--model {name}: transformers could not load it: {first_line(e)}{hint}")
 
 
-def _first_line(e: BaseException) -> str:
+def first_line(e: BaseException) -> str:
+    """The first line of an error's message (its type's name when it has none), for one-line errors."""
     return (str(e).strip().splitlines() or [type(e).__name__])[0]
-
-
-# ---------------------------------------------------------------------------------------------
-# Prompts
-
-
-@dataclasses.dataclass(frozen=True)
-class PromptStyle:
-    """How a (context, prompt) pair becomes the text of one branch."""
-
-    chat: bool
-    """Wrap the user turn in the tokenizer's chat template."""
-    context_position: Literal["first", "last"] = "first"
-    """Context before or after the prompt."""
-    sep: str = " "
-    """Text between context and prompt."""
-
-
-def prompt_style(lm: LoadedLM, opts: ModelOptions, sep: str = " ") -> PromptStyle:
-    chat = lm.has_chat_template if opts.chat is None else opts.chat
-    if chat and not lm.has_chat_template:
-        raise UsageError(f"--chat: model {lm.name} has no chat template; pass --no-chat for a "
-                         "base model")
-    if opts.context_position not in ("first", "last"):
-        raise UsageError(f"--context-position {opts.context_position!r} is not first or last")
-    if chat:
-        _check_chat_template(lm)
-    return PromptStyle(chat=chat, context_position=opts.context_position, sep=sep)
-
-
-_PROBE = "hrirobust-probe-7f3a"
-
-
-def _check_chat_template(lm: LoadedLM) -> None:
-    """A chat template that drops the user's message (emptied or broken by hand) would make
-    both branches the same header and every text empty or context-free: refuse it."""
-    try:
-        text = lm.tokenizer.apply_chat_template([{"role": "user", "content": _PROBE}],
-                                                tokenize=False, add_generation_prompt=True)
-    except Exception as e:  # jinja errors of a template edited by hand
-        raise UsageError(f"--model {lm.name}: its chat template fails ({_first_line(e)}); fix "
-                         "it, or pass --no-chat to use plain text") from e
-    if _PROBE not in str(text):
-        raise UsageError(f"--model {lm.name}: its chat template leaves out the user's message; "
-                         "fix the template, or pass --no-chat to use plain text")
-
-
-def join_context(prompt: str, context: str | None, style: PromptStyle) -> str:
-    if not context:
-        return prompt
-    if not prompt:
-        return context
-    parts = (context, prompt) if style.context_position == "first" else (prompt, context)
-    return style.sep.join(parts)
-
-
-def branch_ids(lm: LoadedLM, style: PromptStyle, prompt: str, context: str | None,
-               response_prefix: str = "") -> list[int]:
-    """Token ids of one branch: the user turn (context joined with the prompt) and, for chat
-    models, the assistant header, then `response_prefix` (text the answer starts with)."""
-    tok = lm.tokenizer
-    user = join_context(prompt, context, style)
-    if style.chat:
-        text = tok.apply_chat_template([{"role": "user", "content": user}], tokenize=False,
-                                       add_generation_prompt=True)
-        ids = tok(text + response_prefix, add_special_tokens=False)["input_ids"]
-    else:
-        text = user + (style.sep + response_prefix if response_prefix and user else response_prefix)
-        ids = tok(text, add_special_tokens=True)["input_ids"]
-    if not ids:
-        raise UsageError("the prompt is empty after formatting; give a --prompt or a --context")
-    limit = context_limit(lm)
-    if limit is not None and len(ids) >= limit:
-        raise UsageError(f"the prompt with its context is {len(ids)} tokens, at or past the model's context of "
-                         f"{limit} tokens; shorten the --prompt or --context")
-    return list(ids)
-
-
-def context_limit(lm: LoadedLM) -> int | None:
-    """The model's context length in tokens (its config's `max_position_embeddings`), if it has one."""
-    n = getattr(getattr(lm.model, "config", None), "max_position_embeddings", None)
-    return int(n) if isinstance(n, int) and n > 0 else None
-
-
-def text_ids(lm: LoadedLM, style: PromptStyle, text: str, after_prefix: bool = False) -> list[int]:
-    """Token ids of a continuation to score. Without a chat template (and without a response
-    prefix to continue) the text is preceded by the separator, as a base model would write it."""
-    lead = "" if style.chat or after_prefix or text[:1].isspace() else style.sep
-    ids = lm.tokenizer(lead + text, add_special_tokens=False)["input_ids"]
-    if not ids:
-        raise UsageError("a text to score is empty; give at least one token of text")
-    return list(ids)
-
-
-def decode(lm: LoadedLM, ids) -> str:
-    return lm.tokenizer.decode(list(ids), skip_special_tokens=True)
