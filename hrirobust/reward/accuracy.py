@@ -7,7 +7,7 @@ import os
 import torch
 
 from hrirobust.prefs.dataset import SPLITS, load_dataset
-from hrirobust.reward.fit import evaluate_pairs
+from hrirobust.reward.bt import evaluate_pairs
 from hrirobust.reward.model import LoadedReward
 
 

@@ -22,34 +22,36 @@ Three schedules (`FitConfig.schedule`), the same net, loss, Adam and early stopp
 
 The schedules are different optimisers of the same loss: one step per pair takes ~3,000x more,
 much smaller-batch steps than `batched`, and (with raw inputs) learns a different reward.
+
+This module is the fit: its config, the data it trains on, the epoch loop with validation and
+early stopping, and the batched and accumulate steps. The loss is `reward.bt`; the thesis
+schedule's per-pair loop is `reward.thesis_loop`.
 """
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 
 import numpy as np
 import torch
-import torch.nn.functional as F
-from threadpoolctl import threadpool_limits
 
 from hrirobust.core import progress
 from hrirobust.core.device import torch_threads
 from hrirobust.core.errors import UsageError
 from hrirobust.core.nets import BestState
 from hrirobust.core.rng import torch_seed
-from hrirobust.prefs.dataset import PairSet, PreferenceDataset
+from hrirobust.prefs.dataset import PreferenceDataset
+from hrirobust.reward.bt import bt_loss_per_pair, bt_loss_unique, evaluate_pairs
 from hrirobust.reward.model import RewardNet, standardiser
+from hrirobust.reward.thesis_loop import ThesisLoop, ThesisReference
 
 SCHEDULES = ("batched", "thesis", "accumulate")
 INPUTS = ("auto", "standardised", "raw")
-ADAM_BETAS = (0.9, 0.999)
-ADAM_EPS = 1e-8
-LEAKY_SLOPE = 0.01
-"""torch.nn.LeakyReLU's default negative slope, as the papers' net (F.leaky_relu)."""
+
+__all__ = ["FitConfig", "FitResult", "ThesisLoop", "ThesisReference", "bt_loss_per_pair", "bt_loss_unique",
+           "cfg_steps", "evaluate_pairs", "fit_bradley_terry", "make_net", "prepare"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -128,55 +130,6 @@ class FitResult:
     metrics: dict
     meta: dict = dataclasses.field(default_factory=dict)
     """schedule, inputs (raw or standardised, as the net scales them) and warm_start."""
-
-
-def bt_loss_unique(net: RewardNet, x: torch.Tensor, mask: torch.Tensor, pairs: torch.Tensor,
-                   label: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Mean Bradley–Terry loss of `pairs` and their (m, 2) logits, one forward per unique trajectory.
-
-    Args:
-        x: (n, T, F) features of all trajectories; mask: (n, T).
-        pairs: (m, 2) long indices into x; label: (m,) probability that the second is preferred.
-    """
-    uniq, inv = torch.unique(pairs, return_inverse=True)  # inv: (m, 2) positions in uniq
-    returns = net.returns(x[uniq], mask[uniq])  # (u,)
-    logits = returns[inv]  # (m, 2)
-    target = torch.stack([1 - label, label], dim=1)
-    return F.cross_entropy(logits, target), logits
-
-
-def bt_loss_per_pair(net: RewardNet, x: torch.Tensor, mask: torch.Tensor, i: int, j: int,
-                     label: float) -> torch.Tensor:
-    """Alg. 1's inner step: the loss of one pair, two forward passes."""
-    r_i = net.returns(x[i:i + 1], mask[i:i + 1])
-    r_j = net.returns(x[j:j + 1], mask[j:j + 1])
-    logits = torch.cat([r_i, r_j])[None]  # (1, 2)
-    target = torch.tensor([[1 - label, label]], dtype=logits.dtype)
-    return F.cross_entropy(logits, target)
-
-
-def evaluate_pairs(net: RewardNet, x: torch.Tensor, mask: torch.Tensor, ps: PairSet) -> dict:
-    """Loss and accuracy of `net` on a split (accuracy against hard labels; soft labels excluded).
-
-    Returns loss, accuracy (teacher labels) and oracle_accuracy (rational labels).
-    """
-    if len(ps) == 0:
-        return {"loss": float("nan"), "accuracy": float("nan"), "oracle_accuracy": float("nan")}
-    with torch.no_grad():
-        returns = net.returns(x, mask)  # (n,) every trajectory once
-        pairs = torch.as_tensor(ps.pairs, dtype=torch.long)
-        d = (returns[pairs[:, 1]] - returns[pairs[:, 0]]).numpy()  # logit of "j preferred"
-    label, oracle = ps.label, ps.oracle
-    # -log sigmoid, stably: softplus(-d) for label 1, softplus(d) for label 0
-    loss = float(np.mean(label * np.logaddexp(0, -d) + (1 - label) * np.logaddexp(0, d)))
-    return {"loss": loss, "accuracy": _accuracy(d, label), "oracle_accuracy": _accuracy(d, oracle)}
-
-
-def _accuracy(d: np.ndarray, label: np.ndarray) -> float:
-    hard = label != 0.5
-    if not hard.any():
-        return float("nan")
-    return float(((d[hard] > 0) == (label[hard] > 0.5)).mean())
 
 
 def prepare(ds: PreferenceDataset, columns: np.ndarray, device: str = "cpu"):
@@ -330,150 +283,3 @@ def _per_pair_step(net, x, mask, pairs, label, opt):
         return total
 
     return step
-
-
-class ThesisReference:
-    """The papers' learn_reward loop with autograd: per epoch a fresh shuffle of the pairs, then
-    per pair zero_grad, two forward passes, cross-entropy over [R_i, R_j], backward and one
-    torch.optim.Adam step. Slow (Python and autograd per pair); the NumPy `ThesisLoop` follows it."""
-
-    def __init__(self, net: RewardNet, x: torch.Tensor, mask: torch.Tensor, pairs: np.ndarray,
-                 label: np.ndarray, cfg: FitConfig):
-        self.net, self.x, self.mask = net, x, mask
-        self.pairs, self.label = pairs.tolist(), label.tolist()
-        self.opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-        self.rng = np.random.default_rng(cfg.seed)
-
-    def epoch(self) -> float:
-        total = 0.0
-        for k in self.rng.permutation(len(self.pairs)).tolist():
-            i, j = self.pairs[k]
-            self.opt.zero_grad()
-            loss = bt_loss_per_pair(self.net, self.x, self.mask, i, j, self.label[k])
-            loss.backward()
-            self.opt.step()
-            total += float(loss.detach())
-        return total / len(self.pairs)
-
-
-class ThesisLoop:
-    """The papers' loop (see `ThesisReference`) in NumPy float32: the MLP's forward and backward
-    passes for one pair derived by hand, then torch.optim.Adam's update (coupled weight decay,
-    bias-corrected moments, eps added to the corrected root) on one flat parameter vector.
-
-    Inputs are pre-scaled once with the net's (fixed) standardiser, which equals scaling inside
-    the forward pass. After every epoch the weights are copied back into the torch net, which the
-    caller validates and checkpoints.
-    """
-
-    def __init__(self, net: RewardNet, x: torch.Tensor, mask: torch.Tensor, pairs: np.ndarray,
-                 label: np.ndarray, cfg: FitConfig):
-        self.net = net
-        self.linears = [m for m in net.mlp if isinstance(m, torch.nn.Linear)]
-        mean, std = net.mean.cpu().numpy(), net.std.cpu().numpy()
-        self.x = np.ascontiguousarray(((x.cpu().numpy() - mean) / std).astype(np.float32))  # (n, T, F)
-        self.mask = np.ascontiguousarray(mask.cpu().numpy().astype(np.float32))  # (n, T)
-        self.T = self.x.shape[1]
-        self.pairs = np.asarray(pairs, dtype=np.int64)
-        self.label = np.asarray(label, dtype=np.float64)
-        self.lr, self.wd = float(cfg.lr), float(cfg.weight_decay)
-        self.rng = np.random.default_rng(cfg.seed)
-        # one flat vector holds every parameter; W[k], b[k] are views into it (and G into grads)
-        shapes = []
-        for lin in self.linears:
-            shapes.append(tuple(lin.weight.shape))
-            if lin.bias is not None:
-                shapes.append(tuple(lin.bias.shape))
-        size = sum(int(np.prod(s)) for s in shapes)
-        self.P = np.empty(size, np.float32)
-        self.G = np.zeros(size, np.float32)
-        self.m = np.zeros(size, np.float32)
-        self.v = np.zeros(size, np.float32)
-        self.t = 0
-        self.W, self.b, self.gW, self.gb = [], [], [], []
-        off = 0
-        for lin in self.linears:
-            for arr, garr, tensor in ((self.W, self.gW, lin.weight), (self.b, self.gb, lin.bias)):
-                if tensor is None:
-                    arr.append(None)
-                    garr.append(None)
-                    continue
-                n = tensor.numel()
-                view = self.P[off:off + n].reshape(tuple(tensor.shape))
-                view[...] = tensor.detach().cpu().numpy()
-                arr.append(view)
-                garr.append(self.G[off:off + n].reshape(tuple(tensor.shape)))
-                off += n
-
-    def _step(self, i: int, j: int, y: float) -> float:
-        """One pair: loss before the step, then gradients and the Adam update in place."""
-        T, W, b = self.T, self.W, self.b
-        h = self.x[[i, j]].reshape(2 * T, -1)  # (2T, F): both trajectories in one pass
-        acts, hs = [], [h]
-        for k in range(len(W) - 1):
-            a = h @ W[k].T
-            a += b[k]
-            acts.append(a)
-            h = np.maximum(a, LEAKY_SLOPE * a)
-            hs.append(h)
-        r = (h @ W[-1].T).reshape(2, T)  # per-step rewards; W[-1] has no bias
-        mi, mj = self.mask[i], self.mask[j]
-        ret_i, ret_j = float(r[0] @ mi), float(r[1] @ mj)
-        d = ret_j - ret_i  # logit of "j preferred"
-        p = 1.0 / (1.0 + np.exp(-d)) if d >= 0 else np.exp(d) / (1.0 + np.exp(d))
-        loss = y * np.logaddexp(0.0, -d) + (1.0 - y) * np.logaddexp(0.0, d)
-        g = p - y  # dL/dR_j = -dL/dR_i
-        dr = np.concatenate([-g * mi, g * mj]).astype(np.float32)[:, None]  # (2T, 1)
-        np.matmul(dr.T, hs[-1], out=self.gW[-1])
-        dh = dr @ W[-1]  # (2T, H_last)
-        for k in range(len(W) - 2, -1, -1):
-            # LeakyReLU's derivative as torch takes it: 1 where a > 0, else the slope
-            da = dh * np.maximum(np.sign(acts[k]), LEAKY_SLOPE)
-            np.matmul(da.T, hs[k], out=self.gW[k])
-            np.sum(da, axis=0, out=self.gb[k])
-            if k:
-                dh = da @ W[k]
-        self._adam()
-        return float(loss)
-
-    def _adam(self) -> None:
-        """torch.optim.Adam (single-tensor path): grad += wd * p; m.lerp_(grad, 1 - b1);
-        v = b2 v + (1 - b2) grad^2; p -= lr / bc1 * m / (sqrt(v) / sqrt(bc2) + eps)."""
-        b1, b2 = ADAM_BETAS
-        P, G, m, v = self.P, self.G, self.m, self.v
-        self.t += 1
-        if self.wd:
-            G += self.wd * P
-        m += (1.0 - b1) * (G - m)
-        v *= b2
-        v += (1.0 - b2) * (G * G)
-        bc1 = 1.0 - b1 ** self.t
-        bc2_sqrt = float(np.sqrt(1.0 - b2 ** self.t))
-        denom = np.sqrt(v)
-        denom /= bc2_sqrt
-        denom += ADAM_EPS
-        P -= (self.lr / bc1) * (m / denom)
-
-    def epoch(self) -> float:
-        total = 0.0
-        pairs, label = self.pairs, self.label
-        with blas_threads(1):  # (100 x 128) @ (128 x 64) products: threads only add hand-offs
-            for k in self.rng.permutation(len(pairs)).tolist():
-                total += self._step(int(pairs[k, 0]), int(pairs[k, 1]), float(label[k]))
-        self.sync()
-        return total / len(pairs)
-
-    def sync(self) -> None:
-        """Copy the NumPy weights into the torch net."""
-        with torch.no_grad():
-            for lin, w, bias in zip(self.linears, self.W, self.b):
-                lin.weight.copy_(torch.from_numpy(w))
-                if bias is not None:
-                    lin.bias.copy_(torch.from_numpy(bias))
-
-
-@contextlib.contextmanager
-def blas_threads(n: int) -> Iterator[None]:
-    """Run the block with NumPy's BLAS on `n` threads, restoring its setting after."""
-    with threadpool_limits(limits=n, user_api="blas"):
-        yield
