@@ -97,6 +97,7 @@ def load_state(module: Any, state: Mapping[str, Any], where: str | os.PathLike) 
                              "re-create the artifact")
     module.load_state_dict(dict(state))
 
+
 _MANIFEST_TYPES: dict[str, tuple[type, ...]] = {
     "kind": (str,), "schema": (int,), "hrirobust_version": (str,), "created": (str,), "config": (dict,),
     "inputs": (dict,), "files": (list,), "meta": (dict,), "metrics": (dict,),
@@ -154,6 +155,7 @@ def enclosing_artifact(path: str | os.PathLike) -> Path | None:
         if p.parent == p:
             return None
         p = p.parent
+
 
 _REPLACE_KINDS: contextvars.ContextVar[bool] = contextvars.ContextVar("replace_kinds", default=False)
 
