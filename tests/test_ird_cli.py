@@ -106,8 +106,8 @@ def test_interactive_loop_reads_weights_from_stdin(tmp_path, cli, monkeypatch):
     assert len(h.designs) == 2  # the typed weights, then the accepted estimate; q stops
     assert h.designs[0].weights["fence"] == 2.0
     rounds = sorted(p.name for p in (tmp_path / "s.rounds").iterdir())
-    assert rounds == ["round01", "round02", "round03"]  # each proposal kept (the third declined)
-    assert (tmp_path / "s.rounds" / "round01" / "proposal.png").exists()
+    assert rounds == ["round001", "round002", "round003"]  # each proposal kept (the third declined)
+    assert (tmp_path / "s.rounds" / "round001" / "proposal.png").exists()
 
 
 def test_terminal_and_simulated_designers_share_the_interface():
@@ -226,3 +226,16 @@ def _cfg_from_cli(cli, tmp_path):
                                                    "ratio_particles=2", "ratio_deploy=2"],
                           methods=("infogain", "random"), modes=("joint",), iterations=1, seeds=2, deploy=3,
                           seed=None, **{"design.particles": 4, "design.candidates": 2})
+
+
+def test_a_design_session_started_again_never_writes_over_earlier_rounds(tmp_path):
+    """The terminal and the page keep rounds the same way (`ird.proposal.Rounds`): roundNNN,
+    numbered on after what the folder holds."""
+    from hrirobust.ird.proposal import Rounds
+
+    out = tmp_path / "s"
+    (tmp_path / "s.rounds" / "round002").mkdir(parents=True)
+    (tmp_path / "s.rounds" / "notes").mkdir()
+    r = Rounds(out)
+    assert (r.dir, r.number) == (tmp_path / "s.rounds", 2)
+    assert Rounds(tmp_path / "new").number == 0

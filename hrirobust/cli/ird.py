@@ -49,7 +49,7 @@ def register(app: typer.Typer) -> None:
         from hrirobust.ird.designer import TerminalDesigner
         from hrirobust.ird.history import load_history, write_history
         from hrirobust.ird.loop import DesignConfig, DesignState, design_loop
-        from hrirobust.ird.proposal import write_proposal
+        from hrirobust.ird.proposal import Rounds, write_proposal
 
         fmt = check_format(fmt)
         install_progress(fmt)
@@ -68,20 +68,13 @@ def register(app: typer.Typer) -> None:
                   **{f"map_{k}": round(v, 3) for k, v in prop.map_weights.items()}}, fmt)
             return
         saved = out.parent / f"{out.name}.history.yaml"
-        rounds_dir = out.parent / f"{out.name}.rounds"
+        kept = Rounds(out)  # every round's proposal and picture is kept; --out holds the latest
         designer = TerminalDesigner(sys.stdin, sys.stderr if fmt == "json" else sys.stdout)
-        count = [0]
-
-        def proposed(prop):
-            # every round's proposal and picture is kept; --out holds the latest
-            count[0] += 1
-            write_proposal(rounds_dir / f"round{count[0]:02d}", state, prop, method)
-            return write_proposal(out, state, prop, method)
-
-        design_loop(designer, state, method, rng, max(1, rounds), on_proposal=proposed,
+        design_loop(designer, state, method, rng, max(1, rounds),
+                    on_proposal=lambda prop: kept.save(state, prop, method),
                     on_answer=lambda s, _ess: write_history(saved, s.history))
         emit({"out": str(out), "designs": len(state.history.designs), "history": str(saved),
-              "rounds": str(rounds_dir)}, fmt)
+              "rounds": str(kept.dir)}, fmt)
 
     @app.command("ird-experiment", rich_help_panel="Assisted reward design", short_help="Run the simulated-designer experiment (thesis §4.3).")
     def ird_experiment(

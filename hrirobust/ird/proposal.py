@@ -47,3 +47,23 @@ def write_proposal(out: str | os.PathLike, state: DesignState, proposal: Proposa
                        "env": env_to_dict(proposal.env), "map": proposal.map_weights,
                        "best_score": float(torch.max(proposal.scores)), **(extra_meta or {})})
     return Path(out) / PICTURE
+
+
+class Rounds:
+    """Where a design session keeps its proposals: `--out` holds the latest, `OUT.rounds/roundNNN`
+    every round's. The one round naming of `ird-propose --interactive` (the terminal) and
+    `ird-serve` (the page); numbering goes on after the rounds a folder already holds, so a
+    session started again never writes over an earlier session's rounds."""
+
+    def __init__(self, out: str | os.PathLike):
+        self.out = Path(out)
+        self.dir = self.out.parent / f"{self.out.name}.rounds"
+        self.number = max((int(p.name[5:]) for p in self.dir.iterdir()
+                           if p.name.startswith("round") and p.name[5:].isdigit()), default=0) if self.dir.is_dir() else 0
+
+    def save(self, state: DesignState, proposal: Proposal, method: str) -> Path:
+        """Write the next round's proposal and the latest at `out`; returns the round's picture."""
+        self.number += 1
+        picture = write_proposal(self.dir / f"round{self.number:03d}", state, proposal, method)
+        write_proposal(self.out, state, proposal, method)
+        return picture

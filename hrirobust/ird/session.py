@@ -38,7 +38,7 @@ from hrirobust.ird.page import (
     weight_range,
 )
 from hrirobust.ird.planner import FeatureSumCache, Plan, plan_batch
-from hrirobust.ird.proposal import write_proposal
+from hrirobust.ird.proposal import Rounds
 
 log = logging.getLogger(__name__)
 
@@ -77,7 +77,8 @@ class DesignSession:
         self.cfg = cfg
         self.method = method
         self.out = Path(out)
-        self.rounds_dir = self.out.parent / f"{self.out.name}.rounds"
+        self.rounds = Rounds(self.out)
+        self.rounds_dir = self.rounds.dir
         self.rng = np.random.default_rng(seed)
         self.seed = seed
         self.cache = FeatureSumCache(cfg.planner())
@@ -99,7 +100,6 @@ class DesignSession:
         self._picture: str | None = None
         self._start_weights: dict[str, float] | None = None
         self._file_bytes = self.history_path.read_bytes()
-        self._round_no = self._first_round_number()
         self._thread: threading.Thread | None = None
         self.designer = WebDesigner(self)
 
@@ -133,12 +133,6 @@ class DesignSession:
     def running(self) -> bool:
         """Whether the loop's thread is alive (after `stop`: still computing a proposal)."""
         return self._thread is not None and self._thread.is_alive()
-
-    def _first_round_number(self) -> int:
-        if not self.rounds_dir.is_dir():
-            return 0
-        nums = [int(p.name[5:]) for p in self.rounds_dir.iterdir() if p.name[5:].isdigit() and p.name.startswith("round")]
-        return max(nums, default=0)
 
     def _set_phase(self, text: str) -> None:
         with self._cond:
@@ -177,10 +171,8 @@ class DesignSession:
             self._compute.release()
 
     def _on_proposal(self, prop: Proposal) -> Path:
-        self._round_no += 1
-        self._set_phase(f"saving round {self._round_no}")
-        picture = write_proposal(self.rounds_dir / f"round{self._round_no:03d}", self.state, prop, self.method)
-        write_proposal(self.out, self.state, prop, self.method)
+        self._set_phase(f"saving round {self.rounds.number + 1}")
+        picture = self.rounds.save(self.state, prop, self.method)
         self._last = prop
         return picture
 
