@@ -27,8 +27,11 @@ minibatch size, the work buffers with their per-step views, so a step slices and
 little. Parameters the autograd step leaves without a gradient keep none here (Adam skips them
 there and here): the decoder and the log sigma head without L_pred (the "no-pred" ablation, RNN),
 the encoder when frozen. `applies` says where this step is taken: methods "palm" and "rnn" with
-the loss of `palm_aux_loss`, a tanh or relu actor-critic and `ppo_fast.available()`;
-tests/test_palm_fast.py checks gradients, stats and parameters against the autograd step.
+the loss of `palm_aux_loss`, a tanh or relu actor-critic and `ppo_fast.available()`. The
+module registers the step with `ppo_fast` (`ppo_fast.register`, keyed by (`PalmPolicy`,
+`PalmAuxLoss`)) when it is imported, which `hrirobust.palm` does: a `PalmPolicy` exists only
+after its package is imported, so the engine finds the step without importing palm, and
+`palm.model` never imports this module. tests/test_palm_fast.py checks gradients, stats and parameters against the autograd step.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ from collections.abc import Callable
 
 import torch
 
+from hrirobust.palm.model import PRED_METHODS, PalmAuxLoss, PalmPolicy
 from hrirobust.rl import ppo_fast
 
 METHODS = ("palm", "rnn")
@@ -51,8 +55,6 @@ def available() -> bool:
 def applies(policy, cfg, aux_loss) -> bool:
     """Whether `policy` (a `PalmPolicy`) under `cfg` with `aux_loss` can take this step (see the
     module docstring); `ppo_fast.applies` checks `cfg.fast_update` and value clipping first."""
-    from hrirobust.palm.model import PalmAuxLoss
-
     if type(aux_loss) is not PalmAuxLoss or policy.method not in METHODS or not available():
         return False
     if policy.activation not in ("tanh", "relu") or policy.method == "palm" and not _is_tanh_mlp(policy.decoder):
@@ -73,8 +75,6 @@ def _is_tanh_mlp(seq) -> bool:
 
 
 def _uses_pred(p, aux_loss) -> bool:
-    from hrirobust.palm.model import PRED_METHODS
-
     return bool(aux_loss.weights.pred) and p.method in PRED_METHODS and not p.frozen_encoder
 
 
@@ -309,3 +309,6 @@ def minibatch_stepper(p, opt: torch.optim.Optimizer, cfg, aux_loss) -> Callable[
         return stats
 
     return step
+
+
+ppo_fast.register(PalmPolicy, PalmAuxLoss, applies, minibatch_stepper)

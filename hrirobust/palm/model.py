@@ -274,17 +274,6 @@ class PalmPolicy(Policy):
         cur = x[:, self.layout.current]
         return super().heads(torch.cat([cur, z], 1))
 
-    # -- the engine's closed-form step (`hrirobust.rl.ppo_fast.applies`) --
-    def closed_form_applies(self, cfg, aux_loss) -> bool:
-        from hrirobust.palm import fast
-
-        return fast.applies(self, cfg, aux_loss)
-
-    def closed_form_stepper(self, opt, cfg, aux_loss):
-        from hrirobust.palm import fast
-
-        return fast.minibatch_stepper(self, opt, cfg, aux_loss)
-
     @torch.no_grad()
     def latent(self, obs: np.ndarray) -> np.ndarray:
         """(B, feat) encodings (mu) of raw observations, for pictures of the latent space."""
@@ -395,5 +384,5 @@ def palm_aux_loss(weights: LossWeights, use_bc: bool = True) -> PalmAuxLoss:
     lambda_PPO L_PPO + lambda_pred L_pred + lambda_BC L_BC up to the overall factor lambda_PPO,
     which Adam's step does not depend on (the gradient-norm clip then applies to the scaled sum).
     For PALM and RNN robots the engine takes the closed-form step of this loss
-    (`hrirobust.palm.fast`; `PalmPolicy.closed_form_applies`), with the same gradients."""
+    (`hrirobust.palm.fast`, registered with `hrirobust.rl.ppo_fast`), with the same gradients."""
     return PalmAuxLoss(weights, use_bc)

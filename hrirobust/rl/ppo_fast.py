@@ -38,29 +38,45 @@ def available() -> bool:
             and hasattr(aten, "tanh_backward") and hasattr(aten, "threshold_backward"))
 
 
+_STEPS: dict[tuple[type, type], tuple[Callable[..., bool], Callable[..., Callable[[dict], torch.Tensor]]]] = {}
+"""The closed-form steps, keyed by (policy type, auxiliary loss type); see `register`."""
+
+
+def register(policy_type: type, loss_type: type, applies: Callable[..., bool],
+             stepper: Callable[..., Callable[[dict], torch.Tensor]]) -> None:
+    """Give policies of exactly `policy_type` trained with an auxiliary loss of exactly `loss_type`
+    (`type(None)`: none) a closed-form step: `applies(policy, cfg, aux_loss)` says where it holds,
+    `stepper(policy, opt, cfg, aux_loss)` builds it (see `minibatch_stepper`). Exact types: a
+    subclass may change the network. A higher layer registers its own (`hrirobust.palm.fast` on
+    import of `hrirobust.palm`), so this module never imports it."""
+    _STEPS[(policy_type, loss_type)] = (applies, stepper)
+
+
 def applies(policy: Policy, cfg, aux_loss=None) -> bool:
     """Whether `policy`'s update under `cfg` (a `PPOConfig`) can take a closed-form step:
-    `cfg.fast_update`, no value clipping, `available()`, and either a plain `Policy` (a subclass
-    may change the network) with tanh or relu and no auxiliary loss, or a policy with its own
-    closed-form step for `aux_loss` (`closed_form_applies(cfg, aux_loss)`, see `minibatch_stepper`)."""
-    if not (cfg.fast_update and not cfg.clip_vloss):
+    `cfg.fast_update`, no value clipping, `available()`, and a step registered for (type of
+    `policy`, type of `aux_loss`) whose own condition holds (a plain `Policy` without auxiliary
+    loss: a tanh or relu network)."""
+    if not (cfg.fast_update and not cfg.clip_vloss and available()):
         return False
-    if type(policy) is not Policy:
-        own = getattr(policy, "closed_form_applies", None)
-        return own is not None and available() and bool(own(cfg, aux_loss))
-    return aux_loss is None and policy.activation in ("tanh", "relu") and available()
+    entry = _STEPS.get((type(policy), type(aux_loss)))
+    return entry is not None and bool(entry[0](policy, cfg, aux_loss))
 
 
 def minibatch_stepper(policy: Policy, opt: torch.optim.Optimizer, cfg, aux_loss=None) -> Callable[[dict], torch.Tensor]:
-    """A function that takes one minibatch step and returns its per-sample stats, (5, batch):
-    gradients in closed form, the global norm clipped to `cfg.max_grad_norm`, one Adam step.
+    """A function that takes one minibatch step of L_PPO (+ `aux_loss`) and returns its per-sample
+    stats, (5, batch), or (6, batch) or (6,) with the auxiliary loss sixth: gradients in closed
+    form, the global norm clipped to `cfg.max_grad_norm`, one Adam step; for a policy where
+    `applies`. A registered step is built from this module's pieces (`forward`,
+    `ppo_output_grads`, `backward`, `clip_grads_`, `adam_stepper`); `hrirobust.palm.fast` is one."""
+    return _STEPS[(type(policy), type(aux_loss))][1](policy, opt, cfg, aux_loss)
 
-    A `Policy` subclass for which `applies` is true supplies its own step of L_PPO + `aux_loss`,
-    `policy.closed_form_stepper(opt, cfg, aux_loss)` (stats (6, batch) or (6,), the sixth the
-    auxiliary loss), built from this module's pieces (`forward`, `ppo_output_grads`, `backward`,
-    `clip_grads_`, `adam_stepper`); `hrirobust.palm.fast` is one."""
-    if type(policy) is not Policy:
-        return policy.closed_form_stepper(opt, cfg, aux_loss)
+
+def _plain_applies(policy: Policy, cfg, aux_loss) -> bool:
+    return policy.activation in ("tanh", "relu")
+
+
+def _plain_stepper(policy: Policy, opt: torch.optim.Optimizer, cfg, aux_loss) -> Callable[[dict], torch.Tensor]:
     params = list(policy.parameters())
     adam_step = adam_stepper(opt, params)
 
@@ -192,3 +208,6 @@ def backward(p: Policy, hs: list[torch.Tensor], d_out: torch.Tensor, input_grad:
     if input_grad:
         return torch.addmm(d[0] @ W[0][0].t(), d[1], W[0][1].t())
     return None
+
+
+register(Policy, type(None), _plain_applies, _plain_stepper)
