@@ -26,8 +26,9 @@ def _policy(seed: int, obs_dim: int = 7, act_dim: int = 2, hidden=(8, 8)) -> Pol
         p.obs_mean.uniform_(-0.5, 0.5)
         p.obs_var.uniform_(0.5, 2.0)
         p.log_std.uniform_(-1, 0)
-        for w in p.layers()[0]:
-            w.mul_(20.0)  # actions far from zero, so a wrong member shows
+        for m in (*p.actor_net, *p.critic_net):
+            if isinstance(m, torch.nn.Linear):
+                m.weight.mul_(20.0)  # actions far from zero, so a wrong member shows
     return p
 
 

@@ -158,7 +158,30 @@ def test_acting_reads_the_same_features_as_the_encoder(method):
     x = torch.randn(9, p.obs_dim)
     with torch.no_grad():
         out, v = p.heads(x)  # acting: the GRU op called directly, no log sigma
-        ref, v_ref = p._heads(x)  # through encode()
+        h = torch.cat([x[:, p.layout.current], p.encode(x)[0]], 1)  # through encode()
+        ref, v_ref = p.actor_net(h), p.critic_net(h).squeeze(-1)
     assert torch.equal(out, ref) and torch.equal(v, v_ref)
     rng = np.random.default_rng(0)
     assert p.act(x.numpy(), deterministic=False, rng=rng).shape == (9, 2)
+
+
+def test_palm_weights_of_the_stacked_layout_still_load():
+    """tests/fixtures/palm-stacked: a PALM robot's weights (spec and safetensors as a palm-model
+    artifact holds them) written by the code before `Policy` held two `nn.Sequential`s, with that
+    code's outputs."""
+    import json
+    from pathlib import Path
+
+    from safetensors.torch import load_file
+
+    from hrirobust.palm.model import palm_policy_from_spec
+
+    d = Path(__file__).resolve().parent / "fixtures" / "palm-stacked"
+    expected = json.loads((d / "expected.json").read_text())
+    p = palm_policy_from_spec(json.loads((d / "spec.json").read_text()), load_file(d / "policy.safetensors"))
+    with torch.no_grad():
+        out, v = p.heads(torch.tensor(expected["x"]))
+    torch.testing.assert_close(out, torch.tensor(expected["out"]), rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(v, torch.tensor(expected["value"]), rtol=1e-5, atol=1e-6)
+    saved = load_file(d / "policy.safetensors")  # saved back in that layout
+    assert {k: v.shape for k, v in p.state_dict().items()} == {k: v.shape for k, v in saved.items()}

@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
+import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from safetensors.torch import load_file
 
 from hrirobust.core.errors import UsageError
 from hrirobust.rl import ppo_fast
@@ -92,7 +95,7 @@ def test_aux_bc_loss_pulls_policy_towards_expert():
     cfg = dataclasses.replace(TINY, total_steps=4096, lr=3e-3)
     expert = make_policies(env, cfg, 99)["agent"]
     with torch.no_grad():  # a confident expert that always pushes towards (+1, -1)
-        expert.biases[-1][0].copy_(torch.tensor([[2.0, -2.0]]))
+        expert.actor_net[-1].bias.copy_(torch.tensor([2.0, -2.0]))
     obs = np.random.default_rng(0).uniform(-1, 1, (256, 4))
 
     def gap(p):
@@ -238,6 +241,68 @@ def test_fast_path_guard_refuses_other_torch_versions_and_missing_kernels(monkey
     monkeypatch.undo()
     monkeypatch.delattr(torch, "_fused_adam_")
     assert not ppo_fast.available()
+
+
+FIXTURES = Path(__file__).resolve().parent / "fixtures"
+
+
+def _stacked_heads(weights, biases, activation, x):
+    """The actor output and value of the stacked layout artifacts store, (2, in, out) weights."""
+    h = x.unsqueeze(0).expand(2, *x.shape)
+    for i, (w, b) in enumerate(zip(weights, biases)):
+        h = torch.baddbmm(b, h, w)
+        if i < len(weights) - 1:
+            h = torch.tanh(h) if activation == "tanh" else torch.relu(h)
+    return h[0], h[1, :, 0]
+
+
+def test_policy_artifacts_written_before_the_split_into_actor_and_critic_still_load(tmp_path):
+    """tests/fixtures/policy-stacked: an artifact of the stacked layout (`weights.<i>` (2, in, out),
+    `biases.<i>` (2, 1, out)) written by the code before `Policy` held two `nn.Sequential`s, with
+    that code's outputs."""
+    from hrirobust.rl.policies import load_policies, save_policy
+
+    expected = json.loads((FIXTURES / "policy-stacked" / "expected.json").read_text())
+    obs = np.array(expected["obs"])
+    pols, _ = load_policies(FIXTURES / "policy-stacked")
+    for name, p in pols.items():
+        with torch.no_grad():
+            out, v = p.heads(p.norm_obs(obs))
+        torch.testing.assert_close(out, torch.tensor(expected[name]["out"]), rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(v, torch.tensor(expected[name]["value"]), rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(p.act(obs), np.array(expected[name]["act"]), rtol=1e-5, atol=1e-6)
+    save_policy(tmp_path / "again", pols, "hrirobust/none-v0")
+    for name in pols:  # written back in the same layout, key for key
+        old = load_file(FIXTURES / "policy-stacked" / f"policy-{name}.safetensors")
+        new = load_file(tmp_path / "again" / f"policy-{name}.safetensors")
+        assert {k: v.shape for k, v in old.items()} == {k: v.shape for k, v in new.items()}
+        for k in old:
+            if k.startswith(("weights.", "biases.")) and k.endswith(f".{len(pols[name].hidden)}"):
+                torch.testing.assert_close(new[k][0], old[k][0])  # the critic reads column 0 only
+                torch.testing.assert_close(new[k][1, :, 0], old[k][1, :, 0])
+            else:
+                torch.testing.assert_close(new[k], old[k])
+
+
+@pytest.mark.parametrize("discrete,activation", [(False, "tanh"), (True, "relu")])
+def test_the_fast_paths_stacked_network_equals_the_readable_one(discrete, activation):
+    p, mb = _minibatch(discrete, activation)
+    with torch.no_grad():
+        out, v = p.heads(mb["obs"])
+        ws, bs = p.layers()
+        ref_out, ref_v = _stacked_heads(ws, bs, activation, mb["obs"])  # the artifact's layout
+        net = ppo_fast.StackedActorCritic(p)
+        hs = net.forward(mb["obs"])
+        torch.testing.assert_close(hs[-1][0], out, rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(hs[-1][1, :, 0], v, rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(ref_out, out, rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(ref_v, v, rtol=1e-5, atol=1e-6)
+        for W in net.W:  # the parameters are the stacked tensors' halves: an update of one is an update of both
+            W.mul_(1.5)
+        out2, v2 = p.heads(mb["obs"])
+        torch.testing.assert_close(net.forward(mb["obs"])[-1][0], out2, rtol=1e-5, atol=1e-6)
+        assert not torch.allclose(out2, out)
+    assert [tuple(w.shape) for w in ws] == [(2, 5, 16), (2, 16, 8), (2, 8, 4 if discrete else 2)]
 
 
 def _spy_on_fast_path(monkeypatch) -> list:

@@ -113,7 +113,8 @@ def test_fit_bc_imitates_a_teacher():
     torch.manual_seed(1)
     teacher = Policy(spec_o, spec_a, (16,))
     with torch.no_grad():
-        teacher.weights[-1].mul_(100)
+        for net in (teacher.actor_net, teacher.critic_net):
+            net[-1].weight.mul_(100)
     obs = np.random.default_rng(0).normal(size=(2000, 10))
     acts = teacher.act(obs)
     student = Policy(spec_o, spec_a, (32, 32))

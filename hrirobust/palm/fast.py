@@ -13,9 +13,9 @@ it reuses. One minibatch:
    gate's tanh(a) as 2 sigmoid(2a) - 1, equal to within 2e-7 and 3.5x cheaper on this CPU), kept
    for the backward pass; mu = head(h), log sigma = clamp(logstd_head(h), -6, 2) (RNN:
    features tanh(head(h)));
-2. actor-critic forward on (current observation, mu) (`ppo_fast.forward`), PPO's output
+2. actor-critic forward on (current observation, mu) (`ppo_fast.StackedActorCritic`), PPO's output
    gradients (`ppo_fast.ppo_output_grads`) plus L_BC's on the mean action, backward with the
-   input's gradient (`ppo_fast.backward`): d loss / d mu;
+   input's gradient: d loss / d mu;
 3. L_pred (PALM): z = mu + sigma eps (eps from torch's global generator, as `pred_loss` draws
    it), the decoder forward and backward, the KL's gradients, added to d / d mu and d / d log
    sigma (through the clamp's mask);
@@ -85,6 +85,7 @@ class _Plan:
     def __init__(self, p, cfg, aux_loss):
         w = aux_loss.weights
         self.p, self.cfg = p, cfg
+        self.ac = ppo_fast.StackedActorCritic(p)
         self.use_pred = _uses_pred(p, aux_loss)
         self.use_bc = bool(aux_loss.use_bc and w.bc)
         self.train_enc = not p.frozen_encoder
@@ -226,7 +227,7 @@ class _Plan:
         w_head, b_head = self.head
         pre = torch.addmm(b_head, h, self.head_w_t)
         feat = pre.tanh() if self.rnn else pre
-        hs = ppo_fast.forward(p, torch.cat([x[:, self.cur], feat], 1))
+        hs = self.ac.forward(torch.cat([x[:, self.cur], feat], 1))
         d_out, stats = ppo_fast.ppo_output_grads(p, hs[-1], mb, cfg)
         sums = []  # the auxiliary loss, sum(sums * self.coef) + self.const, from the terms' sums
         if self.use_pred:  # eq. 5.2: |D(z) - a_H|^2 + c_KL KL(q || N(0, I)), z = mu + sigma eps
@@ -256,7 +257,7 @@ class _Plan:
             diff = hs[-1][0] - raw[:, self.expert]
             sums.append(diff.square().sum())
             d_out[0].add_(diff, alpha=2.0 * self.w_bc / self.w_ppo / B)
-        d_in = ppo_fast.backward(p, hs, d_out, input_grad=self.train_enc)
+        d_in = self.ac.backward(hs, d_out, input_grad=self.train_enc)
         if self.train_enc:
             d_feat = d_in[:, self.obs_dim:]
             if self.use_pred:

@@ -250,10 +250,12 @@ class PalmPolicy(Policy):
         ident = x[:, t0 + self.tail.ident.start:t0 + self.tail.ident.stop]
         return self.id_enc(ident if ident.shape[1] else torch.zeros(x.shape[0], 1))
 
-    def heads(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        if self.training and torch.is_grad_enabled():
-            return self._cached("heads", x, self._heads)
-        return super().heads(torch.cat([x[:, self.layout.current], self._features(x)], 1))
+    def net_input(self, x: torch.Tensor) -> torch.Tensor:
+        """(current robot observation, window features) of normalised observations `x`: what the
+        actor-critic reads. Training with gradients reads `encode` (PPO's and the auxiliary loss
+        share its forward pass), acting `_features`."""
+        feats = self.encode(x)[0] if self.training and torch.is_grad_enabled() else self._features(x)
+        return torch.cat([x[:, self.layout.current], feats], 1)
 
     def _features(self, x: torch.Tensor) -> torch.Tensor:
         """`encode(x)[0]` without the parts acting does not need (PALM's log sigma, the module
@@ -268,11 +270,6 @@ class PalmPolicy(Policy):
                  False, True)[1][0]
         f = nn.functional.linear(h, self.head.weight, self.head.bias)
         return torch.tanh(f) if m == "rnn" else f
-
-    def _heads(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        z, _ = self.encode(x)
-        cur = x[:, self.layout.current]
-        return super().heads(torch.cat([cur, z], 1))
 
     @torch.no_grad()
     def latent(self, obs: np.ndarray) -> np.ndarray:

@@ -132,7 +132,8 @@ def load_checkpoint(path: str | os.PathLike, cfg, pols: Mapping, opts: Mapping[s
                 for key in ("exp_avg", "exp_avg_sq"):
                     if shape is None or tuple(st[key].shape) != shape:
                         raise UsageError(f"{where}: '{i}.{key}' has shape {tuple(st[key].shape)}, the parameter "
-                                         f"{shape}; the checkpoint is damaged: remove it (or --fresh)")
+                                         f"{shape}; the checkpoint is damaged, or older than the split of policies into actor "
+                                         "and critic (issue 28): remove it (or --fresh)")
             sd = o.state_dict()
             sd["state"] = state
             o.load_state_dict(sd)

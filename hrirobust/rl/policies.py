@@ -1,13 +1,17 @@
 """MLP actor-critic policies with built-in observation normalisation, saved as artifacts.
 
 A `Policy` holds an actor (Gaussian mean with a state-independent log-std for `Box` actions,
-logits for `Discrete` ones), a critic, and running observation statistics. `act()` is the
-numpy entry point every consumer uses (rollouts, evaluation, preference data generation);
-`sample()` / `evaluate()` are the torch entry points PPO uses.
+logits for `Discrete` ones) and a critic, two `nn.Sequential`s as in CleanRL's
+`ppo_continuous_action.py`, and running observation statistics. `act()` is the numpy entry point
+every consumer uses (rollouts, evaluation, preference data generation); `sample()` /
+`evaluate()` are the torch entry points PPO uses (`torch.distributions.Normal` / `Categorical`).
 
 Artifact (kind "policy", schema 1): one `policy-<agent>.safetensors` per agent and, in the
 manifest's meta, `env_id`, `agents` (name -> spec: observation/action space, hidden sizes,
-activation) and, for single-agent artifacts, the same spec at the top level.
+activation) and, for single-agent artifacts, the same spec at the top level. The safetensors
+keys are `weights.<i>` / `biases.<i>` (actor and critic stacked, see `Policy`), `log_std`,
+`act_low`, `act_high`, `obs_mean`, `obs_var`, `obs_count`: the layout of every artifact so far,
+which `state_dict` writes and `load_state_dict` reads.
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from typing import Any
 import numpy as np
 import torch
 from torch import nn
+from torch.distributions import Categorical, Normal
 
 from hrirobust.core.artifacts import load_artifact, load_state, write_artifact
 from hrirobust.core.errors import UsageError
@@ -43,12 +48,37 @@ def space_spec(space) -> dict[str, Any]:
     raise UsageError(f"space {space} is not supported; policies need Box or Discrete spaces")
 
 
-def _init_pair(fan_in: int, fan_out: int, gains: tuple[float, float]) -> torch.Tensor:
-    """(2, fan_in, fan_out) weights, orthogonal init per member (actor, critic)."""
-    w = torch.empty(2, fan_out, fan_in)
-    for k in range(2):
-        nn.init.orthogonal_(w[k], gains[k])
-    return w.transpose(1, 2).contiguous()
+def _mlp(sizes: Sequence[int], activation: str) -> nn.Sequential:
+    """Linear layers of `sizes` with `activation` between them (none after the last), left
+    uninitialised (`_init_actor_critic` draws their weights)."""
+    layers: list[nn.Module] = []
+    for i in range(len(sizes) - 1):
+        layers.append(nn.utils.skip_init(nn.Linear, sizes[i], sizes[i + 1]))
+        if i < len(sizes) - 2:
+            layers.append(ACTIVATIONS[activation]())
+    return nn.Sequential(*layers)
+
+
+def linears(net: nn.Sequential) -> list[nn.Linear]:
+    """The `nn.Linear` layers of `net`, in order."""
+    return [m for m in net if isinstance(m, nn.Linear)]
+
+
+@torch.no_grad()
+def _init_actor_critic(actor: nn.Sequential, critic: nn.Sequential) -> None:
+    """Orthogonal weights (gain sqrt 2; last layer 0.01 for the actor, 1 for the critic) and zero
+    biases, as CleanRL's `layer_init`. Drawn layer by layer, actor then critic, with the critic's
+    last row taken from an (act_dim, in) orthogonal matrix: the draws of the stacked layout this
+    network had before, so a seed gives the network it gave then."""
+    pairs = list(zip(linears(actor), linears(critic)))
+    for i, (a, c) in enumerate(pairs):
+        last = i == len(pairs) - 1
+        nn.init.orthogonal_(a.weight, 0.01 if last else math.sqrt(2))
+        w = torch.empty(a.out_features, c.in_features)
+        nn.init.orthogonal_(w, 1.0 if last else math.sqrt(2))
+        c.weight.copy_(w[:c.out_features])
+        a.bias.zero_()
+        c.bias.zero_()
 
 
 class Policy(nn.Module):
@@ -61,6 +91,13 @@ class Policy(nn.Module):
         activation: one of tanh, relu, leaky_relu.
         log_std_init: initial log standard deviation of Gaussian actions.
         obs_clip: normalised observations are clipped to [-obs_clip, obs_clip].
+
+    The actor (`actor_net`: Gaussian mean or logits) and the critic (`critic_net`: value) are two
+    `nn.Sequential`s on `net_input(x)` (the normalised observation; a subclass may add features).
+    Artifacts store both stacked, as `weights.<i>` (2, in, out) and `biases.<i>` (2, 1, out), actor
+    first, the critic's last layer in column 0 of a layer as wide as the actor's (`state_dict`
+    writes and `load_state_dict` reads that layout). `hrirobust.rl.ppo_fast` trains the same
+    network in that stacked form.
     """
 
     def __init__(self, obs_space_spec: Mapping, act_space_spec: Mapping, hidden: Sequence[int] = (64, 64),
@@ -76,18 +113,12 @@ class Policy(nn.Module):
         self.obs_dim = int(np.prod(self.obs_spec["shape"]))
         self.discrete = self.act_spec["type"] == "discrete"
         self.act_dim = int(self.act_spec["n"]) if self.discrete else int(np.prod(self.act_spec["shape"]))
-        # Actor and critic are two MLPs of the same shape stacked along a leading dim of 2, so one
-        # batched matmul per layer runs both (half the ops and autograd nodes of two nn.Sequentials).
-        sizes = [self.obs_dim, *self.hidden, self.act_dim]
-        self.weights = nn.ParameterList()
-        self.biases = nn.ParameterList()
-        for i in range(len(sizes) - 1):
-            last = i == len(sizes) - 2
-            gains = (0.01, 1.0) if last else (math.sqrt(2), math.sqrt(2))
-            self.weights.append(nn.Parameter(_init_pair(sizes[i], sizes[i + 1], gains)))
-            self.biases.append(nn.Parameter(torch.zeros(2, 1, sizes[i + 1])))
+        self.actor_net = _mlp([self.obs_dim, *self.hidden, self.act_dim], activation)
+        self.critic_net = _mlp([self.obs_dim, *self.hidden, 1], activation)
+        _init_actor_critic(self.actor_net, self.critic_net)
         self._act_fn = {"tanh": torch.tanh, "relu": torch.relu,
                         "leaky_relu": torch.nn.functional.leaky_relu}[activation]
+        """The activation as a function, for code that runs several policies as one (`humans.mixture`)."""
         if not self.discrete:
             self.log_std = nn.Parameter(torch.full((self.act_dim,), float(log_std_init)))
             self.register_buffer("act_low", torch.tensor(self.act_spec["low"], dtype=torch.float32))
@@ -96,6 +127,8 @@ class Policy(nn.Module):
         self.register_buffer("obs_var", torch.ones(self.obs_dim, dtype=torch.float64))
         self.register_buffer("obs_count", torch.tensor(1e-4, dtype=torch.float64))
         self.normalize_obs = True
+        self._register_state_dict_hook(_to_stacked_layout)
+        self._register_load_state_dict_pre_hook(_from_stacked_layout, with_module=True)
 
     def spec(self) -> dict[str, Any]:
         return {"observation_space": self.obs_spec, "action_space": self.act_spec, "hidden": list(self.hidden),
@@ -119,56 +152,56 @@ class Policy(nn.Module):
         return torch.from_numpy(x.astype(np.float32, copy=False))
 
     # -- torch entry points (inputs already normalised) --
+    def net_input(self, x: torch.Tensor) -> torch.Tensor:
+        """What the actor and the critic read of normalised observations `x` (batch, obs_dim)."""
+        return x
+
     def heads(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(actor output (batch, act_dim): mean or logits, value (batch,))."""
-        h = x.unsqueeze(0).expand(2, *x.shape)
-        ws, bs = self.layers()
-        n = len(ws)
-        for i in range(n):
-            h = torch.baddbmm(bs[i], h, ws[i])
-            if i < n - 1:
-                h = self._act_fn(h)
-        return h[0], h[1, :, 0]
-
-    def layers(self) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
-        """(weights, biases) as plain lists; indexing a ParameterList is slow (string keys)."""
-        return list(self.weights._parameters.values()), list(self.biases._parameters.values())
+        h = self.net_input(x)
+        return self.actor_net(h), self.critic_net(h).squeeze(-1)
 
     def actor(self, x: torch.Tensor) -> torch.Tensor:
-        return self.heads(x)[0]
+        return self.actor_net(self.net_input(x))
 
     def value(self, x: torch.Tensor) -> torch.Tensor:
-        return self.heads(x)[1]
+        return self.critic_net(self.net_input(x)).squeeze(-1)
+
+    def distribution(self, out: torch.Tensor) -> Categorical | Normal:
+        """The action distribution of actor outputs `out`; a Normal's log-probabilities and
+        entropies are per action dimension (sum them). Without argument validation, which
+        costs a tenth of a rollout step here; the parameters are finite by construction."""
+        if self.discrete:
+            return Categorical(logits=out, validate_args=False)
+        return Normal(out, self.log_std.exp().expand_as(out), validate_args=False)
 
     def sample(self, x: torch.Tensor, generator: torch.Generator | None = None):
         """Sample actions: returns (actions, log_prob, value); continuous actions are unclipped."""
         out, v = self.heads(x)
+        dist = self.distribution(out)
         if self.discrete:
-            logp_all = torch.log_softmax(out, -1)
-            a = torch.multinomial(logp_all.exp(), 1, generator=generator).squeeze(-1)
-            return a, logp_all.gather(-1, a[:, None]).squeeze(-1), v
-        std = self.log_std.exp()
-        eps = torch.randn(out.shape, generator=generator)
-        a = out + std * eps
-        logp = (-0.5 * eps.square() - self.log_std - 0.5 * LOG_2PI).sum(-1)
-        return a, logp, v
+            a = torch.multinomial(dist.probs, 1, generator=generator).squeeze(-1)
+            return a, dist.log_prob(a), v
+        a = dist.loc + dist.scale * torch.randn(out.shape, generator=generator)  # Normal.sample takes no generator
+        return a, dist.log_prob(a).sum(-1), v
 
     def evaluate(self, x: torch.Tensor, actions: torch.Tensor):
         """(log_prob, entropy, value) of `actions` under the current parameters."""
         out, v = self.heads(x)
+        dist = self.distribution(out)
         if self.discrete:
-            logp_all = torch.log_softmax(out, -1)
-            logp = logp_all.gather(-1, actions.long().reshape(-1, 1)).squeeze(-1)
-            ent = -(logp_all.exp() * logp_all).sum(-1)
-            return logp, ent, v
-        z = (actions - out) / self.log_std.exp()
-        logp = (-0.5 * z.square() - self.log_std - 0.5 * LOG_2PI).sum(-1)
-        ent = (0.5 + 0.5 * LOG_2PI + self.log_std).sum().expand(out.shape[0])
-        return logp, ent, v
+            return dist.log_prob(actions.long().reshape(-1)), dist.entropy(), v
+        return dist.log_prob(actions).sum(-1), dist.entropy().sum(-1), v
 
     def mode(self, x: torch.Tensor) -> torch.Tensor:
         out = self.actor(x)
         return out.argmax(-1) if self.discrete else out
+
+    def layers(self) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+        """The artifact's stacked layout, as copies: per layer (2, in, out) weights and (2, 1, out)
+        biases, actor first (see the class docstring); for code that stacks several policies."""
+        pairs = [_stack_pair(a, c) for a, c in zip(linears(self.actor_net), linears(self.critic_net))]
+        return [w for w, _ in pairs], [b for _, b in pairs]
 
     def to_env(self, actions: torch.Tensor) -> np.ndarray:
         """Torch actions -> numpy actions the env accepts (Box actions clipped to bounds)."""
@@ -195,6 +228,53 @@ class Policy(nn.Module):
             return np.minimum((p.cumsum(-1) < u).sum(-1), self.act_dim - 1).astype(np.int64)
         a = out + self.log_std.exp() * torch.from_numpy(rng.standard_normal(out.shape).astype(np.float32))
         return self.to_env(a)
+
+
+@torch.no_grad()
+def _stack_pair(a: nn.Linear, c: nn.Linear) -> tuple[torch.Tensor, torch.Tensor]:
+    """One layer of the stacked layout: (2, in, out) weights and (2, 1, out) biases of actor layer
+    `a` and critic layer `c`, the critic's outputs in the first columns (the rest zero)."""
+    w = torch.zeros(2, a.in_features, a.out_features)
+    b = torch.zeros(2, 1, a.out_features)
+    w[0], b[0, 0] = a.weight.t(), a.bias
+    w[1, :, :c.out_features], b[1, 0, :c.out_features] = c.weight.t(), c.bias
+    return w, b
+
+
+def _linear_names(net: nn.Sequential) -> list[str]:
+    return [name for name, m in net.named_children() if isinstance(m, nn.Linear)]
+
+
+def _to_stacked_layout(module: Policy, state: dict, prefix: str, local_metadata) -> None:
+    """State-dict hook: the actor's and critic's `nn.Linear` parameters as the artifacts' stacked
+    `weights.<i>` / `biases.<i>`, in their place (the order of the keys is the one it always was)."""
+    pairs = [_stack_pair(a, c) for a, c in zip(linears(module.actor_net), linears(module.critic_net))]
+    stacked = {f"{prefix}weights.{i}": w for i, (w, _) in enumerate(pairs)}
+    stacked.update({f"{prefix}biases.{i}": b for i, (_, b) in enumerate(pairs)})
+    ours = (f"{prefix}actor_net.", f"{prefix}critic_net.")
+    items = list(state.items())
+    state.clear()
+    for k, v in items:
+        if not k.startswith(ours):
+            state[k] = v
+        elif stacked:
+            state.update(stacked)
+            stacked = {}
+
+
+def _from_stacked_layout(module: Policy, state: dict, prefix: str, *_) -> None:
+    """Load-state-dict pre-hook: the stacked `weights.<i>` / `biases.<i>` of an artifact into the
+    actor's and critic's `nn.Linear` parameters. A mis-shaped tensor is left for `load_state_dict`
+    to report."""
+    names = zip(_linear_names(module.actor_net), _linear_names(module.critic_net), linears(module.critic_net))
+    for i, (na, nc, c) in enumerate(names):
+        w, b = state.get(f"{prefix}weights.{i}"), state.get(f"{prefix}biases.{i}")
+        if w is None or b is None or w.dim() != 3 or b.dim() != 3 or w.shape[0] != 2 or b.shape[:2] != (2, 1):
+            continue
+        del state[f"{prefix}weights.{i}"], state[f"{prefix}biases.{i}"]
+        k = c.out_features
+        state[f"{prefix}actor_net.{na}.weight"], state[f"{prefix}actor_net.{na}.bias"] = w[0].t(), b[0, 0]
+        state[f"{prefix}critic_net.{nc}.weight"], state[f"{prefix}critic_net.{nc}.bias"] = w[1, :, :k].t(), b[1, 0, :k]
 
 
 def make_policies(env, cfg, seed: int) -> dict[str, Policy]:

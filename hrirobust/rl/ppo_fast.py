@@ -1,9 +1,11 @@
 """PPO's minibatch step in closed form, for the plain actor-critic MLP.
 
 `hrirobust.rl.ppo.minibatch_step` is the readable update every policy can take (autograd, then
-`clip_grad_norm_` and `Adam.step`). This module computes the same update without autograd: the
-forward pass keeps its activations and the backward pass is two batched matmuls and one fused
-activation backward per layer; the gradient norm is clipped with foreach kernels and Adam is
+`clip_grad_norm_` and `Adam.step` on the policy's two `nn.Sequential`s). This module computes
+the same update without autograd, on the actor and the critic stacked into one network
+(`StackedActorCritic`, whose halves the policy's parameters view): the forward pass is one
+batched matmul per layer for both and keeps its activations, the backward pass two batched
+matmuls and one fused activation backward per layer; the gradient norm is clipped with foreach kernels and Adam is
 stepped through its fused kernel on the optimiser's own state (state dicts and checkpoints are
 unchanged). At MLP sizes the per-op overhead of autograd and the optimiser's bookkeeping is most
 of an update's cost, which this avoids.
@@ -21,7 +23,7 @@ from collections.abc import Callable
 
 import torch
 
-from hrirobust.rl.policies import LOG_2PI, Policy
+from hrirobust.rl.policies import LOG_2PI, Policy, linears
 
 TORCH_RANGE = ("2.4", "2.14")
 """Torch versions [low, high) the fast path is enabled on: 2.4 has the first CPU kernel of
@@ -67,8 +69,8 @@ def minibatch_stepper(policy: Policy, opt: torch.optim.Optimizer, cfg, aux_loss=
     """A function that takes one minibatch step of L_PPO (+ `aux_loss`) and returns its per-sample
     stats, (5, batch), or (6, batch) or (6,) with the auxiliary loss sixth: gradients in closed
     form, the global norm clipped to `cfg.max_grad_norm`, one Adam step; for a policy where
-    `applies`. A registered step is built from this module's pieces (`forward`,
-    `ppo_output_grads`, `backward`, `clip_grads_`, `adam_stepper`); `hrirobust.palm.fast` is one."""
+    `applies`. A registered step is built from this module's pieces (`StackedActorCritic`,
+    `ppo_output_grads`, `clip_grads_`, `adam_stepper`); `hrirobust.palm.fast` is one."""
     return _STEPS[(type(policy), type(aux_loss))][1](policy, opt, cfg, aux_loss)
 
 
@@ -80,9 +82,11 @@ def _plain_stepper(policy: Policy, opt: torch.optim.Optimizer, cfg, aux_loss) ->
     params = list(policy.parameters())
     adam_step = adam_stepper(opt, params)
 
+    net = StackedActorCritic(policy)
+
     def step(mb: dict) -> torch.Tensor:
         with torch.no_grad():
-            stats = closed_form_grads(policy, mb, cfg)
+            stats = closed_form_grads(policy, mb, cfg, net)
             clip_grads_([q.grad for q in params if q.grad is not None], cfg.max_grad_norm)
         adam_step()
         return stats
@@ -122,35 +126,80 @@ def adam_stepper(opt: torch.optim.Optimizer, params: list) -> Callable[[], None]
     return step
 
 
-def closed_form_grads(p: Policy, mb: dict, cfg) -> torch.Tensor:
+class StackedActorCritic:
+    """A `Policy`'s actor and critic as one MLP of stacked layers, one batched matmul per layer
+    for both (half the ops of two `nn.Sequential`s): per layer (2, out, in) weights `W` and
+    (2, 1, out) biases `b`, actor first, and gradient buffers `gW`, `gb` of those shapes.
+
+    The layers' parameters become views into `W` and `b` (their `.data` is re-pointed; the
+    `nn.Parameter`s, and so the optimiser's state, stay) and their `.grad` views into `gW` and
+    `gb`, so the step computes in the stacked layout and Adam updates the policy's own parameters.
+    The critic's last layer (one output) fills the first row of a layer as wide as the actor's;
+    the zero rows beyond give outputs 0 whose gradients land in the padding only. Build one per
+    update: a copy of the policy (`copy.deepcopy`) owns parameters of its own again."""
+
+    def __init__(self, p: Policy):
+        self.tanh = p.activation == "tanh"
+        self.W, self.b, self.gW, self.gb = [], [], [], []
+        with torch.no_grad():
+            for a, c in zip(linears(p.actor_net), linears(p.critic_net)):
+                k = c.out_features
+                W, b = torch.zeros(2, a.out_features, a.in_features), torch.zeros(2, 1, a.out_features)
+                W[0], W[1, :k], b[0, 0], b[1, 0, :k] = a.weight, c.weight, a.bias, c.bias
+                gW, gb = torch.zeros_like(W), torch.zeros_like(b)
+                a.weight.data, c.weight.data, a.bias.data, c.bias.data = W[0], W[1, :k], b[0, 0], b[1, 0, :k]
+                a.weight.grad, c.weight.grad, a.bias.grad, c.bias.grad = gW[0], gW[1, :k], gb[0, 0], gb[1, 0, :k]
+                self.W.append(W)
+                self.b.append(b)
+                self.gW.append(gW)
+                self.gb.append(gb)
+        self.Wt = [W.transpose(1, 2) for W in self.W]  # (2, in, out) views for the forward pass
+
+    def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
+        """The activations on actor-critic inputs `x` (B, in): a list of (2, B, width) tensors, the
+        input first and the outputs (actor output, value in column 0) last."""
+        n = len(self.W)
+        hs = [x.unsqueeze(0).expand(2, *x.shape)]
+        for i in range(n):
+            z = torch.baddbmm(self.b[i], hs[-1], self.Wt[i])
+            hs.append((torch.tanh(z) if self.tanh else torch.relu(z)) if i < n - 1 else z)
+        return hs
+
+    def backward(self, hs: list[torch.Tensor], d_out: torch.Tensor, input_grad: bool = False) -> torch.Tensor | None:
+        """Backpropagate d loss / d outputs `d_out` (2, B, width) through `forward`'s activations
+        `hs` into the parameters' .grad; with `input_grad`, return d loss / d input (B, in), the
+        actor's and the critic's summed."""
+        W = self.W
+        d = d_out
+        for i in reversed(range(len(W))):
+            torch.bmm(d.transpose(1, 2), hs[i], out=self.gW[i])
+            torch.sum(d, 1, keepdim=True, out=self.gb[i])
+            if i > 0:
+                da = torch.bmm(d, W[i])
+                # fused activation backward: da * (1 - h^2) for tanh, da * (h > 0) for relu
+                d = (torch.ops.aten.tanh_backward(da, hs[i]) if self.tanh
+                     else torch.ops.aten.threshold_backward(da, hs[i], 0.0))
+        if input_grad:
+            return torch.addmm(d[0] @ W[0][0], d[1], W[0][1])
+        return None
+
+
+def closed_form_grads(p: Policy, mb: dict, cfg, net: StackedActorCritic | None = None) -> torch.Tensor:
     """The gradient of `ppo.ppo_loss` without value clipping (clipped surrogate + vf_coef * MSE -
     ent_coef * entropy) of one minibatch, written into the parameters' .grad. Returns the
     per-sample stats (pg_loss, v_loss, entropy, approx_kl, clipfrac), (5, batch), whose means
-    are `ppo_loss`'s stats. Call under `torch.no_grad()`."""
-    layers = p.layers()
-    hs = forward(p, mb["obs"], layers)
+    are `ppo_loss`'s stats. `net`: the policy's `StackedActorCritic`, where the caller has one.
+    Call under `torch.no_grad()`."""
+    net = net or StackedActorCritic(p)
+    hs = net.forward(mb["obs"])
     d_out, stats = ppo_output_grads(p, hs[-1], mb, cfg)
-    backward(p, hs, d_out, layers=layers)
+    net.backward(hs, d_out)
     return stats
-
-
-def forward(p: Policy, x: torch.Tensor, layers=None) -> list[torch.Tensor]:
-    """The activations of `p`'s stacked actor / critic on normalised inputs `x` (B, in): a list
-    of (2, B, width) tensors, the input first and the outputs (actor output, value) last.
-    `layers`: `p.layers()`, where the caller has them."""
-    W, b = layers or p.layers()
-    L = len(W)
-    tanh = p.activation == "tanh"
-    hs = [x.unsqueeze(0).expand(2, *x.shape)]
-    for i in range(L):
-        z = torch.baddbmm(b[i], hs[-1], W[i])
-        hs.append((torch.tanh(z) if tanh else torch.relu(z)) if i < L - 1 else z)
-    return hs
 
 
 def ppo_output_grads(p: Policy, out2: torch.Tensor, mb: dict, cfg) -> tuple[torch.Tensor, torch.Tensor]:
     """(d loss / d outputs (2, B, width): actor output and value, per-sample stats (5, B)) of the
-    PPO loss at the outputs `out2` (`forward(...)[-1]`); writes `p.log_std.grad` (Box actions)."""
+    PPO loss at the outputs `out2` (`StackedActorCritic.forward(...)[-1]`); writes `p.log_std.grad` (Box actions)."""
     adv = mb["adv"]
     B = adv.shape[0]
     out, v = out2[0], out2[1, :, 0]
@@ -188,26 +237,6 @@ def ppo_output_grads(p: Policy, out2: torch.Tensor, mb: dict, cfg) -> tuple[torc
     stats = torch.stack([torch.maximum(surr1, surr2), err.square(), ent, (ratio - 1) - log_ratio,
                          ((ratio - 1).abs() > cfg.clip_coef).float()])
     return d_out, stats
-
-
-def backward(p: Policy, hs: list[torch.Tensor], d_out: torch.Tensor, input_grad: bool = False,
-             layers=None) -> torch.Tensor | None:
-    """Backpropagate d loss / d outputs `d_out` through the layers of `forward`'s activations `hs`
-    into the weights' and biases' .grad; with `input_grad`, return d loss / d input (B, in), the
-    actor's and the critic's summed."""
-    W, b = layers or p.layers()
-    tanh = p.activation == "tanh"
-    d = d_out
-    for i in reversed(range(len(W))):
-        W[i].grad = torch.bmm(hs[i].transpose(1, 2), d)
-        b[i].grad = d.sum(1, keepdim=True)
-        if i > 0:
-            da = torch.bmm(d, W[i].transpose(1, 2))
-            # fused activation backward: da * (1 - h^2) for tanh, da * (h > 0) for relu
-            d = torch.ops.aten.tanh_backward(da, hs[i]) if tanh else torch.ops.aten.threshold_backward(da, hs[i], 0.0)
-    if input_grad:
-        return torch.addmm(d[0] @ W[0][0].t(), d[1], W[0][1].t())
-    return None
 
 
 register(Policy, type(None), _plain_applies, _plain_stepper)
