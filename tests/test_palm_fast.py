@@ -166,7 +166,7 @@ def test_acting_reads_the_same_features_as_the_encoder(method):
 
 
 def test_palm_weights_of_the_stacked_layout_still_load():
-    """tests/fixtures/palm-stacked: a PALM robot's weights (spec and safetensors as a palm-model
+    """tests/data/palm-stacked: a PALM robot's weights (spec and safetensors as a palm-model
     artifact holds them) written by the code before `Policy` held two `nn.Sequential`s, with that
     code's outputs."""
     import json
@@ -176,7 +176,7 @@ def test_palm_weights_of_the_stacked_layout_still_load():
 
     from hrirobust.palm.model import palm_policy_from_spec
 
-    d = Path(__file__).resolve().parent / "fixtures" / "palm-stacked"
+    d = Path(__file__).resolve().parent / "data" / "palm-stacked"
     expected = json.loads((d / "expected.json").read_text())
     p = palm_policy_from_spec(json.loads((d / "spec.json").read_text()), load_file(d / "policy.safetensors"))
     with torch.no_grad():

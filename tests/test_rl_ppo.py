@@ -243,7 +243,7 @@ def test_fast_path_guard_refuses_other_torch_versions_and_missing_kernels(monkey
     assert not ppo_fast.available()
 
 
-FIXTURES = Path(__file__).resolve().parent / "fixtures"
+DATA = Path(__file__).resolve().parent / "data"
 
 
 def _stacked_heads(weights, biases, activation, x):
@@ -257,14 +257,14 @@ def _stacked_heads(weights, biases, activation, x):
 
 
 def test_policy_artifacts_written_before_the_split_into_actor_and_critic_still_load(tmp_path):
-    """tests/fixtures/policy-stacked: an artifact of the stacked layout (`weights.<i>` (2, in, out),
+    """tests/data/policy-stacked: an artifact of the stacked layout (`weights.<i>` (2, in, out),
     `biases.<i>` (2, 1, out)) written by the code before `Policy` held two `nn.Sequential`s, with
     that code's outputs."""
     from hrirobust.rl.policies import load_policies, save_policy
 
-    expected = json.loads((FIXTURES / "policy-stacked" / "expected.json").read_text())
+    expected = json.loads((DATA / "policy-stacked" / "expected.json").read_text())
     obs = np.array(expected["obs"])
-    pols, _ = load_policies(FIXTURES / "policy-stacked")
+    pols, _ = load_policies(DATA / "policy-stacked")
     for name, p in pols.items():
         with torch.no_grad():
             out, v = p.heads(p.norm_obs(obs))
@@ -273,7 +273,7 @@ def test_policy_artifacts_written_before_the_split_into_actor_and_critic_still_l
         np.testing.assert_allclose(p.act(obs), np.array(expected[name]["act"]), rtol=1e-5, atol=1e-6)
     save_policy(tmp_path / "again", pols, "hrirobust/none-v0")
     for name in pols:  # written back in the same layout, key for key
-        old = load_file(FIXTURES / "policy-stacked" / f"policy-{name}.safetensors")
+        old = load_file(DATA / "policy-stacked" / f"policy-{name}.safetensors")
         new = load_file(tmp_path / "again" / f"policy-{name}.safetensors")
         assert {k: v.shape for k, v in old.items()} == {k: v.shape for k, v in new.items()}
         for k in old:

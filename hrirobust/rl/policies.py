@@ -127,6 +127,8 @@ class Policy(nn.Module):
         self.register_buffer("obs_var", torch.ones(self.obs_dim, dtype=torch.float64))
         self.register_buffer("obs_count", torch.tensor(1e-4, dtype=torch.float64))
         self.normalize_obs = True
+        # the artifacts' layout (class docstring); the underscored registrations exist in every torch
+        # this project supports, their public twins only in newer ones
         self._register_state_dict_hook(_to_stacked_layout)
         self._register_load_state_dict_pre_hook(_from_stacked_layout, with_module=True)
 
