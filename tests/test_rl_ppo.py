@@ -277,11 +277,35 @@ def test_policy_artifacts_written_before_the_split_into_actor_and_critic_still_l
         new = load_file(tmp_path / "again" / f"policy-{name}.safetensors")
         assert {k: v.shape for k, v in old.items()} == {k: v.shape for k, v in new.items()}
         for k in old:
-            if k.startswith(("weights.", "biases.")) and k.endswith(f".{len(pols[name].hidden)}"):
-                torch.testing.assert_close(new[k][0], old[k][0])  # the critic reads column 0 only
-                torch.testing.assert_close(new[k][1, :, 0], old[k][1, :, 0])
-            else:
-                torch.testing.assert_close(new[k], old[k])
+            torch.testing.assert_close(_read(k, new[k], pols[name]), _read(k, old[k], pols[name]))
+
+
+def _read(key: str, t: torch.Tensor, p) -> torch.Tensor:
+    """The part of state `key` the network reads: of the stacked last layer, the actor's half and
+    the critic's column 0 (the code before kept the columns beyond at their random init)."""
+    if key.startswith(("weights.", "biases.")) and key.endswith(f".{len(p.hidden)}"):
+        return torch.cat([t[0].flatten(), t[1, :, 0].flatten()])
+    return t
+
+
+def test_a_checkpoint_written_before_the_split_resumes_to_that_codes_result(tmp_path):
+    """tests/data/ppo-checkpoint-stacked: the checkpoint after iteration 2 of 3 of a run of the code
+    before `Policy` held two `nn.Sequential`s (Adam's state per stacked tensor), and the final
+    policy of that code resuming from it (-final.safetensors)."""
+    import shutil
+
+    cfg = PPOConfig(total_steps=3 * 64, num_envs=4, n_steps=16, epochs=2, minibatch_size=32, gamma=0.9, lr=1e-2,
+                    hidden=(8,), checkpoint_every=2)
+    ckpt = tmp_path / "ckpt"
+    shutil.copytree(DATA / "ppo-checkpoint-stacked", ckpt)
+    res = train_ppo(PointGoalVec(4), cfg, 0, checkpoint=ckpt)
+    assert res.resumed_from == 2
+    want = load_file(DATA / "ppo-checkpoint-stacked-final.safetensors")
+    p = res.policies["agent"]
+    got = p.state_dict()
+    assert set(got) == set(want)
+    for k in want:  # the resumed iteration moved the weights by ~1e-2; Adam carries the layouts' rounding
+        torch.testing.assert_close(_read(k, got[k], p), _read(k, want[k], p), rtol=1e-3, atol=1e-4, msg=k)
 
 
 @pytest.mark.parametrize("discrete,activation", [(False, "tanh"), (True, "relu")])

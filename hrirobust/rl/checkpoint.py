@@ -2,7 +2,9 @@
 
 A checkpoint holds each agent's policy and Adam state, the torch generator, the reward scalers
 and the training history, and the config it was written with: a run resumes only from a
-checkpoint of the same config, less the keys in `NOT_IN_KEY`.
+checkpoint of the same config, less the keys in `NOT_IN_KEY`. Adam's state is stored per parameter
+index; a checkpoint from before the policy's actor and critic became two `nn.Sequential`s (its
+state indexed by the stacked parameters) is converted on load.
 """
 
 from __future__ import annotations
@@ -19,6 +21,12 @@ import torch
 
 from hrirobust.core.artifacts import load_artifact, load_state, write_artifact
 from hrirobust.core.errors import UsageError
+from hrirobust.rl.policies import (
+    Policy,
+    from_stacked_layout,
+    stacked_names,
+    stacked_parameter_names,
+)
 
 KIND = "ppo-checkpoint"
 SCHEMA = 1
@@ -127,13 +135,14 @@ def load_checkpoint(path: str | os.PathLike, cfg, pols: Mapping, opts: Mapping[s
             with art.reading(f"optim-{n}-steps.json"):
                 state = {int(i): {"step": torch.tensor(float(s)), "exp_avg": t[f"{i}.exp_avg"],
                                   "exp_avg_sq": t[f"{i}.exp_avg_sq"]} for i, s in steps.items()}
+            if not _fits(state, params):
+                state = _from_stacked_state(pols[n], state) or state
             for i, st in state.items():  # Adam would only fail at its next step
                 shape = tuple(params[i].shape) if 0 <= i < len(params) else None
                 for key in ("exp_avg", "exp_avg_sq"):
                     if shape is None or tuple(st[key].shape) != shape:
                         raise UsageError(f"{where}: '{i}.{key}' has shape {tuple(st[key].shape)}, the parameter "
-                                         f"{shape}; the checkpoint is damaged, or older than the split of policies into actor "
-                                         "and critic (issue 28): remove it (or --fresh)")
+                                         f"{shape}; the checkpoint is damaged: remove it (or --fresh)")
             sd = o.state_dict()
             sd["state"] = state
             o.load_state_dict(sd)
@@ -145,3 +154,31 @@ def load_checkpoint(path: str | os.PathLike, cfg, pols: Mapping, opts: Mapping[s
         for n, s in scalers.items():
             s.load_state_dict(state["scalers"][n])
         return int(state["iteration"]), list(state["history"])
+
+
+def _fits(state: Mapping[int, Mapping], params: list) -> bool:
+    return all(0 <= i < len(params) and tuple(st["exp_avg"].shape) == tuple(params[i].shape) for i, st in state.items())
+
+
+def _from_stacked_state(policy, state: Mapping[int, Mapping]) -> dict | None:
+    """Adam's `state` of a checkpoint written while `policy`'s actor and critic layers were stacked
+    parameters (before issue 28), indexed by that layout's parameters: indexed by today's, each
+    stacked moment split as the weights are (`policies.from_stacked_layout`). None where `policy`
+    is not a `Policy` or `state` has more entries than that layout had parameters."""
+    if not isinstance(policy, Policy):
+        return None
+    old = stacked_parameter_names(policy)
+    if any(not 0 <= i < len(old) for i in state):
+        return None
+    by_name = {old[i]: st for i, st in state.items()}
+    moments = {key: from_stacked_layout(policy, {k: st[key] for k, st in by_name.items()})
+               for key in ("exp_avg", "exp_avg_sq")}
+    was = {new: o for o, pair in stacked_names(policy).items() for new in pair}
+    index = {name: j for j, (name, _) in enumerate(policy.named_parameters())}
+    out = {}
+    for name, m in moments["exp_avg"].items():
+        if name not in index or was.get(name, name) not in by_name:
+            return None
+        out[index[name]] = {"step": by_name[was.get(name, name)]["step"], "exp_avg": m.contiguous(),
+                            "exp_avg_sq": moments["exp_avg_sq"][name].contiguous()}
+    return out

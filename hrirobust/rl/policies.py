@@ -279,6 +279,34 @@ def _from_stacked_layout(module: Policy, state: dict, prefix: str, *_) -> None:
         state[f"{prefix}critic_net.{nc}.weight"], state[f"{prefix}critic_net.{nc}.bias"] = w[1, :, :k].t(), b[1, 0, :k]
 
 
+def stacked_names(policy: Policy) -> dict[str, tuple[str, str]]:
+    """{`weights.<i>` / `biases.<i>` of the stacked layout: (the actor's parameter, the critic's)}."""
+    out = {}
+    for i, (na, nc) in enumerate(zip(_linear_names(policy.actor_net), _linear_names(policy.critic_net))):
+        out[f"weights.{i}"] = (f"actor_net.{na}.weight", f"critic_net.{nc}.weight")
+        out[f"biases.{i}"] = (f"actor_net.{na}.bias", f"critic_net.{nc}.bias")
+    return out
+
+
+def stacked_parameter_names(policy: Policy) -> list[str]:
+    """The parameters' names in the order they had while `policy`'s layers were stacked parameters
+    (`weights.<i>`, then `biases.<i>`, where the actor's and critic's layers are now): the order
+    that indexes the optimiser state of checkpoints written then."""
+    names = [n for n, _ in policy.named_parameters()]
+    ours = [i for i, n in enumerate(names) if n.startswith(("actor_net.", "critic_net."))]
+    stacked = list(stacked_names(policy))
+    return names[:ours[0]] + [k for k in stacked if k.startswith("weights.")] + \
+        [k for k in stacked if k.startswith("biases.")] + names[ours[-1] + 1:]
+
+
+def from_stacked_layout(policy: Policy, tensors: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """`tensors` keyed by parameter names, the stacked `weights.<i>` / `biases.<i>` among them,
+    with those split into the actor's and the critic's parameters (see `Policy`)."""
+    out = dict(tensors)
+    _from_stacked_layout(policy, out, "")
+    return out
+
+
 def make_policies(env, cfg, seed: int) -> dict[str, Policy]:
     """A fresh policy per agent of vector env `env` (`hrirobust.rl.vec.agent_spaces`), with the
     network of `cfg` (a `PPOConfig`: hidden, activation, log_std_init, norm_obs), seeded by `seed`."""
