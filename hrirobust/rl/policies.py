@@ -28,6 +28,7 @@ from torch.distributions import Categorical, Normal
 
 from hrirobust.core.artifacts import load_artifact, load_state, write_artifact
 from hrirobust.core.errors import UsageError
+from hrirobust.core.nets import mlp
 from hrirobust.rl.running_stats import RunningMeanStd
 
 KIND = "policy"
@@ -46,17 +47,6 @@ def space_spec(space) -> dict[str, Any]:
         return {"type": "box", "shape": list(space.shape), "low": space.low.tolist(),
                 "high": space.high.tolist()}
     raise UsageError(f"space {space} is not supported; policies need Box or Discrete spaces")
-
-
-def _mlp(sizes: Sequence[int], activation: str) -> nn.Sequential:
-    """Linear layers of `sizes` with `activation` between them (none after the last), left
-    uninitialised (`_init_actor_critic` draws their weights)."""
-    layers: list[nn.Module] = []
-    for i in range(len(sizes) - 1):
-        layers.append(nn.utils.skip_init(nn.Linear, sizes[i], sizes[i + 1]))
-        if i < len(sizes) - 2:
-            layers.append(ACTIVATIONS[activation]())
-    return nn.Sequential(*layers)
 
 
 def linears(net: nn.Sequential) -> list[nn.Linear]:
@@ -113,8 +103,9 @@ class Policy(nn.Module):
         self.obs_dim = int(np.prod(self.obs_spec["shape"]))
         self.discrete = self.act_spec["type"] == "discrete"
         self.act_dim = int(self.act_spec["n"]) if self.discrete else int(np.prod(self.act_spec["shape"]))
-        self.actor_net = _mlp([self.obs_dim, *self.hidden, self.act_dim], activation)
-        self.critic_net = _mlp([self.obs_dim, *self.hidden, 1], activation)
+        with torch.random.fork_rng(devices=[]):  # nn.Linear's own init draws; those that count come next
+            self.actor_net = mlp(self.obs_dim, self.hidden, self.act_dim, ACTIVATIONS[activation])
+            self.critic_net = mlp(self.obs_dim, self.hidden, 1, ACTIVATIONS[activation])
         _init_actor_critic(self.actor_net, self.critic_net)
         self._act_fn = {"tanh": torch.tanh, "relu": torch.relu,
                         "leaky_relu": torch.nn.functional.leaky_relu}[activation]
