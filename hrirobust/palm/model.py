@@ -30,6 +30,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from hrirobust.core.nets import mlp
 from hrirobust.palm.history import WindowLayout
 from hrirobust.rl.policies import Policy
 
@@ -77,12 +78,8 @@ _GRU = getattr(torch, "gru", None)
 
 
 def _mlp(sizes, act=nn.Tanh, last_act=False) -> nn.Sequential:
-    layers: list[nn.Module] = []
-    for i in range(len(sizes) - 1):
-        layers.append(nn.Linear(sizes[i], sizes[i + 1]))
-        if i < len(sizes) - 2 or last_act:
-            layers.append(act())
-    return nn.Sequential(*layers)
+    """`core.nets.mlp` over layer sizes `[in, *hidden, out]`."""
+    return mlp(sizes[0], sizes[1:-1], sizes[-1], act=act, last_act=last_act)
 
 
 class PalmPolicy(Policy):
