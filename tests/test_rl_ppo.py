@@ -443,3 +443,21 @@ def test_gae_matches_a_three_step_case_worked_by_hand():
     adv, ret = compute_gae(r, v, torch.tensor([[0.0], [1.0], [0.0]]), last, cfg)
     torch.testing.assert_close(adv[:, 0], torch.tensor([1.985, 1.75, 11.0]))
     torch.testing.assert_close(ret[:, 0], torch.tensor([2.485, 2.0, 12.0]))
+
+
+def test_train_epoch_steps_every_minibatch_and_weights_the_mean_by_size():
+    """`core.nets.train_epoch`, the one minibatch loop of BC, PALM's encoder losses and the KL
+    discriminator: ceil(n / batch) optimiser steps, the loss averaged by minibatch size."""
+    from hrirobust.core.nets import train_epoch
+
+    w = torch.nn.Parameter(torch.zeros(()))
+    opt = torch.optim.SGD([w], lr=0.0)  # lr 0: the loss stays what we make it
+    seen = []
+
+    def loss_of(idx):
+        seen.append(idx.tolist())
+        return w * 0 + float(len(idx))  # a minibatch of k examples has loss k
+
+    mean = train_epoch(torch.arange(5), 2, loss_of, opt)
+    assert seen == [[0, 1], [2, 3], [4]]
+    assert mean == pytest.approx((2 * 2 + 2 * 2 + 1 * 1) / 5)

@@ -61,3 +61,18 @@ class BestState:
 
     def restore(self) -> None:
         self.module.load_state_dict(self.state)
+
+
+def train_epoch(order, batch: int, loss_of: Callable, opt) -> float:
+    """One epoch of minibatch gradient steps over the examples in `order` (a permutation, or any
+    index tensor): for each slice `idx` of `batch` indices, `loss_of(idx)` gives the minibatch
+    loss, then zero-grad, backward, step. Returns the size-weighted mean minibatch loss."""
+    total, n = 0.0, len(order)
+    for start in range(0, n, batch):
+        idx = order[start:start + batch]
+        loss = loss_of(idx)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        total += float(loss.detach()) * len(idx)
+    return total / max(n, 1)

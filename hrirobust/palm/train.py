@@ -24,6 +24,7 @@ import torch
 
 from hrirobust.core.config import check_positive
 from hrirobust.core.errors import UsageError
+from hrirobust.core.nets import train_epoch
 from hrirobust.palm.artifact import save_model
 from hrirobust.palm.envs import PalmTrainVecEnv, build_train_env, learner_env_kwargs
 from hrirobust.palm.model import (
@@ -123,16 +124,8 @@ def pretrain_encoder(policy: PalmPolicy, env: PalmTrainVecEnv, steps: int, c_kl:
     gen = torch.Generator().manual_seed(seed)
     losses = []
     for _ in range(epochs):
-        perm = torch.randperm(len(x_all), generator=gen)
-        tot = 0.0
-        for s in range(0, len(perm), 512):
-            i = perm[s:s + 512]
-            loss = pred_loss(policy, x_all[i], r_all[i], c_kl, gen)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            tot += float(loss.detach()) * len(i)
-        losses.append(tot / len(perm))
+        losses.append(train_epoch(torch.randperm(len(x_all), generator=gen), 512,
+                                  lambda i: pred_loss(policy, x_all[i], r_all[i], c_kl, gen), opt))
     policy.freeze_encoder()
     return losses
 
@@ -159,16 +152,10 @@ def rma_phase2(policy: PalmPolicy, env: PalmTrainVecEnv, steps: int, seed: int, 
         x = policy.norm_obs(raw)
         with torch.no_grad():
             target = policy.id_latent(x)
-        tot = []
-        for _ in range(epochs):
-            perm = torch.randperm(len(x), generator=gen)
-            for s in range(0, len(perm), 512):
-                i = perm[s:s + 512]
-                loss = (policy.encode(x[i])[0] - target[i]).square().sum(-1).mean()
-                opt.zero_grad()
-                loss.backward()
-                opt.step()
-                tot.append(float(loss.detach()))
+        tot = [train_epoch(torch.randperm(len(x), generator=gen), 512,
+                           lambda i, x=x, target=target: (policy.encode(x[i])[0] - target[i]).square().sum(-1).mean(),
+                           opt)
+               for _ in range(epochs)]
         losses.append(float(np.mean(tot)))
     return losses
 

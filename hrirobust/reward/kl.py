@@ -19,7 +19,7 @@ from torch import nn
 from hrirobust.core.config import check_positive
 from hrirobust.core.device import torch_threads
 from hrirobust.core.errors import UsageError
-from hrirobust.core.nets import BestState, mlp
+from hrirobust.core.nets import BestState, mlp, train_epoch
 from hrirobust.core.rng import torch_seed
 from hrirobust.core.trajectories import Trajectories
 from hrirobust.reward.data import load_data, source_name
@@ -108,16 +108,13 @@ def _discriminator_kl(p, q, cfg: KLConfig, groups_p, groups_q, seed: int) -> dic
     best = BestState(net, cfg.patience, min_delta=1e-5)
     for epoch in range(1, cfg.max_epochs + 1):
         net.train()
-        order = torch.randperm(len(xtr), generator=gen)
-        for start in range(0, len(order), cfg.batch):
-            idx = order[start:start + cfg.batch]
+
+        def loss_of(idx):  # class-balanced BCE: each class weighs half, so the optimal logit is log q/p
             logit = net(xtr[idx]).squeeze(-1)
-            # class-balanced BCE: each class weighs half, so the optimal logit is log q/p
-            loss = (F.binary_cross_entropy_with_logits(logit, ytr[idx], reduction="none") * wtr[idx]).sum() \
+            return (F.binary_cross_entropy_with_logits(logit, ytr[idx], reduction="none") * wtr[idx]).sum() \
                 * (len(xtr) / len(idx))
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
+
+        train_epoch(torch.randperm(len(xtr), generator=gen), cfg.batch, loss_of, opt)
         net.eval()
         with torch.no_grad():
             v = float((F.binary_cross_entropy_with_logits(net(xva).squeeze(-1), yva, reduction="none") * wva).sum())

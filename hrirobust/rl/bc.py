@@ -12,6 +12,7 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
+from hrirobust.core.nets import train_epoch
 from hrirobust.rl.policies import Policy
 
 
@@ -54,15 +55,7 @@ def fit_bc(policy: Policy, obs: np.ndarray, actions: np.ndarray, rng: np.random.
     n = len(x_all)
     policy.train()
     for _ in range(epochs):
-        perm = torch.from_numpy(rng.permutation(n))
-        total = 0.0
-        for s in range(0, n, batch_size):
-            idx = perm[s:s + batch_size]
-            loss = bc_loss(policy, x_all[idx], a_all[idx], kind)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            total += float(loss.detach()) * len(idx)
-        losses.append(total / n)
+        losses.append(train_epoch(torch.from_numpy(rng.permutation(n)), batch_size,
+                                  lambda idx: bc_loss(policy, x_all[idx], a_all[idx], kind), opt))
     policy.eval()
     return losses
