@@ -22,7 +22,9 @@ import typer
 from helpers import one_line_error
 
 from hrirobust.cli import _click as click
+from hrirobust.cli._preflight import OUT_KINDS, _is_dir_output
 from hrirobust.cli.main import build_app
+from hrirobust.core.artifacts import artifact_kind
 
 ROOT = typer.main.get_command(build_app())
 
@@ -342,3 +344,17 @@ def test_json_output_parses(verb, cli, inputs, tmp_path, monkeypatch):
     assert code == 0, err
     doc = json.loads(out)  # the whole of stdout is one JSON document
     assert isinstance(doc, (dict, list)) and doc
+    # the kind the preflight protects --out with (`_preflight.OUT_KINDS`) is the kind written
+    if "--out" in args:
+        written = artifact_kind(args[args.index("--out") + 1])
+        if written is not None:
+            assert written in OUT_KINDS.get(verb, ()), (
+                f"{verb} wrote a {written!r} artifact at --out: list it in _preflight.OUT_KINDS")
+
+
+def test_every_verb_with_an_artifact_out_declares_its_kind():
+    for verb in VERBS:
+        outs = [p for p in _params(verb) if p.name == "out" and _is_dir_output(p)]
+        if outs and verb != "reward-iterate":  # reward-iterate's --out is a folder of rounds
+            assert verb in OUT_KINDS, f"{verb} writes an artifact at --out: add its kind to _preflight.OUT_KINDS"
+    assert set(OUT_KINDS) <= set(VERBS), set(OUT_KINDS) - set(VERBS)
