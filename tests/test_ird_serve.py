@@ -301,3 +301,29 @@ def test_the_verb_serves_on_loopback_and_says_so(tmp_path):
         proc.wait(30)
     assert proc.returncode == 0
     assert not (tmp_path / ".design.yaml.lock").exists()  # the history's writer lock is released
+
+
+def test_deep_bad_and_oversized_bodies_are_refused_without_echo(served):
+    client, _, hist = served
+    before = hist.read_bytes()
+    deep = client.post("/api/plan", content=b"[" * 60_000, headers={"content-type": "application/json"})
+    assert deep.status_code == 400 and len(deep.content) < 200, deep.text[:200]
+    big = client.post("/api/plan", content=b'{"round": 1, "pad": "' + b"x" * (70 << 10) + b'"}',
+                      headers={"content-type": "application/json"})
+    assert big.status_code == 413 and len(big.content) < 200
+    upper = client.post("/api/plan", content=b"[1]", headers={"content-type": "Application/JSON; charset=utf-8"})
+    assert upper.status_code == 400  # the type is read case-insensitively: a list, not a 415
+    assert hist.read_bytes() == before
+
+
+def test_a_cross_site_write_is_refused(served):
+    client, _, hist = served
+    st = _state(client)
+    before = hist.read_bytes()
+    answer = {"round": st["round"], "weights": st["start"]}
+    for headers in ({"origin": "http://evil.example"}, {"sec-fetch-site": "cross-site"}):
+        for path in ("/api/accept", "/api/undo"):
+            r = client.post(path, json=answer, headers=headers)
+            assert r.status_code == 403, (path, headers, r.text)
+    assert hist.read_bytes() == before
+    assert client.post("/api/plan", json=answer, headers={"origin": "http://testserver"}).status_code == 200

@@ -19,12 +19,17 @@ socket and serves it with uvicorn.
 from __future__ import annotations
 
 import contextlib
+import json
 from pathlib import Path
+from urllib.parse import urlsplit
 
 from hrirobust.ird.page import PageError, world
 from hrirobust.ird.session import DesignSession
 
 STATIC = Path(__file__).parent / "static"
+BODY_LIMIT = 64 << 10
+"""The largest request body the page's API reads (64 KiB; an answer is well under 1 KiB): a
+larger one is refused with 413 before it is parsed."""
 
 
 def create_app(session: DesignSession, allowed_hosts: list[str] | None = None):
@@ -43,19 +48,40 @@ def create_app(session: DesignSession, allowed_hosts: list[str] | None = None):
         return JSONResponse({"error": message}, status_code=status)
 
     async def body(request) -> dict:
-        if request.headers.get("content-type", "").split(";")[0].strip() != "application/json":
+        """The request's JSON object; errors never echo the request back."""
+        if request.headers.get("content-type", "").split(";")[0].strip().lower() != "application/json":
             raise PageError(415, "send the request as application/json")
+        declared = request.headers.get("content-length", "")
+        if declared.isdigit() and int(declared) > BODY_LIMIT:
+            raise PageError(413, f"the request body is over {BODY_LIMIT // 1024} KiB")
+        raw = b""
+        async for chunk in request.stream():
+            raw += chunk
+            if len(raw) > BODY_LIMIT:
+                raise PageError(413, f"the request body is over {BODY_LIMIT // 1024} KiB")
         try:
-            data = await request.json()
-        except ValueError:
+            data = json.loads(raw)
+        except (ValueError, RecursionError):  # RecursionError: nested deeper than any answer
             raise PageError(400, "the request body is not valid JSON") from None
         if not isinstance(data, dict):
             raise PageError(400, "the request body must be a JSON object")
         return data
 
-    def endpoint(fn, *, post: bool):
+    def same_site(request) -> None:
+        """Writes come from this page only: a browser names the page that sent a request in
+        `Origin` and `Sec-Fetch-Site`, so a cross-site page's POST is refused (403) even when
+        it manages the JSON content type."""
+        if request.headers.get("sec-fetch-site", "").lower() == "cross-site":
+            raise PageError(403, "a write from another site is refused")
+        origin = request.headers.get("origin")
+        if origin is not None and urlsplit(origin).netloc.lower() != request.headers.get("host", "").lower():
+            raise PageError(403, "a write from another origin is refused")
+
+    def endpoint(fn, *, post: bool, write: bool = False):
         async def handle(request):
             try:
+                if write:
+                    same_site(request)
                 data = await body(request) if post else dict(request.query_params)
                 return JSONResponse(await run_in_threadpool(fn, data))
             except PageError as e:
@@ -85,9 +111,10 @@ def create_app(session: DesignSession, allowed_hosts: list[str] | None = None):
         Route("/api/why", endpoint(lambda d: session.why(round_of(d)), post=False)),
         Route("/api/plan", endpoint(lambda d: session.plan(d.get("round"), d.get("weights")), post=True),
               methods=["POST"]),
-        Route("/api/accept", endpoint(lambda d: session.accept(d.get("round"), d.get("weights")), post=True),
+        Route("/api/accept", endpoint(lambda d: session.accept(d.get("round"), d.get("weights")), post=True,
+                                      write=True), methods=["POST"]),
+        Route("/api/undo", endpoint(lambda d: session.undo(d.get("round")), post=True, write=True),
               methods=["POST"]),
-        Route("/api/undo", endpoint(lambda d: session.undo(d.get("round")), post=True), methods=["POST"]),
         Mount("/static", StaticFiles(directory=STATIC), name="static"),
     ]
     middleware = [Middleware(TrustedHostMiddleware, allowed_hosts=allowed_hosts)] if allowed_hosts else []
