@@ -327,3 +327,28 @@ def test_a_cross_site_write_is_refused(served):
             assert r.status_code == 403, (path, headers, r.text)
     assert hist.read_bytes() == before
     assert client.post("/api/plan", json=answer, headers={"origin": "http://testserver"}).status_code == 200
+
+
+def test_a_tab_left_open_across_a_restart_is_refused_never_recorded(tmp_path):
+    """Round numbers restart at 1 with every server run: the page names its round with the run's
+    token, so an Accept from a tab of the previous run is refused (409) and the history is left
+    as it was; the page's next look at /api/state sees a new token and reloads the round."""
+    hist = _history(tmp_path, [{"env": ENV, "weights": dict(core.TRUE_WEIGHTS)}])
+    old = DesignSession(hist, TINY_DESIGN, "infogain", tmp_path / "design.proposal", seed=0)
+    with TestClient(create_app(old, ["testserver"])) as client:
+        old.wait_open(0, timeout=120)
+        stale = _state(client)
+    before = hist.read_bytes()
+    new = DesignSession(hist, TINY_DESIGN, "infogain", tmp_path / "design.proposal", seed=1)
+    with TestClient(create_app(new, ["testserver"])) as client:
+        new.wait_open(0, timeout=120)
+        now = _state(client)
+        assert now["round"] == stale["round"] and now["token"] != stale["token"]
+        for path, body in (("/api/accept", {"weights": stale["start"]}), ("/api/undo", {}), ("/api/plan",
+                                                                                          {"weights": stale["start"]})):
+            r = client.post(path, json={"round": stale["round"], "token": stale["token"], **body})
+            assert r.status_code == 409 and "restarted" in r.json()["error"], (path, r.text)
+        assert client.get(f"/api/why?round={stale['round']}&token={stale['token']}").status_code == 409
+        assert hist.read_bytes() == before
+        ok = client.post("/api/accept", json={"round": now["round"], "token": now["token"], "weights": now["start"]})
+        assert ok.status_code == 200, ok.text

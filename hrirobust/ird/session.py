@@ -20,6 +20,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import logging
+import secrets
 import threading
 import time
 from pathlib import Path
@@ -94,6 +95,10 @@ class DesignSession:
         self._action: tuple | None = None
         self._stopping = False
         self._stop_deadline = 0.0
+        self.token = secrets.token_hex(4)
+        """This server run's id: round numbers restart at 1 with every run, so a page names its
+        round by (token, round) and a tab left open across a restart is refused, never recorded
+        against the new run's environment."""
         self._snapshots: list[tuple[DesignState, _Open]] = []
         self._why: dict[int, dict] = {}
         self._last: Proposal | None = None
@@ -229,10 +234,14 @@ class DesignSession:
 
     # ------------------------------------------------------------------ requests from the page
 
-    def _current(self, round_id) -> _Open:
-        """The open question if `round_id` names it, else a PageError (409) saying why not."""
+    def _current(self, round_id, token=None) -> _Open:
+        """The open question if `round_id` (of the server run `token`, when the page sends it)
+        names it, else a PageError (409) saying why not."""
         if isinstance(round_id, bool) or not isinstance(round_id, int):
             raise PageError(400, "'round' must be the integer round id the page shows")
+        if token is not None and token != self.token:
+            raise PageError(409, f"the server was restarted since this page showed round {round_id}: the answer "
+                                 "is not recorded; the page now shows the round that is open")
         if self.error:
             raise PageError(409, self.error)
         if self._open is None:
@@ -266,7 +275,7 @@ class DesignSession:
             op, state = self._open, self.state
             hist = state.history if state is not None else None
             out = {
-                "round": op.round if op else None, "phase": self.phase, "busy": op is None,
+                "round": op.round if op else None, "token": self.token, "phase": self.phase, "busy": op is None,
                 "busy_seconds": round(time.monotonic() - self.busy_since, 1) if op is None else 0.0,
                 "error": self.error, "method": self.method, "history": str(self.history_path),
                 "rounds": str(self.rounds_dir), "designs": len(hist.designs) if hist else None,
@@ -284,18 +293,18 @@ class DesignSession:
                 })
         return out
 
-    def plan(self, round_id, weights) -> dict:
+    def plan(self, round_id, weights, token=None) -> dict:
         """Plan the open question's environments for the page's weights."""
-        op = self._current(round_id)
+        op = self._current(round_id, token)
         w = check_page_weights(weights, op.query.names, op.query.unit, self.cfg)
         full = weights_tensor(w)
         with self._compute:
             plan = plan_batch(full, op.query.envs, self.cfg.planner())
         return {"round": op.round, "weights": w, **plan_json(plan, op.query.envs, full)}
 
-    def why(self, round_id) -> dict:
+    def why(self, round_id, token=None) -> dict:
         """The posterior samples whose plans on the proposed environment diverge most."""
-        op = self._current(round_id)
+        op = self._current(round_id, token)
         if op.round in self._why:
             return self._why[op.round]
         state, env = self.state, op.query.envs[-1]
@@ -319,10 +328,10 @@ class DesignSession:
         self._why[op.round] = out
         return out
 
-    def accept(self, round_id, weights) -> dict:
+    def accept(self, round_id, weights, token=None) -> dict:
         """Append the answer to the history file, then hand it to the loop."""
         with self._cond:
-            op = self._current(round_id)
+            op = self._current(round_id, token)
             w = check_page_weights(weights, op.query.names, op.query.unit, self.cfg)
             self._check_file()
             self._write(self.state.history.with_design(Design(op.query.envs[-1], w)))
@@ -333,10 +342,10 @@ class DesignSession:
             self._cond.notify_all()
             return {"accepted": op.round, "designs": len(self.state.history.designs) + 1, "weights": w}
 
-    def undo(self, round_id) -> dict:
+    def undo(self, round_id, token=None) -> dict:
         """Remove the last design from the history file and ask about its environment again."""
         with self._cond:
-            self._current(round_id)
+            self._current(round_id, token)
             designs = self.state.history.designs
             if not designs:
                 raise PageError(409, "nothing to undo: the history has no designs")

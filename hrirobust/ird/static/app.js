@@ -49,7 +49,8 @@ async function refresh() {
     return;
   }
   busy(false);
-  if (!open || st.round !== open.round) openRound(st);
+  // a new round, or the same number from a server started again since (its token differs)
+  if (!open || st.round !== open.round || st.token !== open.token) openRound(st);
   else { open = st; $("undo").disabled = !st.can_undo; }
 }
 
@@ -133,7 +134,7 @@ function requestPlan() {
   inflight = true; pending = false;
   const round = open.round, t0 = performance.now();
   // a number field left empty or invalid is sent as null: the server says what is wrong
-  api("/api/plan", {round, weights})
+  api("/api/plan", {round, token: open.token, weights})
     .then((p) => {
       if (!open || p.round !== open.round) return;
       plan = p;
@@ -165,7 +166,7 @@ function showViolations(vs) {
 
 async function loadWhy(round) {
   try {
-    const w = await api(`/api/why?round=${round}`);
+    const w = await api(`/api/why?round=${round}&token=${encodeURIComponent(open.token)}`);
     if (!open || w.round !== open.round) return;
     why = w;
     const box = $("why-samples");
@@ -342,7 +343,7 @@ async function accept() {
   const round = open.round;
   busy(true, "sending your answer");
   try {
-    const r = await api("/api/accept", {round, weights});
+    const r = await api("/api/accept", {round, token: open.token, weights});
     say(`Accepted: design ${r.designs} appended to the history file.`, "info");
   } catch (e) {
     say(e.message, "error");
@@ -354,7 +355,7 @@ async function undo() {
   if (!open) return;
   busy(true, "undoing");
   try {
-    const r = await api("/api/undo", {round: open.round});
+    const r = await api("/api/undo", {round: open.round, token: open.token});
     say(`Undone: design ${r.undone} removed from the history file; that environment is asked again.`, "info");
   } catch (e) {
     say(e.message, "error");
