@@ -117,12 +117,20 @@ def test_slider_replans_and_accept_appends_to_the_history(server, browser):
     field.send_keys("-3", Keys.TAB)
     message = browser.find_element(By.ID, "message")
     wait.until(lambda d: message.get_attribute("data-kind") == "error" and "positive" in message.text)
+    assert not browser.find_element(By.ID, "accept").is_enabled()  # no Accept of a weight the file refuses
     field.clear()
     field.send_keys("2.5", Keys.TAB)
     wait.until(lambda d: message.get_attribute("data-kind") != "error")
+    assert browser.find_element(By.ID, "accept").is_enabled()
     assert len(load_history(hist).designs) == 1
 
-    browser.find_element(By.ID, "accept").click()
+    uses = wait.until(lambda d: d.find_elements(By.CSS_SELECTOR, "button.use"))  # the "why" samples
+    assert all(u.is_enabled() for u in uses)
+    # click Accept and look at the samples' "use these weights" buttons in one go (page JS): while
+    # the answer is sent and the next proposal computed they are off
+    disabled = browser.execute_script("document.getElementById('accept').click();"
+                                      "return [...document.querySelectorAll('button.use')].map((b) => b.disabled);")
+    assert disabled and all(disabled), disabled
     wait.until(lambda d: d.find_element(By.ID, "round").get_attribute("data-round") == str(r0 + 1)
                and d.find_element(By.TAG_NAME, "body").get_attribute("data-phase") == "waiting")
     h = load_history(hist)

@@ -54,12 +54,26 @@ async function refresh() {
   else { open = st; $("undo").disabled = !st.can_undo; }
 }
 
+let busyNow = false;   // a proposal, an answer or an undo is in progress
+
+function weightsValid() {
+  // what the history file would take: every weight a positive finite number
+  return !!open && open.names.every((n) => n === open.unit || (isFinite(weights[n]) && weights[n] > 0));
+}
+
+function syncButtons() {
+  $("accept").disabled = busyNow || !open || !weightsValid();
+  $("accept").title = weightsValid() ? "" : "every weight must be a positive number";
+  for (const el of document.querySelectorAll("button.use")) el.disabled = busyNow || !open;
+}
+
 function busy(on, text) {
+  busyNow = on;
   $("progress").hidden = !on;
   $("progress-text").textContent = text || "";
-  $("accept").disabled = on || !open;
   $("undo").disabled = on || !open || !open.can_undo;
   for (const el of document.querySelectorAll("#weights input")) el.disabled = on || el.dataset.fixed === "1";
+  syncButtons();
 }
 
 function openRound(st) {
@@ -105,13 +119,13 @@ function buildSliders() {
     }
     slider.addEventListener("input", () => {
       weights[n] = +Math.min(hi, Math.max(lo, Math.exp(+slider.value))).toPrecision(6);
-      num.value = fmt(weights[n]); requestPlan();
+      num.value = fmt(weights[n]); syncButtons(); requestPlan();
     });
     num.addEventListener("change", () => {
       const v = Number(num.value);
       weights[n] = num.value.trim() === "" ? NaN : v;
       if (isFinite(v) && v > 0) slider.value = Math.log(v);
-      requestPlan();
+      syncButtons(); requestPlan();
     });
     row.append(label, slider, num);
     form.append(row);
@@ -182,10 +196,10 @@ async function loadWhy(round) {
         names.map((n) => `${n} ${fmt(s.weights[n])}`).join("<br>") +
         `<br>${s.violations.length} violation(s)`;
       const use = document.createElement("button");
-      use.type = "button"; use.textContent = "use these weights";
+      use.type = "button"; use.textContent = "use these weights"; use.className = "use"; use.disabled = busyNow;
       use.addEventListener("click", () => {
         for (const n of open.names) if (n in s.weights && n !== open.unit) weights[n] = +s.weights[n].toPrecision(6);
-        setSliders(); requestPlan();
+        setSliders(); syncButtons(); requestPlan();
       });
       card.append(c, text, use);
       box.append(card);
