@@ -26,6 +26,7 @@ A new verb is covered by default: the rules go by parameter names and types.
 from __future__ import annotations
 
 import contextlib
+import copy
 import functools
 import math
 import os
@@ -299,14 +300,20 @@ def check_outputs(verb: str, params: dict[str, Any], values: dict[str, Any]) -> 
 FORCE_HELP = "Replace an existing artifact of another kind at --out (never a folder that is not an artifact)."
 
 
-def _force_option():
-    """A typer-made `--force` flag, added to every verb that writes an artifact (`OUT_KINDS`)."""
+@functools.cache
+def _force_prototype():
     app = typer.Typer()
 
     @app.command()
     def _f(force: Annotated[bool, typer.Option("--force", help=FORCE_HELP)] = False) -> None: ...
 
     return next(p for p in typer.main.get_command(app).params if p.name == "force")
+
+
+def _force_option():
+    """A typer-made `--force` flag, added to every verb that writes an artifact (`OUT_KINDS`);
+    made once per process (a typer app is built for it) and copied for each verb."""
+    return copy.copy(_force_prototype())
 
 
 def guard(verb: str, command) -> None:

@@ -27,17 +27,6 @@ def _suffix(out: Path, allowed: tuple[str, ...]) -> str:
     return s
 
 
-def _member(spec: str):
-    from hrirobust.core.errors import UsageError
-    from hrirobust.humans.partners import parse_partner
-    from hrirobust.humans.population import load_member
-
-    path, name = parse_partner(spec, "--human") if isinstance(spec, str) else (spec, None)
-    if name is None:
-        raise UsageError(f"--human {spec!r}: give a population member as POPULATION_DIR#member")
-    return load_member(path, name, what="--human")
-
-
 def register(app: typer.Typer) -> None:
     @app.command("palm-train", rich_help_panel="PALM", short_help="Train a robot on a population's training humans.")
     def palm_train(
@@ -95,13 +84,11 @@ def register(app: typer.Typer) -> None:
         Example: hrirobust palm-adapt --model runs/palm/palm-s0 --human runs/reacher-pop#test0
         --episodes 25 --steps 5 --out runs/palm/palm-s0-test0
         """
-        from hrirobust.palm.artifact import load_model
-        from hrirobust.palm.evaluate import AdaptConfig, adapt_model, check_adaptable
+        from hrirobust.palm.evaluate import AdaptConfig, adapt_model
 
         fmt = check_format(fmt)
         cfg = AdaptConfig(episodes=episodes, steps=steps, lr=lr, seed=seed or 0)
-        check_adaptable(load_model(model)[0].method)  # before the member's policies are loaded
-        report = adapt_model(model, _member(human), cfg, out)
+        report = adapt_model(model, human, cfg, out)
         emit({"out": str(out), **{k: v for k, v in report.items() if k != "heldout_loss"},
               "heldout_loss": min(report["heldout_loss"])}, fmt, title="palm-adapt")
 

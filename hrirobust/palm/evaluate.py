@@ -152,14 +152,20 @@ def adapt(policy: PalmPolicy, meta: dict, member: dict, cfg: AdaptConfig) -> tup
     return new, report
 
 
-def adapt_model(model: str | Path, member: dict, cfg: AdaptConfig, out: str | Path) -> dict:
-    """palm-adapt: adapt the palm-model at `model` to `member` (a population member with its
-    policies, `humans.population.load_member`) and write the adapted palm-model at `out`;
-    returns the adaptation report (`adapt`)."""
+def adapt_model(model: str | Path, human: str, cfg: AdaptConfig, out: str | Path) -> dict:
+    """palm-adapt: adapt the palm-model at `model` to the population member `human`
+    (POPULATION_DIR#member; its policies are loaded only once the model is known adaptable) and
+    write the adapted palm-model at `out`; returns the adaptation report (`adapt`)."""
+    from hrirobust.humans.partners import parse_partner
+    from hrirobust.humans.population import load_member
     from hrirobust.palm.artifact import load_model, save_adapted
 
     policy, _, meta = load_model(model)
     check_adaptable(policy.method)
+    path, name = parse_partner(human, "--human")
+    if name is None:
+        raise UsageError(f"--human {human!r}: give a population member as POPULATION_DIR#member")
+    member = load_member(path, name, what="--human")
     if member["env_id"] != meta["env_id"]:
         raise UsageError(f"--human {member['name']} lives in {member['env_id']}, the model in {meta['env_id']}")
     new, report = adapt(policy, meta, member, cfg)
