@@ -225,3 +225,29 @@ def test_feeding_vector_env_runs_through_autoresets():
         obs, rew, term, trunc, info = env.step(act)
         assert np.isfinite(rew).all()
     env.close()
+
+
+def test_collision_free_models_skip_collision_detection_bit_identically(monkeypatch):
+    from hrirobust.envs import physics, reacher
+    from hrirobust.envs.physics import never_collides, skip_collisions
+
+    contact = int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    fast = ReacherVecEnv(8)
+    assert fast.model.opt.disableflags & contact  # no Reacher geom can touch another
+    monkeypatch.setattr(reacher, "skip_collisions", lambda m: False)
+    full = ReacherVecEnv(8)
+    assert not full.model.opt.disableflags & contact
+    rng = np.random.default_rng(0)
+    acts = [rng.uniform(-1, 1, (8, 2)) for _ in range(120)]  # over two episodes, joint limits and resets included
+    for a, b in zip(_run(fast, acts), _run(full, acts), strict=True):
+        np.testing.assert_array_equal(a, b)
+    monkeypatch.undo()
+
+    touching = mujoco.MjModel.from_xml_string(
+        "<mujoco><worldbody><geom type='plane' size='1 1 .1'/><body><freejoint/><geom size='.1'/></body>"
+        "</worldbody></mujoco>")
+    assert not never_collides(touching) and not skip_collisions(touching)
+    assert not touching.opt.disableflags & contact
+    assert physics.never_collides(mujoco.MjModel.from_xml_string(
+        "<mujoco><worldbody><geom type='plane' size='1 1 .1' contype='0' conaffinity='0'/>"
+        "<body><freejoint/><geom size='.1' contype='0' conaffinity='0'/></body></worldbody></mujoco>"))

@@ -19,3 +19,10 @@ def test_bench_ppo_quick_json(cli):
         assert math.isfinite(row[key]), key
     assert row["return_ok"], row  # ours learns as well as SB3 on the same budget (both runs are seeded)
     assert row["speedup"] > 0 and row["speedup_cpu"] > 0  # timings on a quick budget are too noisy to bound
+    # the thread conditions of issue 29 item 3: one thread each, and a busy process holding a core
+    for key in ("speedup_1thread", "speedup_1thread_cpu", "speedup_contended", "speedup_contended_cpu"):
+        assert row[key] > 0, key
+    assert row["free_cores"] >= 1 and row["ours_contended_free_cores"] >= 1
+    assert row["ours_physics_threads"] >= 1 and row["ours_update_threads"] >= 1
+    assert row["load_at_start"] is None or row["load_at_start"] >= 0
+    assert row["omp_wait_policy"]

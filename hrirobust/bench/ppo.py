@@ -6,25 +6,48 @@ and entropy weights, gradient clipping, network sizes, observation and reward no
 one torch thread for acting) and the same number of env steps. SB3 runs on a `DummyVecEnv` of
 the single gymnasium env under `VecNormalize`, with one torch thread (its fastest here: its
 default of one per core is slower); ours on the batched `ReacherVecEnv`, whose physics is
-MuJoCo's batch API on one C thread per core, and its minibatch updates on one torch thread per
-core (`update_threads`), both idle while the other runs. $HRIROBUST_PHYSICS_THREADS and
-$HRIROBUST_BENCH_THREADS override the thread counts (1 gives the single-threaded comparison). Each final policy is
-evaluated deterministically on the same 100 seeded episodes. Wall and CPU (process) seconds of
-each training are reported; `speedup` is the ratio of env steps per wall second. stable-baselines3
-is a dev/bench dependency only: the library never imports it.
+MuJoCo's batch API on one C thread per free core (`free_cores`, measured when the run starts),
+and its minibatch updates on one torch thread (`bench_threads` says why).
+
+Every training runs in a child process of its own (a fresh interpreter: no import, thread pool
+or allocator state carried from one side to the other), under `OMP_WAIT_POLICY=PASSIVE` unless
+the caller set it (`CHILD_ENV`), and times itself, wall and CPU (the child's, all its threads),
+after its imports and setup. Three conditions, each side once in each, the order alternating:
+
+* default: the thread counts above (`speedup`, `speedup_cpu`, and the return check);
+* 1thread: both on one thread (SB3 one torch thread; ours physics 1 / update 1): `speedup_1thread`;
+* contended: a busy process (a Python spin loop, pinned to one usable core where affinity
+  allows) started before both runs and stopped after them, so both train while it holds a core;
+  ours picks its threads from the cores free then, as in default: `speedup_contended`.
+
+$HRIROBUST_PHYSICS_THREADS and $HRIROBUST_BENCH_THREADS override our physics and update threads
+in default and contended. Each default run's final policy is evaluated deterministically on the
+same seeded episodes. `speedup*` are ratios of env steps per wall second, `*_cpu` of CPU
+seconds. stable-baselines3 is a dev/bench dependency only: the library never imports it.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import json
 import os
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
 NAME = "ppo"
 DESCRIPTION = "our batched PPO vs stable-baselines3 PPO on hrirobust/Reacher-v0, equal steps and hyperparameters"
 ENV_ID = "hrirobust/Reacher-v0"
+CHILD_ENV = {"OMP_WAIT_POLICY": "PASSIVE"}
+"""Set in each training's process where the caller has not set them: OpenMP's threads (torch's)
+sleep when out of work instead of spinning for a while first (libgomp spins ~0.3 M iterations by
+default), so an idle torch pool takes no CPU from the physics threads or another process."""
+CONDITIONS = ("default", "1thread", "contended")
 
 
 def bench_config(quick: bool):
@@ -74,27 +97,46 @@ def _train_sb3(cfg, seed: int):
     return _SB3Policy(model, venv), wall, cpu, int(model.num_timesteps)
 
 
-def bench_threads() -> tuple[int, int]:
-    """(physics threads, update threads) of our run: the CPU cores this process may use, unless
-    $HRIROBUST_PHYSICS_THREADS / $HRIROBUST_BENCH_THREADS say otherwise."""
-    from hrirobust.core.errors import UsageError
-    from hrirobust.envs.physics import cpu_cores
+def bench_threads(free: int | None = None) -> tuple[int, int]:
+    """(physics threads, update threads) of our run, unless $HRIROBUST_PHYSICS_THREADS /
+    $HRIROBUST_BENCH_THREADS say otherwise: physics on one thread per free core (`free`, else
+    `hrirobust.core.device.free_cores()` now), updates on one thread.
 
-    cores = cpu_cores()
+    MuJoCo's batch pool sleeps between calls (measured: ~0.1 ms of CPU per idle gap), so a
+    physics thread costs nothing while the update runs. A torch update of minibatch 512 on the
+    (64, 64) MLPs is a few dozen ops of ~10-100 us: a second torch thread gained ~20% of update
+    wall time only while its OpenMP thread spun between ops (+60% update CPU), and with
+    OMP_WAIT_POLICY=PASSIVE (no spinning) it was 2.5x slower than one thread, waking per op.
+    Spinning threads are also what collapses under contention (a busy core made our update 15x
+    slower on two threads). So the updates take one thread."""
+    from hrirobust.core.device import free_cores
+    from hrirobust.core.errors import UsageError
+
     out = []
-    for var in ("HRIROBUST_PHYSICS_THREADS", "HRIROBUST_BENCH_THREADS"):
-        raw = os.environ.get(var) or str(cores)
+    for var, default in (("HRIROBUST_PHYSICS_THREADS", None), ("HRIROBUST_BENCH_THREADS", 1)):
+        raw = os.environ.get(var)
+        if raw is None or raw == "":
+            out.append(default if default is not None else (free if free is not None else free_cores()))
+            continue
         if not raw.isdigit() or int(raw) < 1:
             raise UsageError(f"{var}={raw!r}: give a whole number of threads >= 1")
         out.append(int(raw))
     return out[0], out[1]
 
 
-def _train_ours(cfg, seed: int):
+def _warm_torch() -> None:
+    """What a first optimiser step imports (torch.optim's first Adam pulls in torch._dynamo,
+    ~1.5 s), outside the timer, as SB3's constructor does for its side."""
+    import torch
+
+    torch.optim.Adam([torch.zeros(1, requires_grad=True)], fused=True)
+
+
+def _train_ours(cfg, seed: int, physics: int, update: int):
     from hrirobust.rl.ppo import train_ppo
     from hrirobust.rl.vec import make_vec_env
 
-    physics, update = bench_threads()
+    _warm_torch()
     cfg = dataclasses.replace(cfg, update_threads=update)
     env = make_vec_env(ENV_ID, cfg.num_envs, physics_threads=physics)
     t0, c0 = time.perf_counter(), time.process_time()
@@ -104,37 +146,132 @@ def _train_ours(cfg, seed: int):
     return res.policies["agent"], wall, cpu, res.global_step
 
 
-def run(quick: bool = False) -> dict:
+def _side(spec: dict) -> dict:
+    """One training (in a child process): `spec` = {side, condition, quick, eval_episodes}."""
     import torch
 
-    from hrirobust.rl import ppo_fast
-    from hrirobust.rl.rollout import rollout
+    from hrirobust.core.device import free_cores
 
-    torch.set_num_threads(1)
+    torch.set_num_threads(1)  # both sides act on one thread; ours raises it for updates if told to
+    cfg = bench_config(spec["quick"])
+    row: dict = {}
+    if spec["side"] == "sb3":
+        pol, wall, cpu, steps = _train_sb3(cfg, 0)
+    else:
+        free = free_cores()
+        physics, update = (1, 1) if spec["condition"] == "1thread" else bench_threads(free)
+        from hrirobust.rl import ppo_fast
+
+        pol, wall, cpu, steps = _train_ours(cfg, 0, physics, update)
+        row.update(free_cores=free, physics_threads=physics, update_threads=update,
+                   fast_update=ppo_fast.applies(pol, dataclasses.replace(cfg, update_threads=update)))
+    row.update(wall_s=wall, cpu_s=cpu, env_steps=steps)
+    if spec["eval_episodes"]:
+        from hrirobust.rl.rollout import rollout
+
+        trajs = rollout(pol, ENV_ID, spec["eval_episodes"], np.random.default_rng(12345))
+        row.update(returns=[float(x) for x in trajs.returns], success=[float(x) for x in trajs.success])
+    return row
+
+
+def _child_main() -> None:
+    """Entry point of a training's child process: argv = [spec JSON, result path]."""
+    spec, out = json.loads(sys.argv[1]), Path(sys.argv[2])
+    out.write_text(json.dumps(_side(spec)))
+
+
+def _run_child(spec: dict) -> dict:
+    """`_side(spec)` in a fresh interpreter that imports this checkout's hrirobust, under `CHILD_ENV`."""
+    import hrirobust
+
+    env = dict(os.environ)
+    for k, v in CHILD_ENV.items():
+        env.setdefault(k, v)
+    root = str(Path(hrirobust.__file__).resolve().parent.parent)
+    env["PYTHONPATH"] = os.pathsep.join([root] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
+    with tempfile.TemporaryDirectory(prefix="hrirobust-bench-ppo-") as tmp:
+        out = Path(tmp) / "result.json"
+        proc = subprocess.run([sys.executable, "-c", "from hrirobust.bench.ppo import _child_main; _child_main()",
+                               json.dumps(spec), str(out)], env=env, stdin=subprocess.DEVNULL,
+                              capture_output=True, text=True)
+        if proc.returncode != 0 or not out.exists():
+            tail = "\n".join((proc.stderr or "").strip().splitlines()[-5:])
+            raise RuntimeError(f"bench ppo: the {spec['side']} training ({spec['condition']}) exited "
+                               f"{proc.returncode}: {tail}")
+        return json.loads(out.read_text())
+
+
+@contextlib.contextmanager
+def busy_core():
+    """A busy process for the block's duration: a Python spin loop in a child, pinned to the last
+    usable core where the platform has affinity. Yields that core (None when not pinned)."""
+    from hrirobust.core.device import usable_cores
+
+    proc = subprocess.Popen([sys.executable, "-c", "while True: pass"], stdin=subprocess.DEVNULL,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    core = None
+    try:
+        if hasattr(os, "sched_setaffinity"):
+            core = usable_cores()[-1]
+            try:
+                os.sched_setaffinity(proc.pid, {core})
+            except OSError:
+                core = None
+        time.sleep(0.3)  # running before anything is measured
+        yield core
+    finally:
+        proc.kill()
+        proc.wait()
+
+
+def run(quick: bool = False) -> dict:
+    from hrirobust.core.device import free_cores, load_average
+
     cfg = bench_config(quick)
     n_eval = 20 if quick else 100
+    load, free = load_average(), free_cores()
+    physics, update = bench_threads(free)
     out: dict = {"env": ENV_ID, "steps": cfg.total_steps, "num_envs": cfg.num_envs, "n_steps": cfg.n_steps,
                  "epochs": cfg.epochs, "minibatch_size": cfg.minibatch_size, "eval_episodes": n_eval,
-                 "ours_physics_threads": bench_threads()[0], "ours_update_threads": bench_threads()[1],
-                 "torch_threads": 1}
-    results = {}
-    for name, trainer in (("sb3", _train_sb3), ("ours", _train_ours)):
-        pol, wall, cpu, steps = trainer(cfg, 0)
-        trajs = rollout(pol, ENV_ID, n_eval, np.random.default_rng(12345))
-        results[name] = (wall, cpu, steps, trajs.returns, trajs.success, pol)
+                 "load_at_start": None if load is None else round(load, 2), "free_cores": free,
+                 "ours_physics_threads": physics, "ours_update_threads": update, "torch_threads": 1,
+                 "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY") or CHILD_ENV["OMP_WAIT_POLICY"]}
+    results: dict[tuple[str, str], dict] = {}
+    for i, cond in enumerate(CONDITIONS):
+        sides = ("sb3", "ours") if i % 2 == 0 else ("ours", "sb3")  # alternate who goes first
+        with busy_core() if cond == "contended" else contextlib.nullcontext() as core:
+            for side in sides:
+                spec = {"side": side, "condition": cond, "quick": quick,
+                        "eval_episodes": n_eval if cond == "default" else 0}
+                results[side, cond] = _run_child(spec)
+        if cond == "contended":
+            out["contended_core"] = core
     for name in ("ours", "sb3"):
-        wall, cpu, steps, ret, succ, _ = results[name]
-        out[f"{name}_wall_s"] = round(wall, 2)
-        out[f"{name}_cpu_s"] = round(cpu, 2)
-        out[f"{name}_env_steps"] = steps
-        out[f"{name}_steps_per_s"] = round(steps / wall, 1)
+        r = results[name, "default"]
+        ret, succ = np.array(r["returns"]), np.array(r["success"])
+        out[f"{name}_wall_s"] = round(r["wall_s"], 2)
+        out[f"{name}_cpu_s"] = round(r["cpu_s"], 2)
+        out[f"{name}_env_steps"] = r["env_steps"]
+        out[f"{name}_steps_per_s"] = round(r["env_steps"] / r["wall_s"], 1)
         out[f"{name}_return"] = round(float(ret.mean()), 3)
         out[f"{name}_return_std"] = round(float(ret.std()), 3)
         out[f"{name}_success"] = round(float(succ.mean()), 3)
-    out["ours_fast_update"] = ppo_fast.applies(results["ours"][-1], cfg)  # it took ppo_fast's closed-form step
-    out["speedup"] = round(out["ours_steps_per_s"] / out["sb3_steps_per_s"], 2)
-    # CPU seconds are less sensitive than wall seconds to other jobs on a shared machine
-    out["speedup_cpu"] = round(out["sb3_cpu_s"] / out["ours_cpu_s"], 2)
+    out["ours_physics_threads"] = results["ours", "default"]["physics_threads"]  # as its child chose them
+    out["ours_update_threads"] = results["ours", "default"]["update_threads"]
+    out["ours_fast_update"] = results["ours", "default"]["fast_update"]  # it took ppo_fast's closed-form step
+    for cond in ("1thread", "contended"):
+        for name in ("ours", "sb3"):
+            out[f"{name}_{cond}_wall_s"] = round(results[name, cond]["wall_s"], 2)
+            out[f"{name}_{cond}_cpu_s"] = round(results[name, cond]["cpu_s"], 2)
+    out["ours_contended_free_cores"] = results["ours", "contended"]["free_cores"]
+    out["ours_contended_physics_threads"] = results["ours", "contended"]["physics_threads"]
+    out["ours_contended_update_threads"] = results["ours", "contended"]["update_threads"]
+    for cond, key in (("default", "speedup"), ("1thread", "speedup_1thread"), ("contended", "speedup_contended")):
+        ours, sb3 = results["ours", cond], results["sb3", cond]
+        # steps per wall second; both sides take the same number of steps
+        out[key] = round((ours["env_steps"] / ours["wall_s"]) / (sb3["env_steps"] / sb3["wall_s"]), 2)
+        # CPU seconds are less sensitive than wall seconds to other jobs on a shared machine
+        out[f"{key}_cpu"] = round(sb3["cpu_s"] / ours["cpu_s"], 2)
     out["return_ok"] = bool(out["ours_return"] >= out["sb3_return"] - out["sb3_return_std"])
     out["config"] = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("checkpoint_every",)}
     return out

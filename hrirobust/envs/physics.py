@@ -37,6 +37,28 @@ def cpu_cores() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
+def never_collides(model: mujoco.MjModel) -> bool:
+    """Whether no two geoms of `model` can ever touch: no explicit contact pairs, no flexes, and
+    no geom whose contype shares a bit with another's conaffinity. Collision detection then finds
+    nothing at every step, so disabling it (`skip_collisions`) leaves every step bit-identical."""
+    if model.npair or model.nflex:
+        return False
+    ct, ca = model.geom_contype.astype(np.int64), model.geom_conaffinity.astype(np.int64)
+    match = (ct[:, None] & ca[None, :]) != 0
+    np.fill_diagonal(match, False)  # a geom is never paired with itself
+    return not match.any()
+
+
+def skip_collisions(model: mujoco.MjModel) -> bool:
+    """Disable collision detection (`mjDSBL_CONTACT`) in `model`, in place, where it can never
+    find a contact (`never_collides`): the same simulation, bit for bit, without the broad phase
+    each step runs regardless (~17% of a Reacher step). Returns whether it did."""
+    if not never_collides(model):
+        return False
+    model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    return True
+
+
 def physics_threads(threads: int | None, num_envs: int) -> int:
     """The thread count to use for `num_envs` envs (argument, else $HRIROBUST_PHYSICS_THREADS, else 1)."""
     if threads is None:

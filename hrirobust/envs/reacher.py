@@ -11,7 +11,9 @@ Two registrations of the same physics share one id:
   positions after `mj_step`, i.e. from the kinematics before the last sub-step. The physics is
   MuJoCo's batch API (`mujoco.batch.Batch`, MuJoCo >= 4): every env is a state row, and one call
   steps them all on a C thread pool (`physics_threads`, default $HRIROBUST_PHYSICS_THREADS or 1),
-  bit-identical to a loop of `mj_step` at any thread count. (`mujoco.rollout` was tried: slower
+  bit-identical to a loop of `mj_step` at any thread count. No geom of the Reacher can touch another,
+  so the batch's model skips collision detection (`physics.skip_collisions`: bit-identical, ~17% of
+  a step's cost; gymnasium's single env still runs it). (`mujoco.rollout` was tried: slower
   here, and it drops MuJoCo's warm start; Python threads over per-env `mj_step` calls gain little,
   since a Reacher step is ~14 us and the threads trade the GIL 64 times per vector step.)
 
@@ -33,6 +35,7 @@ from gymnasium.envs.mujoco import reacher_v5
 from mujoco.batch import Batch
 
 from hrirobust.envs.physics import physics_threads as physics_threads_for
+from hrirobust.envs.physics import skip_collisions
 
 ENV_ID = "hrirobust/Reacher-v0"
 EPISODE_STEPS = 50
@@ -112,6 +115,7 @@ class ReacherVecEnv(gym.vector.VectorEnv):
         self.num_envs = int(num_envs)
         self.max_episode_steps = int(max_episode_steps or EPISODE_STEPS)
         self.model = mujoco.MjModel.from_xml_path(_XML)
+        skip_collisions(self.model)  # no geom of the Reacher can touch another: the same steps, ~17% cheaper
         self.physics_threads = physics_threads_for(physics_threads, self.num_envs)
         # MuJoCo's batch API: every env's state is a row, stepped on a C thread pool in one call
         # (bit-identical to a loop of mj_step over one MjData per env)

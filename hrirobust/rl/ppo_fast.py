@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import numpy as np
 import torch
 
 from hrirobust.rl.policies import LOG_2PI, Policy, linears
@@ -162,7 +163,7 @@ class StackedActorCritic:
         hs = [x.unsqueeze(0).expand(2, *x.shape)]
         for i in range(n):
             z = torch.baddbmm(self.b[i], hs[-1], self.Wt[i])
-            hs.append((torch.tanh(z) if self.tanh else torch.relu(z)) if i < n - 1 else z)
+            hs.append((tanh_(z) if self.tanh else torch.relu(z)) if i < n - 1 else z)
         return hs
 
     def backward(self, hs: list[torch.Tensor], d_out: torch.Tensor, input_grad: bool = False) -> torch.Tensor | None:
@@ -182,6 +183,18 @@ class StackedActorCritic:
         if input_grad:
             return torch.addmm(d[0] @ W[0][0], d[1], W[0][1])
         return None
+
+
+def tanh_(z: torch.Tensor) -> torch.Tensor:
+    """tanh of `z` in place (returned), by numpy's SIMD tanh where `z` is a contiguous float32 CPU
+    tensor outside autograd, else `torch.tanh`. Both are within one float32 ulp of the exact
+    tanh; torch's CPU kernel (2.13) is ~12x slower at update sizes (174 vs 14 us on (2, 512, 64)
+    here), a third of a minibatch step."""
+    if z.dtype == torch.float32 and z.device.type == "cpu" and z.is_contiguous() and not z.requires_grad:
+        a = z.numpy()
+        np.tanh(a, out=a)
+        return z
+    return torch.tanh(z)
 
 
 def closed_form_grads(p: Policy, mb: dict, cfg, net: StackedActorCritic | None = None) -> torch.Tensor:
