@@ -12,7 +12,8 @@ controls it applied, stepped with nothing else: `substeps` MuJoCo steps per env 
 `mujoco.batch.Batch.step` on the same thread count ("raw", one C call per step), and by a Python
 loop of `mj_setState` + `mj_step` over N `MjData` ("raw_loop", one thread). Each is timed three
 times, alternating, and the best of each is kept. Vector env and raw run on one thread, then on one
-thread per CPU core (`physics_threads`).
+thread per free CPU core (`physics_threads`: `hrirobust.core.device.free_cores()` at the start, the
+usable cores less those other processes keep busy).
 """
 
 from __future__ import annotations
@@ -122,9 +123,9 @@ def _vector_and_raw(env_id: str, num_envs: int, steps: int, rng: np.random.Gener
 def run(quick: bool = False) -> dict:
     rng = np.random.default_rng(0)
     num_envs = 8 if quick else 16
-    from hrirobust.envs.physics import cpu_cores
+    from hrirobust.core.device import free_cores
 
-    cores = cpu_cores()
+    cores = free_cores()
     out: dict = {"num_envs": num_envs, "physics_threads": cores}
     summary: dict = {}
     for env_id in TASKS:

@@ -190,6 +190,7 @@ def _run_child(spec: dict) -> dict:
     root = str(Path(hrirobust.__file__).resolve().parent.parent)
     env["PYTHONPATH"] = os.pathsep.join([root] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
     with tempfile.TemporaryDirectory(prefix="hrirobust-bench-ppo-") as tmp:
+        env["TMPDIR"] = tmp  # SB3's learn() leaves a log folder in the temporary directory: this one
         out = Path(tmp) / "result.json"
         proc = subprocess.run([sys.executable, "-c", "from hrirobust.bench.ppo import _child_main; _child_main()",
                                json.dumps(spec), str(out)], env=env, stdin=subprocess.DEVNULL,

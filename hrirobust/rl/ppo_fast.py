@@ -155,6 +155,10 @@ class StackedActorCritic:
                 self.gW.append(gW)
                 self.gb.append(gb)
         self.Wt = [W.transpose(1, 2) for W in self.W]  # (2, in, out) views for the forward pass
+        # a layer narrower in than out (the input layer) takes its weight gradient as the transpose
+        # of h^T d: a product with few output columns and a long inner dimension is slow on CPU
+        # BLAS (d^T x of (2, 64, 512) @ (2, 512, 10): 78 us; x^T d and a copy: 23 us)
+        self.gWt = [torch.empty(2, W.shape[2], W.shape[1]) if W.shape[2] < W.shape[1] else None for W in self.W]
 
     def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
         """The activations on actor-critic inputs `x` (B, in): a list of (2, B, width) tensors, the
@@ -173,7 +177,11 @@ class StackedActorCritic:
         W = self.W
         d = d_out
         for i in reversed(range(len(W))):
-            torch.bmm(d.transpose(1, 2), hs[i], out=self.gW[i])
+            if self.gWt[i] is None:
+                torch.bmm(d.transpose(1, 2), hs[i], out=self.gW[i])
+            else:
+                torch.bmm(hs[i].transpose(1, 2), d, out=self.gWt[i])
+                self.gW[i].copy_(self.gWt[i].transpose(1, 2))
             torch.sum(d, 1, keepdim=True, out=self.gb[i])
             if i > 0:
                 da = torch.bmm(d, W[i])
