@@ -34,6 +34,7 @@ def register(app: typer.Typer) -> None:
         executor: Annotated[Optional[str], Opt("--executor", help="local or ray.")] = None,
         jobs: Annotated[Optional[int], Opt("--jobs", help="Members trained at once.")] = None,
         address: Annotated[Optional[str], Opt("--address", help="Ray cluster address (with --executor ray).")] = None,
+        batch_members: Annotated[Optional[int], Opt("--batch-members", help="Members trained together in one process by population-batched PPO, the same results at a fraction of the cost (default: the members split evenly over the --jobs workers; 1: one member per process).")] = None,
         base_steps: Annotated[Optional[int], Opt("--base-steps", help="Train a shared base pair for this many steps first and warm-start every member from it (--steps is then each member's fine-tuning budget).")] = None,
         min_success: Annotated[Optional[float], Opt("--min-success", help="Retrain members whose success (mean actions) is below this; fail if they stay below.")] = None,
         retries: Annotated[Optional[int], Opt("--retries", help="Retraining attempts per member below --min-success (default 2).")] = None,
@@ -57,7 +58,8 @@ def register(app: typer.Typer) -> None:
         cfg = resolve_config(CooptimizeConfig, config, sets or [], env=env,
                              population=None if population is None else str(population),
                              eval_episodes=eval_episodes, **{"ppo.total_steps": steps, "ppo.num_envs": num_envs}, executor=executor, jobs=jobs,
-                             address=address, seed=seed, min_success=min_success, retries=retries, base_steps=base_steps)
+                             address=address, seed=seed, min_success=min_success, retries=retries, base_steps=base_steps,
+                             batch_members=batch_members)
         emit(cooptimize(cfg, out), fmt, title="human-cooptimize")
 
     @app.command("render", rich_help_panel="Simulated humans", short_help="Render one episode offscreen to a .gif or .mp4.")

@@ -368,7 +368,7 @@ COUNT_LIMITS: dict[str, int] = {
     "episodes": 10**6, "eval_episodes": 10**6, "max_steps": 10**6, "size": 10**7, "candidates": 100_000,
     "particles": 10**6, "width": 8192, "height": 8192, "rounds": 10_000, "seeds": 10_000, "per_round": 10_000,
     "iterations": 10**6, "max_epochs": 10**6, "epochs": 10**5, "max_new_tokens": 100_000,
-    "batch_rows": 10**6, "jobs": 1024, "new": 10**6, "deploy": 10_000, "minibatch_size": 10**8,
+    "batch_rows": 10**6, "jobs": 1024, "batch_members": 100_000, "new": 10**6, "deploy": 10_000, "minibatch_size": 10**8,
 }
 """The largest value a count or size of this name may take, flag or config key alike: far above
 any real run (the thesis' largest budgets are ~4M steps, 500 particles, 64 candidates), low

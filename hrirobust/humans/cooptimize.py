@@ -56,6 +56,11 @@ class CooptimizeConfig:
     """Members trained at once (processes, or Ray tasks)."""
     address: str | None = None
     """Ray cluster address (executor ray); default: start a local Ray."""
+    batch_members: int | None = None
+    """Members trained together in one process by population-batched PPO (`hrirobust.rl.population`;
+    each member's result is the one it gets alone). Default: the members split evenly over the
+    `jobs` workers, as many per group as fit the memory; 1: one member per job, the per-process
+    path (`--jobs` processes or Ray tasks, one member each)."""
     seed: int = 0
     """Base seed; each member adds its own `seed`."""
     base_steps: int = 0
@@ -78,7 +83,7 @@ class CooptimizeConfig:
     written), `mark` writes the population with that member's `passed` false."""
 
     def __post_init__(self):
-        check_positive(self, "jobs")
+        check_positive(self, "jobs", "batch_members")
         check_positive(self, "eval_episodes", "retries", "base_steps", allow_zero=True)
         if self.min_success is not None:
             if not 0.0 <= self.min_success <= 1.0:
@@ -91,15 +96,40 @@ class CooptimizeConfig:
 
 def train_member(job: dict) -> dict:
     """Co-train one member's human and robot (module-level, so process pools and Ray can run it)."""
-    import torch
-
-    from hrirobust.envs.assistive import make_vec
     from hrirobust.rl.ppo import train_ppo
 
     cfg = config_from_dict(CooptimizeConfig, job["config"])
+    t0 = time.perf_counter()
+    env, ppo, seed, env_kwargs, init = _member_setup(cfg, job)
+    result = train_ppo(env, ppo, seed=seed, policies=init)
+    env.close()
+    return _member_result(cfg, job, result, env_kwargs, seed, time.perf_counter() - t0)
+
+
+def train_members(job: dict) -> list[dict]:
+    """Co-train a group of members (`job["members"]`, each a `train_member` job) together in this
+    process with population-batched PPO (`hrirobust.rl.population`): each member's policies are
+    those `train_member` gives it, at a fraction of the cost. Module-level, for the executors."""
+    from hrirobust.rl.population import Member, train_population
+
+    cfg = config_from_dict(CooptimizeConfig, job["config"])
+    t0 = time.perf_counter()
+    setups = [_member_setup(cfg, m) for m in job["members"]]
+    members = [Member(env, seed, policies=init) for env, _, seed, _, init in setups]
+    results = train_population(members, cfg.ppo, batch_members=len(members), name="human-cooptimize-batch")
+    for env, *_ in setups:
+        env.close()
+    wall = time.perf_counter() - t0
+    return [_member_result(cfg, m, res, env_kwargs, seed, wall, batch=len(members))
+            for m, res, (_, _, seed, env_kwargs, _) in zip(job["members"], results, setups)]
+
+
+def _member_setup(cfg: CooptimizeConfig, job: dict):
+    """(env, PPO config, seed, env kwargs, warm-start policies or None) of one member job."""
+    from hrirobust.envs.assistive import make_vec
+
     env_kwargs = member_env_kwargs(job["env_kwargs"], job)
     seed = cfg.seed + job["seed"] + RETRY_SEED_STRIDE * job.get("attempt", 0)
-    t0 = time.perf_counter()
     env = make_vec(job["env"], cfg.ppo.num_envs, **env_kwargs)
     ppo = cfg.ppo if "total_steps" not in job else dataclasses.replace(cfg.ppo, total_steps=job["total_steps"])
     init = None
@@ -107,10 +137,18 @@ def train_member(job: dict) -> dict:
         from hrirobust.rl.policies import policy_from_spec
 
         init = {a: policy_from_spec(job["init"]["specs"][a], job["init"]["states"][a]) for a in ("robot", "human")}
-    result = train_ppo(env, ppo, seed=seed, policies=init)
-    env.close()
-    wall = time.perf_counter() - t0
-    metrics = {"train_steps": result.global_step, "train_wall_s": round(wall, 1)}
+    return env, ppo, seed, env_kwargs, init
+
+
+def _member_result(cfg: CooptimizeConfig, job: dict, result, env_kwargs: dict, seed: int, wall: float,
+                   batch: int = 1) -> dict:
+    """One member's row: metrics (training, evaluation), policy specs and states. `wall` is the
+    run's wall time; a member trained in a batch of `batch` is given its share (wall / batch)."""
+    import torch
+
+    metrics = {"train_steps": result.global_step, "train_wall_s": round(wall / batch, 1)}
+    if batch > 1:
+        metrics["train_batch_members"] = batch
     last = result.history[-1] if result.history else {}
     for k in ("rollout/ep_return", "rollout/success"):
         if k in last:
@@ -159,6 +197,19 @@ RETRY_SEED_STRIDE = 100_003
 """Seed offset of a member's retraining attempt k (k * stride), far from other members' seeds."""
 
 
+def batch_size(cfg: CooptimizeConfig, n_jobs: int) -> int:
+    """Members per batched group: `cfg.batch_members`, else as many as share the `cfg.jobs`
+    workers evenly (capped by `rl.population.default_batch_members`'s memory estimate); 1 when
+    population batching does not apply to `cfg.ppo` (each member then trains alone)."""
+    from hrirobust.rl.population import default_batch_members, why_not_batched_config
+
+    if cfg.batch_members is not None:
+        return cfg.batch_members
+    if n_jobs <= 1 or why_not_batched_config(cfg.ppo) is not None:
+        return 1
+    return max(1, min(-(-n_jobs // cfg.jobs), default_batch_members(n_jobs, cfg.ppo)))
+
+
 def _passed(metrics: dict, min_success: float | None) -> bool | None:
     if min_success is None or "eval_success" not in metrics:
         return None
@@ -198,18 +249,35 @@ def cooptimize(cfg: CooptimizeConfig, out: str | Path) -> dict:
                 "seed": 0, "total_steps": cfg.base_steps}).result()
             task.advance(1)
             jobs = [{**j, "init": {"specs": base["specs"], "states": base["states"]}} for j in jobs]
-        # a member below min_success is resubmitted as soon as it is known, so the workers stay busy
-        pending = {ex.submit(train_member, {**jobs[i], "attempt": 0}): i for i in range(len(jobs))}
+        # members train in groups of `batch` (one batched process each); a member below min_success
+        # is resubmitted with the rest of its group's failures as soon as they are known
+        batch = batch_size(cfg, len(jobs))
+
+        def submit(idx: list[int]) -> None:
+            group = [{**jobs[i], "attempt": attempts[i]} for i in idx]
+            if batch == 1:
+                pending[ex.submit(train_member, group[0])] = idx
+            else:
+                pending[ex.submit(train_members, {"config": conf, "members": group})] = idx
+
+        pending: dict = {}
+        for g in range(0, len(jobs), batch):
+            submit(list(range(g, min(g + batch, len(jobs)))))
         while pending:
             done, _ = cf.wait(list(pending), return_when=cf.FIRST_COMPLETED)
             for f in done:
-                i = pending.pop(f)
-                results[i] = f.result()
-                attempts[i] += 1
-                if _passed(results[i]["metrics"], cfg.min_success) is False and attempts[i] <= cfg.retries:
-                    pending[ex.submit(train_member, {**jobs[i], "attempt": attempts[i]})] = i
-                else:
-                    task.advance(1)
+                idx = pending.pop(f)
+                got = f.result()
+                again = []
+                for i, r in zip(idx, got if isinstance(got, list) else [got]):
+                    results[i] = r
+                    attempts[i] += 1
+                    if _passed(r["metrics"], cfg.min_success) is False and attempts[i] <= cfg.retries:
+                        again.append(i)
+                    else:
+                        task.advance(1)
+                for g in range(0, len(again), batch):
+                    submit(again[g:g + batch])
     task.close()
     wall = time.perf_counter() - t0
     failed = [m["name"] for m, r in zip(spec["members"], results) if _passed(r["metrics"], cfg.min_success) is False]

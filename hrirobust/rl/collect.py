@@ -58,26 +58,30 @@ class Collector:
     def collect(self, gen: torch.Generator) -> dict[str, dict[str, torch.Tensor]]:
         """One rollout: {agent: {obs, actions, logp, values, rewards[, raw_obs]}}, each (T, N, ...);
         `self.dones` (T, N) marks the steps that ended an episode, `self.obs` is the next observation."""
-        cfg = self.cfg
-        for t in range(cfg.n_steps):
-            env_act = {n: self._act(n, t, gen) for n in self.names}
-            nxt, rew, term, trunc, info = self.env.step(env_act if self.multi else env_act["agent"])
-            done = np.logical_or(term, trunc)
-            real = self._split(real_next_obs(nxt, done, info))
-            rewards = {n: self._reward(n, env_act[n], real[n], rew, info) for n in self.names}
-            self.episodes.step(np.asarray(rew, dtype=np.float64), rewards[self.names[0]], done, info.get("success"))
-            cut = np.asarray(trunc) & ~np.asarray(term)
-            for n, r in rewards.items():
-                if cfg.norm_reward:
-                    r = self.scalers[n](r, done)
-                if cut.any():  # a time limit is not a terminal state: bootstrap with the final obs' value
-                    with torch.no_grad():
-                        r = r.copy()
-                        r[cut] += cfg.gamma * self.pols[n].value(self.pols[n].norm_obs(real[n][cut])).numpy()
-                self.bufs[n]["rewards"][t] = torch.as_tensor(r, dtype=torch.float32)
-            self.dones[t] = torch.as_tensor(done, dtype=torch.float32)
-            self.obs = self._split(nxt)
+        for t in range(self.cfg.n_steps):
+            self.step(t, {n: self._act(n, t, gen) for n in self.names})
         return self.bufs
+
+    def step(self, t: int, env_act: dict[str, np.ndarray]) -> None:
+        """Step the env with every agent's actions `env_act` (`record`'s), as step `t` of the
+        rollout: rewards (scaled, time limits bootstrapped), dones and the next observation."""
+        cfg = self.cfg
+        nxt, rew, term, trunc, info = self.env.step(env_act if self.multi else env_act["agent"])
+        done = np.logical_or(term, trunc)
+        real = self._split(real_next_obs(nxt, done, info))
+        rewards = {n: self._reward(n, env_act[n], real[n], rew, info) for n in self.names}
+        self.episodes.step(np.asarray(rew, dtype=np.float64), rewards[self.names[0]], done, info.get("success"))
+        cut = np.asarray(trunc) & ~np.asarray(term)
+        for n, r in rewards.items():
+            if cfg.norm_reward:
+                r = self.scalers[n](r, done)
+            if cut.any():  # a time limit is not a terminal state: bootstrap with the final obs' value
+                with torch.no_grad():
+                    r = r.copy()
+                    r[cut] += cfg.gamma * self.pols[n].value(self.pols[n].norm_obs(real[n][cut])).numpy()
+            self.bufs[n]["rewards"][t] = torch.as_tensor(r, dtype=torch.float32)
+        self.dones[t] = torch.as_tensor(done, dtype=torch.float32)
+        self.obs = self._split(nxt)
 
     def _reward(self, n: str, action: np.ndarray, next_obs: np.ndarray, env_reward, info: dict) -> np.ndarray:
         """Agent `n`'s reward of the step just taken: its reward_fn's, its own or the shared env reward."""
@@ -94,15 +98,27 @@ class Collector:
 
     @torch.no_grad()
     def _act(self, n: str, t: int, gen: torch.Generator) -> np.ndarray:
+        x = self.observe(n, t)
+        return self.record(n, t, *self.pols[n].sample(x, gen))
+
+    def observe(self, n: str, t: int) -> torch.Tensor:
+        """Agent `n`'s normalised current observation (N, obs_dim), stored as step `t`'s (its
+        statistics updated first where they are learned)."""
         p, buf, obs = self.pols[n], self.bufs[n], self.obs[n]
         if n in self.learn_obs_stats:
             p.update_obs_stats(obs)
         x = p.norm_obs(obs)
-        a, logp, v = p.sample(x, gen)
-        buf["obs"][t], buf["actions"][t], buf["logp"][t], buf["values"][t] = x, a, logp, v
+        buf["obs"][t] = x
         if "raw_obs" in buf:
             buf["raw_obs"][t] = torch.as_tensor(obs, dtype=torch.float32)
-        return p.to_env(a)
+        return x
+
+    def record(self, n: str, t: int, a: torch.Tensor, logp: torch.Tensor, v: torch.Tensor) -> np.ndarray:
+        """Store agent `n`'s sampled actions, their log-probabilities and values as step `t`'s;
+        returns the actions as the env takes them."""
+        buf = self.bufs[n]
+        buf["actions"][t], buf["logp"][t], buf["values"][t] = a, logp, v
+        return self.pols[n].to_env(a)
 
     def episode_stats(self) -> dict[str, float]:
         return self.episodes.means(learned=any(f is not None for f in self.reward_fns.values()))

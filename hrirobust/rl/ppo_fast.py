@@ -131,6 +131,11 @@ class StackedActorCritic:
     for both (half the ops of two `nn.Sequential`s): per layer (2, out, in) weights `W` and
     (2, 1, out) biases `b`, actor first, and gradient buffers `gW`, `gb` of those shapes.
 
+    Given a list of K policies of one architecture (a population trained together,
+    `hrirobust.rl.population`) the layers stack all of them: (2K, out, in) weights, member k's
+    actor at 2k and critic at 2k + 1, so each member's slice `W[2k:2k + 2]` is the layout a policy
+    of its own has; inputs are then (K, B, in), one row block per member.
+
     The layers' parameters become views into `W` and `b` (their `.data` is re-pointed; the
     `nn.Parameter`s, and so the optimiser's state, stay) and their `.grad` views into `gW` and
     `gb`, so the step computes in the stacked layout and Adam updates the policy's own parameters.
@@ -138,28 +143,38 @@ class StackedActorCritic:
     the zero rows beyond give outputs 0 whose gradients land in the padding only. Build one per
     update: a copy of the policy (`copy.deepcopy`) owns parameters of its own again."""
 
-    def __init__(self, p: Policy):
-        self.tanh = p.activation == "tanh"
+    def __init__(self, p: Policy | list[Policy]):
+        pols = p if isinstance(p, list) else [p]
+        self.members = len(pols) if isinstance(p, list) else None
+        self.tanh = pols[0].activation == "tanh"
         self.W, self.b, self.gW, self.gb = [], [], [], []
+        K = len(pols)
         with torch.no_grad():
-            for a, c in zip(linears(p.actor_net), linears(p.critic_net)):
-                k = c.out_features
-                W, b = torch.zeros(2, a.out_features, a.in_features), torch.zeros(2, 1, a.out_features)
-                W[0], W[1, :k], b[0, 0], b[1, 0, :k] = a.weight, c.weight, a.bias, c.bias
+            for layers in zip(*(zip(linears(q.actor_net), linears(q.critic_net)) for q in pols)):
+                a0 = layers[0][0]
+                W, b = torch.zeros(2 * K, a0.out_features, a0.in_features), torch.zeros(2 * K, 1, a0.out_features)
                 gW, gb = torch.zeros_like(W), torch.zeros_like(b)
-                a.weight.data, c.weight.data, a.bias.data, c.bias.data = W[0], W[1, :k], b[0, 0], b[1, 0, :k]
-                a.weight.grad, c.weight.grad, a.bias.grad, c.bias.grad = gW[0], gW[1, :k], gb[0, 0], gb[1, 0, :k]
+                for j, (a, c) in enumerate(layers):
+                    k = c.out_features
+                    ia, ic = 2 * j, 2 * j + 1
+                    W[ia], W[ic, :k], b[ia, 0], b[ic, 0, :k] = a.weight, c.weight, a.bias, c.bias
+                    a.weight.data, c.weight.data, a.bias.data, c.bias.data = W[ia], W[ic, :k], b[ia, 0], b[ic, 0, :k]
+                    a.weight.grad, c.weight.grad, a.bias.grad, c.bias.grad = gW[ia], gW[ic, :k], gb[ia, 0], gb[ic, 0, :k]
                 self.W.append(W)
                 self.b.append(b)
                 self.gW.append(gW)
                 self.gb.append(gb)
-        self.Wt = [W.transpose(1, 2) for W in self.W]  # (2, in, out) views for the forward pass
+        self.Wt = [W.transpose(1, 2) for W in self.W]  # (2K, in, out) views for the forward pass
 
     def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
-        """The activations on actor-critic inputs `x` (B, in): a list of (2, B, width) tensors, the
-        input first and the outputs (actor output, value in column 0) last."""
+        """The activations on actor-critic inputs `x` (B, in), or (K, B, in) for K members: a list
+        of (2, B, width) or (2K, B, width) tensors, the input first and the outputs (actor output,
+        value in column 0) last."""
         n = len(self.W)
-        hs = [x.unsqueeze(0).expand(2, *x.shape)]
+        if x.dim() == 3:
+            hs = [x.unsqueeze(1).expand(x.shape[0], 2, *x.shape[1:]).reshape(2 * x.shape[0], *x.shape[1:])]
+        else:
+            hs = [x.unsqueeze(0).expand(2, *x.shape)]
         for i in range(n):
             z = torch.baddbmm(self.b[i], hs[-1], self.Wt[i])
             hs.append((torch.tanh(z) if self.tanh else torch.relu(z)) if i < n - 1 else z)
@@ -200,43 +215,68 @@ def closed_form_grads(p: Policy, mb: dict, cfg, net: StackedActorCritic | None =
 def ppo_output_grads(p: Policy, out2: torch.Tensor, mb: dict, cfg) -> tuple[torch.Tensor, torch.Tensor]:
     """(d loss / d outputs (2, B, width): actor output and value, per-sample stats (5, B)) of the
     PPO loss at the outputs `out2` (`StackedActorCritic.forward(...)[-1]`); writes `p.log_std.grad` (Box actions)."""
+    if not p.discrete:
+        d_out, stats, p.log_std.grad = gaussian_output_grads(p.log_std, out2, mb, cfg)
+        return d_out, stats
     adv = mb["adv"]
     B = adv.shape[0]
     out, v = out2[0], out2[1, :, 0]
-    acts = mb["actions"]
-    if p.discrete:
-        logp_all = torch.log_softmax(out, -1)
-        probs = logp_all.exp()
-        idx = acts.long().reshape(-1, 1)
-        logp = logp_all.gather(-1, idx).squeeze(-1)
-        ent = -(probs * logp_all).sum(-1)
-    else:
-        inv_std = torch.exp(-p.log_std)
-        zq = (acts - out) * inv_std
-        logp = (-0.5 * zq.square() - p.log_std - 0.5 * LOG_2PI).sum(-1)
-        ent = (0.5 + 0.5 * LOG_2PI + p.log_std).sum().expand(B)
+    logp_all = torch.log_softmax(out, -1)
+    probs = logp_all.exp()
+    idx = mb["actions"].long().reshape(-1, 1)
+    logp = logp_all.gather(-1, idx).squeeze(-1)
+    ent = -(probs * logp_all).sum(-1)
+    ratio, surr1, surr2, g_logp, stats_of = _surrogate(logp, mb, cfg, B)
+    d_out = torch.zeros_like(out2)
+    # d logp / d logits = onehot - p; d H / d logits = -p (log p + H)
+    g = -g_logp[:, None] * probs
+    g.scatter_add_(1, idx, g_logp[:, None])
+    g += (cfg.ent_coef / B) * probs * (logp_all + ent[:, None])
+    d_out[0] = g
+    err = v - mb["returns"]
+    d_out[1, :, 0] = (2 * cfg.vf_coef / B) * err
+    return d_out, stats_of(err, ent)
+
+
+def gaussian_output_grads(log_std: torch.Tensor, out2: torch.Tensor, mb: dict, cfg):
+    """`ppo_output_grads` of Gaussian policies with action log std `log_std` (act,), at outputs
+    `out2` (2, B, width) and minibatch `mb` ((B, ...) tensors); or of K members at once: `log_std`
+    (K, act), `out2` (K, 2, B, width), `mb` (K, B, ...). Returns (d loss / d outputs, stats (5, B)
+    or (K, 5, B), d loss / d log_std)."""
+    adv = mb["adv"]
+    B = adv.shape[-1]
+    out, v = out2[..., 0, :, :], out2[..., 1, :, 0]
+    ls = log_std.unsqueeze(-2)  # (..., 1, act) against (..., B, act)
+    inv_std = torch.exp(-ls)
+    zq = (mb["actions"] - out) * inv_std
+    logp = (-0.5 * zq.square() - ls - 0.5 * LOG_2PI).sum(-1)
+    ent = (0.5 + 0.5 * LOG_2PI + ls).sum(-1).expand(*adv.shape)
+    ratio, surr1, surr2, g_logp, stats_of = _surrogate(logp, mb, cfg, B)
+    d_out = torch.zeros_like(out2)
+    d_out[..., 0, :, :] = g_logp[..., None] * zq * inv_std  # d logp / d mean = z / std
+    # d logp / d log_std = z^2 - 1; the entropy's is 1
+    g_ls = (g_logp[..., None] * (zq.square() - 1)).sum(-2) - cfg.ent_coef
+    err = v - mb["returns"]
+    d_out[..., 1, :, 0] = (2 * cfg.vf_coef / B) * err
+    return d_out, stats_of(err, ent), g_ls
+
+
+def _surrogate(logp: torch.Tensor, mb: dict, cfg, B: int):
+    """The clipped surrogate's pieces at log-probabilities `logp`: (ratio, -adv * ratio, its
+    clipped twin, d loss / d logp, a function of (value error, entropy) giving the stats)."""
+    adv = mb["adv"]
     log_ratio = logp - mb["logp"]
     ratio = log_ratio.exp()
     surr1, surr2 = -adv * ratio, -adv * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef)
-    err = v - mb["returns"]
     # d loss / d logp: the unclipped branch's gradient, except where the clipped branch is larger
     # (then the ratio lies outside the clip range and the clamp has zero gradient)
     g_logp = torch.where(surr2 > surr1, 0.0, -adv) * ratio / B
-    d_out = torch.zeros_like(out2)
-    if p.discrete:
-        # d logp / d logits = onehot - p; d H / d logits = -p (log p + H)
-        g = -g_logp[:, None] * probs
-        g.scatter_add_(1, idx, g_logp[:, None])
-        g += (cfg.ent_coef / B) * probs * (logp_all + ent[:, None])
-        d_out[0] = g
-    else:
-        d_out[0] = g_logp[:, None] * zq * inv_std  # d logp / d mean = z / std
-        # d logp / d log_std = z^2 - 1; the entropy's is 1
-        p.log_std.grad = (g_logp[:, None] * (zq.square() - 1)).sum(0) - cfg.ent_coef
-    d_out[1, :, 0] = (2 * cfg.vf_coef / B) * err
-    stats = torch.stack([torch.maximum(surr1, surr2), err.square(), ent, (ratio - 1) - log_ratio,
-                         ((ratio - 1).abs() > cfg.clip_coef).float()])
-    return d_out, stats
+
+    def stats_of(err, ent):
+        return torch.stack([torch.maximum(surr1, surr2), err.square(), ent, (ratio - 1) - log_ratio,
+                            ((ratio - 1).abs() > cfg.clip_coef).float()], dim=-2)
+
+    return ratio, surr1, surr2, g_logp, stats_of
 
 
 register(Policy, type(None), _plain_applies, _plain_stepper)
