@@ -146,6 +146,8 @@ def _member_result(cfg: CooptimizeConfig, job: dict, result, env_kwargs: dict, s
     run's wall time; a member trained in a batch of `batch` is given its share (wall / batch)."""
     import torch
 
+    from hrirobust.core.device import torch_threads
+
     metrics = {"train_steps": result.global_step, "train_wall_s": round(wall / batch, 1)}
     if batch > 1:
         metrics["train_batch_members"] = batch
@@ -155,9 +157,12 @@ def _member_result(cfg: CooptimizeConfig, job: dict, result, env_kwargs: dict, s
             metrics[k.replace("rollout/", "train_")] = float(last[k])
     if cfg.eval_episodes:
         pair = (result.policies["robot"], result.policies["human"])
-        metrics.update(evaluate_pair(job["env"], env_kwargs, *pair, cfg.eval_episodes, seed=10_000 + seed))
-        sampled = evaluate_pair(job["env"], env_kwargs, *pair, cfg.eval_episodes, seed=10_000 + seed,
-                                deterministic=False)
+        # acting on a few observations at a time: on PPO's rollout threads (torch's default, one per
+        # core, only waits on itself at this size, and stalls when the cores are shared)
+        with torch_threads(cfg.ppo.threads):
+            metrics.update(evaluate_pair(job["env"], env_kwargs, *pair, cfg.eval_episodes, seed=10_000 + seed))
+            sampled = evaluate_pair(job["env"], env_kwargs, *pair, cfg.eval_episodes, seed=10_000 + seed,
+                                    deterministic=False)
         metrics.update({f"{k}_stochastic": v for k, v in sampled.items() if k != "eval_episodes"})
     return {"name": job["name"], "metrics": metrics,
             "specs": {a: p.spec() for a, p in result.policies.items()},
