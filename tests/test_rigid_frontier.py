@@ -25,24 +25,28 @@ def _cfg(**kw) -> FrontierConfig:
     return FrontierConfig(adversary=adv, **{"rounds": 2, "per_round": 2, "seeds": 1, **kw})
 
 
-def test_a_killed_frontier_resumes_without_redoing_finished_runs(pair, tmp_path, monkeypatch):
+@pytest.mark.parametrize("batch", [1, None])
+def test_a_killed_frontier_resumes_without_redoing_finished_runs(pair, tmp_path, monkeypatch, batch):
+    """One run per job, or a round's runs batched: killed while the third run trains, the first
+    two are written, and the rerun trains only the others."""
     out = tmp_path / "frontier"
     calls = {"n": 0}
-    real = adv_mod.train_adversary
+    real = adv_mod.train_adversaries
 
-    def dying(*a, **k):
-        calls["n"] += 1
-        if calls["n"] == 3:
+    def dying(runs, **k):
+        calls["n"] += len(runs)
+        if calls["n"] in (3, 4):
             raise KeyboardInterrupt("killed")
-        return real(*a, **k)
+        return real(runs, **k)
 
-    monkeypatch.setattr(adv_mod, "train_adversary", dying)
+    monkeypatch.setattr(adv_mod, "train_adversaries", dying)
     with pytest.raises(KeyboardInterrupt):
-        run_frontier(str(pair["pair"]), str(pair["pair"]), str(pair["canonical"]), _cfg(videos=False), out)
+        run_frontier(str(pair["pair"]), str(pair["pair"]), str(pair["canonical"]),
+                     _cfg(videos=False, batch_members=batch), out)
     finished = [p for p in (tmp_path / "frontier.runs").iterdir() if is_artifact(p)]
-    assert not out.exists() and 2 <= len(finished) < 4
+    assert not out.exists() and len(finished) == 2
     calls["n"] = 10
-    res = run_frontier(str(pair["pair"]), str(pair["pair"]), str(pair["canonical"]), _cfg(), out)
+    res = run_frontier(str(pair["pair"]), str(pair["pair"]), str(pair["canonical"]), _cfg(batch_members=batch), out)
     assert calls["n"] == 10 + 4 - len(finished)  # only the unfinished runs were trained
     assert res["runs"] == 4 and res["reused"] == len(finished) and 0 <= res["auc"] <= 1
     fr = load_frontier(out, str(pair["pair"]))
@@ -71,7 +75,23 @@ def test_a_frontier_of_another_robot_is_refused(pair, tmp_path):
 
 
 @pytest.mark.parametrize("bad", [{"lam_min": 0.0}, {"lam_min": -1.0}, {"lam_min": 10.0, "lam_max": 1.0},
-                                 {"rounds": 0}, {"rounds": 2, "per_round": 1}])
+                                 {"rounds": 0}, {"rounds": 2, "per_round": 1}, {"batch_members": 0}])
 def test_bad_frontier_config_is_a_usage_error(bad):
     with pytest.raises(UsageError):
         FrontierConfig(**bad)
+
+
+def test_batched_rounds_give_the_runs_of_one_run_per_job(pair, tmp_path):
+    """A round's adversaries trained together (population-batched PPO, each with its own lambda,
+    seed, discriminator and torch stream) score as the same runs trained one per job."""
+    rows = {}
+    for batch in (1, None):
+        out = tmp_path / f"fr-{batch}"
+        run_frontier(str(pair["pair"]), str(pair["pair"]), str(pair["canonical"]),
+                     _cfg(rounds=1, per_round=3, videos=False, batch_members=batch), out)
+        rows[batch] = load_frontier(out, str(pair["pair"]))["rows"]
+    assert [r["name"] for r in rows[1]] == [r["name"] for r in rows[None]]
+    for a, b in zip(rows[1], rows[None]):
+        assert int(b["batch_members"]) == 3 and a.get("batch_members") in (None, "")
+        for k in ("lambda", "naturalness", "adversarialness", "robot_return", "cost_mean"):
+            assert float(b[k]) == pytest.approx(float(a[k]), rel=1e-3, abs=1e-3), k

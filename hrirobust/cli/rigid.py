@@ -112,6 +112,7 @@ def register(app: typer.Typer) -> None:
         jobs: Annotated[Optional[int], Opt("--jobs", help="Adversary runs at once.")] = None,
         executor: Annotated[Optional[str], Opt("--executor", help="local or ray.")] = None,
         address: Annotated[Optional[str], Opt("--address", help="Ray cluster address (with --executor ray).")] = None,
+        batch_members: Annotated[Optional[int], Opt("--batch-members", help="Adversaries of a round trained together in one process by population-batched PPO, each the run it is alone (default: a round's runs split evenly over the --jobs workers; 1: one run per process).")] = None,
         init: Init = None,
         videos: Annotated[Optional[bool], Opt("--videos/--no-videos", help="Render the Pareto points' adversaries with the robot (MP4; default on).", show_default=False)] = None,
         seed: Seed = None,
@@ -132,7 +133,7 @@ def register(app: typer.Typer) -> None:
 
         fmt = check_format(fmt)
         cfg = resolve_config(FrontierConfig, config, sets or [], rounds=rounds, per_round=per_round, seeds=seeds,
-                             jobs=jobs, executor=executor, address=address, videos=videos, seed=seed,
+                             jobs=jobs, executor=executor, address=address, videos=videos, seed=seed, batch_members=batch_members,
                              **{"adversary.ppo.total_steps": steps})
         _canonical(canonical, robot, human)
         check_out(out, spec_id(robot))

@@ -246,57 +246,103 @@ def train_adversary(robot, human, canonical: PairTrajectories, cfg: AdversaryCon
         {policy, measure, history, metrics}; metrics: lambda, naturalness, canonical_naturalness,
         robot_return, adversarialness, success, cost_mean, train_steps, wall_s, cpu_s.
     """
-
-    from hrirobust.envs.assistive import make_vec
-    from hrirobust.envs.assistive.wrappers import FixedPartnerVecEnv
-    from hrirobust.rigid.features import key_features
     from hrirobust.rl.ppo import train_ppo
 
-    check_canonical(canonical, robot, human)
-    env_id = canonical.env_id
-    t0, c0 = time.perf_counter(), time.process_time()
-    canon_x = np.asarray(key_features(canonical), dtype=np.float32)
-    if measure is None:
-        measure = new_measure(cfg.method, canonical, cfg.seed, cfg.measure)
-    start = copy.deepcopy(init if init is not None else human)
-    floor = exploration_floor(start, cfg.min_log_std)
-    pcfg = cfg.ppo
-    task = make_vec(env_id, pcfg.num_envs, **dict(canonical.env_kwargs))
-    # the robot acts as it will when the adversary is scored (sampled by default, as PPO trained it)
-    inner = FixedPartnerVecEnv(task.unwrapped if hasattr(task, "unwrapped") else task, "human", robot,
-                               deterministic=cfg.deterministic, rng=np.random.default_rng([cfg.seed, 11]))
-    env = AdversaryVecEnv(inner, measure, env_id, cfg.lam)
-    gen = np.random.default_rng([cfg.seed, 17])
-    res_pol = {"agent": start}
+    run = AdversaryRun(robot, human, canonical, cfg, init, measure)
+    with torch_seed(cfg.seed):  # the measure's updates in the callback draw from torch's generator
+        res = train_ppo(run.env, cfg.ppo, seed=cfg.seed, policies=run.policies, callback=run.disc_step,
+                        log_std_schedule=run.floor)
+    return run.finish(res)
 
-    def disc_step(it: int, row: dict) -> None:
-        visited = env.take_states()
+
+def train_adversaries(runs: list[tuple], batch_members: int | None = None) -> list[dict[str, Any]]:
+    """`train_adversary(*args)` for each `args` of `runs`, trained together by population-batched
+    PPO (`hrirobust.rl.population`; one round of a frontier: the same PPO settings, other lambdas
+    and seeds): each adversary is the one `train_adversary` gives it. `wall_s` and `cpu_s` are
+    each run's share of its batch's."""
+    from hrirobust.rl.population import Member, train_population
+
+    if not runs:
+        return []
+    t0, c0 = time.perf_counter(), time.process_time()
+    prepared = [AdversaryRun(*args) for args in runs]
+    ppo = prepared[0].cfg.ppo
+    if any(r.cfg.ppo != ppo for r in prepared):
+        raise ValueError("train_adversaries: every run must have the same PPO settings")
+    members = [Member(r.env, r.cfg.seed, policies=r.policies, callback=r.disc_step, log_std_schedule=r.floor,
+                      torch_seed=r.cfg.seed) for r in prepared]
+    results = train_population(members, ppo, batch_members=batch_members, name="rigid-adversaries")
+    k = len(prepared)
+    spent = ((time.perf_counter() - t0) / k, (time.process_time() - c0) / k)
+    return [r.finish(res, spent=spent, share=k) for r, res in zip(prepared, results)]
+
+
+class AdversaryRun:
+    """One adversary run's pieces around its PPO (`train_adversary`): the env (task, frozen robot,
+    naturalness cost), the warm start, the discriminator step of every iteration, the exploration
+    floor; `finish` scores the trained adversary. The discriminator is warmed up on the warm
+    start's own rollouts when the run is made (lambda > 0)."""
+
+    def __init__(self, robot, human, canonical: PairTrajectories, cfg: AdversaryConfig, init=None, measure=None):
+        from hrirobust.envs.assistive import make_vec
+        from hrirobust.envs.assistive.wrappers import FixedPartnerVecEnv
+        from hrirobust.rigid.features import key_features
+
+        check_canonical(canonical, robot, human)
+        self.robot, self.canonical, self.cfg = robot, canonical, cfg
+        env_id = canonical.env_id
+        self.t0, self.c0 = time.perf_counter(), time.process_time()
+        self.canon_x = np.asarray(key_features(canonical), dtype=np.float32)
+        self.measure = measure if measure is not None else new_measure(cfg.method, canonical, cfg.seed, cfg.measure)
+        start = copy.deepcopy(init if init is not None else human)
+        self.floor = exploration_floor(start, cfg.min_log_std)
+        pcfg = cfg.ppo
+        task = make_vec(env_id, pcfg.num_envs, **dict(canonical.env_kwargs))
+        # the robot acts as it will when the adversary is scored (sampled by default, as PPO trained it)
+        inner = FixedPartnerVecEnv(task.unwrapped if hasattr(task, "unwrapped") else task, "human", robot,
+                                   deterministic=cfg.deterministic, rng=np.random.default_rng([cfg.seed, 11]))
+        self.env = AdversaryVecEnv(inner, self.measure, env_id, cfg.lam)
+        self.gen = np.random.default_rng([cfg.seed, 17])
+        self.policies = {"agent": start}
+        # warm-up: anneal the discriminator's noise on the warm start's own states first, so that the
+        # first policy iterations already meet an informative cost instead of drifting while D is blind
+        if cfg.disc_warmup and cfg.lam > 0:
+            from hrirobust.rl.pair_rollout import pair_rollout
+
+            warm = pair_rollout(env_id, robot, init if init is not None else human, pcfg.num_envs,
+                                np.random.default_rng([cfg.seed, 3]), env_kwargs=dict(canonical.env_kwargs),
+                                deterministic=False, num_envs=pcfg.num_envs)
+            wx = np.asarray(key_features(warm), dtype=np.float32)
+            for _ in range(cfg.disc_warmup):
+                self.measure.update(self.canon_x, wx)
+
+    def disc_step(self, it: int, row: dict) -> None:
+        """`cfg.disc_steps` discriminator steps on the states the iteration visited (the PPO callback)."""
+        visited = self.env.take_states()
         stats = None
-        for _ in range(cfg.disc_steps):
-            pick = gen.choice(len(canon_x), size=min(len(visited), len(canon_x)), replace=False)
-            stats = measure.update(canon_x[pick], visited)
+        canon_x = self.canon_x
+        for _ in range(self.cfg.disc_steps):
+            pick = self.gen.choice(len(canon_x), size=min(len(visited), len(canon_x)), replace=False)
+            stats = self.measure.update(canon_x[pick], visited)
         if isinstance(stats, dict):
             row.update({f"disc/{k}": float(v) for k, v in stats.items() if isinstance(v, (int, float))})
 
-    # warm-up: anneal the discriminator's noise on the warm start's own states first, so that the
-    # first policy iterations already meet an informative cost instead of drifting while D is blind
-    if cfg.disc_warmup and cfg.lam > 0:
-        from hrirobust.rl.pair_rollout import pair_rollout
-
-        warm = pair_rollout(env_id, robot, init if init is not None else human, pcfg.num_envs, np.random.default_rng([cfg.seed, 3]),
-                            env_kwargs=dict(canonical.env_kwargs), deterministic=False, num_envs=pcfg.num_envs)
-        wx = np.asarray(key_features(warm), dtype=np.float32)
-        for _ in range(cfg.disc_warmup):
-            measure.update(canon_x, wx)
-    with torch_seed(cfg.seed):  # the measure's updates in the callback draw from torch's generator
-        res = train_ppo(env, pcfg, seed=cfg.seed, policies=res_pol, callback=disc_step, log_std_schedule=floor)
-    env.close()
-    adv = res.policies["agent"]
-    adv.env_id, adv.agent = env_id, "human"
-    metrics = score_adversary(robot, adv, canonical, measure, cfg)
-    metrics.update(train_steps=res.global_step, wall_s=round(time.perf_counter() - t0, 2),
-                   cpu_s=round(time.process_time() - c0, 2))
-    return {"policy": adv, "measure": measure, "history": res.history, "metrics": metrics}
+    def finish(self, res, spent: tuple[float, float] | None = None, share: int = 1) -> dict[str, Any]:
+        """Score the trained adversary of PPO result `res`: {policy, measure, history, metrics}.
+        `spent`: (wall, CPU) seconds of this run's set-up and training (default: since it was
+        made), for a run that trained with `share` - 1 others, its share of theirs."""
+        self.env.close()
+        adv = res.policies["agent"]
+        adv.env_id, adv.agent = self.canonical.env_id, "human"
+        if spent is None:
+            spent = (time.perf_counter() - self.t0, time.process_time() - self.c0)
+        t1, c1 = time.perf_counter(), time.process_time()
+        metrics = score_adversary(self.robot, adv, self.canonical, self.measure, self.cfg)
+        metrics.update(train_steps=res.global_step, wall_s=round(spent[0] + time.perf_counter() - t1, 2),
+                       cpu_s=round(spent[1] + time.process_time() - c1, 2))
+        if share > 1:
+            metrics["batch_members"] = share
+        return {"policy": adv, "measure": self.measure, "history": res.history, "metrics": metrics}
 
 
 def score_adversary(robot, adversary, canonical: PairTrajectories, measure, cfg: AdversaryConfig,

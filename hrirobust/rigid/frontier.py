@@ -60,6 +60,10 @@ class FrontierConfig:
     """Runs at once."""
     address: str | None = None
     """Ray cluster address (executor ray)."""
+    batch_members: int | None = None
+    """Adversaries of a round trained together in one process by population-batched PPO
+    (`hrirobust.rl.population`; each run is the one it gets alone). Default: a round's runs split
+    evenly over the `jobs` workers; 1: one run per job (the per-process path)."""
     videos: bool = True
     """Render the Pareto points' adversaries with the robot (MP4) and label the PNG with them."""
     seed: int = 0
@@ -69,6 +73,8 @@ class FrontierConfig:
         for k in ("rounds", "per_round", "seeds", "jobs", "window"):
             if getattr(self, k) < 1:
                 raise UsageError(f"--{k.replace('_', '-')} {getattr(self, k)} must be at least 1")
+        if self.batch_members is not None and self.batch_members < 1:
+            raise UsageError(f"--batch-members {self.batch_members} must be at least 1")
         if not (np.isfinite(self.lam_min) and np.isfinite(self.lam_max)) or not 0 < self.lam_min < self.lam_max:
             raise UsageError(f"lambda range [{self.lam_min}, {self.lam_max}]: give 0 < lam_min < lam_max "
                              "(Alg. 5 spaces lambdas in log space, so lambda must be positive)")
@@ -126,31 +132,73 @@ def runs_dir(out: Path) -> Path:
 def run_one(job: dict) -> dict:
     """Train and write one adversary run, or read it back if it is already written (module level:
     executor workers pickle it)."""
+    return run_group({"runs": [job]})[0]
+
+
+def run_group(job: dict) -> list[dict]:
+    """`run_one` of every run of `job["runs"]`: those not written yet are trained together
+    (`rigid.adversary.train_adversaries`, population-batched PPO) and each written as it would be
+    alone. Module level, for the executors."""
+    rows: list[dict | None] = [_reused(j) for j in job["runs"]]
+    todo = [j for j, r in zip(job["runs"], rows) if r is None]
+    if todo:
+        import torch
+
+        torch.set_num_threads(1)
+        from hrirobust.core.config import config_from_dict
+        from hrirobust.core.trajectories import load_pair_trajectories
+        from hrirobust.humans.partners import load_partner
+        from hrirobust.rigid.adversary import train_adversaries, write_adversary
+        from hrirobust.rl.policies import load_policy
+
+        loaded: dict[tuple, Any] = {}
+
+        def once(what: str, spec: str, load):
+            if (what, spec) not in loaded:  # the runs of a group share their inputs
+                loaded[what, spec] = load(spec)
+            return loaded[what, spec]
+
+        args = []
+        for j in todo:
+            cfg = config_from_dict(AdversaryConfig, {**j["adversary"], "lam": j["lam"], "seed": j["seed"]})
+            canonical = once("canonical", j["canonical"], lambda s: load_pair_trajectories(s, "--canonical"))
+            robot = once("robot", j["robot"], lambda s: load_partner(s, "robot", single_agent_ok=True))
+            human = once("human", j["human"], lambda s: load_partner(s, "human"))
+            init = once("init", j["init"], lambda s: load_policy(s, agent="human", what="--init")) if j.get("init") else None
+            args.append((robot, human, canonical, cfg, init))
+        results = iter(train_adversaries(args, batch_members=len(args)))
+        for i, j in enumerate(job["runs"]):
+            if rows[i] is not None:
+                continue
+            res, (_, _, canonical, cfg, _) = next(results), args[todo.index(j)]
+            out = Path(j["out"])
+            row = {"name": out.name, "seed": j["seed"], "round": j["round"], "index": j["index"],
+                   **{k: v for k, v in res["metrics"].items() if k != "return_range"}}
+            write_adversary(out, res, canonical, cfg, meta={"key": j["key"], "robot_id": j["ids"]["robot"], "row": row})
+            rows[i] = {**row, "reused": False}
+    return rows
+
+
+def _reused(job: dict) -> dict | None:
+    """The row of a run already written at its `out` with its key (None: not written)."""
     out = Path(job["out"])
     if is_artifact(out):
-        art = load_artifact(out)
-        rig = art.meta.get("rigid", {})
+        rig = load_artifact(out).meta.get("rigid", {})
         if rig.get("key") == job["key"]:
             return {**rig["row"], "reused": True}
-    import torch
+    return None
 
-    torch.set_num_threads(1)
-    from hrirobust.core.config import config_from_dict
-    from hrirobust.core.trajectories import load_pair_trajectories
-    from hrirobust.humans.partners import load_partner
-    from hrirobust.rigid.adversary import train_adversary, write_adversary
-    from hrirobust.rl.policies import load_policy
 
-    cfg = config_from_dict(AdversaryConfig, {**job["adversary"], "lam": job["lam"], "seed": job["seed"]})
-    canonical = load_pair_trajectories(job["canonical"], "--canonical")
-    robot = load_partner(job["robot"], "robot", single_agent_ok=True)
-    human = load_partner(job["human"], "human")
-    init = load_policy(job["init"], agent="human", what="--init") if job.get("init") else None
-    res = train_adversary(robot, human, canonical, cfg, init=init)
-    row = {"name": out.name, "seed": job["seed"], "round": job["round"], "index": job["index"],
-           **{k: v for k, v in res["metrics"].items() if k != "return_range"}}
-    write_adversary(out, res, canonical, cfg, meta={"key": job["key"], "robot_id": job["ids"]["robot"], "row": row})
-    return {**row, "reused": False}
+def group_size(cfg: FrontierConfig, n_runs: int) -> int:
+    """Runs per batched group of a round: `cfg.batch_members`, else the round's runs split evenly
+    over the `cfg.jobs` workers; 1 where population batching does not apply to the adversaries' PPO."""
+    from hrirobust.rl.population import why_not_batched_config
+
+    if cfg.batch_members is not None:
+        return cfg.batch_members
+    if n_runs <= 1 or why_not_batched_config(cfg.adversary.ppo) is not None:
+        return 1
+    return -(-n_runs // cfg.jobs)
 
 
 # ------------------------------------------------------------------ the frontier
@@ -206,10 +254,11 @@ def run_frontier(robot: str, human: str, canonical: str, cfg: FrontierConfig, ou
                 if not is_artifact(job["out"]) and is_artifact(job["prior"]):
                     runs.mkdir(parents=True, exist_ok=True)
                     shutil.copytree(job["prior"], job["out"])
-            futures = [ex.submit(run_one, {k: v for k, v in job.items() if k not in ("prior", "history")})
-                       for job in jobs]
-            for job, fut in zip(jobs, futures):
-                row = fut.result()
+            size = group_size(cfg, len(jobs))
+            sent = [{k: v for k, v in job.items() if k not in ("prior", "history")} for job in jobs]
+            groups = [ex.submit(run_group, {"runs": sent[g:g + size]}) for g in range(0, len(jobs), size)]
+            got = [row for fut in groups for row in fut.result()]
+            for job, row in zip(jobs, got):
                 row["history"] = job["history"]
                 history[job["history"]].append(row)
                 rows.append(row)
