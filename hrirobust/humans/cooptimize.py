@@ -126,11 +126,14 @@ def train_members(job: dict) -> list[dict]:
 
 def _member_setup(cfg: CooptimizeConfig, job: dict):
     """(env, PPO config, seed, env kwargs, warm-start policies or None) of one member job."""
-    from hrirobust.envs.assistive import make_vec
+    from hrirobust.envs.assistive import TWO_AGENT, make_vec
 
     env_kwargs = member_env_kwargs(job["env_kwargs"], job)
     seed = cfg.seed + job["seed"] + RETRY_SEED_STRIDE * job.get("attempt", 0)
-    env = make_vec(job["env"], cfg.ppo.num_envs, **env_kwargs)
+    threads = {}
+    if job.get("physics_threads") and TWO_AGENT.get(job["env"]) in ("itch", "feeding"):
+        threads = {"physics_threads": job["physics_threads"]}  # bit-identical at any count
+    env = make_vec(job["env"], cfg.ppo.num_envs, **env_kwargs, **threads)
     ppo = cfg.ppo if "total_steps" not in job else dataclasses.replace(cfg.ppo, total_steps=job["total_steps"])
     init = None
     if job.get("init") is not None:  # warm start from the shared base pair
@@ -230,6 +233,7 @@ def cooptimize(cfg: CooptimizeConfig, out: str | Path) -> dict:
     from hrirobust.core import progress
     from hrirobust.core.artifacts import write_artifact
     from hrirobust.core.executors import make_executor
+    from hrirobust.envs.physics import cpu_cores
 
     spec = read_spec(cfg.population, cfg.env, cfg.seed)
     check_member_envs(spec, cfg.population)
@@ -251,7 +255,9 @@ def cooptimize(cfg: CooptimizeConfig, out: str | Path) -> dict:
             base = ex.submit(train_member, {
                 "config": conf, "env": spec["env"], "env_kwargs": {**spec["env_kwargs"], **base_kwargs},
                 "name": "base", "params": {}, "c_p": spec["base_env_kwargs"]["human_action_penalty"],
-                "seed": 0, "total_steps": cfg.base_steps}).result()
+                "seed": 0, "total_steps": cfg.base_steps,
+                # the base pair trains alone: its physics on every worker's core
+                "physics_threads": min(cfg.jobs, cpu_cores())}).result()
             task.advance(1)
             jobs = [{**j, "init": {"specs": base["specs"], "states": base["states"]}} for j in jobs]
         # members train in groups of `batch` (one batched process each); a member below min_success
