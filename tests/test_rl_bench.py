@@ -22,7 +22,25 @@ def test_bench_ppo_quick_json(cli):
     # the thread conditions of issue 29 item 3: one thread each, and a busy process holding a core
     for key in ("speedup_1thread", "speedup_1thread_cpu", "speedup_contended", "speedup_contended_cpu"):
         assert row[key] > 0, key
-    assert row["free_cores"] >= 1 and row["ours_contended_free_cores"] >= 1
+    assert row["free_cores"] >= 1 and row["ours_free_cores"] >= 1 and row["ours_contended_free_cores"] >= 1
     assert row["ours_physics_threads"] >= 1 and row["ours_update_threads"] >= 1
     assert row["load_at_start"] is None or row["load_at_start"] >= 0
     assert row["omp_wait_policy"]
+
+
+def test_bench_ppo_threads_come_from_the_free_cores(monkeypatch):
+    from hrirobust.bench import ppo
+    from hrirobust.core import device
+    from hrirobust.core.errors import UsageError
+
+    monkeypatch.delenv("HRIROBUST_PHYSICS_THREADS", raising=False)
+    monkeypatch.delenv("HRIROBUST_BENCH_THREADS", raising=False)
+    assert ppo.bench_threads(3) == (3, 1)  # physics per free core, updates on one thread
+    monkeypatch.setattr(device, "free_cores", lambda: 2)
+    assert ppo.bench_threads() == (2, 1)
+    monkeypatch.setenv("HRIROBUST_PHYSICS_THREADS", "1")
+    monkeypatch.setenv("HRIROBUST_BENCH_THREADS", "2")
+    assert ppo.bench_threads(4) == (1, 2)  # explicit settings win
+    monkeypatch.setenv("HRIROBUST_BENCH_THREADS", "0")
+    with pytest.raises(UsageError, match="HRIROBUST_BENCH_THREADS"):
+        ppo.bench_threads(4)

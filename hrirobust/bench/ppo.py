@@ -107,8 +107,9 @@ def bench_threads(free: int | None = None) -> tuple[int, int]:
     (64, 64) MLPs is a few dozen ops of ~10-100 us: a second torch thread gained ~20% of update
     wall time only while its OpenMP thread spun between ops (+60% update CPU), and with
     OMP_WAIT_POLICY=PASSIVE (no spinning) it was 2.5x slower than one thread, waking per op.
-    Spinning threads are also what collapses under contention (a busy core made our update 15x
-    slower on two threads). So the updates take one thread."""
+    Spinning threads are also what collapses under contention (a busy core made our update
+    20-35x slower on two spinning threads, 2x slower on two passive ones). So the updates take one
+    thread."""
     from hrirobust.core.device import free_cores
     from hrirobust.core.errors import UsageError
 
@@ -257,6 +258,7 @@ def run(quick: bool = False) -> dict:
         out[f"{name}_return"] = round(float(ret.mean()), 3)
         out[f"{name}_return_std"] = round(float(ret.std()), 3)
         out[f"{name}_success"] = round(float(succ.mean()), 3)
+    out["ours_free_cores"] = results["ours", "default"]["free_cores"]  # when its own run started
     out["ours_physics_threads"] = results["ours", "default"]["physics_threads"]  # as its child chose them
     out["ours_update_threads"] = results["ours", "default"]["update_threads"]
     out["ours_fast_update"] = results["ours", "default"]["fast_update"]  # it took ppo_fast's closed-form step
