@@ -82,7 +82,8 @@ def free_cores(sample_s: float = 0.15) -> int:
     without one, every usable core counts as free.
 
     Call it while this process is idle, before its work starts: its own threads would count as
-    busy (the sampling itself sleeps)."""
+    busy (the sampling itself sleeps). A cgroup CPU quota (a container's `--cpus`) is not seen;
+    time taken by niced processes counts as busy."""
     cores = usable_cores()
     before = _cpu_times()
     idle: float | None = None
