@@ -12,7 +12,7 @@ from hrirobust.cli.options import Format
 from hrirobust.cli.output import check_format, console, emit_rows
 from hrirobust.core.config import parse_sets
 from hrirobust.core.errors import UsageError
-from hrirobust.core.executors import EXECUTORS
+from hrirobust.core.executors import EXECUTORS, node_text
 
 ORDER = 80
 
@@ -37,9 +37,9 @@ def register(app: typer.Typer) -> None:
             "(each is set aside and put back if its step fails).")] = False,
         dry_run: Annotated[bool, typer.Option("--dry-run", help="Show what would run; run nothing.")] = False,
         only: Annotated[Optional[str], typer.Option("--only", help="Run only this step, or every step of a foreach/matrix template (TEMPLATE: all of TEMPLATE@KEY).")] = None,
-        jobs: Annotated[int, typer.Option("--jobs", "-j", help="Independent steps run at once.")] = 1,
+        jobs: Annotated[int, typer.Option("--jobs", "-j", help="Independent steps run at once (with --executor ray: across the cluster's nodes).")] = 1,
         executor: Annotated[str, typer.Option("--executor", help="local or ray.")] = "local",
-        address: Annotated[Optional[str], typer.Option("--address", help="Ray cluster address (default: start a local Ray).")] = None,
+        address: Annotated[Optional[str], typer.Option("--address", help="Ray cluster address, HOST:PORT of its head (with --executor ray; default: start a local Ray). The run's folder must be on a filesystem every node sees (docs/scale.md).")] = None,
         fmt: Format = "human",
     ) -> None:
         """Run the recipe's steps in dependency order, skipping those whose command, deps and
@@ -70,7 +70,8 @@ def register(app: typer.Typer) -> None:
             elif result.status == "ran":
                 if result.detail:
                     sys.stderr.write(result.detail.rstrip() + "\n")
-                err.print(f"[green]✓ {name}[/] {result.seconds:.1f}s")
+                where = f" on node {escape(node_text(result.node))}" if result.node else ""
+                err.print(f"[green]✓ {name}[/] {result.seconds:.1f}s{where}")
             elif result.status == "up to date":
                 err.print(f"[dim]- {name}: up to date[/]")
             elif result.status == "failed":
@@ -85,7 +86,9 @@ def register(app: typer.Typer) -> None:
             sys.stderr.write(f"hrirobust: {e}; the running steps were stopped and their partial outs removed\n")
             raise typer.Exit(128 + e.signum) from None
         rows = [{"step": r.name, "status": r.status, "seconds": round(r.seconds, 2),
-                 **({"why": r.detail} if r.status == "would run" else {})} for r in results]
+                 **({"why": r.detail} if r.status == "would run" else {}),
+                 **({"node": (r.node or {}).get("id", ""), "node_ip": (r.node or {}).get("ip", "")}
+                    if executor == "ray" and not dry_run else {})} for r in results]
         emit_rows(rows, fmt, title=None if not human else f"{file}")
         failed = [r.name for r in results if r.status in ("failed", "blocked")]
         if failed:

@@ -5,7 +5,8 @@ For each of `seeds` histories, `rounds` rounds of `per_round` adversary runs (eq
 [lam_min, lam_max], each later round's strictly between the two lambdas LARGEST-JUMP (Alg. 6)
 picks from that seed's history (`hrirobust.rigid.frontier_math.next_lambdas`). The runs of one
 round, over all seeds, are independent and go to an executor (`hrirobust.core.executors`: local
-processes or Ray). Every point is (naturalness, adversarialness) of one adversary; the frontier
+processes or Ray; on a cluster OUT's folder must be on a filesystem every node sees, and a run
+whose artifact the driver cannot see is a one-line error, docs/scale.md). Every point is (naturalness, adversarialness) of one adversary; the frontier
 is their Pareto set and the robustness score the area under it (lower is more robust).
 
 Resumable: each finished run is written at once as its own artifact under `OUT.runs/`, named by a
@@ -169,7 +170,7 @@ def run_frontier(robot: str, human: str, canonical: str, cfg: FrontierConfig, ou
         init: a base adversary policy artifact to warm-start every run from instead of `human`.
         log: optional callable(str) for progress lines.
     """
-    from hrirobust.core.executors import make_executor
+    from hrirobust.core.executors import located, make_executor, not_here
     from hrirobust.core.trajectories import load_pair_trajectories
     from hrirobust.rigid.frontier_math import frontier_auc, next_lambdas, pareto_mask
 
@@ -206,10 +207,12 @@ def run_frontier(robot: str, human: str, canonical: str, cfg: FrontierConfig, ou
                 if not is_artifact(job["out"]) and is_artifact(job["prior"]):
                     runs.mkdir(parents=True, exist_ok=True)
                     shutil.copytree(job["prior"], job["out"])
-            futures = [ex.submit(run_one, {k: v for k, v in job.items() if k not in ("prior", "history")})
+            futures = [ex.submit(located, run_one, {k: v for k, v in job.items() if k not in ("prior", "history")})
                        for job in jobs]
             for job, fut in zip(jobs, futures):
-                row = fut.result()
+                row, node = fut.result()
+                if node is not None and not is_artifact(job["out"]):  # written on another machine
+                    raise UsageError(not_here(f"adversary run {Path(job['out']).name}", node, job["out"]))
                 row["history"] = job["history"]
                 history[job["history"]].append(row)
                 rows.append(row)

@@ -83,7 +83,11 @@ step and put back if the step fails. The lock file itself is only ever written o
 ours; a `lock:` that names a directory or any other file is refused before any step runs.
 
 Every run goes through one executor (`core.executors`): with one local job it runs each step in
-the calling thread, otherwise it runs several at once (threads, or Ray tasks).
+the calling thread, otherwise it runs several at once (threads, or Ray tasks). On a Ray cluster a
+step runs on whichever node has a CPU free, so the working directory must be on a filesystem
+every node sees; a step whose node lacks it, or whose outs its node has and this machine does
+not, stops the run with one line. SIGINT and SIGTERM cancel the Ray tasks (`ray.cancel`), and
+each stops its step's process group on its node (docs/scale.md).
 
 Modules, one concern each, lowest first; each imports only modules named before it:
 

@@ -1,13 +1,15 @@
 """Running one step's shell command in a process group of its own, and forwarding SIGINT /
-SIGTERM to the running steps (SIGKILL after a grace period)."""
+SIGTERM to the running steps (SIGKILL after a grace period), here or on a Ray node."""
 
 from __future__ import annotations
 
+import collections
+import contextlib
 import os
 import signal
 import subprocess
 import threading
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 GRACE_S = 10.0
@@ -28,13 +30,18 @@ def step_env() -> dict[str, str]:
 _running: set[subprocess.Popen] = set()
 """Step processes of this runner that have not ended (each leads its own process group)."""
 _running_guard = threading.Lock()
+_stopping: list[int] = []
+"""The signal a run is being stopped by, while it is (set by `_Signals`' handler): a step that
+starts meanwhile gets it as soon as it is running."""
 
 
 def run_command(cmd: str, cwd: str, env: Mapping[str, str] | None, capture: bool) -> tuple[int, str]:
     """Run a shell command in a session of its own; returns (exit code, captured output or "").
 
     The step leads its own process group, so a terminal's Ctrl-C reaches only the runner, which
-    forwards it (`forward_signal`) and cleans up; a signal never lands half-way in a step."""
+    forwards it (`forward_signal`) and cleans up; a signal never lands half-way in a step. The
+    wait wakes twice a second, so an exception raised in this thread (`ray.cancel` raises
+    KeyboardInterrupt in a Ray task) is seen at once; it stops the step's group (`_end`) first."""
     with _running_guard:
         proc = subprocess.Popen(
             cmd, shell=True, cwd=cwd, env=dict(env) if env is not None else None,
@@ -43,12 +50,57 @@ def run_command(cmd: str, cwd: str, env: Mapping[str, str] | None, capture: bool
             text=True, executable="/bin/bash", start_new_session=True,
         )
         _running.add(proc)
+        if _stopping:  # the signal came while this step was starting: forward_signal missed it
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(proc.pid, _stopping[0])
     try:
-        out, _ = proc.communicate()
+        while True:
+            try:
+                out, _ = proc.communicate(timeout=_POLL_S)
+                break
+            except subprocess.TimeoutExpired:
+                continue
+    except BaseException:
+        _end(proc)
+        raise
     finally:
         with _running_guard:
             _running.discard(proc)
     return proc.returncode, out or ""
+
+
+_POLL_S = 0.5
+
+
+def _end(proc: subprocess.Popen) -> None:
+    """Stop a step whose runner was interrupted in its own thread (a cancelled Ray task): SIGTERM
+    to its process group, SIGKILL after `GRACE_S`, as a runner's signal would."""
+    for sig, wait in ((signal.SIGTERM, GRACE_S), (signal.SIGKILL, None)):
+        try:
+            os.killpg(proc.pid, sig)
+        except (ProcessLookupError, PermissionError):
+            pass
+        try:
+            proc.wait(wait)
+            return
+        except (subprocess.TimeoutExpired, KeyboardInterrupt):  # a second cancel: kill it now
+            continue
+
+
+def run_step(cmd: str, cwd: str, env: Mapping[str, str] | None, capture: bool,
+             outs: Sequence[str] = ()) -> tuple[int, str, dict[str, Any]]:
+    """`run_command` where the executor runs it (this process, or a Ray task on some node), and
+    what that place saw: (code, output, {"node": `ray_node()` (None without Ray), "cwd": whether
+    the working directory is there, "outs": which of `outs` exist there after the command}), so
+    the runner can tell an out missing on its own machine from one the step did not write."""
+    from hrirobust.core.executors import ray_node
+
+    where: dict[str, Any] = {"node": ray_node(), "cwd": os.path.isdir(cwd), "outs": []}
+    if not where["cwd"]:
+        return 1, f"the working directory {cwd} is not on this node", where
+    code, out = run_command(cmd, cwd, env, capture)
+    where["outs"] = [o for o in outs if os.path.lexists(os.path.join(cwd, o))]
+    return code, out, where
 
 
 def forward_signal(signum: int) -> None:
@@ -73,30 +125,73 @@ class Interrupted(KeyboardInterrupt):
 class _Signals:
     """While a run is in progress (in the main thread): SIGINT/SIGTERM set `signum`, are
     forwarded to the steps' process groups, and after `GRACE_S` the groups still alive get
-    SIGKILL. Elsewhere (another thread) nothing is installed."""
+    SIGKILL; the `executors` added to it are interrupted too (Ray: its steps' tasks are
+    cancelled, and a cancelled step stops its own process group on its node). Elsewhere
+    (another thread) nothing is installed.
+
+    The handler only takes note and wakes a thread of its own that does the rest: the main
+    thread may be holding a lock when the signal lands (`run_command` starts a step under
+    `_running_guard`, which `forward_signal` takes; `Thread.start` takes threading's own), and
+    a handler that waited for it would wait forever."""
 
     def __init__(self) -> None:
         self.signum: int | None = None
+        self.executors: list[Any] = []
         self._old: dict[int, Any] = {}
         self._timer: threading.Timer | None = None
+        self._caught: collections.deque[int] = collections.deque()
+        self._wake = threading.Event()
+        self._closed = False
+        self._forwarder: threading.Thread | None = None
 
     def __enter__(self) -> _Signals:
         if threading.current_thread() is threading.main_thread():
+            _stopping.clear()
+            self._forwarder = threading.Thread(target=self._forward, name="recipe-signals", daemon=True)
+            self._forwarder.start()
             for sig in (signal.SIGINT, signal.SIGTERM):
                 self._old[sig] = signal.signal(sig, self._handle)
         return self
 
+    def add(self, executor: Any) -> None:
+        """Interrupt `executor` too on a signal. Starting it may have put in handlers of its own
+        (`ray.init` puts one on SIGTERM that ends the process), so ours are put back."""
+        self.executors.append(executor)
+        for sig in self._old:
+            signal.signal(sig, self._handle)
+
     def _handle(self, signum: int, frame: Any) -> None:
-        first = self.signum is None
-        self.signum = signum if first else self.signum
-        forward_signal(signum)
-        if first:
-            self._timer = threading.Timer(GRACE_S, forward_signal, (signal.SIGKILL,))
-            self._timer.daemon = True
-            self._timer.start()
+        if self.signum is None:
+            self.signum = signum
+            _stopping.append(signum)
+        self._caught.append(signum)
+        self._wake.set()
+
+    def _forward(self) -> None:
+        """The handler's work, in a thread: forward each caught signal to the steps, interrupt
+        the executors, and after the first start the SIGKILL timer."""
+        while True:
+            self._wake.wait()
+            self._wake.clear()
+            if self._closed:
+                return
+            while self._caught:
+                signum = self._caught.popleft()
+                forward_signal(signum)
+                for ex in self.executors:
+                    ex.interrupt()
+                if self._timer is None:
+                    self._timer = threading.Timer(GRACE_S, forward_signal, (signal.SIGKILL,))
+                    self._timer.daemon = True
+                    self._timer.start()
 
     def __exit__(self, *exc: object) -> None:
-        if self._timer is not None:  # every step has ended: nothing is left to kill
-            self._timer.cancel()
         for sig, old in self._old.items():
             signal.signal(sig, old)
+        self._closed = True
+        self._wake.set()
+        if self._forwarder is not None:
+            self._forwarder.join(timeout=5)
+        if self._timer is not None:  # every step has ended: nothing is left to kill
+            self._timer.cancel()
+        _stopping.clear()

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from hrirobust.core.errors import UsageError
+from hrirobust.core.executors import node_text, not_here
 from hrirobust.core.locks import held_elsewhere
 from hrirobust.core.recipes.dag import Recipe, Step, step_deps, topological_order
 from hrirobust.core.recipes.lock import _entry_outs, _Lock, _lock_entry, path_hash, step_status
@@ -25,7 +26,7 @@ from hrirobust.core.recipes.process import (
     Interrupted,
     _Signals,
     forward_signal,
-    run_command,
+    run_step,
     step_env,
 )
 
@@ -37,6 +38,8 @@ class StepResult:
     """'ran', 'up to date', 'failed', 'blocked' (a dep failed), 'would run' (dry run)."""
     seconds: float = 0.0
     detail: str = ""
+    node: dict[str, str] | None = None
+    """The Ray node the step ran on ({"id", "ip"}); None when it ran here without Ray."""
 
 
 _BROKEN = ("failed", "blocked")
@@ -74,7 +77,9 @@ def run_recipe(
         dry_run: report what would run, run nothing.
         only: run just this step.
         jobs: how many independent steps run at once (1: one after another, in this thread).
-        executor: "local" (threads launching subprocesses) or "ray" (steps as Ray tasks).
+        executor: "local" (threads launching subprocesses) or "ray" (steps as Ray tasks, on
+            whichever nodes have a CPU free; the working directory must be on a filesystem
+            every node sees).
         address: the Ray cluster's address (None: start a local Ray).
         on_event: called with ("start" | "done", step, result) for display.
         adopt: let steps replace outs that exist but the recipe did not write (each is moved
@@ -85,7 +90,10 @@ def run_recipe(
 
     Raises:
         UsageError: before any step runs, when the lock's path holds anything but a lock of ours,
-            or (without `adopt`) an out of a selected step exists that the recipe did not write.
+            or (without `adopt`) an out of a selected step exists that the recipe did not write;
+            on Ray, once a step ran on a node whose files this machine does not see (the
+            working directory missing there, or an out it wrote missing here), after the
+            running steps were cancelled and undone.
     """
     from hrirobust.core.executors import make_executor
 
@@ -110,12 +118,14 @@ def run_recipe(
     with _Signals() as sigs:
         try:
             with make_executor(executor, jobs, address, kind="thread") as ex:
+                sigs.add(ex)  # a signal cancels Ray tasks as well
                 try:
                     results = _schedule(recipe, selected, lock, force, ex, jobs, capture,
                                         on_event or (lambda *a: None), running, sigs,
                                         {out for _, out in foreign})
                 except BaseException:
                     forward_signal(signal.SIGTERM)  # stop the steps before the executor waits for them
+                    ex.interrupt()
                     raise
         except BaseException:
             # Interrupted another way (an exception, a signal in a thread without handlers): the
@@ -216,7 +226,7 @@ def _schedule(recipe: Recipe, selected: list[str], lock: _Lock, force: bool, ex:
             started = _start(recipe, step, lock, adopted, owners)
             notify("start", step, StepResult(n, "running", detail=why))
             # With one local job, `submit` runs the step here and returns a finished future.
-            running[ex.submit(run_command, step.run, cwd, env, capture)] = started
+            running[ex.submit(run_step, step.run, cwd, env, capture, step.outs)] = started
         if not running:
             continue
         done, _ = cf.wait(list(running), return_when=cf.FIRST_COMPLETED)
@@ -255,13 +265,21 @@ def _finish(recipe: Recipe, started: _Started, fut: cf.Future, lock: _Lock) -> S
     of its adopted outs are dropped), on failure (a forwarded signal included) it is undone
     (`_undo`; its lock entry stays as it was)."""
     step = started.step
+    where: dict[str, Any] = {}
     try:
-        code, output = fut.result()
-    except Exception as e:  # the executor itself failed (e.g. a Ray worker died)
+        code, output, where = fut.result()
+    except Exception as e:  # the executor itself failed (e.g. a Ray worker died, a cancelled task)
         code, output = 1, f"{type(e).__name__}: {e}"
     secs = time.perf_counter() - started.t0
+    node = where.get("node")
+    if node is not None and not where.get("cwd", True):
+        raise UsageError(f"step '{step.name}' was sent to node {node_text(node)}, which does not "
+                         f"have the run's folder {recipe.workdir}: put the run folder on a "
+                         "filesystem every node sees (docs/scale.md)")
     if code == 0:
-        missing = [o for o in step.outs if not os.path.exists(o)]
+        missing = [o for o in step.outs if not _here(recipe, o)]
+        if node is not None and (there := [o for o in missing if o in where.get("outs", ())]):
+            raise UsageError(not_here(f"step '{step.name}'", node, there[0]))
         if missing:
             code = 1
             output += f"\nstep '{step.name}' exited 0 but did not create {', '.join(missing)}"
@@ -270,11 +288,16 @@ def _finish(recipe: Recipe, started: _Started, fut: cf.Future, lock: _Lock) -> S
         if started.claimed:
             lock.save(create=False)
         detail = "\n".join(x for x in (f"exit code {code}", output.rstrip(), *notes) if x)
-        return StepResult(step.name, "failed", secs, detail)
+        return StepResult(step.name, "failed", secs, detail, node)
     _record(recipe, step, lock)
     for aside in started.aside.values():  # adopted: the recipe's out replaces the original
         _drop(aside)
-    return StepResult(step.name, "ran", secs, output)
+    return StepResult(step.name, "ran", secs, output, node)
+
+
+def _here(recipe: Recipe, out: str) -> bool:
+    """Whether an out exists on this machine (the runner's), after its step ran."""
+    return os.path.exists(Path(recipe.workdir) / out)
 
 
 def _record(recipe: Recipe, step: Step, lock: _Lock) -> None:
