@@ -291,12 +291,18 @@ class _PopulationRun:
     def _sample(self, n: str, x: torch.Tensor):
         """`Policy.sample` of every member at once: x (K, N, obs_dim) -> actions (K, N, act),
         log-probabilities (K, N), values (K, N); member k's noise from its own generator."""
-        hs = self.nets[n].forward(x)
+        net = self.nets[n]
         K, N = x.shape[0], x.shape[1]
-        loc = hs[-1].view(K, 2, N, -1)[:, 0]
+        # the stacked layers with torch's activations, as `Policy.sample`'s `nn.Sequential`s compute
+        # them (the update's closed form may use other kernels of the same function)
+        act = torch.tanh if net.tanh else torch.relu
+        h = x.unsqueeze(1).expand(K, 2, N, x.shape[2]).reshape(2 * K, N, x.shape[2])
+        for i in range(len(net.W) - 1):
+            h = act(torch.baddbmm(net.b[i], h, net.Wt[i]))
+        loc = torch.baddbmm(net.b[-1], h, net.Wt[-1]).view(K, 2, N, -1)[:, 0]
         # the value through each critic's own one-output layer, as `Policy.sample`'s: a batched
         # matmul one column wide rounds differently from it
-        v = torch.stack([torch.nn.functional.linear(hs[-2][2 * k + 1], c.weight, c.bias).squeeze(-1)
+        v = torch.stack([torch.nn.functional.linear(h[2 * k + 1], c.weight, c.bias).squeeze(-1)
                          for k, c in enumerate(self.critic_heads[n])])
         scale = self.log_std[n].exp().unsqueeze(1).expand_as(loc)
         noise = torch.stack([torch.randn(loc.shape[1:], generator=g) for g in self.gens])
