@@ -239,3 +239,32 @@ def test_a_design_session_started_again_never_writes_over_earlier_rounds(tmp_pat
     r = Rounds(out)
     assert (r.dir, r.number) == (tmp_path / "s.rounds", 2)
     assert Rounds(tmp_path / "new").number == 0
+
+
+def test_experiment_tables_are_whole_in_an_80_column_log(tmp_path, cli, monkeypatch):
+    """Issue 31 item 5: stdout no terminal (a log) and 80 columns: no cell is cut to an
+    ellipsis, the method and mode names appear whole, and no table is wider than 80 (a
+    title naming a long --out path may be)."""
+    monkeypatch.setenv("COLUMNS", "80")
+    code, out, err = cli("ird-experiment", "--methods", "infogain,random,difficulty", "--mode", "both",
+                         "--iterations", "1", "--seeds", "1", "--deploy", "3", "--particles", "4",
+                         "--candidates", "2", "--set", "design.plan_iterations=3", "--set", "design.normalizers=3",
+                         "--set", "designer_pool=4", "--set", "ratio_particles=2", "--set", "ratio_deploy=2",
+                         "--out", tmp_path / "exp")
+    assert code == 0, err
+    assert "…" not in out
+    assert max(len(line) for line in out.splitlines() if line[:1] in "┏┃┡│└") <= 80
+    for name in ("infogain", "random", "difficulty", "joint", "independent", "regret_samples",
+                 "w_star_percentile", "final relative regret"):
+        assert name in out, name
+
+
+def test_rows_wider_than_any_split_print_as_blocks(capsys, monkeypatch):
+    from hrirobust.cli.output import emit_rows
+
+    monkeypatch.setenv("COLUMNS", "40")
+    emit_rows([{"name": "x" * 60, "value": 1.5}], title="wide")
+    out = capsys.readouterr().out
+    assert "…" not in out and "x" * 60 in out and "1.5" in out
+    emit_rows([{"a": 1, "b": "y"}])
+    assert "┃ a ┃ b ┃" in capsys.readouterr().out  # what fits stays one table

@@ -44,7 +44,12 @@ def emit(result: Mapping[str, Any], fmt: str = "human", title: str | None = None
 
 
 def emit_rows(rows: Sequence[Mapping[str, Any]], fmt: str = "human", title: str | None = None) -> None:
-    """Print rows: a rich table (human) or one JSON list (json)."""
+    """Print rows: rich tables (human) or one JSON list (json).
+
+    Nothing is cut to an ellipsis where the terminal is narrow (an 80-column log, where
+    stdout is no terminal, is 80 wide): a table too wide is split into several, each repeating
+    the leading label columns (method, mode ...), and rows that fit no table are printed as
+    `key  value` blocks."""
     if check_format(fmt) == "json":
         sys.stdout.write(json.dumps(list(rows), default=str) + "\n")
         return
@@ -53,12 +58,67 @@ def emit_rows(rows: Sequence[Mapping[str, Any]], fmt: str = "human", title: str 
     cols: list[str] = []
     for r in rows:
         cols.extend(k for k in r if k not in cols)
-    table = Table(title=title)
-    for c in cols:
-        table.add_column(str(c))
-    for r in rows:
-        table.add_row(*[_fmt(r.get(c, "")) for c in cols])
-    console().print(table)
+    out = console()
+    cells = [[_fmt(r.get(c, "")) for c in cols] for r in rows]
+    groups = _column_groups(cols, cells, out.width)
+    if groups is None:
+        _emit_records(out, cols, cells, title)
+        return
+    for g, idx in enumerate(groups):
+        part = f" ({g + 1}/{len(groups)})" if len(groups) > 1 else ""
+        table = Table(title=f"{title}{part}" if title else None)
+        for i in idx:
+            table.add_column(str(cols[i]))
+        for row in cells:
+            table.add_row(*[row[i] for i in idx])
+        out.print(table)
+
+
+def _column_groups(cols: Sequence[str], cells: Sequence[Sequence[str]], width: int) -> list[list[int]] | None:
+    """Column indices of the tables that show every cell whole in `width` columns: the whole
+    table if it fits, else the leading label columns (those with no numeric cell) repeated
+    beside as many of the others as fit, table after table; None if even that cannot fit."""
+    widths = [max([len(str(c))] + [len(row[i]) for row in cells]) + 3 for i, c in enumerate(cols)]
+    if sum(widths) + 1 <= width:
+        return [list(range(len(cols)))]
+    key: list[int] = []
+    for i in range(len(cols) - 1):
+        if any(_numeric(row[i]) for row in cells):
+            break
+        key.append(i)
+    base = sum(widths[i] for i in key) + 1
+    groups: list[list[int]] = []
+    for i in range(len(key), len(cols)):
+        if base + widths[i] > width:
+            return None
+        if groups and base + sum(widths[j] for j in groups[-1][len(key):]) + widths[i] <= width:
+            groups[-1].append(i)
+        else:
+            groups.append(key + [i])
+    return groups
+
+
+def _emit_records(out, cols: Sequence[str], cells: Sequence[Sequence[str]], title: str | None) -> None:
+    """Rows whose cells cannot fit the terminal even split into tables: one block per row, a
+    `key  value` line per column, nothing cut short."""
+    from rich.text import Text
+
+    if title:
+        out.print(Text(title, style="italic"))
+    pad = max(len(str(c)) for c in cols)
+    for i, row in enumerate(cells):
+        label = " / ".join(v for v in row if v and not _numeric(v))
+        out.print(Text(f"[{i + 1}/{len(cells)}] {label}".rstrip(), style="bold"))
+        for c, v in zip(cols, row):
+            out.print(Text(f"  {str(c):<{pad}}  {v}"))
+
+
+def _numeric(v: str) -> bool:
+    try:
+        float(v)
+    except ValueError:
+        return False
+    return True
 
 
 def _fmt(v: Any) -> str:

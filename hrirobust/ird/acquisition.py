@@ -17,7 +17,7 @@ import torch
 
 from hrirobust.core.errors import UsageError
 from hrirobust.envs.driving import core
-from hrirobust.ird.belief import ParticleBelief, entropy
+from hrirobust.ird.belief import ENTROPIES, ParticleBelief, entropy, histogram_entropy
 from hrirobust.ird.likelihood import DesignerModel
 from hrirobust.ird.planner import FeatureSumCache, plan_batch
 
@@ -27,7 +27,8 @@ MODES = ("joint", "independent")
 
 def info_gain(belief: ParticleBelief, candidates: torch.Tensor, norm_full: torch.Tensor,
               cache: FeatureSumCache, mode: str = "joint", designed: torch.Tensor | None = None,
-              model: DesignerModel | None = None, answers: int = 1) -> torch.Tensor:
+              model: DesignerModel | None = None, answers: int = 1, entropy_method: str = "exact",
+              bins: int = 200) -> torch.Tensor:
     """(n_cand,) expected entropy reduction of the belief for each candidate (n_cand, 8).
 
     Args:
@@ -35,7 +36,19 @@ def info_gain(belief: ParticleBelief, candidates: torch.Tensor, norm_full: torch
         designed: (m, 8) environments designed so far (joint mode).
         model: the designer model (its beta and outer exponent), the one the belief uses.
         answers: independent answers expected to the joint query (all set to w*).
+        entropy_method: "exact" (the reweighted particle set's) or "histogram" (rdb-cl's
+            per-feature histogram estimate with `bins` bins, `belief.histogram_entropy`).
     """
+    if entropy_method not in ENTROPIES:
+        raise UsageError(f"unknown entropy {entropy_method!r}; choose one of {', '.join(ENTROPIES)}")
+    if entropy_method == "histogram":
+        log_free = torch.log(belief.particles[:, belief.space.free].double())
+
+        def ent(logw):
+            return histogram_entropy(logw, log_free, bins, belief.space.log_max)
+    else:
+        def ent(logw):
+            return entropy(logw, dim=0)
     model = model or DesignerModel()
     w = belief.space.full(belief.particles)  # (N, 6)
     n, c = w.shape[0], candidates.shape[0]
@@ -54,12 +67,12 @@ def info_gain(belief: ParticleBelief, candidates: torch.Tensor, norm_full: torch
         n_envs = m + 1
         # the new joint proxy replaces the current one (rdb-cl): weights new / old likelihood
         base_ll = belief.log_likelihood(belief.particles)
-    h0 = entropy(torch.zeros(n, dtype=torch.float64))  # the particles are equally weighted
+    h0 = ent(torch.zeros(n, dtype=torch.float64))  # the particles are equally weighted
     scores = torch.empty(c)
     for k in range(c):
         # (N candidates w_l, N proxies w_j): particle j plays w* and answers w~ = w_j
         ll = answers * model.log_likelihood(w, phi[:, k], norm[:, k], n_envs) - base_ll[:, None]
-        scores[k] = float(h0 - entropy(ll, dim=0).mean())
+        scores[k] = float(h0 - ent(ll).mean())
     return scores
 
 
@@ -82,14 +95,15 @@ def check_method(method: str) -> str:
 def scores_for(method: str, belief: ParticleBelief, candidates: torch.Tensor, norm_full: torch.Tensor,
                cache: FeatureSumCache, rng: np.random.Generator, mode: str = "joint",
                designed: torch.Tensor | None = None, model: DesignerModel | None = None,
-               answers: int = 1) -> torch.Tensor:
+               answers: int = 1, entropy_method: str = "exact", bins: int = 200) -> torch.Tensor:
     """(n_cand,) the acquisition scores of `method` (the next environment is their argmax).
 
     `difficulty` here ranks the candidates; the experiment's difficulty baseline follows rdb-cl
     instead (a random pick among the hardest environments of all of M_devel, `DesignState.propose`).
     """
     if check_method(method) == "infogain":
-        return info_gain(belief, candidates, norm_full, cache, mode, designed, model, answers)
+        return info_gain(belief, candidates, norm_full, cache, mode, designed, model, answers,
+                         entropy_method, bins)
     if method == "difficulty":
         return difficulty_scores(candidates)
     return random_scores(candidates, rng)

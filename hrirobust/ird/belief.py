@@ -15,6 +15,7 @@ The belief is N_p particles. Its evidence is a list of observations; changing it
 independent mode, replacing the joint proxy by the newest in joint mode) reweights the particles
 by the ratio of new to old likelihood, resamples, and moves them with random-walk
 Metropolis-Hastings on the full posterior (resample-move), which keeps the particles distinct.
+`inference="mcmc"` instead runs rdb-cl's sampler afresh on all the evidence (`mcmc_sample`).
 Adding a feature re-infers the belief over the augmented space from the prior.
 """
 
@@ -117,6 +118,82 @@ def entropy(logw: torch.Tensor, dim: int = -1) -> torch.Tensor:
     return -(logp.exp() * logp).sum(dim)
 
 
+INFERENCES = ("resample-move", "mcmc")
+ENTROPIES = ("exact", "histogram")
+MCMC_INITS = ("origin", "prior")
+
+
+def histogram_entropy(logw: torch.Tensor, log_values: torch.Tensor, bins: int, log_max: float) -> torch.Tensor:
+    """rdb-cl's histogram estimate of a weighted particle set's entropy (rdb-cl
+    `rdb/exps/active.py` `ActiveInfoGain`, `rdb/infer/particles.py` `digitize` / `entropy`):
+    each free log weight is binned into `bins` equal bins over [-log_max, log_max], and the
+    differential entropies of the per-feature histograms (density p_b / delta, delta =
+    2 log_max / bins) are summed: -sum_f sum_b p_fb log(p_fb / delta).
+
+    Args:
+        logw: (N,) or (N, M) unnormalised log weights of the N particles (M distributions,
+            each normalised along dim 0).
+        log_values: (N, F) the particles' free log weights.
+    Returns:
+        () or (M,) entropies.
+    """
+    squeeze = logw.ndim == 1
+    lw = logw[:, None] if squeeze else logw
+    p = torch.softmax(lw.double(), 0)  # (N, M)
+    delta = 2.0 * log_max / bins
+    idx = torch.floor((log_values.double() + log_max) / delta).long().clamp(0, bins - 1)  # (N, F)
+    out = torch.zeros(p.shape[1], dtype=torch.float64)
+    for f in range(idx.shape[1]):
+        hist = torch.zeros(bins, p.shape[1], dtype=torch.float64).index_add_(0, idx[:, f], p)
+        out = out - torch.xlogy(hist, hist).sum(0) + math.log(delta)
+    return out[0] if squeeze else out
+
+
+def mcmc_sample(log_post, space: WeightSpace, n: int, rng: np.random.Generator, *, chains: int = 1,
+                warmup: int = 25, proposal_var: float = 2.0, thin: int = 1,
+                init: str = "origin") -> tuple[torch.Tensor, float]:
+    """n weights from `log_post` by random-walk Metropolis-Hastings run from scratch, rdb-cl's
+    sampler (`rdb/infer/mcmc.py` `MH`, `rdb/infer/proposal.py`, `rdb/infer/ird_oc.py` `sample`):
+    every chain starts at log w = 0 on the free weights (the unit stays 1), proposes a Gaussian
+    step of variance `proposal_var` on every free log weight, discards `warmup` steps and then
+    keeps one state every `thin` steps, ceil(n / chains) per chain. The chains run as one batch
+    (a loop over steps, none over chains). Unlike rdb-cl's kernel, which re-proposes until a
+    move is accepted (and so samples the density times its acceptance rate), a rejected
+    proposal keeps the state: the chain's stationary law is `log_post`.
+
+    Args:
+        log_post: (c, dim) weights -> (c,) unnormalised log posterior (-inf outside the prior).
+        init: "origin" (rdb-cl: log w = 0, i.e. every weight 1) or "prior" (each chain starts
+            at a prior draw; the origin sits near the driving w*, whose log weights lie in [0, 1]).
+    Returns:
+        (n, dim) float64 samples and the acceptance rate.
+    """
+    if init not in MCMC_INITS:
+        raise ValueError(f"init must be one of {', '.join(MCMC_INITS)}, not {init!r}")
+    free = space.free
+    chains = max(1, min(int(chains), n))
+    per_chain = -(-n // chains)
+    cur = torch.ones(chains, space.dim, dtype=torch.float64) if init == "origin" \
+        else space.sample_prior(chains, rng)
+    lp = log_post(cur)
+    std = math.sqrt(proposal_var)
+    kept, accepted, steps = [], 0, warmup + per_chain * thin
+    for t in range(steps):
+        if free:
+            prop = cur.clone()
+            noise = torch.tensor(rng.normal(0.0, std, size=(chains, len(free))), dtype=torch.float64)
+            prop[:, free] = cur[:, free] * torch.exp(noise)
+            lq = log_post(prop)
+            take = torch.tensor(np.log(rng.uniform(size=chains)), dtype=torch.float64) < (lq - lp)
+            cur = torch.where(take[:, None], prop, cur)
+            lp = torch.where(take, lq, lp)
+            accepted += int(take.sum())
+        if t >= warmup and (t - warmup + 1) % thin == 0:
+            kept.append(cur.clone())
+    samples = torch.stack(kept).reshape(-1, space.dim)[:n]  # step-major: truncation keeps every chain
+    return samples, accepted / max(1, steps * chains)
+
+
 @dataclasses.dataclass
 class ParticleBelief:
     """N particles over w* with the evidence that produced them."""
@@ -130,6 +207,25 @@ class ParticleBelief:
     step_size: float | None = None
     """Random-walk step on the log weights (None: adapted to the particles, 2.38 / sqrt(d) times
     each log weight's spread, as is usual for resample-move samplers)."""
+    inference: str = "resample-move"
+    """How a change of evidence is absorbed: "resample-move" (reweight the particles, resample,
+    `mcmc_steps` MH moves) or "mcmc" (rdb-cl: fresh MH chains on all the evidence, `mcmc_sample`)."""
+    mcmc_chains: int = 1
+    """mcmc: chains run together (rdb-cl `num_chains` 1); each gives ceil(N / chains) samples."""
+    mcmc_warmup: int = 25
+    """mcmc: steps discarded per chain (rdb-cl `num_warmup` 25)."""
+    mcmc_proposal_var: float = 2.0
+    """mcmc: variance of the Gaussian step on each free log weight (rdb-cl `proposal_var` 2) ..."""
+    mcmc_decay: float = 0.7
+    """... times mcmc_decay ** (number of environments designed - 1) (rdb-cl `proposal_decay` 0.7)."""
+    mcmc_thin: int = 1
+    """mcmc: steps between kept states (rdb-cl keeps every one)."""
+    mcmc_init: str = "origin"
+    """mcmc: where the chains start: "origin" (rdb-cl: log w = 0) or "prior" (a prior draw each)."""
+
+    def __post_init__(self):
+        if self.inference not in INFERENCES:
+            raise ValueError(f"inference must be one of {', '.join(INFERENCES)}, not {self.inference!r}")
 
     @classmethod
     def from_prior(cls, space: WeightSpace, n: int, rng: np.random.Generator, **kw) -> ParticleBelief:
@@ -167,6 +263,9 @@ class ParticleBelief:
         self.observations = observations
         p = torch.softmax(logw, 0).numpy()
         ess = float(1.0 / (p ** 2).sum())
+        if self.inference == "mcmc":
+            self.rerun_mcmc(rng)
+            return ess
         scale = self._steps()  # from the spread before resampling, which may collapse it
         idx = rng.choice(self.n, size=self.n, p=p / p.sum())
         self.particles = self.particles[idx]
@@ -197,12 +296,34 @@ class ParticleBelief:
         self.particles = cur
         return accepted / max(1, steps * self.n)
 
+    def rerun_mcmc(self, rng: np.random.Generator) -> float:
+        """Replace the particles by fresh MH chains on all the evidence (rdb-cl's inference);
+        returns the acceptance rate. The step variance decays with the environments designed."""
+        n_envs = max([len(self.observations)] + [o.n_envs for o in self.observations])
+        var = self.mcmc_proposal_var * self.mcmc_decay ** max(0, n_envs - 1)
+        self.particles, rate = mcmc_sample(self.log_posterior, self.space, self.n, rng,
+                                           chains=self.mcmc_chains, warmup=self.mcmc_warmup,
+                                           proposal_var=var, thin=self.mcmc_thin, init=self.mcmc_init)
+        return rate
+
+    def entropy(self, method: str = "exact", bins: int = 200) -> float:
+        """Entropy of the (equally weighted) particles: exact (log N of the particle set) or
+        rdb-cl's per-feature histogram estimate (`histogram_entropy`)."""
+        logw = torch.zeros(self.n, dtype=torch.float64)
+        if method == "histogram":
+            return float(histogram_entropy(logw, torch.log(self.particles[:, self.space.free]), bins,
+                                           self.space.log_max))
+        return float(entropy(logw))
+
     def reinfer(self, space: WeightSpace, observations: list[Observation],
                 rng: np.random.Generator, steps: int = 200) -> float:
         """Replace the belief by one over `space` (e.g. with a new feature) given all the
         evidence `observations` (recomputed in that space): particles from the prior, tempered
         in one observation at a time by SIR, then `steps` MH moves. Returns the acceptance rate."""
         self.space = space
+        if self.inference == "mcmc":
+            self.observations = list(observations)
+            return self.rerun_mcmc(rng)
         self.particles = space.sample_prior(self.n, rng)
         self.observations = []
         for i in range(len(observations)):

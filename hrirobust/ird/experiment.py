@@ -152,7 +152,7 @@ def _run_one(cfg, mode, method, k, seed, space, w_true, deploy, m0, cache, r_sta
                                      pool_size=cfg.designer_pool or 1, model=dcfg.model(),
                                      draws_per_env=cfg.joint_draws and mode == "joint")
     belief = ParticleBelief.from_prior(space, dcfg.particles, np.random.default_rng([seed, 13]),
-                                       mcmc_steps=dcfg.mcmc_steps)
+                                       **dcfg.belief_options())
     state = DesignState(dcfg, space, belief, space.full(norm), cache, mode)
     state.joint_draws = cfg.joint_draws and mode == "joint" and cfg.designer == "simulated"
     w_star = space.from_full(w_true[None].double())[0]
@@ -224,7 +224,17 @@ def _fingerprint(cfg: ExperimentConfig) -> str:
     is the k-th child of the root seed however many are spawned)."""
     d = dataclasses.asdict(cfg)
     d.pop("seeds")
+    # the inference options added later (issue 31) leave the record as it was at their defaults,
+    # so a run cut short before them still resumes
+    default = DesignConfig()
+    for key in _LATER_DESIGN_KEYS:
+        if key in d["design"] and d["design"][key] == getattr(default, key):
+            d["design"].pop(key)
     return json.dumps(d, sort_keys=True, default=str)
+
+
+_LATER_DESIGN_KEYS = ("inference", "mcmc_chains", "mcmc_warmup", "mcmc_proposal_var", "mcmc_decay",
+                      "mcmc_thin", "mcmc_init", "entropy", "entropy_bins")
 
 
 def resume_partial(partial: Path, cfg: ExperimentConfig) -> dict[int, list[dict]]:

@@ -21,7 +21,14 @@ from hrirobust.core.errors import UsageError
 from hrirobust.envs.driving import core
 from hrirobust.envs.driving.distributions import M_DEVEL
 from hrirobust.ird.acquisition import scores_for
-from hrirobust.ird.belief import Observation, ParticleBelief, WeightSpace
+from hrirobust.ird.belief import (
+    ENTROPIES,
+    INFERENCES,
+    MCMC_INITS,
+    Observation,
+    ParticleBelief,
+    WeightSpace,
+)
 from hrirobust.ird.designer import Designer, DesignQuery
 from hrirobust.ird.history import Design, History
 from hrirobust.ird.likelihood import DesignerModel
@@ -58,13 +65,39 @@ class DesignConfig:
     difficulty_pool: int = 1000
     """The difficulty method picks at random among this many hardest environments of all of
     M_devel (rdb-cl `active_ird.py`); 0: the hardest of the N_cand candidates."""
+    inference: str = "resample-move"
+    """Belief update: "resample-move" (reweight, resample, mcmc_steps MH moves) or "mcmc"
+    (rdb-cl: fresh MH chains on all the evidence at every update; the mcmc_* keys)."""
+    mcmc_chains: int = 1
+    """inference=mcmc: chains run together (rdb-cl 1), ceil(particles / chains) samples each."""
+    mcmc_warmup: int = 25
+    """inference=mcmc: steps discarded per chain (rdb-cl 25)."""
+    mcmc_proposal_var: float = 2.0
+    """inference=mcmc: variance of the step on each free log weight (rdb-cl 2), times
+    mcmc_decay ** (environments designed - 1)."""
+    mcmc_decay: float = 0.7
+    """inference=mcmc: decay of the step variance per environment designed (rdb-cl 0.7)."""
+    mcmc_thin: int = 1
+    """inference=mcmc: steps between kept states (rdb-cl 1)."""
+    mcmc_init: str = "origin"
+    """inference=mcmc: the chains' start: "origin" (rdb-cl: log w = 0, every weight 1; near
+    the driving w*) or "prior" (a prior draw per chain)."""
+    entropy: str = "exact"
+    """Information gain's entropy: "exact" (of the reweighted particles) or "histogram"
+    (rdb-cl: per-feature histograms of the log weights, entropy_bins bins over the prior)."""
+    entropy_bins: int = 200
+    """entropy=histogram: bins per feature over [-log_max, log_max] (rdb-cl 200)."""
 
     def __post_init__(self):
         if self.particles < 2:
             raise UsageError(f"config key 'particles' = {self.particles} must be at least 2")
         check_positive(self, "candidates", "normalizers", "designer_beta", "inverse_exponent",
                        "plan_iterations", "log_max")
-        check_positive(self, "mcmc_steps", "difficulty_pool", allow_zero=True)
+        check_positive(self, "mcmc_steps", "difficulty_pool", "mcmc_warmup", allow_zero=True)
+        check_positive(self, "mcmc_chains", "mcmc_proposal_var", "mcmc_decay", "mcmc_thin", "entropy_bins")
+        for key, choices in (("inference", INFERENCES), ("entropy", ENTROPIES), ("mcmc_init", MCMC_INITS)):
+            if getattr(self, key) not in choices:
+                raise UsageError(f"config key {key!r} = {getattr(self, key)!r} must be one of {', '.join(choices)}")
         if self.unit and self.unit not in core.FEATURES:
             raise UsageError(f"config key 'unit' = {self.unit!r} must be empty or one of {', '.join(core.FEATURES)}")
 
@@ -78,6 +111,13 @@ class DesignConfig:
         if self.unit and self.unit not in names:
             raise UsageError(f"the weights must include the unit feature {self.unit!r} (config key 'unit')")
         return WeightSpace(names, self.log_max, self.unit or None)
+
+    def belief_options(self) -> dict:
+        """The `ParticleBelief` keywords these settings give."""
+        return {"mcmc_steps": self.mcmc_steps, "inference": self.inference,
+                "mcmc_chains": self.mcmc_chains, "mcmc_warmup": self.mcmc_warmup,
+                "mcmc_proposal_var": self.mcmc_proposal_var, "mcmc_decay": self.mcmc_decay,
+                "mcmc_thin": self.mcmc_thin, "mcmc_init": self.mcmc_init}
 
 
 def weights_tensor(weights: dict[str, float]) -> torch.Tensor:
@@ -129,7 +169,7 @@ class DesignState:
         """The prior over weights on `names`, before any design."""
         space = cfg.space(names)
         norm_full = space.full(space.sample_prior(cfg.normalizers, rng))
-        belief = ParticleBelief.from_prior(space, cfg.particles, rng, mcmc_steps=cfg.mcmc_steps)
+        belief = ParticleBelief.from_prior(space, cfg.particles, rng, **cfg.belief_options())
         return cls(cfg, space, belief, norm_full, cache or FeatureSumCache(cfg.planner()), mode)
 
     @classmethod
@@ -196,7 +236,8 @@ class DesignState:
         candidates = M_DEVEL.sample(self.cfg.candidates, rng)
         scores = scores_for(method, self.belief, candidates, self.norm_full, self.cache, rng,
                             self.mode, self.history.envs, self.cfg.model(),
-                            answers=self.history.envs.shape[0] + 1 if self.joint_draws else 1)
+                            answers=self.history.envs.shape[0] + 1 if self.joint_draws else 1,
+                            entropy_method=self.cfg.entropy, bins=self.cfg.entropy_bins)
         map_w = {n: float(v) for n, v in zip(self.space.names, self.belief.map())}
         if method == "difficulty" and self.cfg.difficulty_pool > 0:
             # rdb-cl: a random pick among the hardest environments of all of M_devel
