@@ -175,3 +175,15 @@ def test_experiment_end_to_end_with_mcmc_and_histogram(tmp_path, cli):
     assert code == 0, err
     art = load_artifact(tmp_path / "exp", kind="ird-experiment")
     assert len(art.load_csv("results.csv")) == 2 * 2  # modes x (initial + 1 proposal)
+
+
+def test_resume_record_is_unchanged_at_the_default_options():
+    """Runs cut short before these options existed still resume; a non-default one is recorded."""
+    import dataclasses
+
+    from hrirobust.ird.experiment import ExperimentConfig, _fingerprint
+
+    cfg = ExperimentConfig()
+    assert "inference" not in _fingerprint(cfg) and "entropy_bins" not in _fingerprint(cfg)
+    other = dataclasses.replace(cfg, design=DesignConfig(inference="mcmc"))
+    assert '"inference": "mcmc"' in _fingerprint(other)
