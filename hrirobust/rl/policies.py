@@ -33,27 +33,7 @@ from hrirobust.rl.running_stats import RunningMeanStd
 
 KIND = "policy"
 SCHEMA = 1
-
-
-def fast_tanh(x: torch.Tensor) -> torch.Tensor:
-    """tanh of `x`: numpy's SIMD kernel where `x` is a float32 CPU tensor autograd does not
-    track, else `torch.tanh`. Both are within an ulp of the exact tanh; torch 2.13's CPU kernel is
-    ~12x slower at PPO's sizes (174 vs 14 us on (2, 512, 64)). numpy's value of an element does not
-    depend on the array it sits in, so a policy acting alone, a stack of policies
-    (`ppo_fast.StackedActorCritic`, `humans.mixture`) and the closed-form update agree bit for bit."""
-    if x.dtype == torch.float32 and x.device.type == "cpu" and not (x.requires_grad and torch.is_grad_enabled()):
-        return torch.from_numpy(np.tanh(x.detach().numpy()))
-    return torch.tanh(x)
-
-
-class Tanh(nn.Tanh):
-    """`nn.Tanh` computed by `fast_tanh` (the same module otherwise: no parameters, same name)."""
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return fast_tanh(x)
-
-
-ACTIVATIONS = {"tanh": Tanh, "relu": nn.ReLU, "leaky_relu": nn.LeakyReLU}
+ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "leaky_relu": nn.LeakyReLU}
 LOG_2PI = math.log(2 * math.pi)
 
 
@@ -127,7 +107,7 @@ class Policy(nn.Module):
             self.actor_net = mlp(self.obs_dim, self.hidden, self.act_dim, ACTIVATIONS[activation])
             self.critic_net = mlp(self.obs_dim, self.hidden, 1, ACTIVATIONS[activation])
         _init_actor_critic(self.actor_net, self.critic_net)
-        self._act_fn = {"tanh": fast_tanh, "relu": torch.relu,
+        self._act_fn = {"tanh": torch.tanh, "relu": torch.relu,
                         "leaky_relu": torch.nn.functional.leaky_relu}[activation]
         """The activation as a function, for code that runs several policies as one (`humans.mixture`)."""
         if not self.discrete:

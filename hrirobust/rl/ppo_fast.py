@@ -210,9 +210,12 @@ class StackedActorCritic:
 
 
 def tanh_(z: torch.Tensor) -> torch.Tensor:
-    """tanh of `z` in place (returned): `policies.fast_tanh`'s numpy kernel where `z` is a
-    contiguous float32 CPU tensor outside autograd (the values the policy's own `Tanh` gives),
-    else `torch.tanh`. torch 2.13's CPU tanh was a third of a minibatch step."""
+    """tanh of `z` in place (returned), by numpy's SIMD tanh where `z` is a contiguous float32 CPU
+    tensor outside autograd, else `torch.tanh`. Both are within an ulp of the exact tanh, and
+    numpy's value of an element does not depend on the array it sits in (so K stacked members get
+    what one gets); torch 2.13's CPU kernel is ~12x slower at update sizes (174 vs 14 us on
+    (2, 512, 64) here), a third of a minibatch step. Acting keeps torch's kernel (`Policy`'s
+    `nn.Tanh`; `rl.population` computes its stacked acting the same way)."""
     if z.dtype == torch.float32 and z.device.type == "cpu" and z.is_contiguous() and not z.requires_grad:
         a = z.numpy()
         np.tanh(a, out=a)
