@@ -232,8 +232,8 @@ def cooptimize(cfg: CooptimizeConfig, out: str | Path) -> dict:
     """
     from hrirobust.core import progress
     from hrirobust.core.artifacts import write_artifact
+    from hrirobust.core.device import free_cores
     from hrirobust.core.executors import make_executor
-    from hrirobust.envs.physics import cpu_cores
 
     spec = read_spec(cfg.population, cfg.env, cfg.seed)
     check_member_envs(spec, cfg.population)
@@ -256,8 +256,8 @@ def cooptimize(cfg: CooptimizeConfig, out: str | Path) -> dict:
                 "config": conf, "env": spec["env"], "env_kwargs": {**spec["env_kwargs"], **base_kwargs},
                 "name": "base", "params": {}, "c_p": spec["base_env_kwargs"]["human_action_penalty"],
                 "seed": 0, "total_steps": cfg.base_steps,
-                # the base pair trains alone: its physics on every worker's core
-                "physics_threads": min(cfg.jobs, cpu_cores())}).result()
+                # the base pair trains alone: its physics on every worker's core that is free
+                "physics_threads": min(cfg.jobs, free_cores())}).result()
             task.advance(1)
             jobs = [{**j, "init": {"specs": base["specs"], "states": base["states"]}} for j in jobs]
         # members train in groups of `batch` (one batched process each); a member below min_success
