@@ -8,11 +8,14 @@ of simulated time (10 MuJoCo steps of 0.01 s for the MuJoCo tasks).
 For the MuJoCo tasks the vector env is set beside raw MuJoCo doing the same physics: the scene's
 XML model as authored (without the env's contact sensors), and for each of the vector env's steps
 the N states its batch stepped from (its own writes, such as parked food, included) and the
-controls it applied, stepped with nothing else: `substeps` MuJoCo steps per env step, by
-`mujoco.batch.Batch.step` on the same thread count ("raw", one C call per step), and by a Python
-loop of `mj_setState` + `mj_step` over N `MjData` ("raw_loop", one thread). Each is timed three
-times, alternating, and the best of each is kept. Vector env and raw run on one thread, then on one
-thread per CPU core (`physics_threads`).
+controls it applied, recorded in an untimed pass, stepped with nothing else: `substeps` MuJoCo
+steps per env step, by `mujoco.batch.Batch.step` on the same thread count ("raw", one C call per
+step), and by a Python loop of `mj_setState` + `mj_step` over N `MjData` ("raw_loop", one
+thread). The timed part replays the recorded episode REPEATS times (reset with the same seed; the
+replay is checked to end in the recorded state) in chunks of CHUNK steps, the sides taking turns
+chunk by chunk (the order flipped every repeat), so a burst of load from other processes hits
+both alike; each side's figure is its summed best time per chunk. Vector env and raw run on one
+thread, then on one thread per CPU core (`physics_threads`).
 """
 
 from __future__ import annotations
@@ -25,7 +28,10 @@ NAME = "envs"
 DESCRIPTION = "steps/s of each assistive task, single env vs vectorised vs raw MuJoCo (both agents acting)"
 TASKS = ("hrirobust/ItchScratching-v0", "hrirobust/Feeding-v0", "hrirobust/AssistiveReacher-v0")
 SHORT = {"ItchScratching": "itch", "Feeding": "feeding"}
-REPEATS = 3
+REPEATS = 7
+CHUNK = 1
+"""Vector env steps per timed chunk: the sides take turns step by step (a step, about a
+millisecond, mostly fits in one time slice of a busy machine), best of REPEATS per step."""
 
 
 def _single(env_id: str, steps: int, rng: np.random.Generator) -> float:
@@ -62,7 +68,7 @@ def _vector(env_id: str, num_envs: int, steps: int, rng: np.random.Generator, th
 
 def _vector_and_raw(env_id: str, num_envs: int, steps: int, rng: np.random.Generator, threads: int,
                     loop: bool) -> dict[str, float]:
-    """Best steps/s of the vector env and of raw MuJoCo doing its physics (module docstring)."""
+    """Steps/s of the vector env and of raw MuJoCo doing its physics, interleaved (module docstring)."""
     import mujoco  # here, not at module level: `hrirobust --help` lists benches without MuJoCo
     from mujoco.batch import Batch
 
@@ -70,53 +76,71 @@ def _vector_and_raw(env_id: str, num_envs: int, steps: int, rng: np.random.Gener
     from hrirobust.envs.assistive.core import ASSETS
 
     env = make_vec(env_id, num_envs, physics_threads=threads)
-    env.reset(seed=0)
     physics = env._stepper  # the batch the vector env steps
-    states: list[np.ndarray] = []
+    acts = [{k: rng.uniform(-1, 1, (num_envs, *s.shape)) for k, s in env.single_action_space.spaces.items()}
+            for _ in range(steps)]
+    # an untimed pass records what the batch steps from at each step (the env's state, its own
+    # writes such as parked food included) and the controls it applies
+    states, ctrls = [], np.zeros((steps, num_envs, env.model.nu))
     step = physics.step
 
-    def recording_step(ctrl, nstep):  # what the batch steps from: the env's state, food parked and all
+    def recording_step(ctrl, nstep):
         physics.flush()
         states.append(physics.batch.state.copy())
         step(ctrl, nstep)
 
     physics.step = recording_step
+    env.reset(seed=0)
+    for k, a in enumerate(acts):
+        env.step(a)
+        ctrls[k] = physics.view("ctrl")
+    physics.step = step
+    physics.flush()
+    final = physics.batch.state.copy()
+
     model = mujoco.MjModel.from_xml_path(str(ASSETS / env.scene))
     assert mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_INTEGRATION) == physics.batch.nstate
     raw = Batch(model, num_envs, nthread=threads)
     raw_ctrl = raw.bind("ctrl")
     datas = [mujoco.MjData(model) for _ in range(num_envs)]
-    n = num_envs * steps
-    best = {"vector": 0.0, "raw": 0.0, **({"raw_loop": 0.0} if loop else {})}
-    for _ in range(REPEATS):
-        acts = [{k: rng.uniform(-1, 1, (num_envs, *s.shape)) for k, s in env.single_action_space.spaces.items()}
-                for _ in range(steps)]
-        states.clear()
-        ctrls = np.zeros((steps, num_envs, model.nu))
-        t = time.perf_counter()
-        for k, a in enumerate(acts):
-            env.step(a)
-            ctrls[k] = physics.view("ctrl")
-        best["vector"] = max(best["vector"], n / (time.perf_counter() - t))
+    mj_step, set_state, full = mujoco.mj_step, mujoco.mj_setState, mujoco.mjtState.mjSTATE_INTEGRATION
+    substeps = env.substeps
 
-        t = time.perf_counter()
-        for s, c in zip(states, ctrls):
-            raw.state[:] = s
-            raw_ctrl[:] = c
-            raw.step(nstep=env.substeps)
-        best["raw"] = max(best["raw"], n / (time.perf_counter() - t))
+    def vector(ks):
+        for k in ks:
+            env.step(acts[k])
 
-        if loop:
-            mj_step, set_state = mujoco.mj_step, mujoco.mj_setState
-            t = time.perf_counter()
-            for s, c in zip(states, ctrls):
-                for d, si, ci in zip(datas, s, c):
-                    set_state(model, d, si, mujoco.mjtState.mjSTATE_INTEGRATION)
-                    d.ctrl[:] = ci
-                    mj_step(model, d, nstep=env.substeps)
-            best["raw_loop"] = max(best["raw_loop"], n / (time.perf_counter() - t))
+    def raw_batch(ks):
+        for k in ks:
+            raw.state[:] = states[k]
+            raw_ctrl[:] = ctrls[k]
+            raw.step(nstep=substeps)
+
+    def raw_loop(ks):
+        for k in ks:
+            for d, si, ci in zip(datas, states[k], ctrls[k]):
+                set_state(model, d, si, full)
+                d.ctrl[:] = ci
+                mj_step(model, d, nstep=substeps)
+
+    sides = {"vector": vector, "raw": raw_batch, **({"raw_loop": raw_loop} if loop else {})}
+    chunks = [range(i, min(i + CHUNK, steps)) for i in range(0, steps, CHUNK)]
+    best = {name: np.full(len(chunks), np.inf) for name in sides}
+    for r in range(REPEATS):
+        env.reset(seed=0)  # the same episode again: the vector env replays the recorded states
+        order = list(sides) if r % 2 == 0 else list(sides)[::-1]
+        for j, ks in enumerate(chunks):
+            for name in order:
+                t = time.perf_counter()
+                sides[name](ks)
+                best[name][j] = min(best[name][j], time.perf_counter() - t)
+        physics.flush()
+        if not np.array_equal(physics.batch.state, final):
+            raise RuntimeError(f"{env_id}: the vector env did not replay its recorded episode; raw would "
+                               "not be doing its physics")
     env.close()
-    return best
+    n = num_envs * steps
+    return {name: n / float(b.sum()) for name, b in best.items()}
 
 
 def run(quick: bool = False) -> dict:
@@ -136,7 +160,7 @@ def run(quick: bool = False) -> dict:
         if fast:
             vec = _vector(env_id, num_envs, n_vec, rng)
         else:
-            per = 10 if quick else 40  # steps per timing; 3 x 40 stays within one 200-step episode
+            per = 60 if quick else 150  # steps per repeat, within one 200-step episode (no autoreset)
             one = _vector_and_raw(env_id, num_envs, per, rng, 1, loop=True)
             many = _vector_and_raw(env_id, num_envs, per, rng, cores, loop=False)
             vec, short = one["vector"], SHORT[name]

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import operator
 import os
+from collections.abc import Mapping
 from typing import NamedTuple
 
 import mujoco
@@ -89,6 +90,7 @@ class BatchStepper:
             if self._sensors_once:
                 self._flags = self._batch.expand("opt.disableflags")
                 self._flags_on = self._flags.copy()
+                self._flags_off = self._flags_on | _NO_SENSORS
         return self._batch
 
     def view(self, name: str) -> np.ndarray:
@@ -162,7 +164,7 @@ class BatchStepper:
         self.view("ctrl")[:] = ctrl
         nstep = int(nstep)
         if self._sensors_once and nstep > 1:
-            self._flags[:] = self._flags_on | _NO_SENSORS
+            self._flags[:] = self._flags_off
             self.batch.step(nstep=nstep - 1)
             self._flags[:] = self._flags_on
             nstep = 1
@@ -223,6 +225,42 @@ class Contacts(NamedTuple):
     """(N, W) bool: the slot holds a contact."""
     total: np.ndarray
     """(N,) sum of the normal forces."""
+
+
+class ContactReading(Mapping):
+    """`ContactSensors.read`'s result: a mapping {pair name: Contacts}, each made (and kept) when
+    first asked for, so a task pays only for what it reads; `totals` are every pair's summed
+    forces at once and `valid(name)` one pair's filled slots."""
+
+    def __init__(self, lay: dict, force: np.ndarray, pos: np.ndarray, slot: np.ndarray,
+                 valid: np.ndarray | None, found: np.ndarray):
+        self._lay, self._force, self._pos, self._slot, self._found = lay, force, pos, slot, found
+        self._valid = valid  # (N, P, W) once known (always after an overflow)
+        self._made: dict[str, Contacts] = {}
+        self._count: np.ndarray | None = None
+        self.totals = np.add.reduce(force, 2)
+        """(N, P) sum of the normal forces of each pair (`ContactSensors.index`)."""
+
+    def valid(self, name: str) -> np.ndarray:
+        """(N, W) bool: pair `name`'s slots that hold a contact."""
+        i = self._lay["index"][name]
+        return self._slot[:, i] > 0 if self._valid is None else self._valid[:, i]
+
+    def __getitem__(self, name: str) -> Contacts:
+        got = self._made.get(name)
+        if got is None:
+            i = self._lay["index"][name]  # KeyError for an unknown pair, as a dict
+            if self._count is None:
+                self._count = (self._found @ self._lay["per_pair"]).astype(np.int64)
+            got = self._made[name] = Contacts(self._count[:, i], self._force[:, i], self._pos[:, i],
+                                              self.valid(name), self.totals[:, i])
+        return got
+
+    def __iter__(self):
+        return iter(self._lay["index"])
+
+    def __len__(self) -> int:
+        return len(self._lay["index"])
 
 
 _SENSOR_DATA = 1 | 2 | 16  # found, force, pos: 7 numbers per slot
@@ -309,28 +347,38 @@ class ContactSensors:
         # a slot is found (the match count in a filled slot, else 0), force (3), pos (3)
         force = np.where(pad, zero, base + 1)  # (P, W)
         pos = np.where(pad[..., None], zero, base[..., None] + np.arange(4, 7))  # (P, W, 3)
-        return {"model": m, "sensors": sensors, "slot": base, "force": force, "pos": pos,
-                "found": np.array([s[1] for s in sensors]), "limit": np.array([s[2] for s in sensors]),
+        found = np.array([s[1] for s in sensors])
+        # one gather reads all of them: [force (P W) | pos (P W 3) | slot (P W) | found (S)]
+        gather = np.concatenate([force.ravel(), pos.ravel(), base.ravel(), found])
+        pw = base.size
+        return {"model": m, "sensors": sensors, "gather": gather, "shape": base.shape,
+                "cuts": (pw, 4 * pw, 5 * pw), "limit": np.array([s[2] for s in sensors]),
                 "per_pair": np.eye(len(slots))[[s[0] for s in sensors]],  # (S, P)
-                "buf": np.zeros((n, zero + 1))}
+                "index": {name: i for i, name in enumerate(self.pairs)}, "buf": np.zeros((n, zero + 1))}
 
-    def read(self, stepper: BatchStepper) -> dict[str, Contacts]:
+    def index(self, name: str) -> int:
+        """The column of pair `name` in `ContactReading.totals`."""
+        return list(self.pairs).index(name)
+
+    def read(self, stepper: BatchStepper) -> ContactReading:
+        """Every pair's contacts after the last step: {name: Contacts}, made when asked for."""
         m, n = stepper.model, stepper.num_envs
         lay = self._layout
         if lay is None or lay["model"] is not m or lay["buf"].shape[0] != n:
             lay = self._layout = self._build(m, n)
         buf = lay["buf"]
         buf[:, :-1] = stepper.view("sensordata")  # and a 0 for the empty slots to read
-        force, pos = buf[:, lay["force"]], buf[:, lay["pos"]]  # (N, P, W), (N, P, W, 3)
-        valid = buf[:, lay["slot"]] > 0
-        found = buf[:, lay["found"]]  # (N, S): contacts per sensor
+        g = buf.take(lay["gather"], axis=1)
+        a, b, c = lay["cuts"]
+        p, w = lay["shape"]
+        force, pos = g[:, :a].reshape(n, p, w), g[:, a:b].reshape(n, p, w, 3)  # (N, P, W), (N, P, W, 3)
+        slot = g[:, b:c].reshape(n, p, w)  # > 0 where the slot holds a contact
+        found = g[:, c:]  # (N, S): contacts per sensor
         over = found > lay["limit"]
-        if over.any():
-            force, pos, valid = self._overflow(stepper, lay, over, force, pos, valid)
-        total = force.sum(2)
-        count = (found @ lay["per_pair"]).astype(np.int64)
-        force, pos, valid = force.transpose(1, 0, 2), pos.transpose(1, 0, 2, 3), valid.transpose(1, 0, 2)
-        return {name: Contacts(count[:, p], force[p], pos[p], valid[p], total[:, p]) for p, name in enumerate(self.pairs)}
+        valid = None
+        if np.count_nonzero(over):
+            force, pos, valid = self._overflow(stepper, lay, over, force, pos, slot > 0)
+        return ContactReading(lay, force, pos, slot, valid, found)
 
     def _overflow(self, stepper, lay, over, force, pos, valid):
         """Widen the slots and fill the envs whose sensors overflowed from their `MjData`."""

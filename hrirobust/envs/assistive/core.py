@@ -78,6 +78,43 @@ class StepOut:
     extra: dict[str, np.ndarray]
     """Other per-step info: counts, forces, distances, ... (hidden parameters come from
     `hidden_params()`)."""
+    reward: np.ndarray | None = None
+    """(N,) the sum of the terms where the task computed it, bit for bit `sum_terms`'s (the terms
+    as the rows of one (terms, N) array `t` in `reward_terms` order: `np.add.reduce(t, 0)`),
+    else None and the base class adds them."""
+
+
+def clip_unit(a: np.ndarray) -> np.ndarray:
+    """A new array of `a` clipped to [-1, 1]: `np.clip(a, -1, 1)`'s values with two ufunc calls
+    (np.clip's Python layer costs more than the clipping at these sizes)."""
+    out = np.minimum(a, 1.0)
+    return np.maximum(out, -1.0, out=out)
+
+
+def sum_terms(terms: dict[str, np.ndarray], names: tuple[str, ...]) -> np.ndarray:
+    """`np.sum([terms[k] for k in names], axis=0)` of (N,) float terms, bit for bit, without
+    stacking them first: for N > 1 numpy adds the rows in order, as here; for N = 1 it sums the
+    one column pairwise, so that case (the single envs) stays with np.sum."""
+    if len(names) < 2 or len(terms[names[0]]) == 1:
+        return np.sum([terms[k] for k in names], axis=0)
+    total = terms[names[0]] + terms[names[1]]
+    for k in names[2:]:
+        total += terms[k]
+    return total
+
+
+def norm_rows(x: np.ndarray, axis: int = -1, out: np.ndarray | None = None) -> np.ndarray:
+    """`np.linalg.norm(x, axis=axis)` of a real array, the same computation without its checks."""
+    return np.sqrt(np.add.reduce(x * x, axis=axis), out=out)
+
+
+def span(idx: np.ndarray) -> slice | np.ndarray:
+    """A slice for indices that are a contiguous increasing run (basic indexing, cheaper than
+    a gather), else the indices."""
+    idx = np.asarray(idx)
+    if idx.ndim == 1 and len(idx) and np.array_equal(idx, np.arange(idx[0], idx[0] + len(idx))):
+        return slice(int(idx[0]), int(idx[0]) + len(idx))
+    return idx
 
 
 class TwoAgentVecEnv(gym.vector.VectorEnv):
@@ -156,25 +193,27 @@ class TwoAgentVecEnv(gym.vector.VectorEnv):
         return {k: v.copy() for k, v in self._obs.items()}, self.hidden_params()
 
     def step(self, actions):
-        a_r = np.clip(np.asarray(actions["robot"], dtype=np.float64).reshape(self.num_envs, -1), -1.0, 1.0)
-        a_h = np.clip(np.asarray(actions["human"], dtype=np.float64).reshape(self.num_envs, -1), -1.0, 1.0)
+        n = self.num_envs
+        a_r = clip_unit(np.asarray(actions["robot"], dtype=np.float64).reshape(n, -1))
+        a_h = clip_unit(np.asarray(actions["human"], dtype=np.float64).reshape(n, -1))
         out = self._advance(a_r, a_h)
-        reward = np.sum([out.terms[k] for k in self.reward_terms], axis=0)
+        reward = sum_terms(out.terms, self.reward_terms) if out.reward is None else out.reward
         self._elapsed += 1
-        terminated = np.zeros(self.num_envs, dtype=bool)
+        terminated = np.zeros(n, dtype=bool)
         truncated = self._elapsed >= self.max_episode_steps
         info = {"reward_terms": out.terms, "features": out.features, "success": out.success, **out.extra,
                 **self.hidden_params()}
+        # `_observe` returns new arrays and nothing keeps them: the caller gets them without copies
         obs = out.obs
-        if truncated.any() and self.autoreset:
-            info["final_obs"] = {k: v.copy() for k, v in obs.items()}
+        if self.autoreset and np.count_nonzero(truncated):
+            info["final_obs"] = obs
             rows = np.flatnonzero(truncated)
             self._reset_rows(rows)
             self._elapsed[rows] = 0
             obs = self._observe()
             info["reset_params"] = self.hidden_params()
         self._obs = obs
-        return {k: v.copy() for k, v in obs.items()}, reward, terminated, truncated, info
+        return dict(obs), reward, terminated, truncated, info
 
     def render(self):
         return self.render_frame(0)
@@ -245,6 +284,14 @@ def _scalar(x):
     return x.item() if x.ndim == 0 else x
 
 
+def _set_targets(c: np.ndarray, act, q: np.ndarray, a: np.ndarray) -> None:
+    """c[:, act] = q + ACTION_SCALE * a, in place where `act` is a slice."""
+    if isinstance(act, slice):
+        np.add(q, ACTION_SCALE * a, out=c[:, act])
+    else:
+        c[:, act] = q + ACTION_SCALE * a
+
+
 class MujocoTask(TwoAgentVecEnv):
     """N `MjData` of one scene; servo targets of the robot's and the human's joints set from their
     measured angles each step (see the module docstring)."""
@@ -272,6 +319,9 @@ class MujocoTask(TwoAgentVecEnv):
         self.h_qadr = np.array([m.joint(n).qposadr[0] for n in self.human_joints])
         self.r_act = np.array([joint_act[a] for a in self.r_qadr])
         self.h_act = np.array([joint_act[a] for a in self.h_qadr])
+        # the same indices as slices where they are runs, for the per-step reads and writes
+        self._r_q, self._h_q, self._r_act, self._h_act = (span(i) for i in (self.r_qadr, self.h_qadr,
+                                                                            self.r_act, self.h_act))
         self.ctrl_lo, self.ctrl_hi = m.actuator_ctrlrange.T.copy()
         self.ctrl = np.zeros((int(num_envs), m.nu))  # (N, nu) servo targets
         bodies = lambda names: np.array([m.body(n).id for n in names])  # noqa: E731
@@ -310,10 +360,11 @@ class MujocoTask(TwoAgentVecEnv):
         c = self.ctrl
         q = self._stepper.qpos  # (N, nq) measured, from the batch
         if "robot" not in self.static_agents:
-            c[:, self.r_act] = q[:, self.r_qadr] + ACTION_SCALE * a_robot
+            _set_targets(c, self._r_act, q[:, self._r_q], a_robot)
         if len(self.h_act) and "human" not in self.static_agents:
-            c[:, self.h_act] = q[:, self.h_qadr] + ACTION_SCALE * a_human
-        np.clip(c, self.ctrl_lo, self.ctrl_hi, out=c)
+            _set_targets(c, self._h_act, q[:, self._h_q], a_human)
+        np.maximum(c, self.ctrl_lo, out=c)  # np.clip(c, lo, hi) with lo <= hi
+        np.minimum(c, self.ctrl_hi, out=c)
         self._stepper.step(c, self.substeps)
 
     def contact_forces(self, d: mujoco.MjData, group_a: np.ndarray, group_b: np.ndarray):

@@ -84,7 +84,7 @@ class FeedingVecEnv(MujocoTask):
     feature_tags = tuple(t for _, t in FEATURES)
     reward_terms = REWARD_TERMS
     force_keys = ("force_on_human", "spoon_force")
-    contact_pairs = {
+    contact_pairs = {  # in this order: `_advance` reads the first two totals by position
         "robot_human": ("subtree:robot_base", "subtree:torso"),
         "spoon_human": ("body:tool", "subtree:torso"),
         "food_human": (tuple(f"body:food{k}" for k in range(N_FOOD)), "subtree:torso", 1),  # slot k: food k
@@ -167,8 +167,8 @@ class FeedingVecEnv(MujocoTask):
         delivered = active & (d_mouth < MOUTH_RADIUS)
         spilled = active & ~delivered & (d_spoon > SPILL_DISTANCE)
         c = self.contact_sensors.read(self._stepper)  # contact sensors of all envs, no loop over envs
-        self.force_on_human, self.spoon_force = c["robot_human"].total, c["spoon_human"].total
-        touching = c["food_human"].valid[:, :N_FOOD]  # (N, 8): food k touches the person
+        self.force_on_human, self.spoon_force = c.totals[:, 0], c.totals[:, 1]  # contact_pairs order
+        touching = c.valid("food_human")[:, :N_FOOD]  # (N, 8): food k touches the person
         hit_now = active & ~delivered & ~self.hit & touching
         self.hit |= hit_now
         speed = np.linalg.norm(self.food_vel, axis=2)

@@ -63,7 +63,9 @@ from hrirobust.envs.assistive.core import (
     MujocoTask,
     StepOut,
     TwoAgentEnv,
+    norm_rows,
     resolve_weights,
+    span,
 )
 
 UPPER_LEN, UPPER_R = 0.279, 0.043
@@ -140,7 +142,7 @@ class ItchScratchingVecEnv(MujocoTask):
     reward_terms = REWARD_TERMS
     contact_obs = {"robot": (-1,), "human": (-2, -1)}
     force_keys = ("tool_force", "force_at_target", "force_on_human", "force_nonarm")
-    contact_pairs = {
+    contact_pairs = {  # in this order: `_contacts` reads the first three totals by position
         "tool": ("body:tool", None),
         "robot_human": ("subtree:robot_base", "subtree:torso"),
         # the person but for the arms (geom_is_nonarm): head and neck, trunk and legs
@@ -173,6 +175,9 @@ class ItchScratchingVecEnv(MujocoTask):
         self.fixed_itch = None if itch_s is None else (float(itch_s), float(itch_theta))
         self.c_p = float(human_action_penalty)
         self.weights = resolve_weights(reward_weights, WEIGHTS, PRESETS)
+        w = self.weights
+        self._signed_weights = np.array([-w["distance"], -w["action"], w["scratch"], -w["velocity"],
+                                         -w["force_nontarget"], -w["high_force"], -w["contact_nonarm"], 1.0])[:, None]
         self.robot_observes_target = bool(robot_observes_target)
         self.success_scratches = int(success_scratches)
         self.robot_noise, self.human_noise = float(robot_noise), float(human_noise)
@@ -187,9 +192,12 @@ class ItchScratchingVecEnv(MujocoTask):
         arms |= np.isin(np.arange(m.ngeom), [m.geom(g).id for g in ("upper_arm_left", "forearm_left")])
         self.geom_is_nonarm = self.geom_is_human & ~arms
         self.sites = np.array([m.site(s).id for s in ("right_shoulder", "right_elbow", "right_wrist")])
+        self._sites = span(self.sites)
+        self._rows_nbody = np.arange(n) * m.nbody  # row offsets into the (N * nbody, ...) body fields
         self.itch_s, self.itch_theta = np.zeros(n), np.zeros(n)
         self.c_p_rows = np.full(n, self.c_p)
         self.itch_limb, self.itch_pt = np.zeros(n, dtype=np.int64), np.zeros((n, 3))
+        self._limb_rows = self._rows_nbody + self.limb_bodies[self.itch_limb]
         self.last_scratch = np.full((n, 3), np.nan)  # limb-frame point of the last scored scratch
         self.scratches = np.zeros(n, dtype=np.int64)
         self.prev_tool = np.zeros((n, 3))
@@ -224,6 +232,7 @@ class ItchScratchingVecEnv(MujocoTask):
         self.c_p_rows[rows] = per_row.get("human_action_penalty", self.c_p)
         self.itch_s[rows], self.itch_theta[rows] = s, theta
         self.itch_limb[rows], self.itch_pt[rows] = itch_local(s, theta)
+        self._limb_rows = self._rows_nbody + self.limb_bodies[self.itch_limb]
         self.last_scratch[rows] = np.nan
         self.scratches[rows] = 0
         self.prev_force[rows] = 0.0
@@ -237,24 +246,27 @@ class ItchScratchingVecEnv(MujocoTask):
     def _read_state(self) -> None:
         """Batched copies of what observations, rewards and features need."""
         physics = self._stepper
-        physics.sync()  # envs changed through datas[i] (resets, place_tool)
+        physics.sync()  # envs changed through datas[i] (resets, place_tool): written back
         site_xpos = physics.view("site_xpos")
-        self.qpos = physics.qpos.copy()
+        self.qpos = q = physics.view("qpos").copy()
+        self._q_robot, self._q_human = q[:, self._r_q], q[:, self._h_q]
         self.tool_pos = site_xpos[:, self.tool_site].copy()
         self.tool_quat = physics.view("xquat")[:, self.tool_body].copy()
-        self.joints = site_xpos[:, self.sites]  # (N, 3, 3)
-        rows, limb = np.arange(self.num_envs), self.limb_bodies[self.itch_limb]
-        self.limb_pos = physics.view("xpos")[rows, limb]
-        self.limb_mat = physics.view("xmat")[rows, limb].reshape(-1, 3, 3)
+        self.joints = site_xpos[:, self._sites].copy()  # (N, 3, 3)
+        self._joints9 = self.joints.reshape(-1, 9)
+        limb = self._limb_rows  # each row's itchy limb in the (N * nbody, ...) body fields
+        self.limb_pos = physics.view("xpos").reshape(-1, 3).take(limb, axis=0)
+        self.limb_mat = physics.view("xmat").reshape(-1, 9).take(limb, axis=0).reshape(-1, 3, 3)
         self.target = self.limb_pos + np.einsum("nij,nj->ni", self.limb_mat, self.itch_pt)
+        self._diff = self.tool_pos - self.target
 
     def _observe(self) -> dict[str, np.ndarray]:
-        diff = self.tool_pos - self.target
+        diff, j9 = self._diff, self._joints9
         parts = [self.tool_pos, self.tool_quat]
         if self.robot_observes_target:
             parts += [diff, self.target]
-        parts += [self.qpos[:, self.r_qadr], self.joints.reshape(-1, 9), self.tool_force[:, None]]
-        human = [self.tool_pos, self.tool_quat, diff, self.target, self.qpos[:, self.h_qadr], self.joints.reshape(-1, 9),
+        parts += [self._q_robot, j9, self.tool_force[:, None]]
+        human = [self.tool_pos, self.tool_quat, diff, self.target, self._q_human, j9,
                  self.force_on_human[:, None], self.force_at_target[:, None]]
         return {"robot": np.concatenate(parts, 1), "human": np.concatenate(human, 1)}
 
@@ -266,55 +278,61 @@ class ItchScratchingVecEnv(MujocoTask):
         """Per env: tool force, robot force on the human (anywhere, and off the arms), tool force at
         the target; returns scratched (N,)."""
         c = self.contact_sensors.read(self._stepper)  # contact sensors of all envs, no loop over envs
-        self.tool_force, self.force_on_human = c["tool"].total, c["robot_human"].total
-        self.force_nonarm = c["robot_nonarm"].total
-        _, f_arm, pos, valid, _ = c["tool_arm"]  # (N, slots), (N, slots, 3), (N, slots)
-        if not valid.any():  # the tool touches no arm
+        totals = c.totals  # (N, pairs) in contact_pairs order
+        self.tool_force, self.force_on_human, self.force_nonarm = totals[:, 0], totals[:, 1], totals[:, 2]
+        if not np.count_nonzero(c.valid("tool_arm")):  # the tool touches no arm
             self.force_at_target = np.zeros(self.num_envs)
             return np.zeros(self.num_envs, dtype=bool)
-        near = valid & (np.linalg.norm(pos - self.target[:, None], axis=2) < SCRATCH_RADIUS)
+        _, f_arm, pos, valid, _ = c["tool_arm"]  # (N, slots), (N, slots, 3), (N, slots)
+        near = valid & (norm_rows(pos - self.target[:, None], axis=2) < SCRATCH_RADIUS)
         self.force_at_target = f_at = (f_arm * near).sum(1)
         hit = near.any(1)
         w = (f_arm + 1e-9) * near  # force-weighted contact point near the itch
         p = (pos * w[:, :, None]).sum(1) / np.where(hit, w.sum(1), 1.0)[:, None]
         local = np.einsum("nji,nj->ni", self.limb_mat, p - self.limb_pos)  # in the limb's frame
         last = self.last_scratch
-        moved = np.isnan(last[:, 0]) | (np.linalg.norm(local - last, axis=1) > SCRATCH_MOVE)
+        moved = np.isnan(last[:, 0]) | (norm_rows(local - last, axis=1) > SCRATCH_MOVE)
         scratched = hit & moved & (f_at < FORCE_LIMIT)
         self.last_scratch[scratched] = local[scratched]
         return scratched
 
     def _advance(self, a_robot: np.ndarray, a_human: np.ndarray) -> StepOut:
-        prev_tool, prev_force = self.prev_tool.copy(), self.tool_force.copy()
+        # the arrays of the last step: each step makes new ones (resets write the new rows of
+        # the new ones, after this step)
+        prev_tool, prev_force = self.prev_tool, self.tool_force
         self._apply_and_step(a_robot, a_human)
         self._read_state()
         scratched = self._contacts()
         self.scratches += scratched
-        diff = self.tool_pos - self.target
-        vel = np.linalg.norm(self.tool_pos - prev_tool, axis=1) / CONTROL_DT
-        f_t, w = self.force_at_target, self.weights
-        dist = np.linalg.norm(diff, axis=1)
-        terms = {
-            "reward_distance": -w["distance"] * dist,
-            "reward_action": -w["action"] * np.linalg.norm(a_robot, axis=1),
-            "reward_scratch": w["scratch"] * scratched,
-            "reward_velocity": -w["velocity"] * vel,
-            "reward_force_nontarget": -w["force_nontarget"] * np.maximum(self.force_on_human - f_t, 0.0),
-            "reward_high_force": -w["high_force"] * f_t * (f_t >= FORCE_LIMIT),
-            "reward_contact_nonarm": -w["contact_nonarm"] * self.force_nonarm,
-            "reward_human_action": -self.c_p_rows * np.square(a_human).sum(1),
-        }
+        diff, tool_pos = self._diff, self.tool_pos
+        f_t, f_h, f_tool, f_nonarm = self.force_at_target, self.force_on_human, self.tool_force, self.force_nonarm
+        # the reward terms as the rows of one (terms, N) array, in REWARD_TERMS order: raw values
+        # times their weights, each term the very operations of -w * value (the rows are the
+        # stacked arrays `np.sum(..., axis=0)` would add, so the reward is its sum bit for bit)
+        x = np.empty((len(REWARD_TERMS), self.num_envs))
+        dist = norm_rows(diff, out=x[0])
+        norm_rows(a_robot, out=x[1])
+        x[2] = scratched
+        np.divide(norm_rows(tool_pos - prev_tool), CONTROL_DT, out=x[3])  # velocity
+        np.maximum(f_h - f_t, 0.0, out=x[4])
+        x[5], x[6] = f_t, f_nonarm
+        np.add.reduce(np.square(a_human), 1, out=x[7])
+        t = x * self._signed_weights  # (terms, 1): -w, but +w for the scratch bonus
+        t[5] *= f_t >= FORCE_LIMIT
+        np.multiply(-self.c_p_rows, x[7], out=t[7])
+        terms = dict(zip(REWARD_TERMS, t))
         features = np.concatenate([
-            self.tool_pos, diff, self.tool_force[:, None], a_robot, prev_tool, self.force_on_human[:, None],
-            prev_force[:, None], self.tool_quat, self.target, self.qpos[:, self.r_qadr], self.joints.reshape(-1, 9),
-            scratched[:, None].astype(float), f_t[:, None], self.force_nonarm[:, None]], 1).astype(np.float32)
-        self.prev_tool = self.tool_pos.copy()
+            tool_pos, diff, f_tool[:, None], a_robot, prev_tool, f_h[:, None], prev_force[:, None], self.tool_quat,
+            self.target, self._q_robot, self._joints9, scratched[:, None], f_t[:, None], f_nonarm[:, None]],
+            1, dtype=np.float32)
+        self.prev_tool = tool_pos.copy()
         extra = {
-            "scratched": scratched, "scratches": self.scratches.copy(), "tool_force": self.tool_force.copy(),
-            "force_at_target": f_t.copy(), "force_on_human": self.force_on_human.copy(),
-            "force_nonarm": self.force_nonarm.copy(), "distance": dist,
+            "scratched": scratched, "scratches": self.scratches.copy(), "tool_force": f_tool.copy(),
+            "force_at_target": f_t.copy(), "force_on_human": f_h.copy(), "force_nonarm": f_nonarm.copy(),
+            "distance": dist,
         }
-        return StepOut(self._observe(), terms, features, self.scratches >= self.success_scratches, extra)
+        return StepOut(self._observe(), terms, features, self.scratches >= self.success_scratches, extra,
+                       reward=np.add.reduce(t, 0))
 
 
 class ItchScratchingEnv(TwoAgentEnv):
