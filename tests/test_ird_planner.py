@@ -86,3 +86,11 @@ def test_hand_written_adjoint_gradient_equals_autograd(rng):
     u = torch.tensor(rng.uniform(-0.4, 0.5, (10, 2, 32)))
     ours, ref = _adjoint_grad(u, s0, w), autograd_grad(u, s0, w)
     assert torch.allclose(ours, ref, rtol=1e-5, atol=1e-5)
+
+
+def test_planning_flushes_denormals_only_while_it_plans(rng):
+    w, e = _problems(2, rng)
+    tiny = torch.tensor([1e-38])
+    assert float(tiny / 10) > 0  # denormals on before
+    plan_batch(w, e, FAST)
+    assert float(tiny / 10) > 0  # and after: the planner switched flushing off again

@@ -16,10 +16,16 @@ over (batch,) vectors (`_adjoint_grad`; a test checks it against autograd throug
 pointwise program, which `torch.compile` (inductor) turns into one vectorised loop, faster to
 run and to compile than the autograd version (docs/BENCHMARKS.md has the figures). Eager torch
 runs it when HRIROBUST_NO_COMPILE=1 or compiling fails.
+
+Planning flushes denormal floats to zero in the planning thread (`_flushing_denormals`): the
+optimisation makes many, each costing about a hundred normal operations, and flushing them
+changes nothing above 1.2e-38 (on 4,000 problems: controls and states bit-identical, features
+within 3e-37).
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import math
@@ -186,8 +192,31 @@ def _iteration_fn(batch: int, cfg: PlannerConfig):
         # only the batch dimension is symbolic (marked in _optimise): with dynamic=True, a
         # batch equal to another dimension (2 controls, 6 features, ...) would be unified
         # with it by duck sizing and force a recompile at the next batch size
-        _compiled = torch.compile(_adam_iteration, fullgraph=True)
+        # one thread: the iteration's loops are written single-threaded whatever the first
+        # batch (inductor would share them among torch's threads when the first call's batch
+        # is large, and not when it is small, as in the bench's warm-up); on the shared 2-core
+        # machine the threads' barriers (about 17 an iteration) cost more than they save
+        _compiled = torch.compile(_adam_iteration, fullgraph=True, options={"cpp.threads": 1})
     return _compiled
+
+
+@contextlib.contextmanager
+def _flushing_denormals():
+    """Flush denormal floats (magnitudes below 1.2e-38) to zero in this thread, then stop.
+
+    The optimisation makes many: far cars' and cones' Gaussian bumps underflow through the
+    denormal range, and Adam's second moments of near-zero gradients (g * g) live there. Each
+    denormal operation costs the CPU about a hundred times a normal one, and flushing them
+    changes no value by more than 1.2e-38. (torch.set_flush_denormal sets the calling
+    thread's flags, which the single-threaded compiled iteration runs on; the setting has no
+    getter, so it is switched off afterwards.)"""
+    if not torch.set_flush_denormal(True):  # the CPU cannot: nothing to restore
+        yield
+        return
+    try:
+        yield
+    finally:
+        torch.set_flush_denormal(False)
 
 
 def _optimise(u, s0, w, cfg: PlannerConfig, fn):
@@ -213,6 +242,7 @@ def _optimise(u, s0, w, cfg: PlannerConfig, fn):
 
 
 @torch.no_grad()
+@_flushing_denormals()
 def _plan_chunk(weights: torch.Tensor, envs: torch.Tensor, cfg: PlannerConfig) -> Plan:
     b = envs.shape[0]
     fn = _iteration_fn(b, cfg)
