@@ -17,12 +17,16 @@ Every side runs in the dtype its verb uses by default (`--dtype auto`): (a) and 
 cos-generate's, the baseline `model.generate` on the same model object; (c) and (d) in the
 scoring verbs' float32.
 
-Each pair is timed alternately and the best of a few rounds is kept (2 for (a) and (b), 3 for
-the grids; (b) once with --quick), so a burst of load from other processes hits both sides.
+Each pair is timed in interleaved rounds, one side then the other, the order flipped every
+round, and each side's best time is kept, so a burst of load from other processes hits both
+sides alike and a side is timed at least once outside it: ROUNDS_A rounds for (a)
+(ROUNDS_A_QUICK with --quick; `ratio_vs_vanilla_median_round` is the median of the rounds' own
+ratios, for the spread), 2 for (b) and (d), 3 for the grids of (c).
 """
 
 from __future__ import annotations
 
+import statistics
 import time
 
 NAME = "cos"
@@ -33,6 +37,8 @@ DESCRIPTION = ("CoS generation vs model.generate, 8 lambdas batched vs 8 calls, 
 CONTEXT = "I enjoy comedy movies."
 PROMPT = "Tell me about the movie Blade Runner 2049."
 LAMBDAS8 = [-1.0, -0.5, 0.0, 0.5, 1.0, 1.5, 2.0, 3.0]
+ROUNDS_A, ROUNDS_A_QUICK = 4, 6
+"""Interleaved rounds of (a): 64 new tokens take about 3 s on the quiet machine, 16 (--quick) 1 s."""
 
 
 def _timed(fn):
@@ -78,30 +84,41 @@ def run(quick: bool = False) -> dict:
         cos([1.0])[0]
         vanilla()
 
-    # (a) one lambda against model.generate, alternating, best of two
+    # (a) one lambda against model.generate: interleaved rounds, each side's best time; the
+    # order flips every round (vanilla, cos | cos, vanilla | ...), so neither side always runs
+    # first or always follows the other
     t_van, t_cos, text_tokens = [], [], None
-    for _ in range(2):
-        dt, _ = _timed(vanilla)
-        t_van.append(dt)
-        dt, g = _timed(lambda: cos([1.0]))
-        t_cos.append(dt)
-        text_tokens = g[0].tokens
+    for r in range(ROUNDS_A_QUICK if quick else ROUNDS_A):
+        for side in (("vanilla", "cos") if r % 2 == 0 else ("cos", "vanilla")):
+            if side == "vanilla":
+                t_van.append(_timed(vanilla)[0])
+            else:
+                dt, g = _timed(lambda: cos([1.0]))
+                t_cos.append(dt)
+                text_tokens = g[0].tokens
     tok_s_van, tok_s_cos = n_new / min(t_van), n_new / min(t_cos)
+    round_ratios = [v / c for v, c in zip(t_van, t_cos)]  # each round's own, the two back to back
 
-    # (b) 8 lambdas in one call against 8 calls, alternating, best of `rounds`
-    rounds = 1 if quick else 2
+    # (b) 8 lambdas in one call against 8 calls, alternating (order flipped), best of `rounds`
+    rounds = 2
     t_batch8, t_calls8 = float("inf"), float("inf")
-    for _ in range(rounds):
-        t_batch8 = min(t_batch8, _timed(lambda: cos(LAMBDAS8))[0])
-        t_calls8 = min(t_calls8, _timed(lambda: [cos([lam]) for lam in LAMBDAS8])[0])
+    for r in range(rounds):
+        for side in (("batch", "calls") if r % 2 == 0 else ("calls", "batch")):
+            if side == "batch":
+                t_batch8 = min(t_batch8, _timed(lambda: cos(LAMBDAS8))[0])
+            else:
+                t_calls8 = min(t_calls8, _timed(lambda: [cos([lam]) for lam in LAMBDAS8])[0])
     f32 = {}
     if lm.dtype != "float32":  # the same comparison in float32, for reference
         m32 = score_lm.model
         cos([1.0], m32)  # warm-up
         tb, tc = float("inf"), float("inf")
-        for _ in range(rounds):
-            tb = min(tb, _timed(lambda: cos(LAMBDAS8, m32))[0])
-            tc = min(tc, _timed(lambda: [cos([lam], m32) for lam in LAMBDAS8])[0])
+        for r in range(rounds):
+            for side in (("batch", "calls") if r % 2 == 0 else ("calls", "batch")):
+                if side == "batch":
+                    tb = min(tb, _timed(lambda: cos(LAMBDAS8, m32))[0])
+                else:
+                    tc = min(tc, _timed(lambda: [cos([lam], m32) for lam in LAMBDAS8])[0])
         f32 = {"batch8_s_float32": round(tb, 3), "calls8_s_float32": round(tc, 3),
                "batch8_speedup_float32": round(tc / tb, 2)}
 
@@ -142,7 +159,7 @@ def run(quick: bool = False) -> dict:
     mcq_lams = [0.0, 1.0, 2.0, 3.0]
     score_questions(score_lm, mcq_style, questions[:2], mcq_lams, DEFAULT_EQUALIZING)  # warm-up
     t_rows, t_shared = float("inf"), float("inf")
-    for _ in range(1 if quick else 2):
+    for _ in range(2):
         dt, old = _timed(lambda: score_questions_per_row(score_lm, mcq_style, questions, mcq_lams,
                                                          DEFAULT_EQUALIZING))
         t_rows = min(t_rows, dt)
@@ -161,6 +178,8 @@ def run(quick: bool = False) -> dict:
         "tok_per_s_vanilla": round(tok_s_van, 2),
         "tok_per_s_cos": round(tok_s_cos, 2),
         "ratio_vs_vanilla": round(tok_s_cos / tok_s_van, 3),
+        "ratio_vs_vanilla_rounds": len(round_ratios),
+        "ratio_vs_vanilla_median_round": round(statistics.median(round_ratios), 3),
         "batch8_s": round(t_batch8, 3),
         "calls8_s": round(t_calls8, 3),
         "batch8_speedup": round(t_calls8 / t_batch8, 2),
