@@ -65,7 +65,6 @@ from hrirobust.envs.assistive.core import (
     TwoAgentEnv,
     norm_rows,
     resolve_weights,
-    span,
 )
 
 UPPER_LEN, UPPER_R = 0.279, 0.043
@@ -192,7 +191,7 @@ class ItchScratchingVecEnv(MujocoTask):
         arms |= np.isin(np.arange(m.ngeom), [m.geom(g).id for g in ("upper_arm_left", "forearm_left")])
         self.geom_is_nonarm = self.geom_is_human & ~arms
         self.sites = np.array([m.site(s).id for s in ("right_shoulder", "right_elbow", "right_wrist")])
-        self._sites = span(self.sites)
+        self._site_ids = np.array([self.tool_site, *self.sites])
         self._rows_nbody = np.arange(n) * m.nbody  # row offsets into the (N * nbody, ...) body fields
         self.itch_s, self.itch_theta = np.zeros(n), np.zeros(n)
         self.c_p_rows = np.full(n, self.c_p)
@@ -234,12 +233,13 @@ class ItchScratchingVecEnv(MujocoTask):
         self.itch_limb[rows], self.itch_pt[rows] = itch_local(s, theta)
         self._limb_rows = self._rows_nbody + self.limb_bodies[self.itch_limb]
         self.last_scratch[rows] = np.nan
+        # new arrays, not writes into the old ones: the last step's info holds those
+        self.scratches = self.scratches.copy()
         self.scratches[rows] = 0
-        self.prev_force[rows] = 0.0
-        self.tool_force[rows] = 0.0
-        self.force_on_human[rows] = 0.0
-        self.force_at_target[rows] = 0.0
-        self.force_nonarm[rows] = 0.0
+        for name in ("prev_force", "tool_force", "force_on_human", "force_at_target", "force_nonarm"):
+            a = getattr(self, name).copy()
+            a[rows] = 0.0
+            setattr(self, name, a)
         self._read_state()
         self.prev_tool[rows] = self.tool_pos[rows]
 
@@ -250,10 +250,10 @@ class ItchScratchingVecEnv(MujocoTask):
         site_xpos = physics.view("site_xpos")
         self.qpos = q = physics.view("qpos").copy()
         self._q_robot, self._q_human = q[:, self._r_q], q[:, self._h_q]
-        self.tool_pos = site_xpos[:, self.tool_site].copy()
-        self.tool_quat = physics.view("xquat")[:, self.tool_body].copy()
-        self.joints = site_xpos[:, self._sites].copy()  # (N, 3, 3)
+        sites = site_xpos.take(self._site_ids, axis=1)  # (N, 4, 3): the tool tip, then the joints
+        self.tool_pos, self.joints = sites[:, 0], sites[:, 1:]  # (N, 3), (N, 3, 3)
         self._joints9 = self.joints.reshape(-1, 9)
+        self.tool_quat = physics.view("xquat")[:, self.tool_body].copy()
         limb = self._limb_rows  # each row's itchy limb in the (N * nbody, ...) body fields
         self.limb_pos = physics.view("xpos").reshape(-1, 3).take(limb, axis=0)
         self.limb_mat = physics.view("xmat").reshape(-1, 9).take(limb, axis=0).reshape(-1, 3, 3)
@@ -303,7 +303,7 @@ class ItchScratchingVecEnv(MujocoTask):
         self._apply_and_step(a_robot, a_human)
         self._read_state()
         scratched = self._contacts()
-        self.scratches += scratched
+        self.scratches = self.scratches + scratched  # a new array: the info of this step holds it
         diff, tool_pos = self._diff, self.tool_pos
         f_t, f_h, f_tool, f_nonarm = self.force_at_target, self.force_on_human, self.tool_force, self.force_nonarm
         # the reward terms as the rows of one (terms, N) array, in REWARD_TERMS order: raw values
@@ -326,11 +326,10 @@ class ItchScratchingVecEnv(MujocoTask):
             self.target, self._q_robot, self._joints9, scratched[:, None], f_t[:, None], f_nonarm[:, None]],
             1, dtype=np.float32)
         self.prev_tool = tool_pos.copy()
-        extra = {
-            "scratched": scratched, "scratches": self.scratches.copy(), "tool_force": f_tool.copy(),
-            "force_at_target": f_t.copy(), "force_on_human": f_h.copy(), "force_nonarm": f_nonarm.copy(),
-            "distance": dist,
-        }
+        # the step's own arrays, without copies: nothing writes into them later (a reset makes
+        # new ones)
+        extra = {"scratched": scratched, "scratches": self.scratches, "tool_force": f_tool, "force_at_target": f_t,
+                 "force_on_human": f_h, "force_nonarm": f_nonarm, "distance": dist}
         return StepOut(self._observe(), terms, features, self.scratches >= self.success_scratches, extra,
                        reward=np.add.reduce(t, 0))
 
