@@ -124,3 +124,20 @@ def test_a_loop_stuck_outside_python_still_exits_0_and_releases_the_locks(tmp_pa
     assert "terminate called" not in err and "Traceback" not in err, err
     assert took < 20
     _clean(tmp_path, history, before)
+
+
+def test_leaving_at_once_removes_the_round_being_written(tmp_path):
+    """A stop that leaves while the design thread still writes a round (`_leave_now`) removes that
+    round's unfinished `.tmp-roundNNN-*` folder, and nothing else of the rounds directory."""
+    import sys
+
+    rounds = tmp_path / "design.proposal.rounds"
+    (rounds / "round001").mkdir(parents=True)
+    (rounds / ".tmp-round002-ab12cd_3").mkdir()
+    (rounds / ".tmp-round002-ab12cd_3" / "manifest.json").write_text("{")
+    (rounds / "notes.txt").write_text("a user's file")
+    code = ("import sys; from pathlib import Path; from hrirobust.cli.ird_serve import _leave_now; "
+            "_leave_now(Path(sys.argv[1]))")
+    proc = subprocess.run([sys.executable, "-c", code, str(rounds)], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert sorted(p.name for p in rounds.iterdir()) == ["notes.txt", "round001"]

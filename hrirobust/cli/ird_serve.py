@@ -6,6 +6,7 @@ import errno
 import ipaddress
 import logging
 import os
+import re
 import signal
 import socket
 import sys
@@ -101,15 +102,17 @@ def register(app: typer.Typer) -> None:
         sock = bind(host, port)
         try:
             with writer_lock(history, "--history"), writer_lock(out, "--out"):
-                ended = _serve(sock, history, out, cfg, method, seed if seed is not None else 0, host)
+                ended, rounds = _serve(sock, history, out, cfg, method, seed if seed is not None else 0, host)
         finally:
             sock.close()
         if not ended:
-            _leave_now()
+            _leave_now(rounds)
 
 
-def _serve(sock: socket.socket, history: Path, out: Path, cfg, method: str, seed: int, host: str) -> bool:
-    """Serve until SIGINT or SIGTERM; whether the design loop's thread ended (see `_leave_now`)."""
+def _serve(sock: socket.socket, history: Path, out: Path, cfg, method: str, seed: int,
+           host: str) -> tuple[bool, Path | None]:
+    """Serve until SIGINT or SIGTERM; (whether the design loop's thread ended (see `_leave_now`),
+    the session's rounds directory)."""
     # SIGTERM, like Ctrl-C, ends the serving below from the start (so the locks are released and
     # the exit is 0, as for any stop of a server that runs until one). uvicorn handles both while
     # it serves: it shuts down gracefully (its lifespan stops the session), then raises the
@@ -153,20 +156,28 @@ def _serve(sock: socket.socket, history: Path, out: Path, cfg, method: str, seed
                 signal.signal(signal.SIGINT, quiet[signal.SIGINT])
                 signal.signal(signal.SIGTERM, previous)
     print(f"ird-serve: stopped; {history} is as last accepted", flush=True)
-    return ended
+    return ended, (session.rounds_dir if session is not None else None)
 
 
-def _leave_now() -> None:
+def _leave_now(rounds: Path | None = None) -> None:
     """Exit 0 without the interpreter's finalisation, when the design loop's thread is still
     computing a proposal after the stop's few seconds (`DesignSession.stop`).
 
     Finalising with that thread alive would kill it as it next takes the GIL, which unwinds
     through torch's C++ frames and aborts the process (exit 134). The thread never writes the
     history, and its rounds are atomic artifacts (one cut short never looks whole), so the
-    writer locks are released, the output flushed, and the process leaves at once.
+    writer locks are released, the output flushed, and the process leaves at once. A round the
+    thread was writing in `rounds` (its `.tmp-roundNNN-*` folder, which the process leaving now
+    would orphan) is removed first.
     """
+    from hrirobust.core.atomic import clean_stale
     from hrirobust.core.locks import release_all
 
+    if rounds is not None and Path(rounds).is_dir():
+        for p in list(Path(rounds).iterdir()):
+            m = re.match(r"^\.tmp-(round\d+)-", p.name)
+            if m:  # the unfinished write of round m: ours, and its writer leaves with us
+                clean_stale(Path(rounds) / m.group(1))
     logging.shutdown()
     release_all()
     sys.stdout.flush()
