@@ -141,7 +141,8 @@ def run_group(job: dict) -> list[dict]:
     (`rigid.adversary.train_adversaries`, population-batched PPO) and each written as it would be
     alone. Module level, for the executors."""
     rows: list[dict | None] = [_reused(j) for j in job["runs"]]
-    todo = [j for j, r in zip(job["runs"], rows) if r is None]
+    todo_at = [i for i, r in enumerate(rows) if r is None]
+    todo = [job["runs"][i] for i in todo_at]
     if todo:
         import torch
 
@@ -167,11 +168,8 @@ def run_group(job: dict) -> list[dict]:
             human = once("human", j["human"], lambda s: load_partner(s, "human"))
             init = once("init", j["init"], lambda s: load_policy(s, agent="human", what="--init")) if j.get("init") else None
             args.append((robot, human, canonical, cfg, init))
-        results = iter(train_adversaries(args, batch_members=len(args)))
-        for i, j in enumerate(job["runs"]):
-            if rows[i] is not None:
-                continue
-            res, (_, _, canonical, cfg, _) = next(results), args[todo.index(j)]
+        results = train_adversaries(args, batch_members=len(args))
+        for i, j, res, (_, _, canonical, cfg, _) in zip(todo_at, todo, results, args):
             out = Path(j["out"])
             row = {"name": out.name, "seed": j["seed"], "round": j["round"], "index": j["index"],
                    **{k: v for k, v in res["metrics"].items() if k != "return_range"}}

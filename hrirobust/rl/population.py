@@ -95,8 +95,10 @@ def why_not_batched_config(cfg: PPOConfig) -> str | None:
     return None
 
 
-def why_not_batched(members: Sequence[Member], cfg: PPOConfig, frozen: tuple[str, ...] = ()) -> str | None:
+def why_not_batched(members: Sequence[Member], cfg: PPOConfig) -> str | None:
     """Why `members` cannot train batched under `cfg` (None: they can)."""
+    import gymnasium as gym
+
     why = why_not_batched_config(cfg)
     if why is not None:
         return why
@@ -109,23 +111,19 @@ def why_not_batched(members: Sequence[Member], cfg: PPOConfig, frozen: tuple[str
             names = list(spaces)
         elif list(spaces) != names:
             return "members' envs have different agents"
+        if not all(isinstance(act, gym.spaces.Box) for _, act in spaces.values()):
+            return "discrete actions"
     specs: dict[str, dict] = {}
     for m in members:
-        if m.policies is None:
-            continue
-        for n in names:
-            p = m.policies[n]
-            if type(p) is not Policy or p.discrete or p.activation not in ("tanh", "relu"):
-                return f"agent {n}: not a plain tanh/relu Policy with Box actions"
+        for n, p in (m.policies or {}).items():
+            if type(p) is not Policy or p.activation not in ("tanh", "relu"):
+                return f"agent {n}: not a plain tanh/relu Policy"
             if specs.setdefault(n, p.spec()) != p.spec():
                 return f"agent {n}: members' policies differ in shape"
-    if any(m.policies is None for m in members):
-        probe = make_policies(members[0].env, cfg, 0)
-        for n, p in probe.items():
-            if p.discrete or p.activation not in ("tanh", "relu"):
-                return f"agent {n}: discrete actions or activation {p.activation}"
-            if n in specs and specs[n] != p.spec():
-                return f"agent {n}: warm-started and fresh members differ in shape"
+    if specs and any(m.policies is None for m in members):
+        fresh = make_policies(members[0].env, cfg, 0)
+        if any(fresh[n].spec() != spec for n, spec in specs.items()):
+            return "warm-started and fresh members differ in shape"
     return None
 
 
@@ -163,7 +161,7 @@ def train_population(members: Sequence[Member], cfg: PPOConfig, *, frozen: tuple
     members = list(members)
     if not members:
         return []
-    if why_not_batched(members, cfg, frozen) is not None:
+    if why_not_batched(members, cfg) is not None:
         return [_train_alone(m, cfg, frozen) for m in members]
     k = batch_members or default_batch_members(len(members), cfg)
     out: list[PPOResult] = []
