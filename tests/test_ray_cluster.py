@@ -266,7 +266,7 @@ def test_a_frontier_run_written_on_another_machine_is_one_line(pair, cli, tmp_pa
     p, c = str(pair["pair"]), str(pair["canonical"])
     code, _, err = cli("rigid-frontier", "--robot", p, "--human", p, "--canonical", c, "--out", tmp_path / "fr",
                        "--executor", "ray", *TINY_FR)
-    one_line_error(code, err, "adversary run s0-r0-0-", "ran on node ab12cd34ef56 (10.0.0.7) but its out",
+    one_line_error(code, err, "adversary run lam1e-05-s0-", "ran on node ab12cd34ef56 (10.0.0.7) but its out",
                    str(tmp_path / "fr.runs"), "is not on this machine")
     assert not (tmp_path / "fr").exists()
 

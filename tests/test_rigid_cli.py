@@ -125,3 +125,35 @@ def test_the_recipe_parses_into_the_comparison_chain():
     names = [s.name for s in recipe.steps]
     assert names[0] == "pop" and names[-1] == "table"
     assert {"vanilla", "gleave", "canonical", "frontier-vanilla", "robust-gt", "frontier-robust-gt"} <= set(names)
+
+
+def test_compare_reads_the_success_of_a_population_members_robot(tmp_path):
+    """rigid-compare's success column for a robot given as POPULATION#member: the member's success
+    from members.jsonl (sampled actions where recorded, else mean actions), not '-'."""
+    from hrirobust.core.artifacts import write_artifact
+    from hrirobust.rigid.compare import compare, robot_success
+
+    pop = tmp_path / "pop"
+    with write_artifact(pop, "human-population") as w:
+        w.save_jsonl([{"name": "s0", "metrics": {"eval_success": 0.5, "eval_success_stochastic": 0.75}},
+                      {"name": "s1", "metrics": {"eval_success": 0.25}}, {"name": "s2", "metrics": {}}],
+                     "members.jsonl")
+    assert robot_success(f"{pop}#s0") == 0.75 and robot_success(f"{pop}#s1") == 0.25
+    assert robot_success(f"{pop}#s2") is None and robot_success(f"{pop}#nobody") is None
+    assert robot_success(f"{tmp_path / 'nope'}#s0") is None
+    robot = tmp_path / "robot"
+    with write_artifact(robot, "policy") as w:
+        w.metrics["success"] = 0.9
+    assert robot_success(str(robot)) == 0.9 and robot_success(f"{robot}#s0") is None  # not a population
+    header = "name,seed,round,index,lambda,naturalness,adversarialness,robot_return,success,cpu_s,history,point,pareto\n"
+    frontiers = {}
+    for name, spec in (("vanilla", f"{pop}#s0"), ("gleave", str(robot))):
+        fr = tmp_path / f"fr-{name}"
+        with write_artifact(fr, "rigid-frontier", 1, config={"robot": spec}) as w:
+            w.file("points.csv").write_text(header + "lam0.1-s0-abc,0,0,0,0.1,0.4,0.5,-3.0,1.0,0.1,0,0,True\n")
+            w.meta.update(robot_id="x", return_range=None)
+            w.metrics["runs"] = 1
+        frontiers[name] = fr
+    res = compare(frontiers, tmp_path / "t.md")
+    assert res["success_vanilla"] == 0.75 and res["success_gleave"] == 0.9
+    assert "| vanilla | 0.200 | 0.75 |" in (tmp_path / "t.md").read_text()

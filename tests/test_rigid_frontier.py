@@ -12,7 +12,13 @@ from hrirobust.core.artifacts import is_artifact, load_artifact
 from hrirobust.core.errors import UsageError
 from hrirobust.rigid import adversary as adv_mod
 from hrirobust.rigid.adversary import AdversaryConfig, _adversary_ppo
-from hrirobust.rigid.frontier import FrontierConfig, load_frontier, run_frontier
+from hrirobust.rigid.frontier import (
+    _RUN_NAME,
+    FrontierConfig,
+    load_frontier,
+    run_frontier,
+    run_name,
+)
 
 
 @pytest.fixture(scope="module")
@@ -57,6 +63,50 @@ def test_a_killed_frontier_resumes_without_redoing_finished_runs(pair, tmp_path,
     lams = sorted(r["lambda"] for r in fr["rows"])
     assert lams[0] == pytest.approx(1e-5) and lams[-1] == pytest.approx(10.0)
     assert not (tmp_path / "frontier.runs").exists()
+
+
+def test_a_repeated_lambda_reuses_its_run_and_is_listed_once(pair, tmp_path, monkeypatch):
+    """Runs are named by (lambda, seed) and their key only: a lambda asked for again, by a later
+    round or twice in one round, is the run already written (not trained again), listed once in
+    points.csv, and still in its seed's history; a later frontier at OUT reuses every run."""
+    import numpy as np
+
+    from hrirobust.rigid import frontier_math
+
+    calls = {"n": 0}
+    real, real_next = adv_mod.train_adversaries, frontier_math.next_lambdas
+
+    def counting(runs, **k):
+        calls["n"] += len(runs)
+        return real(runs, **k)
+
+    seen = []
+
+    def repeating(nat, lams, *a, **k):  # round 2: lambda 10 again, twice, and 0.1; round 3: 0.1 thrice
+        seen.append([float(x) for x in lams])
+        return real_next(nat, lams, *a, **k) if not len(lams) else np.array([lams[-1], lams[-1], 0.1])
+
+    monkeypatch.setattr(adv_mod, "train_adversaries", counting)
+    monkeypatch.setattr(frontier_math, "next_lambdas", repeating)
+    out = tmp_path / "frontier"
+    args = (str(pair["pair"]), str(pair["pair"]), str(pair["canonical"]), _cfg(rounds=3, videos=False), out)
+    res = run_frontier(*args)
+    assert calls["n"] == 3  # 1e-5 and 10, then 0.1
+    assert res["runs"] == 3 and res["repeated"] == 5 and res["reused"] == 0
+    assert seen[2] == pytest.approx([1e-5, 10.0, 10.0, 10.0, 0.1])  # the history sees every run asked for
+    rows = load_frontier(out, str(pair["pair"]))["rows"]
+    names = [r["name"] for r in rows]
+    assert len(set(names)) == 3 and sorted(r["lambda"] for r in rows) == pytest.approx([1e-5, 0.1, 10.0])
+    assert sum(r["pareto"] for r in rows) == res["pareto_points"] <= 3
+    assert all(n.startswith(("lam1e-05-s0-", "lam10-s0-", "lam0.1-s0-")) for n in names)
+    assert sorted(p.name for p in (out / "runs").iterdir()) == sorted(names)
+    res = run_frontier(*args)  # the same frontier again at OUT: every run is the earlier frontier's
+    assert calls["n"] == 3 and res["runs"] == 3 and res["reused"] == 3
+
+
+def test_run_names_are_plain_names_of_lambda_seed_and_key():
+    assert run_name(1e-5, 0, "abc") == "lam1e-05-s0-abc" and run_name(1e5, 3, "k") == "lam1e05-s3-k"
+    assert all(_RUN_NAME.fullmatch(run_name(lam, 1, "0123456789ab")) for lam in (1e-9, 0.3, 10.0, 123456.0, 1e20))
 
 
 def test_a_frontier_of_another_robot_is_refused(pair, tmp_path):

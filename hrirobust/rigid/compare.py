@@ -14,12 +14,29 @@ THESIS = {"vanilla": (0.630, 1.0), "gleave": (0.584, 0.83), "palm": (0.668, 0.95
 
 
 def robot_success(spec: str | None) -> float | None:
-    """The success a robot artifact records (rigid-personalize / rigid-robustify metrics)."""
+    """The success a robot records: a robot artifact's `success` metric (rigid-personalize /
+    rigid-robustify, sampled actions), or for `POPULATION#member` that member's success with its
+    own synthetic human from the population's `members.jsonl` (`eval_success_stochastic`, sampled
+    actions as the robots above; `eval_success`, mean actions, where a population has only that).
+    None where nothing records it (no artifact, no such member, no such metric)."""
     from hrirobust.core.artifacts import is_artifact, load_artifact
+    from hrirobust.humans import POPULATION_KIND
+    from hrirobust.humans.partners import parse_partner
 
-    if not spec or "#" in spec or not is_artifact(spec):
+    if not spec:
         return None
-    v = load_artifact(spec).metrics.get("success")
+    path, member = parse_partner(spec, "robot")
+    if not is_artifact(path):
+        return None
+    art = load_artifact(path)
+    if member is None:
+        v = art.metrics.get("success")
+    else:
+        if art.kind != POPULATION_KIND:
+            return None
+        row = next((r for r in art.load_jsonl("members.jsonl") if isinstance(r, dict) and r.get("name") == member), {})
+        met = row.get("metrics") or {}
+        v = met.get("eval_success_stochastic", met.get("eval_success"))
     return None if v is None else float(v)
 
 

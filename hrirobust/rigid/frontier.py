@@ -2,16 +2,19 @@
 
 For each of `seeds` histories, `rounds` rounds of `per_round` adversary runs (eq. 6.10,
 `hrirobust.rigid.adversary`): the first round's lambdas evenly spaced in log space over
-[lam_min, lam_max], each later round's strictly between the two lambdas LARGEST-JUMP (Alg. 6)
-picks from that seed's history (`hrirobust.rigid.frontier_math.next_lambdas`). The runs of one
+[lam_min, lam_max], each later round's strictly between two adjacent lambdas of that seed's history
+where LARGEST-JUMP (Alg. 6) finds naturalness rising most (`hrirobust.rigid.frontier_math.next_lambdas`,
+never a lambda the history has). The runs of one
 round, over all seeds, are independent and go to an executor (`hrirobust.core.executors`: local
 processes or Ray; on a cluster OUT's folder must be on a filesystem every node sees, and a run
 whose artifact the driver cannot see is a one-line error, docs/scale.md). Every point is (naturalness, adversarialness) of one adversary; the frontier
 is their Pareto set and the robustness score the area under it (lower is more robust).
 
-Resumable: each finished run is written at once as its own artifact under `OUT.runs/`, named by a
-hash of everything it depends on (robot, human, canonical data, adversary config, lambda, seed);
-a rerun after a kill finds it and does not train it again. Later rounds' lambdas follow from the
+Resumable: each finished run is written at once as its own artifact under `OUT.runs/`, named by its
+lambda, seed and a hash of everything it depends on (robot, human, canonical data, adversary
+config, lambda, seed; `run_name`), never by the round that asked for it: a rerun after a kill, a
+later round or a later frontier at OUT asking for the same (lambda, seed) finds it and does not
+train it again, and the frontier lists it once. Later rounds' lambdas follow from the
 earlier runs' naturalness, so a resumed frontier asks for the same runs. The frontier artifact
 (kind "rigid-frontier") holds every run (`runs/<name>/`, an adversary policy artifact with its
 measure), `points.csv`, the Pareto set and AUC in its metrics, `frontier.png` (thesis Figs.
@@ -103,6 +106,14 @@ def _run_key(ids: dict, adv_cfg: dict, lam: float, seed: int) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 
+def run_name(lam: float, seed: int, key: str) -> str:
+    """A run's name under `OUT.runs/` and `OUT/runs/`: its lambda, seed and key (`_run_key`), and
+    nothing of the round or position that asked for it, so a (lambda, seed) asked for again, in
+    this frontier or by a later one at OUT, names the run already written. A plain file name
+    (points.csv's readers check it): 1e+05 is written 1e05."""
+    return f"lam{lam:.3g}-s{seed}-{key}".replace("+", "")
+
+
 def check_out(out: Path, robot_id: str) -> None:
     """A frontier (or its unfinished runs) already at `out` for another robot is a usage error."""
     if is_artifact(out):
@@ -179,12 +190,14 @@ def run_group(job: dict) -> list[dict]:
 
 
 def _reused(job: dict) -> dict | None:
-    """The row of a run already written at its `out` with its key (None: not written)."""
+    """The row of a run already written at its `out` with its key (None: not written), with the
+    round and index of the job now asking for it (a run of an earlier frontier at OUT may have
+    been asked for by another round there)."""
     out = Path(job["out"])
     if is_artifact(out):
         rig = load_artifact(out).meta.get("rigid", {})
         if rig.get("key") == job["key"]:
-            return {**rig["row"], "reused": True}
+            return {**rig["row"], "round": job["round"], "index": job["index"], "reused": True}
     return None
 
 
@@ -232,7 +245,9 @@ def run_frontier(robot: str, human: str, canonical: str, cfg: FrontierConfig, ou
         adv_cfg.pop("measure")
     runs = runs_dir(out)
     history: dict[int, list[dict]] = {s: [] for s in range(cfg.seeds)}
-    rows: list[dict] = []
+    rows: list[dict] = []  # each distinct run once, in the order first asked for
+    listed: set[str] = set()
+    repeated = 0
     with make_executor(cfg.executor, cfg.jobs, cfg.address) as ex:
         for rnd in range(cfg.rounds):
             jobs = []
@@ -243,7 +258,7 @@ def run_frontier(robot: str, human: str, canonical: str, cfg: FrontierConfig, ou
                 for j, lam in enumerate(lams):
                     seed = cfg.seed + s
                     key = _run_key(ids, adv_cfg, float(lam), seed)
-                    name = f"s{s}-r{rnd}-{j}-{key}"
+                    name = run_name(float(lam), seed, key)  # the run's identity only: a repeat reuses it
                     prior = out / "runs" / name
                     jobs.append({"out": str(runs / name), "prior": str(prior), "key": key, "ids": ids,
                                  "robot": robot, "human": human, "canonical": str(canonical), "init": init,
@@ -253,23 +268,34 @@ def run_frontier(robot: str, human: str, canonical: str, cfg: FrontierConfig, ou
                 if not is_artifact(job["out"]) and is_artifact(job["prior"]):
                     runs.mkdir(parents=True, exist_ok=True)
                     shutil.copytree(job["prior"], job["out"])
-            size = group_size(cfg, len(jobs))
-            sent = [{k: v for k, v in job.items() if k not in ("prior", "history")} for job in jobs]
-            groups = [ex.submit(located, run_group, {"runs": sent[g:g + size]}) for g in range(0, len(jobs), size)]
-            got = []
-            for fut in groups:
+            first: dict[str, dict] = {}  # a run asked for twice in a round is sent once
+            for job in jobs:
+                first.setdefault(job["key"], job)
+            uniq = list(first.values())
+            size = group_size(cfg, len(uniq))
+            sent = [{k: v for k, v in job.items() if k not in ("prior", "history")} for job in uniq]
+            groups = [ex.submit(located, run_group, {"runs": sent[g:g + size]}) for g in range(0, len(uniq), size)]
+            got = {}
+            for g, fut in zip(range(0, len(uniq), size), groups):
                 rows_g, node = fut.result()
-                got += [(row, node) for row in rows_g]
-            for job, (row, node) in zip(jobs, got):
+                for job, row in zip(uniq[g:g + size], rows_g):
+                    got[job["key"]] = (row, node)
+            for job in jobs:
+                row, node = got[job["key"]]
                 if node is not None and not is_artifact(job["out"]):  # written on another machine
                     raise UsageError(not_here(f"adversary run {Path(job['out']).name}", node, job["out"]))
-                row["history"] = job["history"]
-                history[job["history"]].append(row)
-                rows.append(row)
+                row = {**row, "history": job["history"]}
+                history[job["history"]].append(row)  # a seed's history sees every run it asked for
+                again = row["name"] in listed
+                if again:
+                    repeated += 1
+                else:
+                    listed.add(row["name"])
+                    rows.append(row)
                 if log is not None:
                     log(f"round {rnd + 1}/{cfg.rounds} seed {job['history']} lambda {job['lam']:.3g}: "
                         f"naturalness {row['naturalness']:.3f} adversarialness {row['adversarialness']:.3f}"
-                        + (" (reused)" if row.get("reused") else ""))
+                        + (" (a repeat of an earlier run)" if again else " (reused)" if row.get("reused") else ""))
     x = np.array([r["naturalness"] for r in rows])
     y = np.array([r["adversarialness"] for r in rows])
     mask = pareto_mask(x, y)
@@ -280,6 +306,7 @@ def run_frontier(robot: str, human: str, canonical: str, cfg: FrontierConfig, ou
     videos = _render_videos(rows, runs, robot, canon, out) if cfg.videos else {}
     metrics = {"auc": round(auc, 4), "auc_linear": round(auc_linear, 4), "runs": len(rows),
                "pareto_points": int(mask.sum()), "reused": sum(bool(r.get("reused")) for r in rows),
+               "repeated": repeated,
                "run_cpu_s_mean": round(float(np.mean([float(r["cpu_s"]) for r in rows] or [0])), 2)}
     config = {"robot": robot, "human": human, "canonical": str(canonical), "init": init, **dataclasses.asdict(cfg)}
     with write_artifact(out, KIND, SCHEMA, config=config, inputs=[canonical]) as w:

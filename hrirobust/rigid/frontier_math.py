@@ -3,17 +3,23 @@
 Pure numpy, no training: the frontier runner calls these on the (lambda, naturalness,
 adversarialness) of finished adversary runs.
 
-* `largest_jump`: LARGEST-JUMP (Alg. 6). Of naturalness values sorted by lambda, for each position
-  i the lowest value in the window of `window` values ending at i and the highest in the window
-  starting at i; the position with the largest (highest - lowest) names the two lambdas to refine
-  between. The printed pseudo-code builds its second list in reverse and indexes from 1 in places;
-  we read it with both lists aligned on i (what its text says it does: "identify the two values,
-  adjacent or not, that have the largest gap between them"). Its loop over i runs from the end
-  with a strict `>`, so on ties the largest i wins; so here (gaps within 1e-12 count as ties).
+* `distinct_history`: a seed's history as one point per distinct lambda (lambdas equal at relative
+  tolerance `LAMBDA_RTOL` = 1e-9 are one; the point has the mean naturalness of its runs).
+* `largest_jump`: LARGEST-JUMP (Alg. 6) on the distinct history. Of naturalness values sorted by
+  lambda, for each position i the lowest value in the window of `window` values ending at i and
+  the highest in the window starting at i; the position with the largest (highest - lowest) names
+  the two lambdas. The printed pseudo-code builds its second list in reverse and indexes from 1 in
+  places; we read it with both lists aligned on i (what its text says it does: "identify the two
+  values, adjacent or not, that have the largest gap between them"). Its loop over i runs from the
+  end with a strict `>`, so on ties the largest i wins; so here (gaps within 1e-12 count as ties).
+* `refine_interval`: the two *adjacent* distinct lambdas a round refines between: inside
+  LARGEST-JUMP's pair, the adjacent interval with the largest rise (ties: the largest index);
+  where naturalness rises nowhere (flat or falling), the wider interval (in log lambda, the upper
+  on a tie) next to the most natural point (the largest lambda on a tie).
 * `next_lambdas`: one round of Alg. 5: k lambdas evenly spaced in log space, over
-  [lambda_min, lambda_max] in the first round and between LARGEST-JUMP's pair afterwards. Alg. 5
-  spaces them over the closed interval, which re-runs the two lambdas it refines between; by
-  default we place k new ones strictly inside (`endpoints=True` gives the literal version).
+  [lambda_min, lambda_max] in the first round and strictly inside `refine_interval` afterwards, so
+  a later round never asks for a lambda the history has. Alg. 5 spaces them over the closed
+  interval, which re-runs its two ends (`endpoints=True` gives that literal version).
 * `pareto_mask`, `pareto_front`: the non-dominated points when both naturalness x and
   adversarialness y are to be maximised (an adversary that is more natural and at least as
   harmful dominates).
@@ -38,13 +44,17 @@ from collections.abc import Sequence
 import numpy as np
 
 __all__ = [
-    "LAMBDA_MIN", "LAMBDA_MAX", "log_spaced", "largest_jump", "next_lambdas", "pareto_mask",
-    "pareto_front", "frontier_auc", "adversarialness",
+    "LAMBDA_MIN", "LAMBDA_MAX", "LAMBDA_RTOL", "log_spaced", "distinct_history", "largest_jump",
+    "refine_interval", "next_lambdas", "pareto_mask", "pareto_front", "frontier_auc", "adversarialness",
 ]
 
 LAMBDA_MIN = 1e-5
 LAMBDA_MAX = 10.0
 """The lambda range the thesis sweeps (§6.4)."""
+LAMBDA_RTOL = 1e-9
+"""Lambdas whose logs differ by at most this (a relative tolerance) are the same lambda."""
+TIE = 1e-12
+"""Naturalness differences within this are ties."""
 
 
 def log_spaced(lo: float, hi: float, k: int, endpoints: bool = True) -> np.ndarray:
@@ -67,29 +77,40 @@ def log_spaced(lo: float, hi: float, k: int, endpoints: bool = True) -> np.ndarr
     return np.exp(e)
 
 
-def largest_jump(naturalness: Sequence[float], lambdas: Sequence[float],
-                 window: int = 2) -> tuple[float, float]:
-    """LARGEST-JUMP (thesis Alg. 6): the two lambdas between which naturalness rises the most.
+def distinct_history(naturalness: Sequence[float], lambdas: Sequence[float],
+                     rtol: float = LAMBDA_RTOL) -> tuple[np.ndarray, np.ndarray]:
+    """A history as one point per distinct lambda, sorted by lambda.
 
-    Args:
-        naturalness: (n,) naturalness of each run, n >= 2.
-        lambdas: (n,) the lambda of each run (any order; sorted here, ties kept in given order).
-        window: the sliding window L (>= 2; L = 1 compares each value with itself).
+    Lambdas whose logs differ by at most `rtol` (a relative tolerance) from the smallest of their
+    group are one lambda: the group keeps that smallest lambda and the mean naturalness of its runs
+    (a lambda re-run, or the same run listed by two rounds, is one point, not two).
 
     Returns:
-        (lambda_lo, lambda_hi), lambda_lo <= lambda_hi, the lambdas of the lowest value in the
-        window ending at the chosen position and of the highest in the window starting there.
+        (lambdas, naturalness), each (m,), lambdas strictly increasing.
     """
     s = np.asarray(naturalness, float).ravel()
     lam = np.asarray(lambdas, float).ravel()
     if s.shape != lam.shape:
         raise ValueError(f"naturalness {s.shape} and lambdas {lam.shape} differ in size")
-    if s.size < 2:
-        raise ValueError("LARGEST-JUMP needs at least two runs")
-    if window < 2:
-        raise ValueError(f"window must be >= 2, got {window}")
+    if not (np.isfinite(lam).all() and (lam > 0).all()):
+        raise ValueError("lambdas must be finite and > 0")
+    if not np.isfinite(s).all():
+        raise ValueError("naturalness must be finite")
     order = np.argsort(lam, kind="stable")
     s, lam = s[order], lam[order]
+    x = np.log(lam)
+    starts = [0] if lam.size else []
+    for i in range(1, lam.size):
+        if x[i] - x[starts[-1]] > rtol:
+            starts.append(i)
+    group = np.searchsorted(starts, np.arange(lam.size), side="right") - 1
+    counts = np.maximum(np.bincount(group, minlength=len(starts)), 1)
+    means = np.bincount(group, weights=s, minlength=len(starts)) / counts
+    return lam[starts], means
+
+
+def _jump(s: np.ndarray, window: int) -> tuple[int, int, float]:
+    """LARGEST-JUMP on naturalness `s` sorted by (distinct) lambda: (lo index, hi index, its rise)."""
     n = s.size
     # window minima ending at i, maxima starting at i; np.argmin/argmax take the first index on ties
     pad_lo = np.concatenate([np.full(window - 1, np.inf), s])
@@ -99,10 +120,83 @@ def largest_jump(naturalness: Sequence[float], lambdas: Sequence[float],
     lo_idx = np.arange(n) - (window - 1) + win_lo.argmin(1)
     hi_idx = np.arange(n) + win_hi.argmax(1)
     gap = s[hi_idx] - s[lo_idx]
-    # the largest i among the ties, as Alg. 6's loop from the end; gaps within 1e-12 are ties, so
+    # the largest i among the ties, as Alg. 6's loop from the end; gaps within TIE count as ties, so
     # that 0.8 - 0.1 and 0.9 - 0.2 tie as they do on paper
-    i = int(np.flatnonzero(gap >= gap.max() - 1e-12)[-1])
-    return float(lam[lo_idx[i]]), float(lam[hi_idx[i]])
+    i = int(np.flatnonzero(gap >= gap.max() - TIE)[-1])
+    return int(lo_idx[i]), int(hi_idx[i]), float(gap[i])
+
+
+def _distinct(naturalness, lambdas, window: int, what: str) -> tuple[np.ndarray, np.ndarray]:
+    if window < 2:
+        raise ValueError(f"window must be >= 2, got {window}")
+    lam, s = distinct_history(naturalness, lambdas)
+    if lam.size < 2:
+        raise ValueError(f"{what} needs runs at two or more distinct lambdas, got {lam.size} "
+                         f"({len(np.ravel(lambdas))} runs); run a full first round")
+    return lam, s
+
+
+def largest_jump(naturalness: Sequence[float], lambdas: Sequence[float],
+                 window: int = 2) -> tuple[float, float]:
+    """LARGEST-JUMP (thesis Alg. 6): the two lambdas between which naturalness rises the most.
+
+    Args:
+        naturalness: (n,) naturalness of each run.
+        lambdas: (n,) the lambda of each run (any order; repeated lambdas are one point with their
+            mean naturalness, `distinct_history`); at least two distinct lambdas.
+        window: the sliding window L (>= 2; L = 1 compares each value with itself).
+
+    Returns:
+        (lambda_lo, lambda_hi), lambda_lo <= lambda_hi, the lambdas of the lowest value in the
+        window ending at the chosen position and of the highest in the window starting there; not
+        necessarily adjacent (`refine_interval` gives the adjacent pair a round refines), and equal
+        where naturalness rises nowhere and the last position wins.
+    """
+    lam, s = _distinct(naturalness, lambdas, window, "LARGEST-JUMP")
+    a, b, _ = _jump(s, window)
+    return float(lam[a]), float(lam[b])
+
+
+def refine_interval(naturalness: Sequence[float], lambdas: Sequence[float], window: int = 2,
+                    k: int = 1) -> tuple[float, float]:
+    """The interval the next round of Alg. 5 refines: two *adjacent* distinct lambdas of the history.
+
+    On the distinct history (`distinct_history`: repeated lambdas are one point, their mean
+    naturalness), sorted by lambda:
+
+    * LARGEST-JUMP (window L) names the pair (a, b) between which naturalness rises the most; of
+      the adjacent intervals between a and b, the one with the largest rise s[m+1] - s[m] (that
+      rise is positive: the rises from a to b sum to the jump). Ties, within 1e-12, at either step
+      go to the largest index (Alg. 6's loop from the end).
+    * Collapsed: naturalness rises nowhere (every LARGEST-JUMP gap within 1e-12 of 0: flat or
+      falling with lambda). The most natural point (the largest lambda among ties) and, of the
+      interval below and the interval above it, the one wider in log lambda (the upper on a tie).
+    * An interval too narrow to hold `k` new lambdas distinct at `LAMBDA_RTOL` from each other and
+      from its ends (log width <= (k + 1) * LAMBDA_RTOL) gives way to the widest interval of the
+      history (in log lambda; the upper on a tie); a ValueError where every interval is that narrow.
+
+    Returns:
+        (lo, hi), lo < hi, two adjacent lambdas of the history: no run of the history lies strictly
+        between them.
+    """
+    lam, s = _distinct(naturalness, lambdas, window, "LARGEST-JUMP")
+    a, b, gap = _jump(s, window)
+    if gap > TIE:
+        rise = np.diff(s[a:b + 1])
+        m = a + int(np.flatnonzero(rise >= rise.max() - TIE)[-1])
+    else:
+        top = int(np.flatnonzero(s >= s.max() - TIE)[-1])
+        x = np.log(lam)
+        below = x[top] - x[top - 1] if top > 0 else -np.inf
+        above = x[top + 1] - x[top] if top + 1 < lam.size else -np.inf
+        m = top if above >= below else top - 1
+    widths = np.diff(np.log(lam))
+    if widths[m] <= (k + 1) * LAMBDA_RTOL:
+        m = int(np.flatnonzero(widths == widths.max())[-1])
+        if widths[m] <= (k + 1) * LAMBDA_RTOL:
+            raise ValueError(f"every interval of the history is too narrow for {k} new lambdas "
+                             f"distinct at relative tolerance {LAMBDA_RTOL:g}")
+    return float(lam[m]), float(lam[m + 1])
 
 
 def next_lambdas(naturalness: Sequence[float], lambdas: Sequence[float], k: int = 6,
@@ -110,28 +204,23 @@ def next_lambdas(naturalness: Sequence[float], lambdas: Sequence[float], k: int 
                  endpoints: bool = False) -> np.ndarray:
     """The k lambdas of the next round of Alg. 5 for one seed's history.
 
+    The first round: k lambdas log-spaced over [lam_min, lam_max], both included. Later rounds: k
+    lambdas log-spaced strictly inside `refine_interval` (two adjacent distinct lambdas of the
+    history), so that none of them is a lambda of the history (at relative tolerance
+    `LAMBDA_RTOL`) and none repeats another.
+
     Args:
-        naturalness, lambdas: the history so far (empty for the first round).
+        naturalness, lambdas: the history so far (empty for the first round; else at least two
+            distinct lambdas, a ValueError otherwise).
         k: lambdas per round.
         lam_min, lam_max: the first round's range.
         window: LARGEST-JUMP's window.
-        endpoints: in later rounds, include LARGEST-JUMP's two lambdas (literal Alg. 5, which
-            re-runs them); by default the k are strictly between them.
+        endpoints: in later rounds, space the k over the closed interval (literal Alg. 5): its two
+            ends are lambdas of the history (a frontier reuses those runs), k - 2 are new.
     """
     if len(lambdas) == 0:
         return log_spaced(lam_min, lam_max, k, endpoints=True)
-    if len(lambdas) == 1:
-        raise ValueError("a history of one run has no jump to refine; run a full first round")
-    lo, hi = largest_jump(naturalness, lambdas, window)
-    if lo == hi:
-        # naturalness rises nowhere (flat at its ends, or falling): LARGEST-JUMP's window collapses
-        # to one lambda, and the round would ask for it k times; refine next to it instead
-        lam = np.unique(np.asarray(lambdas, float))
-        below, above = lam[lam < lo], lam[lam > hi]
-        if below.size:
-            lo = float(below[-1])
-        elif above.size:
-            hi = float(above[0])
+    lo, hi = refine_interval(naturalness, lambdas, window, k)
     return log_spaced(lo, hi, k, endpoints=endpoints)
 
 
