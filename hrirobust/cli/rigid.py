@@ -1,6 +1,7 @@
 """`hrirobust rigid-adversary | rigid-frontier | rigid-personalize | rigid-robustify | rigid-compare`:
 natural adversarial humans, the natural-adversarial frontier of a robot, and the robots of thesis
-Fig. 6.10 (vanilla, Gleave et al., Robust GT; PALM's through its own verbs)."""
+Fig. 6.10 (vanilla, Gleave et al., Robust GT; PALM's through its own verbs, whose robots
+rigid-adversary and rigid-frontier take as --robot)."""
 
 from __future__ import annotations
 
@@ -16,10 +17,16 @@ from hrirobust.core.errors import UsageError
 ORDER = 47
 
 Opt = typer.Option
-Robot = Annotated[str, Opt("--robot", help="Robot policy artifact (rigid-personalize --out, or a single-agent policy), or POPULATION#member for its co-optimised robot.", show_default=False)]
+Robot = Annotated[str, Opt("--robot", help="Robot policy artifact (rigid-personalize --out, or a single-agent policy), or POPULATION#member for its co-optimised robot; rigid-adversary and rigid-frontier also take a PALM robot (palm-train or palm-adapt --out), which acts on its window of each episode.", show_default=False)]
 Human = Annotated[str, Opt("--human", help="Synthetic human: a policy artifact with a human agent, or POPULATION#member.", show_default=False)]
 Canonical = Annotated[Path, Opt("--canonical", help="Canonical pair-trajectories artifact (pair-rollout --out: the synthetic human with the robot).", show_default=False)]
 Init = Annotated[Optional[str], Opt("--init", help="Warm-start the adversaries from this base adversary (a rigid-adversary --out) instead of the synthetic human.")]
+
+
+def _robot_kinds() -> None:
+    """Let --robot take the robots other layers define: importing `hrirobust.palm` registers the
+    palm-model loader with `hrirobust.humans.partners` (rigid may not import palm; the CLI may)."""
+    import hrirobust.palm  # noqa: F401
 
 
 def _canonical(path: Path, robot: str | None = None, human: str | None = None):
@@ -87,6 +94,7 @@ def register(app: typer.Typer) -> None:
         from hrirobust.rl.policies import load_policy
 
         fmt = check_format(fmt)
+        _robot_kinds()
         cfg = resolve_config(AdversaryConfig, config, sets or [], lam=lam, method=method, seed=seed,
                              **{"ppo.total_steps": steps})
         _check_lambda(cfg.lam)
@@ -132,6 +140,7 @@ def register(app: typer.Typer) -> None:
         from hrirobust.rigid.frontier import FrontierConfig, check_out, run_frontier, spec_id
 
         fmt = check_format(fmt)
+        _robot_kinds()
         cfg = resolve_config(FrontierConfig, config, sets or [], rounds=rounds, per_round=per_round, seeds=seeds,
                              jobs=jobs, executor=executor, address=address, videos=videos, seed=seed, batch_members=batch_members,
                              **{"adversary.ppo.total_steps": steps})

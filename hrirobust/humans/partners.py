@@ -3,13 +3,41 @@
 The envs take any partner with `act(obs, deterministic, rng)`; this module turns the strings a
 user gives (`--human PATH`, `POPULATION_DIR#member`, `static`) into such partners, and provides
 the entry points of the registered robot-only assistive ids (`gymnasium.make(id, human=PATH)`).
+
+Artifacts of kinds a higher layer defines are loaded by the loader that layer registers here
+(`register_partner_loader(kind, loader)`): `hrirobust.palm` registers "palm-model" when it is
+imported, so `load_partner` gives a PALM robot (a stateful partner that acts on its window of the
+episode, `hrirobust.palm.partner`) to whoever asks for a robot, RIGID included, without RIGID
+importing PALM (they are sibling layers). The CLI imports `hrirobust.palm` before the verbs that
+load robots by spec; code that sends loading to other processes ships the registered loaders with
+the work (`partner_loaders()`; `hrirobust.rigid.frontier` does), since a spawned worker has imported
+only what it unpickled.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 from hrirobust.core.errors import UsageError
 from hrirobust.envs.assistive import wrappers
 from hrirobust.humans import MEMBER_NAME_RULE, member_name_ok, short
+
+PartnerLoader = Callable[[str, str, str], Any]
+"""loader(path, agent, what) -> the partner (what names the argument in errors, e.g. "--robot")."""
+
+_LOADERS: dict[str, PartnerLoader] = {}
+
+
+def register_partner_loader(kind: str, loader: PartnerLoader) -> None:
+    """Let `load_partner` load artifacts of `kind` with `loader` (module-level, so that it pickles)."""
+    _LOADERS[str(kind)] = loader
+
+
+def partner_loaders() -> dict[str, PartnerLoader]:
+    """The loaders registered in this process, {kind: loader}: for work sent to other processes,
+    which register them again (`register_partner_loader`) before loading partners."""
+    return dict(_LOADERS)
 
 
 def parse_partner(spec: str, what: str = "POPULATION#member") -> tuple[str, str | None]:
@@ -31,7 +59,8 @@ def parse_partner(spec: str, what: str = "POPULATION#member") -> tuple[str, str 
 
 
 def load_partner(spec: str | None, agent: str, single_agent_ok: bool = False):
-    """None or "static" -> None; a policy artifact path, or `POPULATION#member`, -> that agent's Policy.
+    """None or "static" -> None; a policy artifact path, or `POPULATION#member`, -> that agent's Policy;
+    an artifact of a registered kind (`register_partner_loader`) -> what its loader gives.
 
     With `single_agent_ok`, a single-agent policy artifact (a robot trained with `policy-train` on
     a static- or fixed-human env) also serves as `agent`."""
@@ -44,6 +73,12 @@ def load_partner(spec: str | None, agent: str, single_agent_ok: bool = False):
         from hrirobust.humans.population import load_member_policy
 
         return load_member_policy(path, member, agent)
+    if _LOADERS:
+        from hrirobust.core.artifacts import artifact_kind
+
+        loader = _LOADERS.get(artifact_kind(spec) or "")
+        if loader is not None:
+            return loader(spec, agent, f"--{agent}")
     from hrirobust.rl.policies import load_policies, load_policy
 
     if single_agent_ok:

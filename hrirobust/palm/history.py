@@ -54,6 +54,26 @@ class WindowLayout:
         return x.reshape(x.shape[0], self.window, self.entry)
 
 
+def window_actions(actions: dict, info: dict, scripted_human: bool, num_envs: int) -> tuple[np.ndarray, np.ndarray]:
+    """(human, robot) actions of a step as a window records them: both clipped to [-1, 1]; a
+    scripted human's is the push the task applied (`info["human_force"]`)."""
+    a_r = np.clip(np.asarray(actions["robot"], dtype=np.float64).reshape(num_envs, -1), -1.0, 1.0)
+    a_h = np.clip(np.asarray(actions["human"], dtype=np.float64).reshape(num_envs, -1), -1.0, 1.0)
+    if scripted_human:
+        a_h = np.asarray(info["human_force"], dtype=np.float64)
+    return a_h, a_r
+
+
+def push_step(win: np.ndarray, layout: WindowLayout, a_h: np.ndarray, a_r: np.ndarray) -> None:
+    """The step just taken completes the newest entry of windows `win` (N, window, entry) with its
+    actions; the windows then move on by one, their newest entry empty (all zero)."""
+    d, dh = layout.obs_dim, layout.human_act_dim
+    win[:, -1, d:d + dh] = a_h
+    win[:, -1, d + dh:d + dh + layout.robot_act_dim] = a_r
+    win[:, :-1] = win[:, 1:].copy()
+    win[:, -1] = 0.0
+
+
 class HistoryVecEnv(gym.vector.VectorEnv):
     """A `TwoAgentVecEnv` whose robot observes its window of the last `window` steps."""
 
@@ -105,17 +125,11 @@ class HistoryVecEnv(gym.vector.VectorEnv):
 
     def step(self, actions):
         L = self.layout
-        a_r = np.clip(np.asarray(actions["robot"], dtype=np.float64).reshape(self.num_envs, -1), -1.0, 1.0)
-        a_h = np.clip(np.asarray(actions["human"], dtype=np.float64).reshape(self.num_envs, -1), -1.0, 1.0)
         obs, rew, term, trunc, info = self.env.step(actions)
-        if getattr(self.env, "scripted_human", False):
-            a_h = np.asarray(info["human_force"], dtype=np.float64)  # the human's effective action
+        a_h, a_r = window_actions(actions, info, getattr(self.env, "scripted_human", False), self.num_envs)
         w = self._win
         d = L.obs_dim
-        w[:, -1, d:d + L.human_act_dim] = a_h  # the step just taken completes the newest entry
-        w[:, -1, d + L.human_act_dim:d + L.human_act_dim + L.robot_act_dim] = a_r
-        w[:, :-1] = w[:, 1:].copy()
-        w[:, -1] = 0.0
+        push_step(w, L, a_h, a_r)  # the step just taken completes the newest entry
         done = np.asarray(term) | np.asarray(trunc)
         info = dict(info)
         if "final_obs" in info:  # the finished episodes' last windows, then the new episodes' first

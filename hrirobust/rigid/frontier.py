@@ -139,7 +139,9 @@ def run_one(job: dict) -> dict:
 def run_group(job: dict) -> list[dict]:
     """`run_one` of every run of `job["runs"]`: those not written yet are trained together
     (`rigid.adversary.train_adversaries`, population-batched PPO) and each written as it would be
-    alone. Module level, for the executors."""
+    alone. Module level, for the executors. `job["loaders"]` ({artifact kind: loader}, the
+    driver's `humans.partners.partner_loaders()`) are registered first: a spawned worker has not
+    imported the layer that registered them (a PALM robot's, `hrirobust.palm`)."""
     rows: list[dict | None] = [_reused(j) for j in job["runs"]]
     todo_at = [i for i, r in enumerate(rows) if r is None]
     todo = [job["runs"][i] for i in todo_at]
@@ -149,7 +151,10 @@ def run_group(job: dict) -> list[dict]:
         torch.set_num_threads(1)
         from hrirobust.core.config import config_from_dict
         from hrirobust.core.trajectories import load_pair_trajectories
-        from hrirobust.humans.partners import load_partner
+        from hrirobust.humans.partners import load_partner, register_partner_loader
+
+        for kind, loader in (job.get("loaders") or {}).items():
+            register_partner_loader(kind, loader)
         from hrirobust.rigid.adversary import train_adversaries, write_adversary
         from hrirobust.rl.policies import load_policy
 
@@ -208,7 +213,9 @@ def run_frontier(robot: str, human: str, canonical: str, cfg: FrontierConfig, ou
     """Algorithm 5 over `cfg.seeds` histories; writes the frontier artifact at `out`.
 
     Args:
-        robot: robot policy spec (policy artifact, or POPULATION#member for its robot).
+        robot: robot policy spec (policy artifact, or POPULATION#member for its robot; an artifact
+            of a kind registered with `humans.partners.register_partner_loader`, e.g. a palm-model
+            once `hrirobust.palm` is imported, whose loader the workers get with their runs).
         human: synthetic human spec (the adversaries' warm start).
         canonical: canonical pair-trajectories artifact.
         cfg: see `FrontierConfig`.
@@ -218,6 +225,7 @@ def run_frontier(robot: str, human: str, canonical: str, cfg: FrontierConfig, ou
     """
     from hrirobust.core.executors import located, make_executor, not_here
     from hrirobust.core.trajectories import load_pair_trajectories
+    from hrirobust.humans.partners import partner_loaders
     from hrirobust.rigid.frontier_math import frontier_auc, next_lambdas, pareto_mask
 
     out = Path(out)
@@ -231,6 +239,7 @@ def run_frontier(robot: str, human: str, canonical: str, cfg: FrontierConfig, ou
     if cfg.adversary.measure == MeasureConfig():  # keys of runs made before the section existed
         adv_cfg.pop("measure")
     runs = runs_dir(out)
+    loaders = partner_loaders()  # robots of kinds a higher layer loads (a PALM robot), for the workers
     history: dict[int, list[dict]] = {s: [] for s in range(cfg.seeds)}
     rows: list[dict] = []
     with make_executor(cfg.executor, cfg.jobs, cfg.address) as ex:
@@ -255,7 +264,8 @@ def run_frontier(robot: str, human: str, canonical: str, cfg: FrontierConfig, ou
                     shutil.copytree(job["prior"], job["out"])
             size = group_size(cfg, len(jobs))
             sent = [{k: v for k, v in job.items() if k not in ("prior", "history")} for job in jobs]
-            groups = [ex.submit(located, run_group, {"runs": sent[g:g + size]}) for g in range(0, len(jobs), size)]
+            groups = [ex.submit(located, run_group, {"runs": sent[g:g + size], "loaders": loaders})
+                      for g in range(0, len(jobs), size)]
             got = []
             for fut in groups:
                 rows_g, node = fut.result()

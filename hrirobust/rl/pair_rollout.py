@@ -7,7 +7,10 @@ with same-step autoreset. As in `hrirobust.rl.rollout`, slot i of the vector env
 i, i + N, ..., so which episodes are kept does not depend on how long they last.
 
 A policy is anything with `act(obs, deterministic, rng)`; None is a static partner, which sends
-zero actions and holds its start posture (`TwoAgentVecEnv.hold_still`). The thesis' canonical
+zero actions and holds its start posture (`TwoAgentVecEnv.hold_still`). A stateful policy (one
+with `begin(env)`, e.g. a PALM robot acting on its window of the episode so far; see
+`hrirobust.envs.assistive.wrappers`) gets a session of its own for the rollout, which observes
+every step. The thesis' canonical
 dataset for RIGID (ch. 6) is 40 such episodes of 100 steps of a synthetic human with its
 co-optimised robot.
 """
@@ -66,6 +69,8 @@ def _check_policy(policy, agent: str, obs_dim: int, act_dim: int) -> None:
 def pair_rollout_env(env, robot, human, n_episodes: int, rng: np.random.Generator, deterministic: bool = True,
                      env_id: str | None = None, env_kwargs: dict | None = None) -> PairTrajectories:
     """`pair_rollout` on a two-agent vector env that already exists (same-step autoreset)."""
+    from hrirobust.envs.assistive.wrappers import observe_step, partner_session
+
     env_id = env_id if env_id is not None else getattr(env, "env_id", "")
     base = env.unwrapped if hasattr(env, "unwrapped") else env
     policies = {"robot": robot, "human": human}
@@ -80,6 +85,8 @@ def pair_rollout_env(env, robot, human, n_episodes: int, rng: np.random.Generato
     done_count = np.zeros(n_env, dtype=np.int64)
     start = np.zeros(n_env, dtype=np.int64)
     obs, reset_info = env.reset(seed=int(rng.integers(2**31)))
+    actors = {a: partner_session(p, base) for a, p in policies.items()}
+    stateful = [s for a, s in actors.items() if s is not policies[a]]
     param_names = [k for k, v in reset_info.items()
                    if isinstance(v, np.ndarray) and v.ndim >= 1 and v.shape[0] == n_env]
     # each episode's hidden parameters as it began: from reset's info, after an autoreset from
@@ -95,12 +102,14 @@ def pair_rollout_env(env, robot, human, n_episodes: int, rng: np.random.Generato
     t = 0
     while (done_count < quota).any():
         act = {}
-        for a, p in policies.items():
+        for a, p in actors.items():
             dim = act_space[a].shape[0]
             raw = np.zeros((n_env, dim)) if p is None else p.act(obs[a], deterministic=deterministic, rng=rng)
             act[a] = np.clip(np.asarray(raw, dtype=np.float32).reshape(n_env, dim), act_space[a].low, act_space[a].high)
         next_obs, rew, term, trunc, info = env.step(act)
         done = term | trunc
+        for s in stateful:
+            observe_step(s, act, info, done)
         if pending.any():
             for k in param_names:
                 start_params[k][pending] = np.asarray(info[k])[pending]

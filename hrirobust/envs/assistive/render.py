@@ -35,6 +35,7 @@ def render_episode(env_id: str, robot, human, path: str | os.PathLike, seed: int
     """
     from hrirobust.core.artifacts import atomic_path
     from hrirobust.envs.assistive import TWO_AGENT, make_vec
+    from hrirobust.envs.assistive.wrappers import observe_step, partner_session
 
     path = Path(path)
     _check_writer(path)
@@ -45,6 +46,8 @@ def render_episode(env_id: str, robot, human, path: str | os.PathLike, seed: int
         if policy is None:
             env.unwrapped.hold_still(agent)
     obs, _ = env.reset(seed=seed)
+    base = env.unwrapped if hasattr(env, "unwrapped") else env
+    actors = {"robot": partner_session(robot, base), "human": partner_session(human, base)}
     try:
         first = env.render_frame(0, width, height)
     except Exception as e:  # no GL context: name the variable that picks the backend
@@ -52,9 +55,10 @@ def render_episode(env_id: str, robot, human, path: str | os.PathLike, seed: int
                          "set MUJOCO_GL=egl (GPU/EGL) or MUJOCO_GL=osmesa (software) and retry") from e
     frames, total, info = [first], 0.0, {}
     for _ in range(int(steps or env.max_episode_steps)):
-        act = {a: (np.zeros((1, env.act_dims[a])) if p is None else p.act(obs[a]))
-               for a, p in (("robot", robot), ("human", human))}
-        obs, rew, _, _, info = env.step(act)
+        act = {a: (np.zeros((1, env.act_dims[a])) if p is None else p.act(obs[a])) for a, p in actors.items()}
+        obs, rew, term, trunc, info = env.step(act)
+        for actor in actors.values():  # stateful partners (a PALM robot's window) see the step
+            observe_step(actor, act, info, np.asarray(term) | np.asarray(trunc))
         total += float(rew[0])
         frames.append(env.render_frame(0, width, height))
     env.close()

@@ -15,6 +15,17 @@ are the static-human robot envs; pass `human=PATH` (a policy artifact with a "hu
 `POPULATION_DIR#member`) to `gymnasium.make` / `make_vec` for a fixed learned human. Loading a
 partner from an artifact belongs to `hrirobust.humans.partners` (envs sit below rl and humans in
 the layer order), so those ids' entry points are that module's `make_robot_env` / `make_robot_vec`.
+
+Stateful partners. A partner that acts on more than its current observation (a PALM robot, which
+reads a window of the episode so far) has `begin(env)`: called at every reset of the two-agent
+`env`, it returns the object that acts for the partner in those episodes (`partner_session`), with
+`act(obs, deterministic, rng)` and `observe(actions, info, done)`, called after every step with
+the actions the task was given (both agents'), the step's info and which rows ended (those rows'
+next observation starts a new episode: same-step autoreset). Each reset gets a session of its own,
+so one frozen partner serves several envs at once (a frontier's batched adversaries). A partner
+without `begin` is used as it is and nothing else is called on it (plain policies are unchanged).
+`FixedPartnerVecEnv`, `hrirobust.rl.pair_rollout` and `hrirobust.envs.assistive.render` follow
+this protocol.
 """
 
 from __future__ import annotations
@@ -23,6 +34,20 @@ import gymnasium as gym
 import numpy as np
 
 from hrirobust.envs.assistive.core import AGENTS, TwoAgentVecEnv, _row, reset_vec_of_one
+
+
+def partner_session(partner, env):
+    """What acts for `partner` in the episodes `env` starts at a reset: `partner.begin(env)` for
+    a stateful partner (see the module docstring), else `partner` itself (None stays None)."""
+    begin = getattr(partner, "begin", None)
+    return partner if begin is None else begin(env)
+
+
+def observe_step(session, actions: dict, info: dict, done: np.ndarray) -> None:
+    """Tell a stateful partner's session what the step did (nothing for a plain policy)."""
+    observe = getattr(session, "observe", None)
+    if observe is not None:
+        observe(actions, info, np.asarray(done, dtype=bool))
 
 
 def _other(agent: str) -> str:
@@ -59,6 +84,7 @@ class FixedPartnerVecEnv(gym.vector.VectorEnv):
         self.rng = rng if rng is not None else np.random.default_rng(0)
         adopt_learner_view(self, env, learner)
         self._partner_obs = None
+        self._session = partner  # a stateful partner's session starts at reset
 
     @property
     def unwrapped(self):
@@ -68,18 +94,21 @@ class FixedPartnerVecEnv(gym.vector.VectorEnv):
         dim = self.env.act_dims[self.partner_name]
         if self.partner is None:
             return np.zeros((self.num_envs, dim), np.float32)
-        return self.partner.act(self._partner_obs, deterministic=self.deterministic, rng=self.rng)
+        return self._session.act(self._partner_obs, deterministic=self.deterministic, rng=self.rng)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         if seed is not None:
             self.rng = np.random.default_rng([seed, 1])
         obs, info = self.env.reset(seed=seed, options=options)
+        self._session = partner_session(self.partner, self.env)
         self._partner_obs = obs[self.partner_name]
         return obs[self.learner], info
 
     def step(self, actions):
         act = {self.learner: actions, self.partner_name: self._partner_action()}
         obs, rew, term, trunc, info = self.env.step(act)
+        if self._session is not self.partner:
+            observe_step(self._session, act, info, np.asarray(term) | np.asarray(trunc))
         self._partner_obs = obs[self.partner_name]
         info = dict(info)
         if "final_obs" in info:
