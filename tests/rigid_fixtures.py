@@ -6,8 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
-ENV = "hrirobust/AssistiveReacher-v0"
-KW = {"alpha_h": 0.5, "k_h": 1.0, "human_action_penalty": 0.5}
+# the RIGID reacher case (dynamics hold: the robot must carry the human)
+from hrirobust.bench.rigid import ENV_ID as ENV
+from hrirobust.bench.rigid import KW
 
 
 def make_pair(d: Path, steps: int = 60_000, hidden: tuple[int, ...] = (32, 32)) -> dict:

@@ -256,7 +256,7 @@ TINY_PALM = ["--steps", "16", "--num-envs", "2", "--set", "ppo.n_steps=8", "--se
 TINY_RIGID = ["--set", "ppo.total_steps=8", "--set", "ppo.num_envs=2", "--set", "ppo.n_steps=4",
               "--set", "ppo.minibatch_size=8", "--set", "ppo.epochs=1"]
 TINY_RIGID_FR = ["--rounds", "1", "--per-round", "2", "--seeds", "1", "--no-videos",
-                 *[a.replace("ppo.", "adversary.ppo.") for a in TINY_RIGID],
+                 *[a.replace("ppo.", "adversary.ppo.") for a in TINY_RIGID], "--set", "adversary.return_range=-10,-60",
                  "--set", "adversary.eval_episodes=1", "--set", "adversary.disc_warmup=1"]
 TINY_PPO = ["--set", "ppo.n_steps=8", "--set", "ppo.epochs=1", "--set", "ppo.minibatch_size=16", "--set", "ppo.hidden=8"]
 
@@ -307,7 +307,7 @@ JSON_RUNS = {
     "palm-table": lambda i, t: ["--eval", i("palm-eval.json"), "--out", t / "t.md"],
     "palm-plot": lambda i, t: ["--eval", i("palm-eval.json"), "--out", t / "z.png"],
     "rigid-adversary": lambda i, t: ["--robot", i("rigid-pair"), "--human", i("rigid-pair"), "--canonical", i("pairs"),
-                                     "--lambda", "0.1", *TINY_RIGID, "--set", "eval_episodes=1",
+                                     "--lambda", "0.1", *TINY_RIGID, "--set", "eval_episodes=1", "--set", "return_range=-10,-60",
                                      "--set", "disc_warmup=1", "--out", t / "a"],
     "rigid-frontier": lambda i, t: ["--robot", i("rigid-pair"), "--human", i("rigid-pair"), "--canonical", i("pairs"),
                                     *TINY_RIGID_FR, "--out", t / "f"],

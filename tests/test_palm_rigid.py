@@ -179,7 +179,8 @@ def test_a_tiny_adversary_against_a_palm_robot_sees_history_env_windows(palm):
     rec = _Recorder(PalmPartner(Spy(palm["policy"]), ENV, palm["meta"]["env_kwargs"]))
     ppo = dataclasses.replace(_adversary_ppo(), total_steps=1280, num_envs=4, n_steps=40, minibatch_size=80, epochs=1)
     before = {k: v.clone() for k, v in palm["policy"].state_dict().items()}
-    cfg = AdversaryConfig(lam=1.0, ppo=ppo, eval_episodes=4, disc_warmup=2, disc_steps=1)
+    cfg = AdversaryConfig(lam=1.0, ppo=ppo, eval_episodes=4, disc_warmup=2, disc_steps=1,
+                          return_range=(-10.0, -60.0))
     res = train_adversary(rec, palm["member"]["human"], palm["canonical"], cfg)
     m = res["metrics"]
     assert 0 <= m["naturalness"] <= 1 and 0 <= m["adversarialness"] <= 1 and m["train_steps"] >= 1280
@@ -258,7 +259,8 @@ def test_rigid_verbs_take_a_palm_robot(palm, cli, tmp_path):
     code, out, err = cli("rigid-adversary", "--robot", model, "--human", human, "--canonical", canonical,
                          "--lambda", "0.1", "--out", tmp_path / "adv", "--format", "json",
                          "--set", "ppo.total_steps=640", "--set", "ppo.num_envs=4", "--set", "ppo.n_steps=40",
-                         "--set", "ppo.minibatch_size=80", "--set", "eval_episodes=2", "--set", "disc_warmup=1")
+                         "--set", "ppo.minibatch_size=80", "--set", "eval_episodes=2", "--set", "disc_warmup=1",
+                         "--set", "return_range=-10,-60")
     assert code == 0, err
     row = json.loads(out.strip().splitlines()[-1])
     assert 0 <= row["naturalness"] <= 1 and 0 <= row["adversarialness"] <= 1
@@ -266,7 +268,8 @@ def test_rigid_verbs_take_a_palm_robot(palm, cli, tmp_path):
                          "--out", tmp_path / "fr", "--format", "json", "--steps", "640", "--jobs", "2",
                          "--set", "adversary.ppo.num_envs=4", "--set", "adversary.ppo.n_steps=40",
                          "--set", "adversary.ppo.minibatch_size=80", "--set", "adversary.eval_episodes=2",
-                         "--set", "adversary.disc_warmup=1", "--rounds", "1", "--per-round", "2", "--seeds", "1",
+                         "--set", "adversary.disc_warmup=1", "--set", "adversary.return_range=-10,-60",
+                         "--rounds", "1", "--per-round", "2", "--seeds", "1",
                          "--no-videos")
     assert code == 0, err
     assert json.loads(out.strip().splitlines()[-1])["runs"] == 2

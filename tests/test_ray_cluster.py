@@ -29,6 +29,7 @@ from hrirobust.core.recipes import load_recipe, read_lock
 from hrirobust.core.recipes.lock import path_hash
 
 TINY_FR = ["--steps", "1600", "--set", "adversary.eval_episodes=2", "--set", "adversary.disc_warmup=1",
+           "--set", "adversary.return_range=-10,-60",
            "--rounds", "1", "--per-round", "2", "--seeds", "1", "--no-videos"]
 
 NOT_HERE = re.compile(r"step '(\S+)' ran on node ([0-9a-f]{12}) \((\S+)\) but its out (\S+) is not on "

@@ -21,7 +21,7 @@ from hrirobust.rigid.adversary import (
 
 @pytest.fixture(scope="module")
 def pair(tmp_path_factory):
-    return make_pair(tmp_path_factory.mktemp("rigid-pair"), steps=150_000, hidden=(64, 64))
+    return make_pair(tmp_path_factory.mktemp("rigid-pair"), steps=300_000, hidden=(64, 64))
 
 
 def _cfg(lam: float, steps: int = 160_000) -> AdversaryConfig:

@@ -10,8 +10,10 @@ import pytest
 from helpers import one_line_error
 from rigid_fixtures import make_pair
 
-TINY = ["--set", "ppo.total_steps=1600", "--set", "eval_episodes=2", "--set", "disc_warmup=1"]
+TINY = ["--set", "ppo.total_steps=1600", "--set", "eval_episodes=2", "--set", "disc_warmup=1",
+        "--set", "return_range=-10,-60"]  # a tiny pair: the robot may not matter yet
 TINY_FR = ["--steps", "1600", "--set", "adversary.eval_episodes=2", "--set", "adversary.disc_warmup=1",
+           "--set", "adversary.return_range=-10,-60",
            "--rounds", "1", "--per-round", "2", "--seeds", "1", "--no-videos"]
 
 

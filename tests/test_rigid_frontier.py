@@ -27,7 +27,8 @@ def pair(tmp_path_factory):
 
 
 def _cfg(**kw) -> FrontierConfig:
-    adv = AdversaryConfig(ppo=dataclasses.replace(_adversary_ppo(), total_steps=3_200), eval_episodes=4, disc_warmup=2)
+    adv = AdversaryConfig(ppo=dataclasses.replace(_adversary_ppo(), total_steps=3_200), eval_episodes=4, disc_warmup=2,
+                          return_range=(-10.0, -60.0))  # a tiny pair: the robot may not matter yet
     return FrontierConfig(adversary=adv, **{"rounds": 2, "per_round": 2, "seeds": 1, **kw})
 
 

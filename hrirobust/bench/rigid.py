@@ -22,7 +22,15 @@ NAME = "rigid"
 DESCRIPTION = ("cost of one RIGID adversary run and of a 54-run frontier on the assistive reacher, and the AUC "
                "agreement of the default-budget curve with a longer-budget one")
 ENV_ID = "hrirobust/AssistiveReacher-v0"
-KW = {"alpha_h": 0.5, "k_h": 1.0, "human_action_penalty": 0.5}
+KW = {"alpha_h": 0.5, "k_h": 1.0, "human_action_penalty": 0.5, "dynamics": "hold", "human_step": 0.03}
+"""The RIGID reacher case: the robot must hold the human and carry it to the target it cannot see
+(`dynamics="hold"`); the human can walk (0.03 m per unit action, at an effort cost c_p = 0.5) but
+the co-optimised human leaves the carrying to the robot. A robot that does nothing earns clearly
+less with the synthetic human than its co-optimised robot (pair of 500 k steps: -13.8 vs -33.7 per
+40-step episode, success 0.63 vs 0.0), and a purely adversarial human can hurt the robot (lambda 0:
+-57.9). With the default `carry` dynamics the human does the task alone and the robot does not
+matter (-23.2 vs -22.7); with `human_step` 0.01 the human cannot hurt it (a lambda-0 adversary
+left the robot's return at -17 against the canonical -20)."""
 LONG_FACTOR = 3
 
 

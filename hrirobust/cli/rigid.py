@@ -20,6 +20,7 @@ Opt = typer.Option
 Robot = Annotated[str, Opt("--robot", help="Robot policy artifact (rigid-personalize --out, or a single-agent policy), or POPULATION#member for its co-optimised robot; rigid-adversary and rigid-frontier also take a PALM robot (palm-train or palm-adapt --out), which acts on its window of each episode.", show_default=False)]
 Human = Annotated[str, Opt("--human", help="Synthetic human: a policy artifact with a human agent, or POPULATION#member.", show_default=False)]
 Canonical = Annotated[Path, Opt("--canonical", help="Canonical pair-trajectories artifact (pair-rollout --out: the synthetic human with the robot).", show_default=False)]
+Preset = Annotated[Optional[str], Opt("--preset", help="Adversary settings: hrirobust (the defaults: 4 discriminator steps per PPO iteration, warm-up, hinge cost, exploration floor) or thesis (§6.4: one step per iteration, no warm-up, eq. 6.6 cost, no floor); --config and --set go above it.")]
 Init = Annotated[Optional[str], Opt("--init", help="Warm-start the adversaries from this base adversary (a rigid-adversary --out) instead of the synthetic human.")]
 
 
@@ -76,6 +77,7 @@ def register(app: typer.Typer) -> None:
         method: Annotated[Optional[str], Opt("--method", help="Naturalness measure: lsgan, kl or mmd.")] = None,
         steps: Annotated[Optional[int], Opt("--steps", help="PPO steps of the adversary.")] = None,
         init: Init = None,
+        preset: Preset = None,
         seed: Seed = None,
         config: ConfigFile = None,
         sets: Sets = None,
@@ -91,11 +93,12 @@ def register(app: typer.Typer) -> None:
         """
         from hrirobust.core.config import resolve_config
         from hrirobust.rigid.adversary import AdversaryConfig, train_adversary, write_adversary
+        from hrirobust.rigid.adversary import preset as adversary_preset
         from hrirobust.rl.policies import load_policy
 
         fmt = check_format(fmt)
         _robot_kinds()
-        cfg = resolve_config(AdversaryConfig, config, sets or [], lam=lam, method=method, seed=seed,
+        cfg = resolve_config(AdversaryConfig, config, sets or [], presets=adversary_preset(preset), lam=lam, method=method, seed=seed,
                              **{"ppo.total_steps": steps})
         _check_lambda(cfg.lam)
         canon, r, h = _canonical(canonical, robot, human)
@@ -122,6 +125,7 @@ def register(app: typer.Typer) -> None:
         address: Annotated[Optional[str], Opt("--address", help="Ray cluster address (with --executor ray).")] = None,
         batch_members: Annotated[Optional[int], Opt("--batch-members", help="Adversaries of a round trained together in one process by population-batched PPO, each the run it is alone (default: a round's runs split evenly over the --jobs workers; 1: one run per process).")] = None,
         init: Init = None,
+        preset: Preset = None,
         videos: Annotated[Optional[bool], Opt("--videos/--no-videos", help="Render the Pareto points' adversaries with the robot (MP4; default on).", show_default=False)] = None,
         seed: Seed = None,
         config: ConfigFile = None,
@@ -137,11 +141,14 @@ def register(app: typer.Typer) -> None:
         --canonical runs/rigid/canonical --rounds 3 --per-round 6 --seeds 3 --jobs 2 --out runs/rigid/frontier
         """
         from hrirobust.core.config import resolve_config
+        from hrirobust.rigid.adversary import preset as adversary_preset
         from hrirobust.rigid.frontier import FrontierConfig, check_out, run_frontier, spec_id
 
         fmt = check_format(fmt)
         _robot_kinds()
-        cfg = resolve_config(FrontierConfig, config, sets or [], rounds=rounds, per_round=per_round, seeds=seeds,
+        chosen = adversary_preset(preset)
+        cfg = resolve_config(FrontierConfig, config, sets or [], presets=None if chosen is None else {"adversary": chosen},
+                             rounds=rounds, per_round=per_round, seeds=seeds,
                              jobs=jobs, executor=executor, address=address, videos=videos, seed=seed, batch_members=batch_members,
                              **{"adversary.ppo.total_steps": steps})
         _canonical(canonical, robot, human)

@@ -15,9 +15,13 @@ from the synthetic human's weights (or a shared base adversary, thesis §6.7), s
 fine-tune rather than training from scratch.
 
 After training, the adversary is rolled out with the robot: its naturalness is the fraction of its
-states the run's discriminator classes as canonical (thesis §6.4), its adversarialness the
-negative robot return normalised to [0, 1] over a fixed range of returns (the thesis clipped -R
-to [200, 1400] on its itch task; `RETURN_RANGE` gives ours per env).
+states the run's discriminator classes as canonical (thesis §6.4), its adversarialness the robot's
+return mapped to [0, 1] over a *return range* (natural, worst): natural = the canonical pair's own
+mean episode return (a natural human is ~0 adversarial by construction), worst = the return of the
+synthetic human with a robot that does nothing (`reference_range`): adversarialness 1 means the
+human took away all the help the robot gives. The adversary's reward term is the robot's return
+divided by that range's width (`scale_free`), so lambda means the same on every task and reward
+scale. `RETURN_RANGE` keeps the fixed per-env ranges of the earlier form (`scale_free` false).
 """
 
 from __future__ import annotations
@@ -40,8 +44,8 @@ HUMAN_ACTION_TERM = "reward_human_action"
 """The reward term that is the human's own effort (eq. 5.3), not the robot's reward."""
 
 RETURN_RANGE: dict[str, tuple[float, float]] = {
-    # (natural, worst) robot returns per episode, mapped to adversarialness 0 and 1. One range per
-    # env, so that frontiers of different robots compare. Reacher (40 steps): a co-optimised pair
+    # The earlier form's fixed (natural, worst) robot returns per episode (`scale_free` false),
+    # mapped to adversarialness 0 and 1. Reacher (40 steps): a co-optimised pair
     # loses ~10-25; a human walking away from the target costs the robot ~40-60.
     "hrirobust/AssistiveReacher-v0": (-10.0, -60.0),
     # itch, rigid preset, 100 steps: a scratching pair gains up to ~+200 (the two-point pairs of
@@ -50,6 +54,28 @@ RETURN_RANGE: dict[str, tuple[float, float]] = {
     "hrirobust/ItchScratching-v0": (200.0, -150.0),
     "hrirobust/Feeding-v0": (100.0, -150.0),
 }
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    # the defaults: 4 discriminator steps per PPO iteration, 100 warm-up steps, the hinge cost and
+    # the exploration floor (docs/rigid.md says why each)
+    "hrirobust": {},
+    # thesis §6.4-6.5: one discriminator step per PPO iteration (GAIL), no warm-up, eq. 6.6's cost
+    # D^2/2 on every state, no exploration floor; LS-GAN with instance noise annealed as the
+    # measure's defaults. The budget stays ours (160 k steps warm-started; thesis ~0.5 M from scratch).
+    "thesis": {"disc_steps": 1, "disc_warmup": 0, "min_log_std": None, "measure": {"cost_form": "eq6.6"}},
+}
+"""Named adversary settings (`rigid-adversary --preset`, `rigid-frontier --preset`), applied
+above the defaults and below `--config` / `--set`."""
+
+
+def preset(name: str | None) -> dict[str, Any] | None:
+    """The settings of preset `name` (None: none)."""
+    if name is None:
+        return None
+    if name not in PRESETS:
+        raise UsageError(f"--preset {name!r} is not one of {', '.join(PRESETS)}")
+    return copy.deepcopy(PRESETS[name])
 
 
 def _adversary_ppo() -> PPOConfig:
@@ -87,8 +113,18 @@ class AdversaryConfig:
     deterministic: bool = False
     """Evaluate with mean actions (True) or sampled ones, as PPO trained them (False)."""
     return_range: tuple[float, ...] | None = None
-    """(natural, worst) robot returns mapped to adversarialness 0 and 1 (default: `RETURN_RANGE`
-    of the env; thesis §6.4 normalises -R over [200, 1400])."""
+    """(natural, worst) robot returns mapped to adversarialness 0 and 1. Default: `reference_range`
+    of `range_from` (else of the canonical data) when `scale_free`, else `RETURN_RANGE` of the env
+    (thesis §6.4 normalises -R over [200, 1400], found by acting out motions in VR)."""
+    range_from: str | None = None
+    """Where the default return range comes from: a `pair-rollout` artifact of the reference pair
+    (natural end: its mean robot return) or a `rigid-frontier` artifact (its range). Default: the
+    canonical data. Frontiers of several robots compare only under one range: give each the
+    reference robot's canonical data (or frontier) here."""
+    scale_free: bool = True
+    """The adversary's reward is -R / (natural - worst) - lambda * cost, so that lambda has one
+    meaning on every task and reward scale (False: -R - lambda * cost with the raw return, the
+    earlier form, whose lambda depends on the reward's scale)."""
     seed: int = 0
 
     def __post_init__(self):
@@ -102,11 +138,77 @@ class AdversaryConfig:
 
 
 def return_range_for(env_id: str, given=None) -> tuple[float, float]:
+    """The earlier form's range: `given`, else the env's fixed `RETURN_RANGE`."""
     if given is not None:
         return float(given[0]), float(given[1])
     if env_id not in RETURN_RANGE:
         raise UsageError(f"no default return range for {env_id}; give --set return_range=NATURAL,WORST")
     return RETURN_RANGE[env_id]
+
+
+def static_robot_return(canonical: PairTrajectories, human, episodes: int, seed: int = 0,
+                        deterministic: bool = False) -> np.ndarray:
+    """(episodes,) robot returns of `human` with a robot that does nothing (zero actions), on the
+    canonical data's env and kwargs."""
+    from hrirobust.rl.pair_rollout import pair_rollout
+
+    trajs = pair_rollout(canonical.env_id, None, human, int(episodes), np.random.default_rng([seed, 5]),
+                         env_kwargs=dict(canonical.env_kwargs), deterministic=deterministic,
+                         num_envs=min(16, int(episodes)))
+    return episode_robot_returns(trajs)
+
+
+def reference_range(canonical: PairTrajectories, human, seed: int = 0, deterministic: bool = False,
+                    what: str = "--canonical") -> tuple[float, float]:
+    """The scale-free return range (natural, worst) of a reference pair.
+
+    natural: the mean robot return per episode of `canonical` (the reference pair's own rollout);
+    worst: the mean robot return of the synthetic `human` with a robot that does nothing, over as
+    many episodes. Both scale with the reward, so adversarialness and the adversary's normalised
+    reward do not depend on it. A task where the static robot is not clearly worse (the gap within
+    two standard errors, e.g. the reacher's `carry` dynamics, where the human does the task alone)
+    has no robustness to measure: a usage error.
+    """
+    nat = episode_robot_returns(canonical)
+    n = max(int(canonical.mask.shape[0]), 2)
+    static = static_robot_return(canonical, human, n, seed, deterministic)
+    natural, worst = float(nat.mean()), float(static.mean())
+    se = float(np.sqrt(nat.var() / max(nat.size, 1) + static.var() / max(static.size, 1)))
+    if not natural - worst > max(2 * se, 1e-9 * max(abs(natural), 1.0)):
+        raise UsageError(f"{what}: a robot that does nothing earns {worst:.4g} per episode with the human, the "
+                         f"reference pair {natural:.4g}: the robot does not matter on this task, so no frontier can "
+                         "rank robots; choose a task where it does (e.g. the reacher's dynamics=hold, or itch) or "
+                         "give --set return_range=NATURAL,WORST")
+    return natural, worst
+
+
+def resolve_range(cfg: AdversaryConfig, canonical: PairTrajectories, human) -> tuple[float, float]:
+    """The (natural, worst) return range of `cfg`: `return_range`, else (`scale_free`) the
+    `reference_range` of `range_from` (a pair-rollout or a rigid-frontier artifact) or of the
+    canonical data, else the env's fixed `RETURN_RANGE`."""
+    if cfg.return_range is not None:
+        return float(cfg.return_range[0]), float(cfg.return_range[1])
+    if not cfg.scale_free:
+        return return_range_for(canonical.env_id)
+    ref = canonical
+    if cfg.range_from:
+        from hrirobust.core.artifacts import load_artifact
+        from hrirobust.core.trajectories import load_pair_trajectories
+
+        art = load_artifact(cfg.range_from, what="range_from")
+        if art.kind == "rigid-frontier":
+            r = art.meta.get("return_range")
+            if not (isinstance(r, list) and len(r) == 2 and all(isinstance(v, (int, float)) for v in r)):
+                raise UsageError(f"range_from {cfg.range_from}: the frontier records no return range; "
+                                 "recompute it, or give its pair-rollout artifact")
+            return float(r[0]), float(r[1])
+        ref = load_pair_trajectories(cfg.range_from, "range_from")
+        if ref.env_id != canonical.env_id or dict(ref.env_kwargs) != dict(canonical.env_kwargs):
+            raise UsageError(f"range_from {cfg.range_from}: its env ({ref.env_id}, {dict(ref.env_kwargs)}) is not the "
+                             f"canonical data's ({canonical.env_id}, {dict(canonical.env_kwargs)}); give the "
+                             "reference pair's rollout of the same task")
+    return reference_range(ref, human, cfg.seed, cfg.deterministic,
+                           what="range_from" if cfg.range_from else "--canonical")
 
 
 def robot_rewards(rew: np.ndarray, terms: dict) -> np.ndarray:
@@ -119,15 +221,17 @@ class AdversaryVecEnv:
     """The human's env with the robot frozen as its partner, and eq. 6.10's reward.
 
     Wraps a `FixedPartnerVecEnv(task, learner="human", partner=robot)`; each step's reward is
-    -R_robot - lambda * measure.cost(key features of the human's transition), and the key features
+    -R_robot / scale - lambda * measure.cost(key features of the human's transition) (scale: the
+    return range's width, `AdversaryConfig.scale_free`; 1 for the raw form), and the key features
     are kept for the discriminator step (`take_states`). The robot's reward and the cost of each
     step are in `info["robot_reward"]` / `info["cost"]`.
     """
 
-    def __init__(self, inner, measure, env_id: str, lam: float):
+    def __init__(self, inner, measure, env_id: str, lam: float, scale: float = 1.0):
         from hrirobust.rigid.features import key_features_from_obs
 
         self.inner, self.measure, self.env_id, self.lam = inner, measure, env_id, float(lam)
+        self.scale = float(scale)
         self._feat = key_features_from_obs
         self.num_envs = inner.num_envs
         for k in ("single_observation_space", "single_action_space", "observation_space", "action_space",
@@ -159,7 +263,7 @@ class AdversaryVecEnv:
         cost = np.asarray(self.measure.cost(x), dtype=np.float64) if self.lam > 0 else np.zeros(self.num_envs)
         info = dict(info)
         info["robot_reward"], info["cost"] = r_robot, cost
-        return obs, -r_robot - self.lam * cost, term, trunc, info
+        return obs, -r_robot / self.scale - self.lam * cost, term, trunc, info
 
     def take_states(self) -> np.ndarray:
         x = np.concatenate(self._states, 0) if self._states else np.zeros((0, 0), np.float32)
@@ -301,7 +405,9 @@ class AdversaryRun:
         # the robot acts as it will when the adversary is scored (sampled by default, as PPO trained it)
         inner = FixedPartnerVecEnv(task.unwrapped if hasattr(task, "unwrapped") else task, "human", robot,
                                    deterministic=cfg.deterministic, rng=np.random.default_rng([cfg.seed, 11]))
-        self.env = AdversaryVecEnv(inner, self.measure, env_id, cfg.lam)
+        self.range = resolve_range(cfg, canonical, human)
+        scale = self.range[0] - self.range[1] if cfg.scale_free else 1.0
+        self.env = AdversaryVecEnv(inner, self.measure, env_id, cfg.lam, scale)
         self.gen = np.random.default_rng([cfg.seed, 17])
         self.policies = {"agent": start}
         # warm-up: anneal the discriminator's noise on the warm start's own states first, so that the
@@ -337,7 +443,7 @@ class AdversaryRun:
         if spent is None:
             spent = (time.perf_counter() - self.t0, time.process_time() - self.c0)
         t1, c1 = time.perf_counter(), time.process_time()
-        metrics = score_adversary(self.robot, adv, self.canonical, self.measure, self.cfg)
+        metrics = score_adversary(self.robot, adv, self.canonical, self.measure, self.cfg, return_range=self.range)
         metrics.update(train_steps=res.global_step, wall_s=round(spent[0] + time.perf_counter() - t1, 2),
                        cpu_s=round(spent[1] + time.process_time() - c1, 2))
         if share > 1:
@@ -346,35 +452,39 @@ class AdversaryRun:
 
 
 def score_adversary(robot, adversary, canonical: PairTrajectories, measure, cfg: AdversaryConfig,
-                    episodes: int | None = None) -> dict[str, Any]:
-    """Roll `adversary` out with `robot` and score naturalness and adversarialness (thesis §6.4)."""
+                    episodes: int | None = None, return_range: tuple[float, float] | None = None) -> dict[str, Any]:
+    """Roll `adversary` out with `robot` and score naturalness and adversarialness (thesis §6.4)
+    over `return_range` (default: `cfg.return_range`, else the env's fixed one)."""
     from hrirobust.rl.pair_rollout import pair_rollout
 
     n = int(episodes or cfg.eval_episodes)
     trajs = pair_rollout(canonical.env_id, robot, adversary, n, np.random.default_rng([cfg.seed, 1]),
                          env_kwargs=dict(canonical.env_kwargs), deterministic=cfg.deterministic,
                          num_envs=min(16, n))
-    return score_trajs(trajs, canonical, measure, cfg)
+    return score_trajs(trajs, canonical, measure, cfg, return_range)
 
 
 def episode_robot_returns(trajs: PairTrajectories) -> np.ndarray:
     return (robot_rewards(trajs.rewards, trajs.reward_terms) * trajs.mask).sum(1)
 
 
-def score_trajs(trajs: PairTrajectories, canonical: PairTrajectories, measure, cfg: AdversaryConfig) -> dict[str, Any]:
-    """Naturalness (fraction of states classed canonical) and adversarialness of rolled-out episodes."""
+def score_trajs(trajs: PairTrajectories, canonical: PairTrajectories, measure, cfg: AdversaryConfig,
+                return_range: tuple[float, float] | None = None) -> dict[str, Any]:
+    """Naturalness (fraction of states classed canonical) and adversarialness of rolled-out episodes
+    over `return_range` (default: `cfg.return_range`, else the env's fixed one)."""
     from hrirobust.rigid.features import key_features
     from hrirobust.rigid.frontier_math import adversarialness
 
     x = np.asarray(key_features(trajs), dtype=np.float32)
     r = episode_robot_returns(trajs)
-    natural, worst = return_range_for(canonical.env_id, cfg.return_range)
+    natural, worst = return_range if return_range is not None else return_range_for(canonical.env_id, cfg.return_range)
     return {"lambda": cfg.lam, "naturalness": round(float(np.mean(measure.is_canonical(x))), 4),
             "canonical_naturalness": round(float(measure.naturalness(np.asarray(key_features(canonical), np.float32))), 4),
             "robot_return": round(float(r.mean()), 4), "robot_return_std": round(float(r.std()), 4),
             "adversarialness": round(float(adversarialness(r.mean(), natural, worst)), 4),
             "success": round(float(trajs.success.mean()), 4),
-            "cost_mean": round(float(np.mean(measure.cost(x))), 4), "return_range": [natural, worst]}
+            "cost_mean": round(float(np.mean(measure.cost(x))), 4),
+            "return_range": [round(float(natural), 6), round(float(worst), 6)]}
 
 
 def write_adversary(out, res: dict, canonical: PairTrajectories, cfg: AdversaryConfig, meta: dict | None = None,

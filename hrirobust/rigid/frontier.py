@@ -246,8 +246,15 @@ def run_frontier(robot: str, human: str, canonical: str, cfg: FrontierConfig, ou
     ids = {"robot": spec_id(robot), "human": spec_id(human), "canonical": manifest_sha256(canonical)[:16],
            "init": spec_id(init) if init else None}
     check_out(out, ids["robot"])
-    _check_policies(robot, human, canon)
-    adv_cfg = dataclasses.asdict(cfg.adversary)
+    synthetic = _check_policies(robot, human, canon)
+    adversary = cfg.adversary
+    if adversary.return_range is None:  # one range for every run, resolved once (runs are keyed by it)
+        from hrirobust.rigid.adversary import resolve_range
+
+        natural, worst = resolve_range(adversary, canon, synthetic)
+        adversary = dataclasses.replace(adversary, return_range=(float(f"{natural:.6g}"), float(f"{worst:.6g}")),
+                                        range_from=None)
+    adv_cfg = dataclasses.asdict(adversary)
     adv_cfg.pop("lam"), adv_cfg.pop("seed")
     if cfg.adversary.measure == MeasureConfig():  # keys of runs made before the section existed
         adv_cfg.pop("measure")
@@ -328,18 +335,21 @@ def run_frontier(robot: str, human: str, canonical: str, cfg: FrontierConfig, ou
                        labels={r["point"]: r.get("video") for r in rows if r["pareto"]},
                        title=f"natural-adversarial frontier (AUC {auc:.3f})")
         w.meta.update(robot_id=ids["robot"], ids=ids, env_id=canon.env_id, env_kwargs=dict(canon.env_kwargs),
-                      return_range=rows[0].get("return_range") if rows else None)
+                      return_range=list(adversary.return_range) if adversary.return_range is not None else None)
         w.metrics.update(metrics)
     shutil.rmtree(runs, ignore_errors=True)
     shutil.rmtree(out.parent / f"{out.name}.videos", ignore_errors=True)
     return {"out": str(out), **metrics}
 
 
-def _check_policies(robot: str, human: str, canon) -> None:
+def _check_policies(robot: str, human: str, canon):
+    """Usage errors for policies that do not fit the canonical data; returns the loaded human."""
     from hrirobust.humans.partners import load_partner
     from hrirobust.rigid.adversary import check_canonical
 
-    check_canonical(canon, load_partner(robot, "robot", single_agent_ok=True), load_partner(human, "human"))
+    synthetic = load_partner(human, "human")
+    check_canonical(canon, load_partner(robot, "robot", single_agent_ok=True), synthetic)
+    return synthetic
 
 
 def _render_videos(rows: list[dict], runs: Path, robot: str, canon, out: Path) -> dict[str, Path]:
