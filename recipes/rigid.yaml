@@ -11,10 +11,11 @@ description: >
   table of Fig. 6.10 beside the thesis' and the overlaid frontiers (table.png). Each frontier
   holds frontier.png and MP4s of its Pareto points (videos/P<i>.mp4: the worst natural failures
   are among them). PALM's row needs a frontier of a history-conditioned robot, which this recipe
-  does not compute (docs/rigid.md). The vars below are reduced budgets for a shared 2-core
-  machine; the thesis' are rounds 3, per_round 6, seeds 3 (54 runs per curve). The lambdas span
-  [1e-5, lam_max = 1000] instead of the thesis' [1e-5, 10]: on this reward scale lambda = 10
-  adversaries still cost the robot most of its return (docs/rigid.md).
+  does not compute yet (docs/rigid.md). The frontier schedule is the thesis' (rounds 3, per_round 6,
+  seeds 3: 54 runs per curve) over its lambda range [1e-5, 10]: the adversary's reward is the
+  robot's return divided by the return range's width (scale-free), and every frontier uses one
+  range, the vanilla pair's (natural: its canonical mean return; worst: the synthetic human with a
+  robot that does nothing), so that their AUCs compare.
 vars:
   out: runs/rigid
   population: docs/populations/rigid.yaml
@@ -27,7 +28,7 @@ vars:
   gleave_steps: 1200000
   robust_steps: 200000
   adv_steps: 160000
-  lam_max: 1000
+  lam_max: 10
   rounds: 3
   per_round: 6
   seeds: 3
@@ -70,8 +71,8 @@ steps:
     outs: ["{out}/robust-gt"]
 
   - name: frontier-gleave
-    run: hrirobust rigid-frontier --robot {out!q}/gleave --human {out!q}/pop#s0 --canonical {out!q}/canonical-gleave --rounds {rounds} --per-round {per_round} --seeds {seeds} --steps {adv_steps} --set lam_max={lam_max} --jobs {jobs} --seed {seed} --out {out!q}/frontier-gleave
-    deps: [gleave, canonical-gleave]
+    run: hrirobust rigid-frontier --robot {out!q}/gleave --human {out!q}/pop#s0 --canonical {out!q}/canonical-gleave --rounds {rounds} --per-round {per_round} --seeds {seeds} --steps {adv_steps} --set lam_max={lam_max} --set adversary.range_from={out!q}/canonical --jobs {jobs} --seed {seed} --out {out!q}/frontier-gleave
+    deps: [gleave, canonical-gleave, canonical]
     outs: ["{out}/frontier-gleave"]
 
   - name: frontier-robust-gt

@@ -84,3 +84,89 @@ def test_the_adversary_takes_the_measure_settings_of_rigid_naturalness():
 
     m = new_measure("lsgan", Canon(), cfg.seed, cfg.measure)
     assert (m.config.cost_form, m.config.lr, m.config.seed) == ("eq6.6", 0.01, 3)
+
+
+# ------------------------------------------------------------------ scale-free range (issue 32 item 2)
+
+
+def _scaled(pair, factor: float):
+    """The pair's canonical data on the same task with the robot's reward terms multiplied by
+    `factor` (the same policies and seeds: the same motion, rewards times `factor`)."""
+    from hrirobust.envs.assistive.reacher2d import WEIGHTS
+    from hrirobust.rl.pair_rollout import pair_rollout
+    from rigid_fixtures import ENV, KW
+
+    kw = {**KW, "reward_weights": {k: v * factor for k, v in WEIGHTS.items()}}
+    return pair_rollout(ENV, pair["robot"], pair["human"], 40, np.random.default_rng(0), env_kwargs=kw,
+                        deterministic=False)
+
+
+@pytest.mark.parametrize("form", ["scale_free", "raw"])
+def test_multiplying_the_reward_by_10_leaves_the_adversary_unchanged(pair, form):
+    """With the robot's return divided by the return range's width, a task whose reward is 10x
+    gives the same adversary and the same point; the raw form (-R - lambda * cost) does not."""
+    import torch
+
+    from hrirobust.rigid.adversary import resolve_range
+
+    scale_free = form == "scale_free"
+    base = _cfg(1.0, steps=16_000)
+    cfg = dataclasses.replace(base, scale_free=scale_free, eval_episodes=16)
+    if not scale_free:  # the raw form's range: the scale-free one, so that only the reward differs
+        cfg = dataclasses.replace(cfg, return_range=resolve_range(base, pair["trajs"], pair["human"]))
+    one = train_adversary(pair["robot"], pair["human"], pair["trajs"], cfg)
+    canon10 = _scaled(pair, 10.0)
+    assert np.allclose(episode_robot_returns(canon10), 10 * episode_robot_returns(pair["trajs"]), rtol=1e-9)
+    if not scale_free:
+        cfg = dataclasses.replace(cfg, return_range=tuple(10 * v for v in cfg.return_range))
+    ten = train_adversary(pair["robot"], pair["human"], canon10, cfg)
+    diff = max(float((a - b).abs().max()) for a, b in zip(one["policy"].state_dict().values(),
+                                                           ten["policy"].state_dict().values())
+               if torch.is_floating_point(a))
+    m1, m10 = one["metrics"], ten["metrics"]
+    assert np.allclose(m10["return_range"], 10 * np.array(m1["return_range"]), rtol=1e-6)
+    if scale_free:
+        assert diff <= 1e-5, diff  # on this CPU bit for bit: PPO's reward normalisation absorbs the range's scale
+        assert abs(m1["naturalness"] - m10["naturalness"]) <= 0.02, (m1, m10)
+        assert abs(m1["adversarialness"] - m10["adversarialness"]) <= 0.02, (m1, m10)
+    else:  # the test can fail: without the normalisation lambda weighs 10x less against R
+        assert diff > 1e-4, diff
+
+
+def test_the_range_is_the_canonical_return_and_a_robot_that_does_nothing(pair):
+    from hrirobust.rigid.adversary import reference_range, static_robot_return
+
+    natural, worst = reference_range(pair["trajs"], pair["human"])
+    assert natural == pytest.approx(float(episode_robot_returns(pair["trajs"]).mean()))
+    assert worst == pytest.approx(float(static_robot_return(pair["trajs"], pair["human"], 40).mean()))
+    assert natural - worst > 5.0  # the RIGID reacher case: the robot matters
+
+
+def test_a_task_where_the_robot_does_not_matter_is_refused(pair):
+    """Canonical data of a robot that does nothing: the static robot is the reference pair, the range
+    is empty, and the frontier could not rank robots: one usage error that says what to do."""
+    from hrirobust.rigid.adversary import reference_range
+    from hrirobust.rl.pair_rollout import pair_rollout
+    from rigid_fixtures import ENV, KW
+
+    still = pair_rollout(ENV, None, pair["human"], 40, np.random.default_rng(5), env_kwargs=KW, deterministic=False)
+    with pytest.raises(UsageError, match="does not matter"):
+        reference_range(still, pair["human"])
+
+
+def test_a_robot_that_does_nothing_ranks_worse_than_the_co_optimised_robot(pair, tmp_path):
+    """Issue 32 item 1: on one return range (the co-optimised pair's), the frontier of a robot that
+    outputs zeros (its discriminator on its own canonical data) has a higher AUC than the
+    co-optimised robot's."""
+    from hrirobust.core.trajectories import save_pair_trajectories
+    from hrirobust.rigid.frontier import FrontierConfig, run_frontier
+    from hrirobust.rl.pair_rollout import pair_rollout
+    from rigid_fixtures import ENV, KW
+
+    still = pair_rollout(ENV, None, pair["human"], 40, np.random.default_rng(0), env_kwargs=KW, deterministic=False)
+    save_pair_trajectories(tmp_path / "canonical-static", still)
+    adv = dataclasses.replace(_cfg(1.0, steps=32_000), eval_episodes=16, range_from=str(pair["canonical"]))
+    cfg = FrontierConfig(adversary=adv, rounds=1, per_round=3, seeds=1, videos=False)
+    robot = run_frontier(str(pair["pair"]), str(pair["pair"]), str(pair["canonical"]), cfg, tmp_path / "f-robot")
+    static = run_frontier("static", str(pair["pair"]), str(tmp_path / "canonical-static"), cfg, tmp_path / "f-static")
+    assert static["auc"] > robot["auc"] + 0.1, (static, robot)

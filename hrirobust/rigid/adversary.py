@@ -166,7 +166,7 @@ def reference_range(canonical: PairTrajectories, human, seed: int = 0, determini
     worst: the mean robot return of the synthetic `human` with a robot that does nothing, over as
     many episodes. Both scale with the reward, so adversarialness and the adversary's normalised
     reward do not depend on it. A task where the static robot is not clearly worse (the gap within
-    two standard errors, e.g. the reacher's `carry` dynamics, where the human does the task alone)
+    three standard errors, e.g. the reacher's `carry` dynamics, where the human does the task alone)
     has no robustness to measure: a usage error.
     """
     nat = episode_robot_returns(canonical)
@@ -174,7 +174,7 @@ def reference_range(canonical: PairTrajectories, human, seed: int = 0, determini
     static = static_robot_return(canonical, human, n, seed, deterministic)
     natural, worst = float(nat.mean()), float(static.mean())
     se = float(np.sqrt(nat.var() / max(nat.size, 1) + static.var() / max(static.size, 1)))
-    if not natural - worst > max(2 * se, 1e-9 * max(abs(natural), 1.0)):
+    if not natural - worst > max(3 * se, 1e-9 * max(abs(natural), 1.0)):
         raise UsageError(f"{what}: a robot that does nothing earns {worst:.4g} per episode with the human, the "
                          f"reference pair {natural:.4g}: the robot does not matter on this task, so no frontier can "
                          "rank robots; choose a task where it does (e.g. the reacher's dynamics=hold, or itch) or "
