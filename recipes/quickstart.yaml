@@ -58,19 +58,30 @@ steps:
     deps: [palm-train, assistive-population]
     outs: ["{out}/palm-eval.json"]
 
-  # RIGID (ch. 6): canonical data of the co-optimised pair, a naturalness measure, one adversary
+  # RIGID (ch. 6) on the RIGID reacher case (docs/populations/rigid-reacher.yaml: the robot must
+  # carry the human): a co-optimised pair, canonical data of it and of a robot that does nothing,
+  # a naturalness measure, one adversary, and small frontiers of both robots on one return range
+  # (the static robot's AUC is the higher: it is the less robust)
+  - name: rigid-pair
+    run: hrirobust human-cooptimize --population docs/populations/rigid-reacher.yaml --steps 300000 --num-envs 16 --set ppo.n_steps=40 --set ppo.minibatch_size=320 --set ppo.epochs=10 --eval-episodes 40 --seed 0 --out {out!q}/rigid-pop
+    deps: [docs/populations/rigid-reacher.yaml]
+    outs: ["{out}/rigid-pop"]
   - name: rigid-canonical
-    run: 'hrirobust pair-rollout --robot {out!q}/reacher-pop#train0-cp0-s0 --human {out!q}/reacher-pop#train0-cp0-s0 --episodes 16 --seed 0 --out {out!q}/canonical'
-    deps: [assistive-population]
-    outs: ["{out}/canonical"]
+    run: 'hrirobust pair-rollout --robot {out!q}/rigid-pop#s0 --human {out!q}/rigid-pop#s0 --episodes 40 --sample --seed 0 --out {out!q}/canonical && hrirobust pair-rollout --robot static --human {out!q}/rigid-pop#s0 --episodes 40 --sample --seed 0 --out {out!q}/canonical-static'
+    deps: [rigid-pair]
+    outs: ["{out}/canonical", "{out}/canonical-static"]
   - name: rigid-naturalness
     run: hrirobust rigid-naturalness --canonical {out!q}/canonical --method lsgan --steps 200 --seed 0 --out {out!q}/naturalness
     deps: [rigid-canonical]
     outs: ["{out}/naturalness"]
   - name: rigid-adversary
-    run: 'hrirobust rigid-adversary --robot {out!q}/reacher-pop#train0-cp0-s0 --human {out!q}/reacher-pop#train0-cp0-s0 --canonical {out!q}/canonical --lambda 0.1 --set ppo.total_steps=3200 --set ppo.num_envs=8 --set ppo.n_steps=40 --set ppo.minibatch_size=80 --set eval_episodes=8 --seed 0 --out {out!q}/adversary'
+    run: 'hrirobust rigid-adversary --robot {out!q}/rigid-pop#s0 --human {out!q}/rigid-pop#s0 --canonical {out!q}/canonical --lambda 0.1 --set ppo.total_steps=32000 --seed 0 --out {out!q}/adversary'
     deps: [rigid-canonical]
     outs: ["{out}/adversary"]
+  - name: rigid-frontiers
+    run: 'hrirobust rigid-frontier --robot {out!q}/rigid-pop#s0 --human {out!q}/rigid-pop#s0 --canonical {out!q}/canonical --rounds 1 --per-round 3 --seeds 1 --steps 32000 --no-videos --seed 0 --out {out!q}/frontier && hrirobust rigid-frontier --robot static --human {out!q}/rigid-pop#s0 --canonical {out!q}/canonical-static --set adversary.range_from={out!q}/canonical --rounds 1 --per-round 3 --seeds 1 --steps 32000 --no-videos --seed 0 --out {out!q}/frontier-static && hrirobust rigid-compare --frontier co-optimised={out!q}/frontier --frontier static={out!q}/frontier-static --out {out!q}/rigid-table.md'
+    deps: [rigid-canonical]
+    outs: ["{out}/frontier", "{out}/frontier-static", "{out}/rigid-table.md"]
   - name: bench-envs
     run: hrirobust bench envs --quick --json > {out!q}/bench-envs.json
     outs: ["{out}/bench-envs.json"]

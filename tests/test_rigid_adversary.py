@@ -92,9 +92,10 @@ def test_the_adversary_takes_the_measure_settings_of_rigid_naturalness():
 def _scaled(pair, factor: float):
     """The pair's canonical data on the same task with the robot's reward terms multiplied by
     `factor` (the same policies and seeds: the same motion, rewards times `factor`)."""
+    from rigid_fixtures import ENV, KW
+
     from hrirobust.envs.assistive.reacher2d import WEIGHTS
     from hrirobust.rl.pair_rollout import pair_rollout
-    from rigid_fixtures import ENV, KW
 
     kw = {**KW, "reward_weights": {k: v * factor for k, v in WEIGHTS.items()}}
     return pair_rollout(ENV, pair["robot"], pair["human"], 40, np.random.default_rng(0), env_kwargs=kw,
@@ -145,9 +146,10 @@ def test_the_range_is_the_canonical_return_and_a_robot_that_does_nothing(pair):
 def test_a_task_where_the_robot_does_not_matter_is_refused(pair):
     """Canonical data of a robot that does nothing: the static robot is the reference pair, the range
     is empty, and the frontier could not rank robots: one usage error that says what to do."""
+    from rigid_fixtures import ENV, KW
+
     from hrirobust.rigid.adversary import reference_range
     from hrirobust.rl.pair_rollout import pair_rollout
-    from rigid_fixtures import ENV, KW
 
     still = pair_rollout(ENV, None, pair["human"], 40, np.random.default_rng(5), env_kwargs=KW, deterministic=False)
     with pytest.raises(UsageError, match="does not matter"):
@@ -158,10 +160,11 @@ def test_a_robot_that_does_nothing_ranks_worse_than_the_co_optimised_robot(pair,
     """Issue 32 item 1: on one return range (the co-optimised pair's), the frontier of a robot that
     outputs zeros (its discriminator on its own canonical data) has a higher AUC than the
     co-optimised robot's."""
+    from rigid_fixtures import ENV, KW
+
     from hrirobust.core.trajectories import save_pair_trajectories
     from hrirobust.rigid.frontier import FrontierConfig, run_frontier
     from hrirobust.rl.pair_rollout import pair_rollout
-    from rigid_fixtures import ENV, KW
 
     still = pair_rollout(ENV, None, pair["human"], 40, np.random.default_rng(0), env_kwargs=KW, deterministic=False)
     save_pair_trajectories(tmp_path / "canonical-static", still)
@@ -170,3 +173,18 @@ def test_a_robot_that_does_nothing_ranks_worse_than_the_co_optimised_robot(pair,
     robot = run_frontier(str(pair["pair"]), str(pair["pair"]), str(pair["canonical"]), cfg, tmp_path / "f-robot")
     static = run_frontier("static", str(pair["pair"]), str(tmp_path / "canonical-static"), cfg, tmp_path / "f-static")
     assert static["auc"] > robot["auc"] + 0.1, (static, robot)
+
+
+def test_the_thesis_preset_runs_without_a_warm_up(pair):
+    """`--preset thesis` (one discriminator step per iteration, no warm-up, eq. 6.6, no floor): the
+    first iteration asks for costs before any discriminator step, on inputs standardised by the
+    canonical data."""
+    from hrirobust.core.config import resolve_config
+    from hrirobust.rigid.adversary import preset
+
+    cfg = resolve_config(AdversaryConfig, None, ["ppo.total_steps=3200", "eval_episodes=4"], presets=preset("thesis"), lam=1.0)
+    assert (cfg.disc_steps, cfg.disc_warmup, cfg.min_log_std, cfg.measure.cost_form) == (1, 0, None, "eq6.6")
+    res = train_adversary(pair["robot"], pair["human"], pair["trajs"], cfg)
+    assert res["measure"].updates == len(res["history"])  # one step per PPO iteration
+    with pytest.raises(UsageError, match="preset"):
+        preset("nope")

@@ -12,6 +12,10 @@ staircase AUC of each preset's 12 points and the most natural point. The default
 that passes (a)-(c).
 
 Run from a checkout: python docs/scripts/rigid_presets.py [--quick] [--out results.json]
+On another pair (e.g. an itch member of a co-optimised population):
+python docs/scripts/rigid_presets.py --robot POP#m --human POP#m --canonical CANON --out results.json
+(CANON: `pair-rollout --robot POP#m --human POP#m --episodes 40 --sample`; the fresh sample is
+another rollout of that pair with the canonical data's episode count and length.)
 """
 
 from __future__ import annotations
@@ -30,13 +34,17 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="pair 300 k steps, adversaries 32 k (a smoke run)")
     ap.add_argument("--out", default=None)
+    ap.add_argument("--robot", default=None, help="robot spec (default: train the RIGID reacher pair)")
+    ap.add_argument("--human", default=None)
+    ap.add_argument("--canonical", default=None)
     args = ap.parse_args()
 
     import torch
 
-    from hrirobust.bench.rigid import ENV_ID, KW, _pair
+    from hrirobust.bench.rigid import ENV_ID, KW, _pair  # the RIGID reacher case
     from hrirobust.core.config import config_from_dict
     from hrirobust.core.trajectories import load_pair_trajectories
+    from hrirobust.humans.partners import load_partner
     from hrirobust.rigid.adversary import PRESETS, AdversaryConfig, train_adversaries
     from hrirobust.rigid.features import key_features
     from hrirobust.rigid.frontier_math import frontier_auc, log_spaced
@@ -49,11 +57,18 @@ def main() -> None:
     out: dict = {"env": ENV_ID, "env_kwargs": KW, "lambdas": [float(v) for v in lams], "seeds": list(seeds)}
     with tempfile.TemporaryDirectory(prefix="rigid-presets-") as tmp:
         d = Path(tmp)
-        out["canonical"] = _pair(d, 300_000 if args.quick else 500_000)
-        pol, _ = load_policies(d / "pair")
-        canon = load_pair_trajectories(d / "canonical")
-        fresh = pair_rollout(ENV_ID, pol["robot"], pol["human"], 40, np.random.default_rng(123), env_kwargs=KW,
-                             deterministic=False)
+        if args.canonical:
+            pol = {"robot": load_partner(args.robot, "robot", single_agent_ok=True),
+                   "human": load_partner(args.human, "human")}
+            canon = load_pair_trajectories(args.canonical)
+            out.update(env=canon.env_id, env_kwargs=dict(canon.env_kwargs), robot=args.robot, human=args.human)
+        else:
+            out["canonical"] = _pair(d, 300_000 if args.quick else 500_000)
+            pol, _ = load_policies(d / "pair")
+            canon = load_pair_trajectories(d / "canonical")
+        fresh = pair_rollout(canon.env_id, pol["robot"], pol["human"], int(canon.mask.shape[0]),
+                             np.random.default_rng(123), env_kwargs=dict(canon.env_kwargs),
+                             max_steps=int(canon.mask.shape[1]), deterministic=False)
         fx = np.asarray(key_features(fresh), np.float32)
         for name, preset in PRESETS.items():
             base = config_from_dict(AdversaryConfig, preset)

@@ -17,6 +17,7 @@ Opt = typer.Option
 
 
 def _policy(spec: Optional[str], agent: str, single_agent_ok: bool = False):
+    import hrirobust.palm  # noqa: F401  (registers the palm-model partner loader: a PALM robot rolls out too)
     from hrirobust.humans.partners import load_partner
 
     return load_partner(spec, agent, single_agent_ok)
@@ -103,7 +104,7 @@ def register(app: typer.Typer) -> None:
     @app.command("pair-rollout", rich_help_panel="Simulated humans", short_help="Roll a robot and a human out together.")
     def pair_rollout(
         out: Out,
-        robot: Annotated[str, Opt("--robot", help="Robot policy artifact, POPULATION#member (its co-optimised robot), or static.", show_default=False)],
+        robot: Annotated[str, Opt("--robot", help="Robot policy artifact, POPULATION#member (its co-optimised robot), a palm-train artifact, or static.", show_default=False)],
         human: Annotated[str, Opt("--human", help="Human policy artifact, POPULATION#member, or static.", show_default=False)],
         env: Annotated[Optional[str], Opt("--env", help="Two-agent env id (default: the member's env, else the robot policy's).")] = None,
         episodes: Annotated[int, Opt("--episodes", "-n", help="Number of episodes.")] = 40,

@@ -398,6 +398,7 @@ class AdversaryRun:
         self.t0, self.c0 = time.perf_counter(), time.process_time()
         self.canon_x = np.asarray(key_features(canonical), dtype=np.float32)
         self.measure = measure if measure is not None else new_measure(cfg.method, canonical, cfg.seed, cfg.measure)
+        self.measure.fix_scale(self.canon_x)  # without a warm-up, the first iteration asks for costs already
         start = copy.deepcopy(init if init is not None else human)
         self.floor = exploration_floor(start, cfg.min_log_std)
         pcfg = cfg.ppo

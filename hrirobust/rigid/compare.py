@@ -82,7 +82,7 @@ def compare(frontiers: dict[str, Path], out: str | Path, success: dict[str, floa
                      f"{cell(r['thesis_auc'], '{:.3f}')} | {cell(r['thesis_success'], '{:.2f}')} |")
     if "palm" not in {r["method"].lower() for r in rows}:
         t = THESIS["palm"]
-        lines.append(f"| PALM | not computed: a history-conditioned robot has no frontier here yet (PALM, issue 14) "
+        lines.append(f"| PALM | not computed: give --frontier palm=DIR, a rigid-frontier of a palm-model robot "
                      f"| - | - | - | - | {t[0]:.3f} | {t[1]:.2f} |")
     lines.append("")
     lines.append(f"Lowest AUC: {best}. Lowest AUC over naturalness [0, {common:.2f}] (the range every frontier "

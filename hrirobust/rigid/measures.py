@@ -144,6 +144,11 @@ class Measure:
         self._rng = np.random.default_rng(self.config.seed)
 
     # -- standardisation ---------------------------------------------------------------------
+    def fix_scale(self, canonical: np.ndarray) -> None:
+        """Standardise inputs by the canonical states' per-feature mean and std (once; every
+        update does it too), so that `cost` can be asked before the first update."""
+        self._fix_scale(np.asarray(canonical, dtype=np.float32))
+
     def _fix_scale(self, canonical: np.ndarray) -> None:
         if self.mean is None:
             self.mean = canonical.mean(0).astype(np.float32)
