@@ -376,7 +376,7 @@ def _rigid_frontier(d: Path, get):
          "--rounds", "1", "--per-round", "2", "--seeds", "1", "--no-videos", "--steps", "8",
          "--set", "adversary.ppo.num_envs=2", "--set", "adversary.ppo.n_steps=4", "--set", "adversary.ppo.minibatch_size=8",
          "--set", "adversary.ppo.epochs=1", "--set", "adversary.eval_episodes=1", "--set", "adversary.disc_warmup=1",
-         "--out", d / "art")
+         "--set", "adversary.return_range=-10,-60", "--out", d / "art")
 
 
 def _load_rigid_frontier(p):

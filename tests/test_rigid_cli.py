@@ -158,4 +158,33 @@ def test_compare_reads_the_success_of_a_population_members_robot(tmp_path):
         frontiers[name] = fr
     res = compare(frontiers, tmp_path / "t.md")
     assert res["success_vanilla"] == 0.75 and res["success_gleave"] == 0.9
-    assert "| vanilla | 0.200 | 0.75 |" in (tmp_path / "t.md").read_text()
+    table = (tmp_path / "t.md").read_text()
+    assert "| vanilla | 0.200 ± 0.000 | 0.75 |" in table  # one point: every resample is that point
+    assert res["p_vanilla<gleave"] == 0.0  # equal AUCs: never strictly lower
+    assert "not shown" in table
+
+
+def test_compare_bootstraps_the_auc_and_names_the_orderings_that_hold(tmp_path):
+    """The AUC's std over resamples of a frontier's points, and per pair of frontiers the share of
+    resamples in which the lower AUC stays lower (hand-made frontiers: one clearly below the other)."""
+    import numpy as np
+
+    from hrirobust.core.artifacts import write_artifact
+    from hrirobust.rigid.compare import bootstrap_aucs, compare
+
+    header = "name,seed,round,index,lambda,naturalness,adversarialness,robot_return,success,cpu_s,history,point,pareto\n"
+    frontiers = {}
+    for name, adv in (("robust", 0.1), ("vanilla", 0.8)):
+        fr = tmp_path / f"fr-{name}"
+        rows = [f"lam{i}-s0-abc{i},0,0,{i},{i + 1},{0.1 * (i + 1):.1f},{adv + 0.01 * i:.2f},-3.0,1.0,0.1,0,{i},True\n"
+                for i in range(8)]
+        with write_artifact(fr, "rigid-frontier", 1, config={"robot": None}) as w:
+            w.file("points.csv").write_text(header + "".join(rows))
+            w.meta.update(robot_id=name, return_range=[0.0, -1.0])
+            w.metrics["runs"] = 8
+        frontiers[name] = fr
+    res = compare(frontiers, tmp_path / "t.md")
+    assert res["p_robust<vanilla"] == 1.0 and "robust < vanilla: P = 1.000 (holds)" in (tmp_path / "t.md").read_text()
+    assert 0 < res["auc_std_vanilla"] < 0.3
+    b = bootstrap_aucs(np.array([0.5, 1.0]), np.array([0.4, 0.2]), n=200)
+    assert set(np.round(b, 6)) == {0.2, 0.3}  # both points 0.3; either one alone 0.2
