@@ -8,10 +8,11 @@ description: >
   -> the frontier of Robust GT on the same canonical data, and of Gleave et al. on canonical data
   of its own robot with the synthetic human (the key features include the robot's pose: on the
   vanilla robot's data every state of that robot is unnatural) -> the AUC / success
-  table of Fig. 6.10 beside the thesis' and the overlaid frontiers (table.png). Each frontier
+  table of Fig. 6.10 beside the thesis' and the overlaid frontiers (table.png), with PALM's row:
+  a PALM robot (palm-train on the three humans; history 4, GRU encoder of 24, latent 4) and its
+  frontier on canonical data of its own, on the vanilla pair's range. Each frontier
   holds frontier.png and MP4s of its Pareto points (videos/P<i>.mp4: the worst natural failures
-  are among them). PALM's row needs a frontier of a history-conditioned robot, which this recipe
-  does not compute yet (docs/rigid.md). The frontier schedule is the thesis' (rounds 3, per_round 6,
+  are among them). The frontier schedule is the thesis' (rounds 3, per_round 6,
   seeds 3: 54 runs per curve) over its lambda range [1e-5, 10]: the adversary's reward is the
   robot's return divided by the return range's width (scale-free), and every frontier uses one
   range, the vanilla pair's (natural: its canonical mean return; worst: the synthetic human with a
@@ -26,6 +27,7 @@ vars:
   robot_steps: 400000
   robot_log_std: -1.5
   gleave_steps: 1200000
+  palm_steps: 1200000
   robust_steps: 200000
   adv_steps: 160000
   lam_max: 10
@@ -80,7 +82,22 @@ steps:
     deps: [robust-gt, canonical]
     outs: ["{out}/frontier-robust-gt"]
 
+  - name: palm
+    run: hrirobust palm-train --population {out!q}/pop --method palm --steps {palm_steps} --set enc_hidden=24 --set ppo.max_log_std_start={robot_log_std} --set ppo.max_log_std={robot_log_std} --seed {seed} --out {out!q}/palm
+    deps: [pop]
+    outs: ["{out}/palm"]
+
+  - name: canonical-palm
+    run: hrirobust pair-rollout --robot {out!q}/palm --human {out!q}/pop#s0 --episodes 40 --steps 100 --sample --seed {seed} --out {out!q}/canonical-palm
+    deps: [palm]
+    outs: ["{out}/canonical-palm"]
+
+  - name: frontier-palm
+    run: hrirobust rigid-frontier --robot {out!q}/palm --human {out!q}/pop#s0 --canonical {out!q}/canonical-palm --rounds {rounds} --per-round {per_round} --seeds {seeds} --steps {adv_steps} --set lam_max={lam_max} --set adversary.range_from={out!q}/canonical --jobs {jobs} --seed {seed} --out {out!q}/frontier-palm
+    deps: [palm, canonical-palm, canonical]
+    outs: ["{out}/frontier-palm"]
+
   - name: table
-    run: hrirobust rigid-compare --frontier vanilla={out!q}/frontier-vanilla --frontier gleave={out!q}/frontier-gleave --frontier robust-gt={out!q}/frontier-robust-gt --out {out!q}/table.md && cat {out!q}/table.md
-    deps: [frontier-vanilla, frontier-gleave, frontier-robust-gt]
+    run: hrirobust rigid-compare --frontier vanilla={out!q}/frontier-vanilla --frontier gleave={out!q}/frontier-gleave --frontier palm={out!q}/frontier-palm --frontier robust-gt={out!q}/frontier-robust-gt --out {out!q}/table.md && cat {out!q}/table.md
+    deps: [frontier-vanilla, frontier-gleave, frontier-palm, frontier-robust-gt]
     outs: ["{out}/table.md", "{out}/table.png"]
