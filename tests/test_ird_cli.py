@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 
 import pytest
+import torch
 import yaml
 from helpers import TINY_IRD_ARGS, one_line_error
 
@@ -268,3 +270,74 @@ def test_rows_wider_than_any_split_print_as_blocks(capsys, monkeypatch):
     assert "…" not in out and "x" * 60 in out and "1.5" in out
     emit_rows([{"a": 1, "b": "y"}])
     assert "┃ a ┃ b ┃" in capsys.readouterr().out  # what fits stays one table
+
+
+def test_experiment_crosses_initial_environments_with_seeds_and_resumes(tmp_path, cli, monkeypatch):
+    """--initial-envs 2 --seeds 2: 4 repetitions (e, k), each initial environment drawn once from
+    its own stream and shared by every seed and method; a run killed in one repetition keeps the
+    others and runs only that one again, and the rows are those of a run never killed; the tests
+    pair the 4 repetitions."""
+    from hrirobust.core.rng import spawn_seeds
+    from hrirobust.ird import experiment
+
+    def args(out, envs=2):
+        return ["ird-experiment", "--methods", "infogain,random", "--mode", "joint", "--iterations", "1",
+                "--seeds", "2", "--initial-envs", str(envs), "--deploy", "3", "--particles", "4",
+                "--candidates", "2", "--set", "design.plan_iterations=3", "--set", "design.normalizers=3",
+                "--set", "designer_pool=4", "--set", "ratio_particles=2", "--set", "ratio_deploy=2",
+                "--out", out, "--format", "json"]
+
+    code, _, err = cli(*args(tmp_path / "whole"))
+    assert code == 0, err
+    whole = load_artifact(tmp_path / "whole", kind="ird-experiment")
+    rows = whole.load_csv("results.csv")
+    assert len(rows) == 2 * 4 * 2  # methods x repetitions x (initial + 1 proposal)
+    assert {(int(r["initial_env"]), int(r["seed"])) for r in rows} == {(0, 0), (0, 1), (1, 0), (1, 1)}
+    tests = whole.load_csv("tests.csv")
+    assert {t["comparison"] for t in tests} == {"infogain < random", "infogain < proxy"}
+    assert all(int(t["n_pairs"]) == 4 and int(t["n_envs"]) == 2 for t in tests)
+    stats = json.loads(whole.file("stats.json").read_text())
+    assert stats["protocol"]["initial_envs"] == 2 and len(stats["tests"]) == len(tests)
+    # the streams: environment e is the same for any root's seeds, repetitions never share one
+    cfg = _cfg_from_cli(cli, tmp_path)
+    assert torch.equal(experiment.initial_env(0, 1), experiment.initial_env(0, 1))
+    assert not torch.equal(experiment.initial_env(0, 0), experiment.initial_env(0, 1))
+    crossed = dataclasses.replace(cfg, initial_envs=2)
+    assert len({experiment.repetition_seed(crossed, e, k) for e in range(2) for k in range(2)}) == 4
+    assert [experiment.repetition_seed(cfg, 0, k) for k in range(2)] == spawn_seeds(cfg.seed, 2)
+
+    real, ran = experiment.run_seed, []
+
+    def killed_in_0_1(a):
+        ran.append(a[1])
+        if a[1] == (0, 1):
+            raise KeyboardInterrupt
+        return real(a)
+
+    monkeypatch.setattr(experiment, "run_seed", killed_in_0_1)
+    with pytest.raises(KeyboardInterrupt):
+        experiment.write_experiment(tmp_path / "exp", crossed)
+    partial = tmp_path / ".exp.partial"
+    kept = ["env0-seed0.jsonl", "env1-seed0.jsonl", "env1-seed1.jsonl"]
+    assert sorted(p.name for p in partial.glob("*.jsonl")) == kept
+    # a config with one initial environment (each seed its own) does not reuse them
+    assert experiment.resume_partial(partial, cfg) == {} and not list(partial.glob("*.jsonl"))
+    ran.clear()
+    with pytest.raises(KeyboardInterrupt):
+        experiment.write_experiment(tmp_path / "exp", crossed)
+    ran.clear()
+    monkeypatch.setattr(experiment, "run_seed", lambda a: ran.append(a[1]) or real(a))
+    code, _, err = cli(*args(tmp_path / "exp"))
+    assert code == 0, err
+    assert ran == [(0, 1)]  # the others kept
+    art = load_artifact(tmp_path / "exp", kind="ird-experiment")
+    assert art.manifest["metrics"]["resumed_seeds"] == [[0, 0], [1, 0], [1, 1]]
+    drop = lambda rows: [{k: v for k, v in r.items() if k != "seconds"} for r in rows]  # noqa: E731
+    assert drop(art.load_csv("results.csv")) == drop(rows)
+    # more initial environments extend a run cut short: the finished repetitions are kept
+    (partial := tmp_path / ".more.partial").mkdir()
+    experiment.resume_partial(partial, crossed)
+    for r in rows:
+        with open(partial / experiment.partial_name(int(r["initial_env"]), int(r["seed"]), crossed), "a") as f:
+            f.write(json.dumps({**r, "seed": int(r["seed"]), "initial_env": int(r["initial_env"])}) + "\n")
+    assert len(experiment.resume_partial(partial, dataclasses.replace(crossed, initial_envs=3))) == 4

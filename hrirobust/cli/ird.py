@@ -82,7 +82,8 @@ def register(app: typer.Typer) -> None:
         methods: Annotated[Optional[str], typer.Option("--methods", help="Comma-separated: infogain,random,difficulty.")] = None,
         mode: Annotated[Optional[str], typer.Option("--mode", help="joint, independent or both.")] = None,
         iterations: Annotated[Optional[int], typer.Option("--iterations", help="Proposals after the initial environment.")] = None,
-        seeds: Annotated[Optional[int], typer.Option("--seeds", help="Independent repetitions.")] = None,
+        seeds: Annotated[Optional[int], typer.Option("--seeds", help="Independent repetitions (per initial environment).")] = None,
+        initial_envs: Annotated[Optional[int], typer.Option("--initial-envs", help="Initial environments crossed with the seeds (thesis: 6 x 5 seeds); 1: each seed its own.")] = None,
         deploy: Annotated[Optional[int], typer.Option("--deploy", help="Deployment environments for evaluation.")] = None,
         particles: Particles = None,
         candidates: Candidates = None,
@@ -96,8 +97,11 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """The simulated-designer experiment of thesis §4.3: relative regret of the posterior
         mean and of the proxy per iteration on M_deploy, violation counts and the edge-case
-        ratio r(M_next), for each method and mode; results.csv, summary.csv, tests.csv and
-        regret.png (the shape of Fig. 4.4). Belief and proposal settings are the `design`
+        ratio r(M_next), for each method and mode; results.csv, summary.csv, tests.csv,
+        stats.json and regret.png (the shape of Fig. 4.4). Repetitions are (initial
+        environment, seed): --initial-envs 6 --seeds 5 is the thesis' 30, each initial
+        environment shared by every method; tests.csv pairs them (exact one-sided sign-flip
+        test, bootstrap 95% intervals, d_z). Belief and proposal settings are the `design`
         section: --set design.normalizers=32.
 
         Example: hrirobust ird-experiment --methods infogain,random,difficulty --mode both --iterations 9 --seeds 5 --deploy 500 --out runs/ird
@@ -112,7 +116,7 @@ def register(app: typer.Typer) -> None:
                 raise UsageError(f"--mode {mode!r} is not one of joint, independent, both")
             modes = ("joint", "independent") if mode == "both" else (mode,)
         cfg = resolve_config(ExperimentConfig, config, sets or [], methods=methods, modes=modes,
-                             iterations=iterations, seeds=seeds, deploy=deploy, seed=seed,
+                             iterations=iterations, seeds=seeds, initial_envs=initial_envs, deploy=deploy, seed=seed,
                              **{"design.particles": particles, "design.candidates": candidates})
         table, tests, seconds = write_experiment(out, cfg, executor=executor, jobs=jobs, address=address)
         if fmt == "json":
@@ -120,7 +124,7 @@ def register(app: typer.Typer) -> None:
         else:
             emit_rows(table, fmt, title=f"final relative regret ({out})")
             if tests:
-                emit_rows(tests, fmt, title="infogain against the baselines (paired over seeds)")
+                emit_rows(tests, fmt, title="infogain against the baselines (paired over repetitions)")
 
     @app.command("ird-render", rich_help_panel="Assisted reward design", short_help="Plan an environment for given weights and draw it.")
     def ird_render(
