@@ -6,7 +6,8 @@ M_deploy the relative regret (r_w* - r_w) / (r_w* - r_min) of posterior samples 
 code, rdb-cl `rdb/exps/active_ird.py`, scores samples), of the posterior mean and of the proxy,
 their violation counts, the percentile of w* in the belief, and the edge-case ratio r(M_next)
 of the next proposal. r_min is the true reward of the plan for -w* in each environment. Seeds
-fan out on an executor; statistics pair methods over seeds within a mode.
+fan out on an executor; statistics pair methods over repetitions (initial environment, seed)
+within a mode.
 """
 
 from __future__ import annotations
@@ -564,6 +565,7 @@ def summary_markdown(table: list[dict], tests: list[dict]) -> str:
         lines += ["| " + " | ".join(fmt(r[c]) for c in cols) + " |" for r in rows]
         return "\n".join(lines) + "\n"
 
-    return ("## Final relative regret of posterior samples (mean over seeds)\n\n" + md(table)
-            + "\n## Information gain against the baselines (paired over seeds, per mode, one-sided)\n\n"
-            + md(tests))
+    return ("## Final relative regret of posterior samples (mean over repetitions, bootstrap 95%"
+            " interval)\n\n" + md(table)
+            + "\n## Information gain against the baselines (paired over repetitions (initial"
+            " environment, seed), per mode, one-sided)\n\n" + md(tests))
