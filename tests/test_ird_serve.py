@@ -92,8 +92,53 @@ def test_plan_follows_the_weights(served):
         w = {**st["start"], "speed": speed}
         f = p["plans"][1]["features"]
         assert p["plans"][1]["reward"] == pytest.approx(sum(w[n] * f[n] for n in core.FEATURES), rel=1e-3, abs=1e-3)
+        terms = p["plans"][1]["terms"]  # the reward term by term, signed, with comparable shares
+        assert list(terms) == list(core.FEATURES)
+        for n in core.FEATURES:
+            assert terms[n]["value"] == pytest.approx(w[n] * f[n], rel=1e-3, abs=1e-3)
+        assert sum(t["value"] for t in terms.values()) == pytest.approx(p["plans"][1]["reward"], rel=1e-3, abs=1e-3)
+        assert sum(t["share"] for t in terms.values()) == pytest.approx(1.0, abs=1e-3)
+        assert terms["control"]["value"] <= 0 and terms["lane"]["value"] >= 0  # a penalty, a reward
+        total = sum(abs(t["value"]) for t in terms.values())
+        assert terms["speed"]["share"] == pytest.approx(abs(terms["speed"]["value"]) / total, abs=1e-3)
+        assert set(p["terms"]) == set(core.FEATURES)  # and over all the question's environments
         plans[speed] = p["hash"]
     assert len(set(plans.values())) > 1  # the plan changes with the weights
+
+
+def test_each_slider_spans_the_range_where_the_plan_changes(served):
+    """Today's complaint: speed dragged from 6.9 to 3e-7 left the plan unchanged. Each slider's
+    range is where moving that weight alone (from the round's start) changes the plan: its two
+    ends plan differently, and a weight that changes nothing keeps the prior's range, flagged."""
+    client, session, _ = served
+    st = _state(client)
+    lo, hi = st["range"]
+    assert set(st["sliders"]) == set(core.FEATURES) - {"car"}
+    changing = 0
+    for n, r in st["sliders"].items():
+        assert lo <= r["lo"] < r["hi"] <= hi
+        if not r["changes"]:
+            assert (r["lo"], r["hi"]) == (lo, hi)
+            continue
+        changing += 1
+        ends = [client.post("/api/plan", json={"round": st["round"], "token": st["token"],
+                                                "weights": {**st["start"], n: x}}).json() for x in (r["lo"], r["hi"])]
+        assert ends[0]["hash"] != ends[1]["hash"], n
+    assert changing >= 1
+
+
+def test_slider_ranges_narrow_to_where_plans_differ():
+    import math
+
+    from hrirobust.ird.history import env_from_dict
+    from hrirobust.ird.loop import DesignConfig
+    from hrirobust.ird.page import slider_ranges
+
+    cfg = DesignConfig(plan_iterations=6)
+    r = slider_ranges(env_from_dict(ENV, "ENV"), dict(core.TRUE_WEIGHTS), core.FEATURES, "car", cfg)
+    m = cfg.log_max  # narrower than the prior's [-m, m] in log: where speed moves the plan
+    assert r["speed"]["changes"] and -m < math.log(r["speed"]["lo"]) < math.log(r["speed"]["hi"]) < m
+    assert not r["fence"]["changes"]  # the plan never nears a fence here: no weight on it matters
 
 
 def test_why_shows_divergent_samples(served):
@@ -248,8 +293,14 @@ def test_bad_cli_input_exits_2_before_serving(tmp_path, cli, monkeypatch, busy_p
 
 
 def test_missing_or_bad_history_exits_2(tmp_path, cli):
-    code, _, err = cli("ird-serve", "--history", tmp_path / "none.yaml")
+    code, _, err = cli("ird-serve", "--history", tmp_path / "nodir" / "none.yaml")  # a new one needs its directory
     one_line_error(code, err, "none.yaml")
+    assert not (tmp_path / "nodir").exists()
+    code, _, err = cli("ird-serve", "--history", tmp_path / "new.yaml", "--mode", "both")
+    one_line_error(code, err, "--mode 'both'")
+    assert not (tmp_path / "new.yaml").exists()
+    code, _, err = cli("ird-serve", "--history", _history(tmp_path, [], mode="joint"), "--mode", "independent")
+    one_line_error(code, err, "keeps its mode")
     bad = _history(tmp_path, [{"env": ENV, "weights": {"speed": -1.0}}])
     code, _, err = cli("ird-serve", "--history", bad)
     one_line_error(code, err, "weights.speed must be a positive")
@@ -301,6 +352,44 @@ def test_the_verb_serves_on_loopback_and_says_so(tmp_path):
         proc.wait(30)
     assert proc.returncode == 0
     assert not (tmp_path / ".design.yaml.lock").exists()  # the history's writer lock is released
+
+
+@pytest.mark.parametrize("mode", [None, "independent"])
+def test_a_missing_history_starts_a_new_design(tmp_path, mode):
+    """`ird-serve --history new.yaml` on a file that does not exist yet says so (stderr) and
+    serves a new, empty design there rather than exiting 2."""
+    import json
+    import os
+    import subprocess
+    import sys
+    import time
+    import urllib.request
+
+    hist = tmp_path / "new.yaml"
+    proc = subprocess.Popen([sys.executable, "-c", "from hrirobust.cli.main import main; main()", "ird-serve",
+                             "--history", str(hist), "--port", "0", *TINY_IRD_ARGS,
+                             *(["--mode", mode] if mode else [])], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+                            env={**os.environ, "HRIROBUST_NO_COMPILE": "1", "PYTHONUNBUFFERED": "1"})
+    try:
+        first = proc.stdout.readline()
+        assert first.startswith("ird-serve: http://127.0.0.1:"), first + (proc.stderr.read() if proc.poll() else "")
+        url = first.split(": ", 1)[1].strip()
+        deadline = time.monotonic() + 120
+        while True:
+            st = json.loads(urllib.request.urlopen(url + "api/state", timeout=10).read())
+            if not st["busy"] or time.monotonic() > deadline:
+                break
+            time.sleep(0.2)
+        assert st["round"] == 1 and st["designs"] == 0 and st["mode"] == (mode or "joint")
+        h = load_history(hist)
+        assert h.designs == () and h.mode == (mode or "joint")
+    finally:
+        proc.terminate()
+        proc.wait(30)
+    err = proc.stderr.read()
+    assert proc.returncode == 0, err
+    assert "did not exist: starting a new design" in err and str(hist) in err
 
 
 def test_deep_bad_and_oversized_bodies_are_refused_without_echo(served):

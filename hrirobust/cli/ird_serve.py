@@ -61,9 +61,10 @@ def bind(host: str, port: int) -> socket.socket:
 def register(app: typer.Typer) -> None:
     @app.command("ird-serve", rich_help_panel="Assisted reward design", short_help="Run the design loop as a local web page.")
     def ird_serve(
-        history: Annotated[Path, typer.Option("--history", help="Design history YAML (mode, designs: env + weights); every accepted answer is appended to it.")],
+        history: Annotated[Path, typer.Option("--history", help="Design history YAML (mode, designs: env + weights); every accepted answer is appended to it. A file that does not exist yet starts a new design (in --mode).")],
         out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Output artifact directory of the latest proposal (default: the history's name with .proposal); every round is kept in OUT.rounds/.")] = None,
         method: Method = None,
+        mode: Annotated[Optional[str], typer.Option("--mode", help="joint or independent: the mode of a new design (a --history that does not exist yet; default joint). An existing history keeps its own.")] = None,
         port: Annotated[int, typer.Option("--port", help="TCP port (0: any free port).")] = 8000,
         host: Annotated[str, typer.Option("--host", help="Address to listen on; the default serves this machine only.")] = "127.0.0.1",
         particles: Particles = None,
@@ -77,23 +78,37 @@ def register(app: typer.Typer) -> None:
         (sliders re-plan it at once), the posterior samples whose plans disagree most there and
         the earlier environments replanned (joint mode); Accept appends your weights to the
         history and proposes the next environment, Undo takes the last answer back. Runs until
-        Ctrl-C.
+        Ctrl-C. A --history that does not exist yet starts a new design there (saying so).
 
         Example: hrirobust ird-serve --history design.yaml --method infogain --port 8000
         """
         from hrirobust.cli._preflight import _check_output
         from hrirobust.core.locks import writer_lock
         from hrirobust.ird.acquisition import check_method
-        from hrirobust.ird.history import load_history
+        from hrirobust.ird.history import History, load_history, write_history
         from hrirobust.ird.loop import DesignConfig
 
         method = check_method(method or "infogain")
+        if mode is not None and mode not in ("joint", "independent"):
+            raise UsageError(f"--mode {mode!r} is not one of joint, independent")
         cfg = resolve_config(DesignConfig, config, sets or [], particles=particles, candidates=candidates)
-        load_history(history)  # every entry checked now: the page never meets a bad file
         where = history.resolve().parent
-        if not (os.access(history, os.W_OK) and os.access(where, os.W_OK | os.X_OK)):
-            raise UsageError(f"--history {history} is not writable (nor is it replaceable in {where}): "
-                             "ird-serve appends every accepted answer to it; copy it somewhere writable")
+        new = not history.exists() and not history.is_symlink()
+        if new:
+            if not where.is_dir():
+                raise UsageError(f"--history {history} does not exist, nor does its directory {where}: "
+                                 "create the directory, or name a history file in an existing one")
+            if not os.access(where, os.W_OK | os.X_OK):
+                raise UsageError(f"--history {history} does not exist and cannot be created in {where} "
+                                 "(not writable); name a history file somewhere writable")
+        else:
+            found = load_history(history)  # every entry checked now: the page never meets a bad file
+            if mode is not None and mode != found.mode:
+                raise UsageError(f"--mode {mode}: --history {history} is a {found.mode}-mode design; a history "
+                                 "keeps its mode (--mode is for a new one)")
+            if not (os.access(history, os.W_OK) and os.access(where, os.W_OK | os.X_OK)):
+                raise UsageError(f"--history {history} is not writable (nor is it replaceable in {where}): "
+                                 "ird-serve appends every accepted answer to it; copy it somewhere writable")
         if out is None:
             out = history.with_suffix(".proposal")
             _check_output("--out", out, True)
@@ -102,6 +117,10 @@ def register(app: typer.Typer) -> None:
         sock = bind(host, port)
         try:
             with writer_lock(history, "--history"), writer_lock(out, "--out"):
+                if new and not history.exists():  # only now: nothing is created by a start that fails
+                    write_history(history, History(mode or "joint", ()))
+                    print(f"ird-serve: --history {history} did not exist: starting a new design there "
+                          f"({mode or 'joint'} mode, no designs yet)", file=sys.stderr, flush=True)
                 ended, rounds = _serve(sock, history, out, cfg, method, seed if seed is not None else 0, host)
         finally:
             sock.close()

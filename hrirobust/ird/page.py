@@ -17,11 +17,16 @@ import torch
 from hrirobust.envs.driving import core
 from hrirobust.ird.designer import check_weights
 from hrirobust.ird.history import env_to_dict
-from hrirobust.ird.loop import DesignConfig
-from hrirobust.ird.planner import Plan
+from hrirobust.ird.loop import DesignConfig, weights_tensor
+from hrirobust.ird.planner import Plan, PlannerConfig, plan_batch
 
 RANGE_SLACK = 1e-5
 """Relative slack at the ends of the weight range (rounding of the page's numbers)."""
+SLIDER_GRID = 16
+"""Weights per feature planned to find a slider's useful range (log-spaced over the prior's)."""
+SLIDER_MOVE = 0.01
+"""Mean distance over time (road units; a lane is 0.13) between the plans at two neighbouring
+grid weights above which the plan is said to change there (about 2 pixels on the page)."""
 
 
 class PageError(Exception):
@@ -82,7 +87,8 @@ def plan_json(plan: Plan, envs: torch.Tensor, weights: torch.Tensor) -> dict:
     the ego states over time, the other cars' positions, the violations (kind, step, where), and
     the plan's reward under the weights; a short hash of all trajectories (changes when a plan
     does)."""
-    rewards = (plan.feature_sums.double() * weights.double()).sum(1)
+    terms = plan.feature_sums.double() * weights.double()  # (m, 6): each feature's part of the reward
+    rewards = terms.sum(1)
     viol = plan.violations()
     out = []
     for i in range(envs.shape[0]):
@@ -94,13 +100,59 @@ def plan_json(plan: Plan, envs: torch.Tensor, weights: torch.Tensor) -> dict:
             "cars": _rounded(plan.states[i, :, 4:8]),
             "reward": round(float(rewards[i]), 4),
             "features": {n: round(float(v), 4) for n, v in zip(core.FEATURES, plan.feature_sums[i])},
+            "terms": _terms(terms[i]),
             "violations": [{"kind": core.VIOLATIONS[int(k)], "step": int(s) + 1,
                             "x": round(float(xy[s, 0]), 4), "y": round(float(xy[s, 1]), 4)}
                            for s, k in zip(steps.tolist(), kinds.tolist())],
         })
     digest = hashlib.sha1(np.round(plan.states[:, :, :2].double().numpy(), 4).tobytes()).hexdigest()[:12]
     return {"plans": out, "hash": digest, "reward": round(float(rewards.sum()), 4),
-            "violations": int(viol.sum())}
+            "terms": _terms(terms.sum(0)), "violations": int(viol.sum())}
+
+
+def _terms(terms: torch.Tensor) -> dict[str, dict[str, float]]:
+    """Per feature: its term w_i * f_i of the reward (signed: a penalty is negative) and its
+    share, |term| / sum of |terms| (the shares add up to 1; all 0 when every term is 0), a scale
+    a person can compare across features whatever the reward's magnitude."""
+    mag = float(terms.abs().sum())
+    return {n: {"value": float(f"{float(v):.6g}"), "share": round(abs(float(v)) / mag, 4) if mag > 0 else 0.0}
+            for n, v in zip(core.FEATURES, terms)}
+
+
+def slider_ranges(env: torch.Tensor, start: dict[str, float], names: tuple[str, ...], unit: str | None,
+                  cfg: DesignConfig, planner: PlannerConfig | None = None) -> dict[str, dict]:
+    """Per free weight, the part of the prior's range over which the plan of `env` (8,) changes
+    when that weight alone moves from the weights `start`: the slider's range.
+
+    Each weight is set in turn to `SLIDER_GRID` values log-spaced over the prior's range, the
+    others held at `start`, and all of those plans are made in one batch. The plan changes
+    between two neighbouring values when its trajectories are more than `SLIDER_MOVE` apart
+    (mean over time); the range runs from one grid step below the first change to one above
+    the last ({"lo", "hi", "changes": True}). A weight that changes nothing anywhere keeps the
+    prior's range ("changes": False): at these weights, in this environment, it does not matter.
+    """
+    lo, hi = weight_range(cfg)
+    free = [n for n in names if n != unit]
+    if not free:
+        return {}
+    k = SLIDER_GRID
+    grid = torch.linspace(-cfg.log_max, cfg.log_max, k, dtype=torch.float64).exp()
+    rows = weights_tensor(start).double().repeat(len(free) * k, 1)
+    for i, n in enumerate(free):
+        rows[i * k:(i + 1) * k, core.FEATURES.index(n)] = grid
+    plan = plan_batch(rows, env[None].expand(rows.shape[0], -1), planner or cfg.planner())
+    xy = plan.states[:, 1:, :2].reshape(len(free), k, -1, 2)
+    moved = (xy[:, 1:] - xy[:, :-1]).norm(dim=-1).mean(-1) > SLIDER_MOVE  # (free, k - 1)
+    out = {}
+    for i, n in enumerate(free):
+        at = torch.nonzero(moved[i]).flatten().tolist()
+        if not at:
+            out[n] = {"lo": lo, "hi": hi, "changes": False}
+            continue
+        a, b = max(at[0] - 1, 0), min(at[-1] + 2, k - 1)
+        out[n] = {"lo": lo if a == 0 else float(f"{float(grid[a]):.6g}"),
+                  "hi": hi if b == k - 1 else float(f"{float(grid[b]):.6g}"), "changes": True}
+    return out
 
 
 def most_divergent(xy: torch.Tensor, k: int) -> list[int]:
@@ -123,4 +175,5 @@ def world() -> dict:
             "goal_lane": core.GOAL_LANE, "wrong_lane": core.WRONG_LANE, "car_length": core.CAR_LENGTH,
             "car_width": core.CAR_WIDTH, "dt": core.DT, "car_speed": core.CAR_SPEED,
             "d_min_car": core.D_MIN_CAR, "d_min_cone": core.D_MIN_CONE, "violations": list(core.VIOLATIONS),
-            "features": list(core.FEATURES)}
+            "features": list(core.FEATURES), "max_speed": core.MAX_SPEED, "steps": PlannerConfig().steps,
+            "fence_line": core.FENCE_LINE}

@@ -36,6 +36,7 @@ from hrirobust.ird.page import (
     check_page_weights,
     most_divergent,
     plan_json,
+    slider_ranges,
     weight_range,
 )
 from hrirobust.ird.planner import FeatureSumCache, Plan, plan_batch
@@ -59,6 +60,8 @@ class _Open:
     start: dict[str, float]
     """Weights the sliders start at: the MAP estimate, or the undone answer."""
     picture: str | None
+    sliders: dict[str, dict]
+    """Per free weight, the range its slider spans (`page.slider_ranges` at `start`)."""
 
 
 class DesignSession:
@@ -208,9 +211,12 @@ class DesignSession:
         self._start_weights = None
         picture = str(query.picture) if query.picture is not None else self._picture
         state = self.state
+        start = {n: float(start.get(n, 1.0)) for n in query.names}
+        self._set_phase("finding where each weight changes the plan (the sliders' ranges)")
+        sliders = slider_ranges(query.envs[-1], start, query.names, query.unit, self.cfg)
         with self._cond:
             self.round += 1
-            opened = _Open(self.round, query, prop, {n: float(start.get(n, 1.0)) for n in query.names}, picture)
+            opened = _Open(self.round, query, prop, start, picture, sliders)
             self._open, self._picture = opened, picture
             self.phase = "waiting"
             self.error = None
@@ -285,6 +291,7 @@ class DesignSession:
                 lo, hi = weight_range(self.cfg)
                 out.update({
                     "names": list(op.query.names), "unit": op.query.unit, "range": [lo, hi],
+                    "sliders": op.sliders,
                     "start": op.start, "map": op.proposal.map_weights if op.proposal else None,
                     "env": env_to_dict(op.query.envs[-1]),
                     "envs": [env_to_dict(e) for e in op.query.envs], "picture": op.picture,

@@ -13,6 +13,18 @@ let inflight = false, pending = false;
 let t = 0, playing = true, lastFrame = null;
 const HOLD = 0.8;      // seconds the animation rests at the end before it loops
 const SAMPLE_COLOURS = ["#8e24aa", "#00897b", "#6d4c41"];
+// one colour per thing drawn, used by the drawing, the legend and the labels alike
+const COLOURS = {ego: "#fbc02d", cars: "#c62828", cones: "#ef6c00", violations: "#111111",
+                 goal: "rgba(46,125,50,0.22)", wrong: "rgba(198,40,40,0.13)", offroad: "#bcaaa4", road: "#d9d9d9"};
+window.COLOURS = COLOURS; window.SAMPLE_COLOURS = SAMPLE_COLOURS;
+const FEATURE_HINTS = {
+  speed: "speed: minus the squared gap to the goal speed",
+  control: "control: minus the effort (steering and throttle squared)",
+  lane: "lane: closeness to the goal lane's centre (a reward)",
+  car: "car: minus the closeness to the other cars",
+  obstacle: "obstacle: minus the closeness to the cones",
+  fence: "fence: minus the distance driven past the fences' crash line",
+};
 
 async function api(path, body) {
   const opts = body === undefined ? {} : {
@@ -82,7 +94,8 @@ function openRound(st) {
   $("round").textContent = `round ${st.round}`;
   $("round").dataset.round = st.round;
   const e = st.env;
-  $("proposal-env").textContent = `cars (${e.car0}) (${e.car1}), cones (${e.cone0}) (${e.cone1})` +
+  $("proposal-env").innerHTML = `<span style="color:${COLOURS.cars}">cars (${e.car0}) (${e.car1})</span>, ` +
+    `<span style="color:${COLOURS.cones}">cones (${e.cone0}) (${e.cone1})</span>` +
     (st.reasked ? " — asked again after Undo" : "");
   $("proposal-env").dataset.env = JSON.stringify(e);
   $("files").textContent = `Accepted answers go to ${st.history}; each round is kept in ${st.rounds}.`;
@@ -104,13 +117,24 @@ function buildSliders() {
   form.textContent = "";
   const [lo, hi] = open.range;
   for (const n of open.names) {
+    const useful = (open.sliders || {})[n] || {lo, hi, changes: true};
     const row = document.createElement("div");
     row.className = "w";
     const label = document.createElement("label");
     label.textContent = n; label.htmlFor = `w-${n}`;
     const slider = document.createElement("input");
     slider.type = "range"; slider.id = `w-${n}`; slider.name = n;
-    slider.min = Math.log(lo); slider.max = Math.log(hi); slider.step = "0.01";
+    // log scale over where the plan changes; a typed value outside it widens it
+    slider.min = Math.log(Math.min(useful.lo, weights[n] > 0 ? weights[n] : useful.lo));
+    slider.max = Math.log(Math.max(useful.hi, weights[n] > 0 ? weights[n] : useful.hi));
+    slider.step = "0.01";
+    slider.dataset.changes = useful.changes ? "1" : "0";
+    row.title = useful.changes
+      ? `${FEATURE_HINTS[n] || n}. The slider spans ${fmt(useful.lo)} to ${fmt(useful.hi)}, where the plan here changes; ` +
+        `the prior allows ${fmt(lo)} to ${fmt(hi)}.`
+      : `${FEATURE_HINTS[n] || n}. Over the prior's whole range this weight does not change the plan here ` +
+        "(the other weights as the round began).";
+    if (!useful.changes) row.classList.add("flat");
     const num = document.createElement("input");
     num.type = "number"; num.id = `n-${n}`; num.step = "any"; num.name = n;
     if (n === open.unit) {
@@ -124,7 +148,11 @@ function buildSliders() {
     num.addEventListener("change", () => {
       const v = Number(num.value);
       weights[n] = num.value.trim() === "" ? NaN : v;
-      if (isFinite(v) && v > 0) slider.value = Math.log(v);
+      if (isFinite(v) && v > 0) {
+        if (Math.log(v) < +slider.min) slider.min = Math.log(v);
+        if (Math.log(v) > +slider.max) slider.max = Math.log(v);
+        slider.value = Math.log(v);
+      }
       syncButtons(); requestPlan();
     });
     row.append(label, slider, num);
@@ -137,7 +165,12 @@ function setSliders() {
   for (const n of open.names) {
     const w = weights[n];
     $(`n-${n}`).value = fmt(w);
-    if (w > 0) $(`w-${n}`).value = Math.log(w);
+    const slider = $(`w-${n}`);
+    if (w > 0) {
+      if (Math.log(w) < +slider.min) slider.min = Math.log(w);
+      if (Math.log(w) > +slider.max) slider.max = Math.log(w);
+      slider.value = Math.log(w);
+    }
   }
 }
 
@@ -155,10 +188,12 @@ function requestPlan() {
       const ms = performance.now() - t0;
       const el = $("plan");
       el.dataset.hash = p.hash; el.dataset.reward = p.reward; el.dataset.ms = ms.toFixed(0);
+      el.dataset.weights = JSON.stringify(p.weights);  // the weights this plan is for
       const here = p.plans[p.plans.length - 1];
       $("plan-summary").textContent = `reward under your weights: ${fmt(here.reward)} here` +
         (p.plans.length > 1 ? `, ${fmt(p.reward)} over all ${p.plans.length} environments` : "") +
         ` · ${here.violations.length} violation(s) here · replanned in ${ms.toFixed(0)} ms`;
+      showTerms(here.terms);
       showViolations(here.violations);
       drawPrevious();
       if ($("message").dataset.kind === "error") say("");
@@ -167,13 +202,35 @@ function requestPlan() {
     .finally(() => { inflight = false; if (pending) requestPlan(); });
 }
 
+function showTerms(terms) {
+  const body = document.querySelector("#terms tbody");
+  body.textContent = "";
+  for (const n of world.features) {
+    const t = terms[n];
+    if (!t) continue;
+    const tr = document.createElement("tr");
+    tr.dataset.feature = n; tr.dataset.value = t.value; tr.dataset.share = t.share;
+    tr.className = t.value > 0 ? "plus" : t.value < 0 ? "minus" : "zero";
+    tr.title = FEATURE_HINTS[n] || n;
+    const sign = t.value > 0 ? "+" : t.value < 0 ? "\u2212" : "";
+    const cells = [n, sign + fmt(Math.abs(t.value)), `${(100 * t.share).toFixed(t.share > 0 && t.share < 0.01 ? 1 : 0)}%`];
+    ["name", "value", "share"].forEach((k, i) => {
+      const td = document.createElement("td"); td.className = k; td.textContent = cells[i]; tr.append(td);
+    });
+    const bar = document.createElement("td"); bar.className = "bar";
+    const span = document.createElement("span"); span.style.width = `${(100 * t.share).toFixed(1)}%`;
+    bar.append(span); tr.append(bar);
+    body.append(tr);
+  }
+}
+
 function showViolations(vs) {
   const ul = $("violations");
   ul.textContent = "";
   if (!vs.length) { const li = document.createElement("li"); li.className = "none"; li.textContent = "none"; ul.append(li); return; }
   for (const v of vs) {
     const li = document.createElement("li");
-    li.textContent = `${v.kind} at step ${v.step} (t = ${(v.step * world.dt).toFixed(2)} s, x ${v.x.toFixed(2)}, y ${v.y.toFixed(2)})`;
+    li.textContent = `${v.kind.replace("_", " ")} at step ${v.step} (t = ${(v.step * world.dt).toFixed(2)} s, x ${v.x.toFixed(2)}, y ${v.y.toFixed(2)})`;
     ul.append(li);
   }
 }
@@ -189,10 +246,10 @@ async function loadWhy(round) {
       const card = document.createElement("div");
       card.className = "card";
       const c = document.createElement("canvas");
-      c.width = 130; c.height = 280; c.className = "why";
+      c.width = 90; c.height = 200; c.className = "why"; c.dataset.colour = SAMPLE_COLOURS[i % SAMPLE_COLOURS.length];
       const names = Object.keys(s.weights).filter((n) => n !== open.unit);
       const text = document.createElement("div");
-      text.innerHTML = `<b style="color:${SAMPLE_COLOURS[i]}">${s.map ? "MAP sample" : "sample " + (i + 1)}</b><br>` +
+      text.innerHTML = `<b style="color:${SAMPLE_COLOURS[i % SAMPLE_COLOURS.length]}">${s.map ? "MAP sample" : "sample " + (i + 1)}</b><br>` +
         names.map((n) => `${n} ${fmt(s.weights[n])}`).join("<br>") +
         `<br>${s.violations.length} violation(s)`;
       const use = document.createElement("button");
@@ -218,7 +275,7 @@ function drawPrevious() {
     let card = box.children[i];
     if (!card) {
       card = document.createElement("div"); card.className = "card";
-      const c = document.createElement("canvas"); c.width = 130; c.height = 280;
+      const c = document.createElement("canvas"); c.width = 90; c.height = 200;
       card.append(c, document.createElement("div"));
       box.append(card);
     }
@@ -229,13 +286,16 @@ function drawPrevious() {
 
 // --------------------------------------------------------------------------- drawing
 
-function view(canvas, env, entries) {
+function view(canvas, env) {
+  // fixed for an environment: from the road, where its cars and cones are and where they (and
+  // the ego car at top speed) can get to in the plan's time, never from a plan, so moving a
+  // slider never rescales the picture
   const xs = [world.fences[0] - 0.08, world.fences[1] + 0.08];
-  let yhi = 2.0, ylo = -0.4;
-  for (const e of entries) if (e) for (const s of e.ego) yhi = Math.max(yhi, s[1] + 0.3);
-  for (const k of ["car0", "car1", "cone0", "cone1"]) {
-    yhi = Math.max(yhi, env[k][1] + 0.3); ylo = Math.min(ylo, env[k][1] - 0.15);
-  }
+  const reach = world.steps * world.dt;
+  let yhi = Math.max(2.4, reach * world.max_speed + 0.25), ylo = -0.35;
+  for (const k of ["car0", "car1"]) yhi = Math.max(yhi, Math.min(env[k][1] + reach * world.car_speed, 3.0) + 0.2);
+  for (const k of ["cone0", "cone1"]) yhi = Math.max(yhi, env[k][1] + 0.2);
+  for (const k of ["car0", "car1", "cone0", "cone1"]) ylo = Math.max(-1.0, Math.min(ylo, env[k][1] - 0.15));
   const s = Math.min(canvas.width / (xs[1] - xs[0]), canvas.height / (yhi - ylo));
   const cx = canvas.width / 2 - s * (xs[0] + xs[1]) / 2;
   return {s, X: (x) => cx + s * x, Y: (y) => canvas.height - s * (y - ylo), ylo, yhi};
@@ -253,6 +313,8 @@ function car(ctx, v, x, y, heading, fill) {
   ctx.fillStyle = fill;
   const w = v.s * world.car_width, l = v.s * world.car_length;
   ctx.fillRect(-w / 2, -l / 2, w, l);
+  ctx.strokeStyle = "rgba(0,0,0,0.55)"; ctx.lineWidth = 1;
+  ctx.strokeRect(-w / 2, -l / 2, w, l);
   ctx.restore();
 }
 
@@ -264,55 +326,67 @@ function at(rows, time) {  // state rows (T+1, k) at a time in steps, linearly i
   return r0.map((v, i) => lerp(v, r1[i], f));
 }
 
-function drawScene(canvas, env, entry, time, opts = {}) {
-  const ctx = canvas.getContext("2d");
-  const extra = opts.samples || [];
-  const v = view(canvas, env, [entry, ...extra]);
-  ctx.clearRect(0, 0, canvas.width, canvas.height);
-  ctx.fillStyle = "#d9d9d9";
+function road(ctx, v, canvas) {
+  const W = world.lane_width;
+  ctx.fillStyle = COLOURS.offroad;  // off-road: everything past the fences
+  ctx.fillRect(0, 0, canvas.width, canvas.height);
+  ctx.fillStyle = COLOURS.road;
   ctx.fillRect(v.X(world.fences[0]), 0, v.s * (world.fences[1] - world.fences[0]), canvas.height);
-  ctx.fillStyle = "rgba(46,125,50,0.12)";
-  ctx.fillRect(v.X(world.goal_lane - world.lane_width / 2), 0, v.s * world.lane_width, canvas.height);
+  ctx.fillStyle = COLOURS.goal;
+  ctx.fillRect(v.X(world.goal_lane - W / 2), 0, v.s * W, canvas.height);
+  ctx.fillStyle = COLOURS.wrong;
+  ctx.fillRect(v.X(world.wrong_lane - W / 2), 0, v.s * W, canvas.height);
   ctx.strokeStyle = "#111"; ctx.lineWidth = 2;
   for (const xf of world.fences) { ctx.beginPath(); ctx.moveTo(v.X(xf), 0); ctx.lineTo(v.X(xf), canvas.height); ctx.stroke(); }
   ctx.strokeStyle = "#fff"; ctx.lineWidth = 1.5; ctx.setLineDash([8, 8]);
-  for (const xl of [-world.lane_width / 2, world.lane_width / 2]) {
+  for (const xl of [-W / 2, W / 2]) {
     ctx.beginPath(); ctx.moveTo(v.X(xl), 0); ctx.lineTo(v.X(xl), canvas.height); ctx.stroke();
   }
   ctx.setLineDash([]);
+}
+
+// draw an environment and one plan entry (ego states, the other cars' positions, violations) at
+// a time; opts.colour draws the plan in one colour (a posterior sample) instead of by time
+function drawScene(canvas, env, entry, time, opts = {}) {
+  const ctx = canvas.getContext("2d");
+  const v = view(canvas, env);
+  ctx.clearRect(0, 0, canvas.width, canvas.height);
+  road(ctx, v, canvas);
   for (const k of ["cone0", "cone1"]) {  // cones: orange triangles
-    const [x, y] = env[k], r = v.s * 0.03;
-    ctx.fillStyle = "#ef6c00";
+    const [x, y] = env[k], r = Math.max(3, v.s * 0.03);
+    ctx.fillStyle = COLOURS.cones;
     ctx.beginPath(); ctx.moveTo(v.X(x), v.Y(y) - r); ctx.lineTo(v.X(x) - r, v.Y(y) + r); ctx.lineTo(v.X(x) + r, v.Y(y) + r); ctx.fill();
   }
-  const steps = entry ? entry.ego.length - 1 : 10;
+  const steps = entry ? entry.ego.length - 1 : world.steps;
   const tt = Math.min(time, steps);
-  // the other cars, moving in step with the plan (red), with a faint trace of where they go
+  // the other cars, moving in step with the plan, with a faint trace of where they go
   for (let c = 0; c < 2; c++) {
     const [x0, y0] = env[`car${c}`];
-    for (let s = 0; s <= steps; s++) car(ctx, v, x0, y0 + s * world.dt * world.car_speed, Math.PI / 2, "rgba(198,40,40,0.08)");
-    const y = entry ? at(entry.cars, tt)[2 * c + 1] : y0;
-    const x = entry ? at(entry.cars, tt)[2 * c] : x0;
-    car(ctx, v, x, y, Math.PI / 2, "#c62828");
+    ctx.globalAlpha = 0.1;
+    for (let s = 0; s <= steps; s++) car(ctx, v, x0, y0 + s * world.dt * world.car_speed, Math.PI / 2, COLOURS.cars);
+    ctx.globalAlpha = 1;
+    const now = entry ? at(entry.cars, tt) : [x0, y0, x0, y0];
+    car(ctx, v, now[2 * c], entry ? now[2 * c + 1] : y0, Math.PI / 2, COLOURS.cars);
   }
-  extra.forEach((smp, i) => trail(ctx, v, smp.ego, SAMPLE_COLOURS[i % SAMPLE_COLOURS.length], tt, false));
   if (entry) {
-    trail(ctx, v, entry.ego, null, tt, true);
-    for (const vi of entry.violations) {  // violations: a red ring where and when they happen
-      const hit = vi.step <= tt + 1e-6;
-      ctx.strokeStyle = hit ? "#d50000" : "rgba(213,0,0,0.35)"; ctx.lineWidth = hit ? 2.5 : 1.5;
-      ctx.beginPath(); ctx.arc(v.X(vi.x), v.Y(vi.y), v.s * 0.045, 0, 2 * Math.PI); ctx.stroke();
+    trail(ctx, v, entry.ego, opts.colour || null, tt, !opts.colour);
+    for (const vi of entry.violations) {  // violations: a black ring and cross where and when they happen
+      const hit = vi.step <= tt + 1e-6, r = Math.max(4, v.s * 0.045);
+      ctx.strokeStyle = COLOURS.violations; ctx.globalAlpha = hit ? 1 : 0.35; ctx.lineWidth = hit ? 2 : 1.2;
+      ctx.beginPath(); ctx.arc(v.X(vi.x), v.Y(vi.y), r, 0, 2 * Math.PI); ctx.stroke();
+      ctx.beginPath(); ctx.moveTo(v.X(vi.x) - r * 0.6, v.Y(vi.y) - r * 0.6); ctx.lineTo(v.X(vi.x) + r * 0.6, v.Y(vi.y) + r * 0.6);
+      ctx.moveTo(v.X(vi.x) + r * 0.6, v.Y(vi.y) - r * 0.6); ctx.lineTo(v.X(vi.x) - r * 0.6, v.Y(vi.y) + r * 0.6); ctx.stroke();
+      ctx.globalAlpha = 1;
     }
     const s = at(entry.ego, tt);
-    car(ctx, v, s[0], s[1], s[2], "#fbc02d");
-  } else if (!extra.length) {
-    car(ctx, v, 0, 0, Math.PI / 2, "#fbc02d");
+    car(ctx, v, s[0], s[1], s[2], opts.colour || COLOURS.ego);
+  } else {
+    car(ctx, v, 0, 0, Math.PI / 2, COLOURS.ego);
   }
-  extra.forEach((smp, i) => { const s = at(smp.ego, tt); car(ctx, v, s[0], s[1], s[2], SAMPLE_COLOURS[i % SAMPLE_COLOURS.length]); });
 }
 
 function trail(ctx, v, ego, colour, tt, timeColoured) {
-  ctx.lineWidth = 2.5;
+  ctx.lineWidth = timeColoured ? 2.5 : 2;
   for (let k = 0; k + 1 < ego.length; k++) {
     const f = k / Math.max(1, ego.length - 2);
     ctx.strokeStyle = colour || timeColour(f);
@@ -326,8 +400,17 @@ function trail(ctx, v, ego, colour, tt, timeColoured) {
   }
 }
 
+function legend() {  // the legend's swatches in the colours the drawing uses
+  const paint = {ego: COLOURS.ego, cars: COLOURS.cars, goal: COLOURS.goal, wrong: COLOURS.wrong, offroad: COLOURS.offroad};
+  for (const [k, c] of Object.entries(paint)) document.querySelector(`#legend .sw.${k}`).style.backgroundColor = c;
+  document.querySelector("#legend .sw.cones").style.borderBottomColor = COLOURS.cones;
+  document.querySelector("#legend .sw.violations").style.borderColor = COLOURS.violations;
+  document.querySelector("#legend .sw.ego").style.backgroundImage =
+    `linear-gradient(90deg, ${timeColour(0)} 0 30%, ${COLOURS.ego} 30% 70%, ${timeColour(1)} 70%)`;
+}
+
 function frame(now) {
-  const steps = plan ? plan.plans[0].ego.length - 1 : 10;
+  const steps = plan ? plan.plans[0].ego.length - 1 : world.steps;
   if (lastFrame !== null && playing) {
     t += (now - lastFrame) / 1000 / world.dt;
     if (t > steps + HOLD / world.dt) t = 0;
@@ -340,7 +423,7 @@ function frame(now) {
     const here = plan ? plan.plans[plan.plans.length - 1] : null;
     drawScene($("main"), open.env, here, tt);
     if (why) document.querySelectorAll("canvas.why").forEach((c, i) => {
-      if (why.samples[i]) drawScene(c, open.env, null, tt, {samples: [why.samples[i]]});
+      if (why.samples[i]) drawScene(c, open.env, why.samples[i], tt, {colour: c.dataset.colour});
     });
     if (plan) document.querySelectorAll("#previous-envs canvas").forEach((c, i) => {
       const p = plan.plans[i];
@@ -379,6 +462,7 @@ async function undo() {
 
 async function main() {
   world = await api("/api/world");
+  legend();
   $("accept").addEventListener("click", accept);
   $("undo").addEventListener("click", undo);
   $("play").addEventListener("click", () => { playing = !playing; $("play").textContent = playing ? "Pause" : "Play"; });
