@@ -164,6 +164,8 @@ def test_missing_config_file_is_one_line(verb, cli, tmp_path):
 def test_missing_input_path_is_one_line(verb, cli, tmp_path):
     param = _input_path(verb)
     missing = tmp_path / "no-such-input"
+    if verb == "ird-serve":  # a missing --history file starts a new design; a missing folder is the error
+        missing = tmp_path / "no-such-dir" / "no-such-input"
     code, _, err = cli(*_argv(verb, tmp_path, **{param.name: missing}))
     one_line_error(code, err, str(missing))
 

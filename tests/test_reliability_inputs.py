@@ -65,6 +65,8 @@ CASES = ["missing", "wrong_kind", "corrupt_manifest", "manifest_types", "non_utf
          "non_utf8_config"]
 NOT_APPLICABLE["inf"] = NOT_APPLICABLE["nan"]
 NOT_APPLICABLE["missing"] = {v: NO_INPUT for v in ("info", "ird-experiment", "bench")}
+NOT_APPLICABLE["missing"]["ird-serve"] = ("a missing --history file starts a new design (issue 31); a missing folder "
+                                          "is exit 2 (tests/test_ird_serve.py, tests/test_contracts_cli.py)")
 for _case in ("missing", "wrong_kind", "corrupt_manifest", "manifest_types", "non_utf8"):
     NOT_APPLICABLE[_case].update({"rigid-personalize": "its inputs are POPULATION#member specs (text), checked by "
                                                        "tests/test_rigid_cli.py",
