@@ -46,10 +46,13 @@ def test_history_window_zeroes_current_actions_and_restarts_per_episode():
     o0 = w[:, 3, :11].copy()
     rng = np.random.default_rng(0)
     a_r, a_h = rng.uniform(-1, 1, (2, 2)), rng.uniform(-1, 1, (2, 2))
+    h0 = env.env.h.copy()
     obs, *_ = env.step({"robot": a_r, "human": a_h})
     w = L.unflatten(obs["robot"])
     np.testing.assert_allclose(w[:, 2, :11], o0)
-    np.testing.assert_allclose(w[:, 2, 11:13], a_h)  # the step's actions are in the previous entry
+    # the step's actions are in the previous entry; the human's as the change of its position
+    np.testing.assert_allclose(w[:, 2, 11:13], (env.env.h - h0) / env.env.human_pose_scale)
+    assert not np.allclose(w[:, 2, 11:13], a_h)
     np.testing.assert_allclose(w[:, 2, 13:15], a_r)
     assert (w[:, 3, 11:15] == 0).all()  # the current step's actions are not known yet
     np.testing.assert_allclose(w[:, 3, :11], env.env._observe()["robot"])
@@ -123,10 +126,12 @@ def test_training_tail_holds_each_rows_expert_action_on_the_learners_state(popul
         cur = obs[:, L.current]
         want = np.stack([train[m]["robot"].act(cur[i:i + 1])[0] for i, m in enumerate(idx)])
         np.testing.assert_allclose(obs[:, L.dim + T.expert.start:L.dim + T.expert.stop], want, atol=1e-5)
-        human = obs[:, L.dim + T.human.start:L.dim + T.human.stop]
-        obs, *_ = env.step(np.zeros((6, 2)))
-        # the human action the tail announced is the one the next window records
-        np.testing.assert_allclose(L.unflatten(obs[:, :L.dim])[:, -2, 11:13], np.clip(human, -1, 1), atol=1e-6)
+        assert (obs[:, L.dim + T.human.start:L.dim + T.human.stop] == 0).all()  # not known before the step
+        obs, _, _, _, info = env.step(np.zeros((6, 2)))
+        # the step's late target (the human's displacement over it) is what the next window records
+        s, e, v = info["late_obs"]
+        assert (s, e) == (L.dim + T.human.start, L.dim + T.human.stop)
+        np.testing.assert_allclose(L.unflatten(obs[:, :L.dim])[:, -2, 11:13], v, atol=1e-12)
 
 
 def test_two_human_toy_latent_separates_the_humans():
@@ -243,16 +248,18 @@ def test_a_loaded_palm_robot_runs_unchanged_in_pair_rollouts_and_fixed_partner_e
     assert obs.shape == (2, policy.obs_dim) == (2, policy.layout.dim)
 
 
-def test_a_scripted_humans_push_is_the_prediction_target_and_what_the_window_records(population):
-    """Reacher with human_step 0 (thesis §5.4): L_pred's target is the push the held human will
-    apply (not the partner policy's action, which moves nothing), and the next window records it."""
+def test_with_human_signal_action_a_scripted_humans_push_is_the_prediction_target(population):
+    """The first version's observation model (`human_signal="action"`), kept for comparison:
+    reacher with human_step 0, L_pred's target is the push the held human will apply (not the
+    partner policy's action, which moves nothing), and the next window records it."""
     from hrirobust.envs.assistive.reacher2d import fingertip
     from hrirobust.humans.population import load_population
     from hrirobust.palm.envs import build_train_env
 
     members, _ = load_population(population)
     train = [m for m in members if m["split"] == "train"]
-    env = build_train_env("hrirobust/AssistiveReacher-v0", {"human_step": 0.0, "dynamics": "hold"}, train, 6, 4, "palm", 0)
+    env = build_train_env("hrirobust/AssistiveReacher-v0", {"human_step": 0.0, "dynamics": "hold"}, train, 6, 4, "palm", 0,
+                          human_signal="action")
     env.reset(seed=0)
     env.base.h[:] = fingertip(env.base.q)  # every row holds its human
     obs, *_ = env.step(np.zeros((6, 2)))

@@ -1,5 +1,6 @@
 """The assistive reacher as PALM uses it (thesis §5.4): a scripted human whose push the robot can
-compensate while it holds them, and the push as the human's action in PALM's window."""
+compensate while it holds them, and what PALM's window records as the human's action (the change
+of their position; the push with `human_signal="action"`)."""
 
 from __future__ import annotations
 
@@ -89,10 +90,34 @@ def test_a_controller_that_knows_the_target_carries_the_human_there(counter):
     assert ret.mean() > ret_rand.mean() + 10
 
 
-def test_palm_window_records_the_push_as_the_human_action():
+def test_palm_window_records_the_human_displacement_as_the_human_action():
+    """Thesis §5.3: the human's action is the change of their pose, never the push itself."""
     from hrirobust.palm.history import HistoryVecEnv
 
-    env = HistoryVecEnv(AssistiveReacherVecEnv(2, human_step=0.0, dynamics="hold", alpha_h=-1.0, k_h=0.8), window=4)
+    env = HistoryVecEnv(AssistiveReacherVecEnv(8, human_step=0.0, dynamics="hold", alpha_h=-1.0, k_h=0.8), window=4)
+    assert env.human_signal == "pose" and env.layout.human_act_dim == 2
+    env.reset(seed=0)
+    base, L, rng = env.env, env.layout, np.random.default_rng(0)
+    held = 0
+    for _ in range(39):  # one episode (40 steps) less its last, whose window restarts
+        h0 = base.h.copy()
+        a = {"robot": rng.uniform(-1, 1, (8, 2)), "human": rng.uniform(-1, 1, (8, 2))}
+        obs, _, _, trunc, info = env.step(a)
+        assert not trunc.any()
+        w = L.unflatten(obs["robot"])
+        np.testing.assert_allclose(w[:, -2, L.obs_dim:L.obs_dim + 2], (base.h - h0) / base.human_pose_scale)
+        np.testing.assert_allclose(info["human_pose_change"], base.h - h0)
+        pushed = (info["human_force"] != 0).any(1)
+        held += int(pushed.sum())
+        assert not np.isclose(w[pushed, -2, L.obs_dim:L.obs_dim + 2], info["human_force"][pushed]).all(axis=1).any()
+    assert held > 0  # some rows were held, so the push moved them
+
+
+def test_palm_window_records_the_push_with_human_signal_action():
+    from hrirobust.palm.history import HistoryVecEnv
+
+    env = HistoryVecEnv(AssistiveReacherVecEnv(2, human_step=0.0, dynamics="hold", alpha_h=-1.0, k_h=0.8), window=4,
+                        human_signal="action")
     env.reset(seed=0)
     base = env.env
     base.h[:] = fingertip(base.q)

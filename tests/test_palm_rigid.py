@@ -111,7 +111,8 @@ class _Replay:
     def __init__(self, log, layout):
         self.log, self.num_envs, self.scripted_human = log, log["n"], log["scripted"]
         self.obs_dims = {"robot": layout.obs_dim, "human": 1}
-        self.act_dims = {"robot": layout.robot_act_dim, "human": layout.human_act_dim}
+        self.act_dims = {"robot": layout.robot_act_dim, "human": 2}
+        self.human_pose_dim, self.human_pose_scale = layout.human_act_dim, log["pose_scale"]
         box = lambda n: gym.spaces.Box(-np.inf, np.inf, (n,), np.float64)  # noqa: E731
         self.single_observation_space = gym.spaces.Dict({"robot": box(layout.obs_dim), "human": box(1)})
         self.single_action_space = gym.spaces.Dict({"robot": box(2), "human": box(2)})
@@ -147,6 +148,7 @@ class _Recorder:
     def begin(self, env):
         inner = self.partner.begin(env)
         log = {"n": env.num_envs, "scripted": bool(getattr(env, "scripted_human", False)),
+               "pose_scale": getattr(env, "human_pose_scale", 1.0),
                "obs": [], "win": [], "act": [], "info": [], "done": []}
         self.logs.append(log)
         rec = self
@@ -162,7 +164,7 @@ class _Recorder:
 
             def observe(self, actions, info, done):
                 log["act"].append({k: np.array(v, copy=True) for k, v in actions.items()})
-                log["info"].append({k: np.array(info[k], copy=True) for k in ("human_force",) if k in info})
+                log["info"].append({k: np.array(info[k], copy=True) for k in ("human_force", "human_pose_change") if k in info})
                 log["done"].append(np.array(done, copy=True))
                 inner.observe(actions, info, done)
 

@@ -1,8 +1,9 @@
 """The palm-model artifact: writing and loading a trained (or adapted) PALM robot.
 
 One concern: the artifact's format (kind "palm-model", schema 1): `policy.safetensors`, the
-policy spec, the learner env (`env_id`, `env_kwargs`, `window`) and the training members in the
-manifest's meta, and `train.csv` (one row per PPO iteration). Readers (`palm-eval`,
+policy spec, the learner env (`env_id`, `env_kwargs`, `window`, `human_signal`) and the training
+members in the manifest's meta (a model written before `human_signal` was recorded read the
+human's action: "action"), and `train.csv` (one row per PPO iteration). Readers (`palm-eval`,
 `palm-adapt`, `hrirobust.palm.load_model`) load robots here without importing the trainer.
 """
 
@@ -26,7 +27,8 @@ def save_model(out, policy: PalmPolicy, cfg: Any, env_id: str, env_kwargs: dict,
 
     with write_artifact(out, KIND, SCHEMA, config=cfg, inputs=[cfg.population]) as w:
         w.save_tensors(policy.state_dict(), "policy.safetensors")
-        w.meta.update({"env_id": env_id, "env_kwargs": env_kwargs, "window": cfg.window, "method": cfg.method,
+        w.meta.update({"env_id": env_id, "env_kwargs": env_kwargs, "window": cfg.window,
+                       "human_signal": cfg.human_signal, "method": cfg.method,
                        "ablation": cfg.ablation, "c_kl": cfg.weights().c_kl, "spec": policy.spec(), "seed": cfg.seed,
                        "population": str(cfg.population),
                        "train_members": [{"name": m["name"], "params": m["params"], "c_p": m["c_p"]} for m in members]})
@@ -49,9 +51,16 @@ def save_adapted(out, source: str | Path, policy: PalmPolicy, metrics: dict) -> 
         w.metrics.update({**art.metrics, **metrics})
 
 
+def human_signal_of(meta: dict) -> str:
+    """What the model's window records as the human's action (`hrirobust.palm.history`); models
+    written before it was recorded read the action ("action")."""
+    return str(meta.get("human_signal", "action"))
+
+
 def load_model(path: str | Path, what: str = "--model"):
     """A palm-model artifact: (policy, wrap, meta). `wrap(env)` gives a two-agent env the window
-    the policy reads (`HistoryVecEnv(env, window)`); `meta` holds `env_id` and `env_kwargs`."""
+    the policy reads (`HistoryVecEnv(env, window, human_signal)`); `meta` holds `env_id` and
+    `env_kwargs`."""
     from hrirobust.core.artifacts import load_artifact
 
     art = load_artifact(path, KIND, SCHEMA, what=what)
@@ -65,6 +74,6 @@ def load_model(path: str | Path, what: str = "--model"):
     policy.deployed = True  # consumers give it the window alone (`obs_dim`)
 
     def wrap(env):
-        return HistoryVecEnv(env, window)
+        return HistoryVecEnv(env, window, human_signal_of(meta))
 
     return policy, wrap, meta

@@ -4,9 +4,9 @@ One concern: building that env from a population's members. One vector env holds
 `MixtureVecEnv` draws a member per row and episode, `HistoryVecEnv` gives the robot its window,
 and `PalmTrainVecEnv` appends the training tail (`hrirobust.palm.model.TailLayout`): the row's
 member's co-optimised expert robot action, queried DAgger-style on the learner's own state with
-the observation that expert was trained on (`expert_obs`), the human's action of the step (a
-scripted human's, e.g. the reacher's push, is the task's `human_force()`), the last reward and
-RMA's ID. The trainer (`hrirobust.palm.train`) and adaptation and evaluation
+the observation that expert was trained on (`expert_obs`), the human's action of the step (L_pred's
+target, as the window records it: `hrirobust.palm.history`), the last reward and RMA's ID. The
+trainer (`hrirobust.palm.train`) and adaptation and evaluation
 (`hrirobust.palm.evaluate`) both build it with `build_train_env`; neither imports the other.
 """
 
@@ -17,7 +17,7 @@ import numpy as np
 
 from hrirobust.core.errors import UsageError
 from hrirobust.humans.mixture import MixtureVecEnv, StackedPolicies, base_env, population_members
-from hrirobust.palm.history import HistoryVecEnv
+from hrirobust.palm.history import HistoryVecEnv, window_actions
 from hrirobust.palm.model import TailLayout
 
 
@@ -121,9 +121,9 @@ class PalmTrainVecEnv(gym.vector.VectorEnv):
             cur = window[:, self.layout.current]
             eo = expert_obs(self.task, cur, self.base.hidden_params(), self.experts.obs_dim)
             out[:, T.expert] = self.experts.act(eo, idx, deterministic=True)
-        # L_pred's target: the human's next action; a scripted human's is the push it will apply
-        scripted = getattr(self.base, "scripted_human", False)
-        out[:, T.human] = self.base.human_force() if scripted else self.mixture.next_partner_action
+        if self.hist.human_signal == "action":  # L_pred's target, the human's next action, is known now
+            scripted = getattr(self.base, "scripted_human", False)
+            out[:, T.human] = self.base.human_force() if scripted else self.mixture.next_partner_action
         out[:, T.reward] = self._prev_r
         out[:, T.ident] = self.ident[idx]
         return np.concatenate([window, out], 1)
@@ -137,24 +137,39 @@ class PalmTrainVecEnv(gym.vector.VectorEnv):
         obs, rew, term, trunc, info = self.mixture.step(actions)
         done = np.asarray(term) | np.asarray(trunc)
         self._prev_r = np.where(done, 0.0, np.asarray(rew, dtype=np.float64))
+        info = dict(info)
         if "final_obs" in info:
-            info = dict(info)
             info["final_obs"] = np.concatenate([info["final_obs"], np.zeros((self.num_envs, self.tail.dim))], 1)
+        if self.hist.human_signal == "pose":
+            a_h, _ = window_actions({"robot": actions}, info, self.num_envs, "pose",
+                                    pose_scale=getattr(self.base, "human_pose_scale", 1.0))
+            s = self.layout.dim + self.tail.human.start
+            info["late_obs"] = (s, s + self.tail.human_act_dim, a_h)
         return self._tail(obs), rew, term, trunc, info
 
     def close(self, **kwargs):
         self.mixture.close()
 
 
+def patch_late(stored: np.ndarray, info: dict) -> None:
+    """Write a step's late target (`info["late_obs"]`, the module docstring) into `stored`
+    (N, dim), the observations that step followed."""
+    late = info.get("late_obs")
+    if late is not None:
+        s, e, v = late
+        stored[:, s:e] = v
+
+
 def build_train_env(env_id: str, env_kwargs: dict, members: list[dict], num_envs: int, window: int,
                     method: str, seed: int, experts: bool = True, assign: np.ndarray | None = None,
-                    deterministic_partners: bool = True, ident_dim: int | None = None) -> PalmTrainVecEnv:
+                    deterministic_partners: bool = True, ident_dim: int | None = None,
+                    human_signal: str = "pose") -> PalmTrainVecEnv:
     """The training env of `members` (population rows with "human" and "robot" policies).
 
     `ident_dim` (evaluation, adaptation) gives RMA's ID slot that size, all zeros: a deployed
     robot reads no ID, and new humans have none."""
     task = task_of(env_id)
-    hist = HistoryVecEnv(make_task(env_id, num_envs, env_kwargs), window)
+    hist = HistoryVecEnv(make_task(env_id, num_envs, env_kwargs), window, human_signal)
     mix = MixtureVecEnv(hist, population_members(members), rng=np.random.default_rng([seed, 3]),
                         deterministic=deterministic_partners, assign=assign)
     ex = StackedPolicies([m["robot"] for m in members]) if experts else None

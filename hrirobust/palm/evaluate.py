@@ -32,7 +32,8 @@ from hrirobust.core.config import check_positive
 from hrirobust.core.device import torch_threads
 from hrirobust.core.errors import UsageError
 from hrirobust.humans.mixture import MixtureVecEnv, population_members
-from hrirobust.palm.envs import build_train_env, make_task
+from hrirobust.palm.artifact import human_signal_of
+from hrirobust.palm.envs import build_train_env, make_task, patch_late
 from hrirobust.palm.model import ADAPTABLE, PalmPolicy, pred_loss
 
 
@@ -67,9 +68,10 @@ def check_adaptable(method: str) -> None:
                          "adapt a palm model (or evaluate without --adapt)")
 
 
-def run_episodes(env, act, steps: int, seed: int, on_obs=None) -> tuple[np.ndarray, np.ndarray]:
+def run_episodes(env, act, steps: int, seed: int, on_obs=None, on_info=None) -> tuple[np.ndarray, np.ndarray]:
     """One episode per row of `env`, the robot acting by `act(obs)`: returns (N,) and the last
-    step's success (N,). `on_obs(t, obs)` sees each step's observation before the action."""
+    step's success (N,). `on_obs(t, obs)` sees each step's observation before the action,
+    `on_info(t, info)` the info of the step it was taken in."""
     obs, _ = env.reset(seed=seed)
     ret = np.zeros(env.num_envs)
     success = np.zeros(env.num_envs, bool)
@@ -77,6 +79,8 @@ def run_episodes(env, act, steps: int, seed: int, on_obs=None) -> tuple[np.ndarr
         if on_obs is not None:
             on_obs(t, obs)
         obs, rew, _, _, info = env.step(act(obs))
+        if on_info is not None:
+            on_info(t, info)
         ret += rew
         success = np.asarray(info["success"], bool)
     return ret, success
@@ -96,7 +100,7 @@ def rollout(policy, env, steps: int, seed: int, latents: bool = False, determini
             zs.append(policy.latent(obs))
 
     ret, success = run_episodes(env, lambda o: policy.act(o, deterministic=deterministic, rng=rng), steps, seed,
-                                record)
+                                record, lambda t, info: patch_late(buf[t], info))
     z = np.mean(zs[min(len(zs) - 1, policy.layout.window - 1):], 0) if latents else None
     return buf, ret, success, z
 
@@ -107,7 +111,8 @@ def adapt(policy: PalmPolicy, meta: dict, member: dict, cfg: AdaptConfig) -> tup
     t0 = time.perf_counter()
     N = cfg.episodes
     env = build_train_env(meta["env_id"], meta["env_kwargs"], [member], N, int(meta["window"]), policy.method,
-                          cfg.seed, experts=False, assign=np.zeros(N, dtype=np.int64), ident_dim=policy.tail.ident_dim)
+                          cfg.seed, experts=False, assign=np.zeros(N, dtype=np.int64), ident_dim=policy.tail.ident_dim,
+                          human_signal=human_signal_of(meta))
     with torch_threads(1):
         raw, _, _, _ = rollout(policy, env, env.max_episode_steps, seed=cfg.seed)
         env.close()
@@ -244,7 +249,8 @@ def evaluate_members(policy: PalmPolicy, meta: dict, members: list[dict], pop_en
             pol, rep = adapt(policy, meta, m, dataclasses.replace(adapt_cfg, seed=adapt_cfg.seed + 50_000 + s))
         env = build_train_env(meta["env_id"], meta["env_kwargs"], [m], episodes, int(meta["window"]), pol.method,
                               s, experts=False, assign=np.zeros(episodes, dtype=np.int64),
-                              ident_dim=pol.tail.ident_dim, deterministic_partners=deterministic)
+                              ident_dim=pol.tail.ident_dim, deterministic_partners=deterministic,
+                              human_signal=human_signal_of(meta))
         with torch_threads(1):
             _, ret, succ, z = rollout(pol, env, env.max_episode_steps, seed=s, latents=latents,
                                       deterministic=deterministic)

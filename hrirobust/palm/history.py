@@ -5,10 +5,19 @@ observation with the window of the last `window` steps of (robot observation, hu
 robot action, valid flag), oldest first; the newest entry is the current step, whose actions are
 zero (they are not taken yet; thesis ch. 5, "Additional Training and Implementation Details").
 Entries before the episode's first step are all zero (valid flag 0). Windows restart at every
-episode boundary, autoresets included. The human's observation is unchanged. Where the task's
-human is scripted (`env.scripted_human`: the assistive reacher with `human_step=0`, whose partner
-policy's action moves nothing), the human action recorded is the one the task applied,
-`info["human_force"]` (the push of thesis §5.4), not what the partner policy sent.
+episode boundary, autoresets included. The human's observation is unchanged.
+
+What "human action" is (`human_signal`):
+
+* ``"pose"`` (the default, the thesis' §5.3 footnote: "we do not assume access to the person's
+  sensorimotor action ... we define human action as change in the person's Cartesian pose, which
+  can be tracked externally"): the change of the task's tracked points of the person over the
+  step (`info["human_pose_change"]`: the reacher's point, the itch arm's shoulder, elbow and
+  wrist), in units of the task's `human_pose_scale`. No joint command or force reaches the robot.
+* ``"action"`` (the toolkit's first version, kept for comparison): the action the human's policy
+  sent, clipped to [-1, 1]; where the task's human is scripted (`env.scripted_human`: the
+  assistive reacher with `human_step=0`, whose policy's action moves nothing), the push the
+  task applied, `info["human_force"]`.
 
 Because it wraps the two-agent env and keeps its interface (`obs_dims`, `act_dims`, `hold_still`,
 `hidden_params`, `row_params`, features, ...), a PALM robot runs unchanged wherever a robot
@@ -24,6 +33,11 @@ import dataclasses
 import gymnasium as gym
 import numpy as np
 
+from hrirobust.core.errors import UsageError
+
+HUMAN_SIGNALS = ("pose", "action")
+"""What a window records as the human's action (see the module docstring)."""
+
 
 @dataclasses.dataclass(frozen=True)
 class WindowLayout:
@@ -32,6 +46,7 @@ class WindowLayout:
     obs_dim: int
     """The robot's own observation (d)."""
     human_act_dim: int
+    """The human-action slot: the task's `human_pose_dim` ("pose") or the human's action size."""
     robot_act_dim: int
     window: int = 4
 
@@ -54,14 +69,31 @@ class WindowLayout:
         return x.reshape(x.shape[0], self.window, self.entry)
 
 
-def window_actions(actions: dict, info: dict, scripted_human: bool, num_envs: int) -> tuple[np.ndarray, np.ndarray]:
-    """(human, robot) actions of a step as a window records them: both clipped to [-1, 1]; a
-    scripted human's is the push the task applied (`info["human_force"]`)."""
+def human_signal_dim(env, signal: str) -> int:
+    """The size of the human-action slot of `env`'s windows for `signal` (a one-line error where
+    the task tracks no pose of the person)."""
+    if signal not in HUMAN_SIGNALS:
+        raise UsageError(f"human_signal {signal!r} is not one of {', '.join(HUMAN_SIGNALS)}")
+    if signal == "action":
+        return int(env.act_dims["human"])
+    dim = int(getattr(env, "human_pose_dim", 0))
+    if not dim:
+        raise UsageError(f"{type(env).__name__} tracks no pose of the person, so a window cannot record the "
+                         "change of their pose; use human_signal: action")
+    return dim
+
+
+def window_actions(actions: dict, info: dict, num_envs: int, signal: str = "pose", scripted_human: bool = False,
+                   pose_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """(human, robot) actions of the step just taken as a window records them: the robot's
+    clipped to [-1, 1]; the human's per `signal` (the module docstring): the change of their pose
+    over the step in units of `pose_scale`, or the action sent (a scripted human's push)."""
     a_r = np.clip(np.asarray(actions["robot"], dtype=np.float64).reshape(num_envs, -1), -1.0, 1.0)
-    a_h = np.clip(np.asarray(actions["human"], dtype=np.float64).reshape(num_envs, -1), -1.0, 1.0)
+    if signal == "pose":
+        return np.asarray(info["human_pose_change"], dtype=np.float64) / pose_scale, a_r
     if scripted_human:
-        a_h = np.asarray(info["human_force"], dtype=np.float64)
-    return a_h, a_r
+        return np.asarray(info["human_force"], dtype=np.float64), a_r
+    return np.clip(np.asarray(actions["human"], dtype=np.float64).reshape(num_envs, -1), -1.0, 1.0), a_r
 
 
 def push_step(win: np.ndarray, layout: WindowLayout, a_h: np.ndarray, a_r: np.ndarray) -> None:
@@ -79,12 +111,14 @@ class HistoryVecEnv(gym.vector.VectorEnv):
 
     metadata = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP, "render_modes": ["rgb_array"]}
 
-    def __init__(self, env, window: int = 4):
+    def __init__(self, env, window: int = 4, human_signal: str = "pose"):
         if window < 1:
             raise ValueError(f"window {window} must be at least 1")
         self.env = env
         self.num_envs = env.num_envs
-        self.layout = WindowLayout(env.obs_dims["robot"], env.act_dims["human"], env.act_dims["robot"], int(window))
+        self.human_signal = human_signal
+        self.layout = WindowLayout(env.obs_dims["robot"], human_signal_dim(env, human_signal), env.act_dims["robot"],
+                                   int(window))
         self.obs_dims = {**env.obs_dims, "robot": self.layout.dim}
         robot_sp = gym.spaces.Box(-np.inf, np.inf, (self.layout.dim,), np.float64)
         self.single_observation_space = gym.spaces.Dict({"robot": robot_sp, "human": env.single_observation_space["human"]})
@@ -126,7 +160,8 @@ class HistoryVecEnv(gym.vector.VectorEnv):
     def step(self, actions):
         L = self.layout
         obs, rew, term, trunc, info = self.env.step(actions)
-        a_h, a_r = window_actions(actions, info, getattr(self.env, "scripted_human", False), self.num_envs)
+        a_h, a_r = window_actions(actions, info, self.num_envs, self.human_signal,
+                                  getattr(self.env, "scripted_human", False), getattr(self.env, "human_pose_scale", 1.0))
         w = self._win
         d = L.obs_dim
         push_step(w, L, a_h, a_r)  # the step just taken completes the newest entry

@@ -8,9 +8,10 @@ itself: `PalmPartner` is a stateful partner (the protocol of `hrirobust.envs.ass
 At every reset its `begin(env)` gives a `PalmSession` of its own, which
 
 * sets the newest entry to the robot's current observation (valid 1) before acting,
-* after the step completes that entry with the actions the task was given, clipped to [-1, 1] (the
-  human's: the adversary's; a scripted human's, e.g. the reacher with `human_step=0`, the push
-  the task applied, `info["human_force"]`), and moves the window on, and
+* after the step completes that entry with the step's actions as its window records them
+  (`hrirobust.palm.history.window_actions`: the robot's clipped to [-1, 1]; the human's the change
+  of their pose over the step, or, for a robot trained with `human_signal: action`, the action
+  the adversary sent or a scripted human's push), and moves the window on, and
 * clears the rows whose episode ended (same-step autoreset: their next observation starts the new
   episode's window),
 
@@ -28,15 +29,17 @@ from __future__ import annotations
 import numpy as np
 
 from hrirobust.core.errors import UsageError
-from hrirobust.palm.history import WindowLayout, push_step, window_actions
+from hrirobust.palm.history import WindowLayout, human_signal_dim, push_step, window_actions
 
 
 class PalmSession:
     """The windows of one vector env's episodes from a reset (see the module docstring)."""
 
-    def __init__(self, policy, layout: WindowLayout, num_envs: int, scripted_human: bool):
+    def __init__(self, policy, layout: WindowLayout, num_envs: int, scripted_human: bool,
+                 human_signal: str = "pose", pose_scale: float = 1.0):
         self.policy, self.layout = policy, layout
         self.num_envs, self.scripted_human = int(num_envs), bool(scripted_human)
+        self.human_signal, self.pose_scale = human_signal, float(pose_scale)
         self.win = np.zeros((self.num_envs, layout.window, layout.entry))
 
     def window(self) -> np.ndarray:
@@ -50,7 +53,8 @@ class PalmSession:
         return self.policy.act(self.window(), deterministic=deterministic, rng=rng)
 
     def observe(self, actions: dict, info: dict, done: np.ndarray) -> None:
-        a_h, a_r = window_actions(actions, info, self.scripted_human, self.num_envs)
+        a_h, a_r = window_actions(actions, info, self.num_envs, self.human_signal, self.scripted_human,
+                                  self.pose_scale)
         push_step(self.win, self.layout, a_h, a_r)
         self.reset_rows(np.flatnonzero(done))
 
@@ -68,8 +72,10 @@ class PalmPartner:
 
     agent = "robot"
 
-    def __init__(self, policy, env_id: str, env_kwargs: dict | None = None, path: str | None = None):
+    def __init__(self, policy, env_id: str, env_kwargs: dict | None = None, path: str | None = None,
+                 human_signal: str = "pose"):
         self.policy, self.layout = policy, policy.layout
+        self.human_signal = human_signal
         self.env_id, self.env_kwargs, self.path = env_id, dict(env_kwargs or {}), path
         self.obs_dim, self.act_dim = self.layout.obs_dim, self.layout.robot_act_dim
         self.method = getattr(policy, "method", None)
@@ -78,13 +84,14 @@ class PalmPartner:
         """A session for the episodes of two-agent `env` from its reset (its task's spaces must be
         the robot's: a `HistoryVecEnv` around the task would give it windows of windows)."""
         L = self.layout
-        have = (env.obs_dims["robot"], env.act_dims["human"], env.act_dims["robot"])
+        have = (env.obs_dims["robot"], human_signal_dim(env, self.human_signal), env.act_dims["robot"])
         want = (L.obs_dim, L.human_act_dim, L.robot_act_dim)
         if have != want:
             raise UsageError(f"--robot {self.path or 'PALM robot'}: its window holds robot observations, human and "
                              f"robot actions of sizes {want}, but this env's are {have}; give the robot the plain "
                              f"task of its env {self.env_id}")
-        return PalmSession(self.policy, L, env.num_envs, getattr(env, "scripted_human", False))
+        return PalmSession(self.policy, L, env.num_envs, getattr(env, "scripted_human", False), self.human_signal,
+                           getattr(env, "human_pose_scale", 1.0))
 
     def act(self, obs, deterministic: bool = True, rng=None):
         raise TypeError("a PALM robot acts on its window of the episode: call begin(env) at the env's reset and act "
@@ -95,10 +102,10 @@ def load_palm_partner(path: str, agent: str = "robot", what: str = "--robot") ->
     """The palm-model artifact at `path` as a partner (the "palm-model" loader of
     `hrirobust.humans.partners.load_partner`); a PALM model is a robot, so any other agent is a
     usage error."""
-    from hrirobust.palm.artifact import load_model
+    from hrirobust.palm.artifact import human_signal_of, load_model
 
     if agent != "robot":
         raise UsageError(f"{what} {path} is a PALM robot (a palm-model artifact), not a {agent} policy; "
                          f"give it as --robot, and a {agent} policy as {what}")
     policy, _, meta = load_model(path, what)
-    return PalmPartner(policy, meta["env_id"], meta.get("env_kwargs"), str(path))
+    return PalmPartner(policy, meta["env_id"], meta.get("env_kwargs"), str(path), human_signal_of(meta))

@@ -26,7 +26,7 @@ from hrirobust.core.config import check_positive
 from hrirobust.core.errors import UsageError
 from hrirobust.core.nets import train_epoch
 from hrirobust.palm.artifact import save_model
-from hrirobust.palm.envs import PalmTrainVecEnv, build_train_env, learner_env_kwargs
+from hrirobust.palm.envs import PalmTrainVecEnv, build_train_env, learner_env_kwargs, patch_late
 from hrirobust.palm.model import (
     ABLATIONS,
     METHODS,
@@ -56,6 +56,9 @@ class PalmConfig:
     """Population split the training humans come from."""
     window: int = 4
     """History window w."""
+    human_signal: Literal["pose", "action"] = "pose"
+    """What the window records as the human's action: the change of their pose (thesis §5.3) or the
+    action their policy sent (a scripted human's push), the toolkit's first version."""
     latent_dim: int = 4
     """Latent size (PALM, RMA, LILI, RILI)."""
     enc_hidden: int = 32
@@ -105,7 +108,8 @@ def _collect(env: PalmTrainVecEnv, steps: int, act, seed: int) -> np.ndarray:
     out = np.zeros((steps, env.num_envs, obs.shape[1]), np.float32)
     for t in range(steps):
         out[t] = obs
-        obs, *_ = env.step(act(obs))
+        obs, _, _, _, info = env.step(act(obs))
+        patch_late(out[t], info)
     return out
 
 
@@ -187,7 +191,8 @@ def train_palm(cfg: PalmConfig, out: str | Path | None = None) -> dict:
     env_id = meta["env_id"]
     env_kwargs = learner_env_kwargs(env_id, meta.get("env_kwargs", {}))
     t0 = time.perf_counter()
-    env = build_train_env(env_id, env_kwargs, train, cfg.ppo.num_envs, cfg.window, cfg.method, cfg.seed)
+    env = build_train_env(env_id, env_kwargs, train, cfg.ppo.num_envs, cfg.window, cfg.method, cfg.seed,
+                          human_signal=cfg.human_signal)
     policy = make_palm_policy(cfg, env)
     weights = cfg.weights()
     extra: dict = {}

@@ -5,6 +5,12 @@ actions, log-probabilities, values and rewards (the chosen reward, scaled by the
 the discounted return, with time-limit truncations bootstrapped by the value of the final
 observation), and keeps the env's state, the reward scalers and the episode statistics from one
 rollout to the next. (`hrirobust.rl.rollout` rolls a fixed policy out into `Trajectories`.)
+
+Late observation entries: a single-agent env whose observation carries a value known only after
+the step (PALM's L_pred target where the human's action is the change of their pose,
+`hrirobust.palm.envs`) gives it in that step's `info["late_obs"] = (start, stop, values)`, and the
+collector writes it into the kept raw observation of the step (`raw_obs`; policies never read
+those entries, auxiliary losses do).
 """
 
 from __future__ import annotations
@@ -67,6 +73,9 @@ class Collector:
         rollout: rewards (scaled, time limits bootstrapped), dones and the next observation."""
         cfg = self.cfg
         nxt, rew, term, trunc, info = self.env.step(env_act if self.multi else env_act["agent"])
+        late = None if self.multi else info.get("late_obs")
+        if late is not None and "raw_obs" in self.bufs["agent"]:
+            self.bufs["agent"]["raw_obs"][t, :, late[0]:late[1]] = torch.as_tensor(late[2], dtype=torch.float32)
         done = np.logical_or(term, trunc)
         real = self._split(real_next_obs(nxt, done, info))
         rewards = {n: self._reward(n, env_act[n], real[n], rew, info) for n in self.names}

@@ -18,6 +18,13 @@ finished step's goes to `info["final_info"]`); here consumers read features and 
 last step of an episode where they read every other step's. Without autoreset (the single envs)
 an env truncates at its own `max_episode_steps` and stays there until `reset`.
 
+The human's action as a robot can see it (thesis §5.3, footnote: "the change in the person's
+Cartesian pose, which can be tracked externally", not their joint command or force). A task with
+`human_pose_dim > 0` gives `human_pose()` (N, human_pose_dim), the person's tracked points, and
+every step's `info["human_pose_change"]`, the change of those points over the step just taken
+(in metres; where an episode ended, over its last step); `human_pose_scale` is a typical
+per-step change, the unit PALM's window records it in.
+
 `MujocoTask` adds what the MuJoCo tasks share: N `MjData` of one scene, joint-position servos,
 contact-force sums between named geom groups, and rendering. Control follows Assistive Gym
 (Erickson et al. 2020, `AssistiveEnv.take_step`): actions are clipped to [-1, 1] and each step
@@ -132,6 +139,10 @@ class TwoAgentVecEnv(gym.vector.VectorEnv):
     force_keys: tuple[str, ...] = ()
     """Step `info` keys holding (N,) contact forces in newtons (contact flags where the task has
     no forces), which two-agent rollouts record."""
+    human_pose_dim: int = 0
+    """Size of `human_pose()` (0: the task tracks no pose of the person)."""
+    human_pose_scale: float = 1.0
+    """A typical per-step change of `human_pose()` in metres (see the module docstring)."""
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, autoreset: bool = True,
                  render_mode: str | None = None):
@@ -177,6 +188,10 @@ class TwoAgentVecEnv(gym.vector.VectorEnv):
         knows and the robot must infer): itch position, c_p, alpha_H, ..."""
         return {}
 
+    def human_pose(self) -> np.ndarray:
+        """(N, human_pose_dim) the person's tracked points now (a copy), in metres."""
+        raise NotImplementedError(f"{type(self).__name__} tracks no pose of the person")
+
     def hold_still(self, agent: str) -> None:
         """Make `agent` a static partner that holds its reset posture (it is sent zero actions).
         Servo tasks keep its reset targets; a task without servos (the 2-D reacher) has nothing
@@ -190,6 +205,8 @@ class TwoAgentVecEnv(gym.vector.VectorEnv):
         self._reset_rows(rows)
         self._elapsed[:] = 0
         self._obs = self._observe()
+        if self.human_pose_dim:
+            self._pose = self.human_pose()
         return {k: v.copy() for k, v in self._obs.items()}, self.hidden_params()
 
     def step(self, actions):
@@ -203,6 +220,10 @@ class TwoAgentVecEnv(gym.vector.VectorEnv):
         truncated = self._elapsed >= self.max_episode_steps
         info = {"reward_terms": out.terms, "features": out.features, "success": out.success, **out.extra,
                 **self.hidden_params()}
+        if self.human_pose_dim:
+            pose = self.human_pose()
+            info["human_pose_change"] = pose - self._pose
+            self._pose = pose
         # `_observe` returns new arrays and nothing keeps them: the caller gets them without copies
         obs = out.obs
         if self.autoreset and np.count_nonzero(truncated):
@@ -212,6 +233,8 @@ class TwoAgentVecEnv(gym.vector.VectorEnv):
             self._elapsed[rows] = 0
             obs = self._observe()
             info["reset_params"] = self.hidden_params()
+            if self.human_pose_dim:
+                self._pose[rows] = self.human_pose()[rows]
         self._obs = obs
         return dict(obs), reward, terminated, truncated, info
 
@@ -348,6 +371,10 @@ class MujocoTask(TwoAgentVecEnv):
         d.ctrl[:] = d.qpos[qa]
         self.ctrl[i] = d.ctrl
         mujoco.mj_forward(m, d)
+
+    def human_pose(self) -> np.ndarray:
+        """(N, human_pose_dim) the person's tracked points now (a copy), in metres."""
+        raise NotImplementedError(f"{type(self).__name__} tracks no pose of the person")
 
     def hold_still(self, agent: str) -> None:
         if agent not in AGENTS:

@@ -84,6 +84,8 @@ class FeedingVecEnv(MujocoTask):
     feature_tags = tuple(t for _, t in FEATURES)
     reward_terms = REWARD_TERMS
     force_keys = ("force_on_human", "spoon_force")
+    human_pose_dim = 3
+    human_pose_scale = 0.01
     contact_pairs = {  # in this order: `_advance` reads the first two totals by position
         "robot_human": ("subtree:robot_base", "subtree:torso"),
         "spoon_human": ("body:tool", "subtree:torso"),
@@ -209,6 +211,10 @@ class FeedingVecEnv(MujocoTask):
             "force_on_human": self.force_on_human.copy(), "spoon_force": f_s.copy(), "distance": dist,
         }
         return StepOut(self._observe(), terms, features, total_del >= self.success_fraction * N_FOOD, extra)
+
+    def human_pose(self) -> np.ndarray:
+        """(N, 3) the head centre's position."""
+        return self.head_pos.copy()
 
     def hidden_params(self) -> dict[str, np.ndarray]:
         return {"human_action_penalty": np.full(self.num_envs, self.c_p)}

@@ -141,6 +141,9 @@ class ItchScratchingVecEnv(MujocoTask):
     reward_terms = REWARD_TERMS
     contact_obs = {"robot": (-1,), "human": (-2, -1)}
     force_keys = ("tool_force", "force_at_target", "force_on_human", "force_nonarm")
+    human_pose_dim = 9
+    human_pose_scale = 0.01
+    """Per-step changes of the arm's points under random actions: std 0.001-0.010 m."""
     contact_pairs = {  # in this order: `_contacts` reads the first three totals by position
         "tool": ("body:tool", None),
         "robot_human": ("subtree:robot_base", "subtree:torso"),
@@ -269,6 +272,10 @@ class ItchScratchingVecEnv(MujocoTask):
         human = [self.tool_pos, self.tool_quat, diff, self.target, self._q_human, j9,
                  self.force_on_human[:, None], self.force_at_target[:, None]]
         return {"robot": np.concatenate(parts, 1), "human": np.concatenate(human, 1)}
+
+    def human_pose(self) -> np.ndarray:
+        """(N, 9) the right arm's shoulder, elbow and wrist positions."""
+        return self.joints.reshape(self.num_envs, 9).copy()
 
     def hidden_params(self) -> dict[str, np.ndarray]:
         return {"itch_pos": self.target.copy(), "itch_s": self.itch_s.copy(), "itch_theta": self.itch_theta.copy(),

@@ -108,6 +108,9 @@ class AssistiveReacherVecEnv(TwoAgentVecEnv):
     act_dims = {"robot": 2, "human": 2}
     contact_obs = {"robot": (10,), "human": (6,)}
     force_keys = ("contact",)
+    human_pose_dim = 2
+    human_pose_scale = 0.05
+    """The std of a held human's displacement under random robot actions is 0.066-0.077 m."""
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, autoreset: bool = True,
                  render_mode: str | None = None, alpha_range: tuple[float, float] = (-np.pi, np.pi),
@@ -160,6 +163,10 @@ class AssistiveReacherVecEnv(TwoAgentVecEnv):
         while the robot holds them, else zero."""
         c = self._contact(fingertip(self.q))
         return c[:, None] * self.k[:, None] * push_direction(self.alpha)
+
+    def human_pose(self) -> np.ndarray:
+        """(N, 2) the human's position."""
+        return self.h.copy()
 
     def _observe(self) -> dict[str, np.ndarray]:
         tip = fingertip(self.q)
