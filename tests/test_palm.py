@@ -200,6 +200,13 @@ def test_palm_verbs_end_to_end(population, model, tmp_path):
     evals = ["--eval", str(tmp_path / "train.json"), "--eval", str(tmp_path / "test.json")]
     assert run(["palm-table", *evals, "--out", str(tmp_path / "t.md")]) == 0
     assert "| palm |" in (tmp_path / "t.md").read_text()
+    folder = tmp_path / "evals"
+    folder.mkdir()
+    for i, e in enumerate(evals[1::2]):
+        (folder / f"{i}.json").write_text(open(e).read())
+    assert run(["palm-table", "--eval", str(folder), "--out", str(tmp_path / "t.json")]) == 0
+    table = json.loads((tmp_path / "t.json").read_text())
+    assert [r["method"] for r in table["rows"]] == ["palm+adapt", "palm"] and table["orderings"] == []
     assert run(["palm-plot", *evals, "--out", str(tmp_path / "z.png")]) == 0
     assert (tmp_path / "z.png").read_bytes()[:4] == b"\x89PNG"
 

@@ -306,3 +306,12 @@ def test_a_prompt_past_the_models_context_is_a_usage_error():
     assert len(branch_ids(lm, style, "a " * 5, None)) == 5
     with pytest.raises(UsageError, match="20 tokens, at or past the model's context of 16 tokens"):
         branch_ids(lm, style, "a " * 20, None)
+
+
+def test_a_set_value_longer_than_a_file_name_is_read_as_text(tmp_path, cli):
+    """The text-input preflight looks at every value that could be a file: a --set longer than
+    the filesystem's name limit is a value, not an internal error (it was: OSError ENAMETOOLONG)."""
+    (tmp_path / "r.yaml").write_text("vars:\n  evals: x\nsteps:\n  - name: t\n    run: echo {evals}\n")
+    long = " ".join(f"--eval runs/r/eval/model-s{i}-ood.json" for i in range(200))
+    code, out, err = cli("recipe", "show", str(tmp_path / "r.yaml"), "--set", f"evals={long}")
+    assert code == 0, err

@@ -121,7 +121,11 @@ def check_text_inputs(params: dict[str, Any], values: dict[str, Any]) -> None:
             if not isinstance(x, (str, os.PathLike)) or isinstance(x, bool):
                 continue
             p = Path(str(x))
-            if p.suffix.lower() in TEXT_SUFFIXES and p.is_file() and p.stat().st_size <= TEXT_LIMIT:
+            try:  # a value that is not a file name at all (a long --set text) is not a text input
+                is_text = p.suffix.lower() in TEXT_SUFFIXES and p.is_file() and p.stat().st_size <= TEXT_LIMIT
+            except (OSError, ValueError):
+                is_text = False
+            if is_text:
                 try:
                     p.read_bytes().decode("utf-8")
                 except UnicodeDecodeError as e:

@@ -132,26 +132,37 @@ def register(app: typer.Typer) -> None:
     @app.command("palm-table", rich_help_panel="PALM", short_help="Tabulate palm-eval results as thesis Table 5.1.")
     def palm_table(
         out: OutFile,
-        evals: Annotated[list[Path], Opt("--eval", help="palm-eval JSON files (repeat; train and test splits, every seed).", show_default=False)],
+        evals: Annotated[list[Path], Opt("--eval", help="palm-eval JSON files or folders of them (repeat; train and test splits, every seed).", show_default=False)],
         title: Annotated[str, Opt("--title", help="Column title of the table (the task).")] = "normalised reward",
         fmt: Format = "human",
     ) -> None:
         """Tabulate palm-eval results in the shape of thesis Table 5.1: per method, the normalised
         reward in and out of distribution as mean +- std over seeds (each seed's value being its
-        mean over humans), with success beside it. Writes FILE.md or FILE.json.
+        mean over humans), with success beside it, then the thesis' orderings (PALM above each
+        other method, adaptation above PALM) tested over seeds: paired t-test and sign-flip test.
+        Writes FILE.md or FILE.json ({"rows": [...], "orderings": [...]}).
 
         Example: hrirobust palm-table --eval runs/palm/palm-s0-id.json
         --eval runs/palm/palm-s0-ood.json --out runs/palm/table.md
         """
         from hrirobust.core.artifacts import atomic_file
-        from hrirobust.palm.report import read_evals, table_markdown, table_rows
+        from hrirobust.palm.report import (
+            ordering_rows,
+            orderings_markdown,
+            read_evals,
+            table_markdown,
+            table_rows,
+        )
 
         fmt = check_format(fmt)
         docs = read_evals(evals)
         suffix = _suffix(out, (".md", ".json"))
-        rows = table_rows(docs)
+        rows, orderings = table_rows(docs), ordering_rows(docs)
         with atomic_file(out) as f:
-            f.write(table_markdown(rows, title) if suffix == ".md" else json.dumps(rows, indent=1) + "\n")
+            if suffix == ".md":
+                f.write(table_markdown(rows, title) + ("\n" + orderings_markdown(orderings) if orderings else ""))
+            else:
+                f.write(json.dumps({"rows": rows, "orderings": orderings}, indent=1) + "\n")
         emit_rows(rows, fmt, title="palm-table")
 
     @app.command("palm-plot", rich_help_panel="PALM", short_help="Draw a model's latent space (a 2-D PCA).")

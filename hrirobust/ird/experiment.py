@@ -27,6 +27,7 @@ from hrirobust.core.config import check_positive
 from hrirobust.core.errors import UsageError
 from hrirobust.core.executors import parallel_map
 from hrirobust.core.rng import spawn_seeds
+from hrirobust.core.stats import EXACT_SIGN_FLIP_MAX, sign_flip_test
 from hrirobust.envs.driving import core
 from hrirobust.envs.driving.distributions import M_DEPLOY, M_DEVEL
 from hrirobust.ird.acquisition import METHODS, MODES
@@ -389,43 +390,12 @@ def write_experiment(out: str | os.PathLike, cfg: ExperimentConfig, executor: st
 # --- statistics --------------------------------------------------------------------------
 
 
-EXACT_SIGN_FLIP_MAX = 40
-"""Up to this many pairs the sign-flip p-value is exact (meet in the middle: 2 x 2^(n/2) sums)."""
 BOOTSTRAP_RESAMPLES = 10000
 """Resamples of the percentile bootstrap intervals."""
 ALPHA = 0.05
 """The one-sided level each comparison is read at (docs/ird.md, "The statistics")."""
 
 
-def sign_flip_test(diff: np.ndarray, draws: int = 20000, seed: int = 0) -> float:
-    """One-sided paired permutation p-value for mean(diff) < 0: the fraction of the 2^n sign
-    patterns of |diff| whose mean is <= the observed one.
-
-    Exact for n <= `EXACT_SIGN_FLIP_MAX`: the n pairs are split into two halves, the 2^a and
-    2^b signed sums of each half are enumerated (vectorised), and the patterns whose total is
-    <= the observed sum are counted by a sorted search, so 30 pairs cost 2 x 2^15 sums instead
-    of 2^30 patterns. Past that, Monte Carlo over `draws` random flips (the observed one
-    counted)."""
-    diff = np.asarray(diff, dtype=float)
-    n = len(diff)
-    if n == 0:
-        return float("nan")
-    mag = np.abs(diff)
-    obs = diff.sum()
-    tol = 1e-9 * max(1.0, float(mag.sum()))  # patterns equal to the observed one count as <=
-    if n <= EXACT_SIGN_FLIP_MAX:
-        a, b = mag[: n // 2], mag[n // 2:]
-
-        def sums(x):
-            signs = ((np.arange(2 ** len(x))[:, None] >> np.arange(len(x))) & 1) * 2 - 1
-            return (signs * x).sum(1)
-
-        left, right = sums(a), np.sort(sums(b))
-        count = np.searchsorted(right, obs + tol - left, side="right").sum()
-        return float(count / 2.0 ** n)
-    signs = np.random.default_rng(seed).choice([-1.0, 1.0], size=(draws, n))
-    totals = (signs * mag).sum(1)
-    return float(((totals <= obs + tol).sum() + 1) / (draws + 1))
 
 
 def bootstrap_ci(values: np.ndarray, resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0,

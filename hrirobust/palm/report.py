@@ -1,5 +1,13 @@
 """palm-eval documents (their one JSON schema, written and read here) and the tables of them in
-the shape of thesis Table 5.1."""
+the shape of thesis Table 5.1, with the thesis' orderings tested pairwise over seeds.
+
+Orderings (`ordering_rows`): PALM against every other method and ablation, and PALM + adaptation
+against PALM, on the OOD normalised reward. Each pair of models shares a seed (so the same
+population, the same evaluation seed and episodes); the difference of their means over the
+held-out humans is taken per seed, and reported with the two-sided paired t-test and the
+two-sided exact sign-flip test (`hrirobust.core.stats`). An ordering "holds" when the mean
+difference is positive and the t-test's p < 0.05, whatever the outcome it is reported.
+"""
 
 from __future__ import annotations
 
@@ -10,9 +18,12 @@ import numpy as np
 
 from hrirobust.core.artifacts import atomic_file, to_csv
 from hrirobust.core.errors import UsageError
+from hrirobust.core.stats import paired_t_test, sign_flip_test
 
 ORDER = ("palm+adapt", "palm", "palm/no-pred", "palm/no-kl", "palm/frozen", "rma-param", "rma-onehot",
          "mlp", "rnn", "lili", "rili")
+ALPHA = 0.05
+"""The two-sided level an ordering is read at."""
 
 
 EVAL_KIND = "palm-eval"
@@ -30,12 +41,20 @@ def write_eval(out: str | Path, doc: dict) -> None:
 
 
 def read_evals(paths: list[Path]) -> list[dict]:
-    """The palm-eval JSON documents at `paths`, each checked to be one (a one-line UsageError)."""
+    """The palm-eval JSON documents at `paths` (a folder gives its *.json files, each of which
+    must be one), each checked to be one (a one-line UsageError)."""
     out = []
-    for p in paths:
+    files: list[Path] = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            inside = sorted(p.glob("*.json"))
+            if not inside:
+                raise UsageError(f"--eval {p} is a folder without palm-eval *.json files; give palm-eval --out FILE.json")
+            files += inside
+        else:
+            files.append(p)
+    for p in files:
         hint = "give a palm-eval --out FILE.json"
-        if Path(p).is_dir():
-            raise UsageError(f"--eval {p} is a directory; {hint}")
         try:
             d = json.loads(Path(p).read_text(encoding="utf-8"))
         except FileNotFoundError:
@@ -76,6 +95,53 @@ def table_rows(docs: list[dict]) -> list[dict]:
 
 def _cell(mean, std) -> str:
     return "-" if mean is None else f"{mean:.2f} ± {std:.2f}"
+
+
+def _ood_by_seed(docs: list[dict]) -> dict[str, dict]:
+    """{label: {seed: OOD normalised mean}} (a seed given twice for one label is a UsageError)."""
+    out: dict[str, dict] = {}
+    for d in docs:
+        if d["split"] == "train":
+            continue
+        per = out.setdefault(d["label"], {})
+        seed = d.get("seed")
+        if seed in per:
+            raise UsageError(f"--eval: two OOD evaluations of {d['label']} with seed {seed}; give one per model")
+        per[seed] = d["summary"]["normalised_mean"]
+    return out
+
+
+def ordering_rows(docs: list[dict]) -> list[dict]:
+    """The thesis' orderings tested over seeds (see the module docstring): one row per
+    (better, worse) pair present in `docs`, with the per-seed differences."""
+    ood = _ood_by_seed(docs)
+    pairs = [("palm", k) for k in ORDER if k not in ("palm", "palm+adapt")] + [("palm+adapt", "palm")]
+    rows = []
+    for a, b in pairs:
+        if a not in ood or b not in ood:
+            continue
+        seeds = sorted(set(ood[a]) & set(ood[b]), key=str)
+        if not seeds:
+            continue
+        diff = np.array([ood[a][s] - ood[b][s] for s in seeds], dtype=float)
+        p_t = paired_t_test(diff)
+        p_flip = min(1.0, 2 * min(sign_flip_test(diff), sign_flip_test(-diff)))
+        rows.append({"better": a, "worse": b, "seeds": len(seeds), "diff_mean": round(float(diff.mean()), 4),
+                     "diff_std": round(float(diff.std()), 4), "positive": int((diff > 0).sum()),
+                     "p_t": round(p_t, 4), "p_sign_flip": round(p_flip, 4),
+                     "holds": bool(diff.mean() > 0 and p_t < ALPHA),
+                     "per_seed": {str(s): round(float(v), 4) for s, v in zip(seeds, diff)}})
+    return rows
+
+
+def orderings_markdown(rows: list[dict]) -> str:
+    lines = ["| ordering (OOD normalised) | difference, mean ± std over seeds | seeds above | paired t p | "
+             "sign-flip p | holds (p < 0.05) |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['better']} > {r['worse']} | {r['diff_mean']:+.3f} ± {r['diff_std']:.3f} | "
+                     f"{r['positive']} of {r['seeds']} | {r['p_t']:.3f} | {r['p_sign_flip']:.3f} | "
+                     f"{'yes' if r['holds'] else 'no'} |")
+    return "\n".join(lines) + "\n"
 
 
 def table_markdown(rows: list[dict], title: str = "normalised reward") -> str:
