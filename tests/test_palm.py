@@ -183,6 +183,26 @@ def test_adaptation_changes_only_encoder_and_decoder(population, model):
     assert isinstance(wrap(AssistiveReacherVecEnv(1)), HistoryVecEnv)
 
 
+def test_an_adaptation_anchor_keeps_the_encoding_near_the_unadapted_one(population, model):
+    from hrirobust.humans.population import load_member
+    from hrirobust.palm import load_model
+    from hrirobust.palm.envs import build_train_env
+    from hrirobust.palm.evaluate import AdaptConfig, adapt, rollout
+
+    policy, _, meta = load_model(model)
+    member = load_member(population, "test0-cp3-s0")
+    env = build_train_env(meta["env_id"], meta["env_kwargs"], [member], 4, 4, "palm", 1, experts=False)
+    raw, *_ = rollout(policy, env, env.max_episode_steps, seed=1)
+    x = policy.norm_obs(raw.reshape(-1, raw.shape[-1]))
+    moved = {}
+    for anchor in (0.0, 100.0):
+        new, rep = adapt(policy, meta, member, AdaptConfig(episodes=4, steps=3, lr=3e-2, anchor=anchor))
+        assert rep["anchor"] == anchor
+        with torch.no_grad():
+            moved[anchor] = float((new.encode(x)[0] - policy.encode(x)[0]).square().sum(-1).mean())
+    assert 0 < moved[100.0] < 0.5 * moved[0.0], moved
+
+
 def test_palm_verbs_end_to_end(population, model, tmp_path):
     from hrirobust.cli.main import run
 

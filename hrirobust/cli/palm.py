@@ -73,6 +73,7 @@ def register(app: typer.Typer) -> None:
         episodes: Annotated[int, Opt("--episodes", help="Episodes with the new human (N_adapt).")] = 25,
         steps: Annotated[int, Opt("--steps", help="Gradient steps on L_pred tried (1-5); the lowest held-out loss is kept.")] = 5,
         lr: Annotated[float, Opt("--lr", help="Learning rate of the adaptation steps.")] = 1e-4,
+        anchor: Annotated[float, Opt("--anchor", help="Weight of |mu - mu_before|^2 added to L_pred (0: Alg. 4 as the thesis gives it).")] = 0.0,
         seed: Seed = None,
         fmt: Format = "human",
     ) -> None:
@@ -87,7 +88,7 @@ def register(app: typer.Typer) -> None:
         from hrirobust.palm.evaluate import AdaptConfig, adapt_model
 
         fmt = check_format(fmt)
-        cfg = AdaptConfig(episodes=episodes, steps=steps, lr=lr, seed=seed or 0)
+        cfg = AdaptConfig(episodes=episodes, steps=steps, lr=lr, anchor=anchor, seed=seed or 0)
         report = adapt_model(model, human, cfg, out)
         emit({"out": str(out), **{k: v for k, v in report.items() if k != "heldout_loss"},
               "heldout_loss": min(report["heldout_loss"])}, fmt, title="palm-adapt")
@@ -103,6 +104,7 @@ def register(app: typer.Typer) -> None:
         adapt_episodes: Annotated[int, Opt("--adapt-episodes", help="Adaptation episodes per human (with --adapt).")] = 25,
         adapt_steps: Annotated[int, Opt("--adapt-steps", help="Adaptation gradient steps tried (with --adapt).")] = 5,
         adapt_lr: Annotated[float, Opt("--adapt-lr", help="Adaptation learning rate (with --adapt).")] = 1e-4,
+        adapt_anchor: Annotated[float, Opt("--adapt-anchor", help="Adaptation anchor weight (with --adapt; palm-adapt --anchor); labels the rows palm+adapt+anchor.")] = 0.0,
         deterministic: Annotated[bool, Opt("--deterministic/--sample", help="Mean actions of robots and humans, or sampled ones (itch's co-optimised pairs scratch with sampled actions).")] = True,
         seed: Seed = None,
         fmt: Format = "human",
@@ -124,7 +126,8 @@ def register(app: typer.Typer) -> None:
         if episodes < 1:
             raise UsageError(f"--episodes {episodes} must be at least 1")
         _suffix(out, (".json", ".csv"))
-        acfg = AdaptConfig(episodes=adapt_episodes, steps=adapt_steps, lr=adapt_lr, seed=seed or 0) if adapt else None
+        acfg = (AdaptConfig(episodes=adapt_episodes, steps=adapt_steps, lr=adapt_lr, anchor=adapt_anchor, seed=seed or 0)
+                if adapt else None)
         doc = evaluate_model(model, population, split, episodes, seed or 0, acfg, deterministic)
         write_eval(out, doc)
         emit({"out": str(out), "label": doc["label"], "split": split, **doc["summary"]}, fmt, title="palm-eval")

@@ -47,6 +47,11 @@ class AdaptConfig:
     """Adam learning rate of the adaptation steps."""
     holdout: float = 0.2
     """Fraction of the episodes held out to choose the step."""
+    anchor: float = 0.0
+    """Weight of an anchor that keeps the adapted encoding near the unadapted one: the mean of
+    |mu_adapted(window) - mu_before(window)|^2 over the adaptation windows is added to L_pred
+    (0: Alg. 4 as the thesis gives it). Lowering L_pred alone moves z off the region the policy
+    was trained on (docs/palm.md, "Adaptation")."""
     seed: int = 0
     """Seeds the adaptation episodes."""
 
@@ -54,6 +59,8 @@ class AdaptConfig:
         check_positive(self, "episodes", "steps")
         if not 0.0 < self.holdout < 1.0:
             raise UsageError(f"config key 'holdout' = {self.holdout} must be in (0, 1)")
+        if not (self.anchor >= 0.0 and np.isfinite(self.anchor)):
+            raise UsageError(f"--anchor {self.anchor} must be a finite number >= 0")
         if self.lr <= 0:
             raise UsageError(f"config key 'lr' = {self.lr} must be positive")
         if self.episodes < 2:
@@ -128,6 +135,15 @@ def adapt(policy: PalmPolicy, meta: dict, member: dict, cfg: AdaptConfig) -> tup
             q.requires_grad_(True)
         opt = torch.optim.Adam(params, lr=cfg.lr)
 
+        with torch.no_grad():
+            mu_before = policy.encode(x_fit)[0] if cfg.anchor > 0 else None
+
+        def objective(x, r, gen):
+            loss = pred_loss(new, x, r, c_kl, gen)
+            if mu_before is not None and x is x_fit:
+                loss = loss + cfg.anchor * (new.encode(x)[0] - mu_before).square().sum(-1).mean()
+            return loss
+
         def held_out() -> float:
             with torch.no_grad():
                 return float(pred_loss(new, x_hold, r_hold, c_kl, torch.Generator().manual_seed(cfg.seed)))
@@ -136,7 +152,7 @@ def adapt(policy: PalmPolicy, meta: dict, member: dict, cfg: AdaptConfig) -> tup
         best, best_state = None, None
         gen = torch.Generator().manual_seed(cfg.seed + 1)
         for _ in range(cfg.steps):
-            loss = pred_loss(new, x_fit, r_fit, c_kl, gen)
+            loss = objective(x_fit, r_fit, gen)
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -151,7 +167,7 @@ def adapt(policy: PalmPolicy, meta: dict, member: dict, cfg: AdaptConfig) -> tup
                 q.requires_grad_(False)
         new.eval()
     chosen = int(np.argmin(losses[1:])) + 1
-    report = {"member": member["name"], "episodes": N, "steps": cfg.steps, "lr": cfg.lr,
+    report = {"member": member["name"], "episodes": N, "steps": cfg.steps, "lr": cfg.lr, "anchor": cfg.anchor,
               "heldout_loss_before": round(losses[0], 6), "heldout_loss": [round(v, 6) for v in losses[1:]],
               "chosen_step": chosen, "adapt_seconds": round(time.perf_counter() - t0, 3)}
     return new, report
@@ -199,7 +215,8 @@ def evaluate_model(model: str | Path, population: str | Path, split: str, episod
     rows = evaluate_members(policy, meta, chosen, pmeta.get("env_kwargs", {}), episodes, seed, acfg,
                             latents=True, deterministic=deterministic)
     ablation = meta.get("ablation", "none")
-    label = meta["method"] + ("" if ablation == "none" else f"/{ablation}") + ("+adapt" if acfg is not None else "")
+    label = (meta["method"] + ("" if ablation == "none" else f"/{ablation}") + ("+adapt" if acfg is not None else "")
+             + ("+anchor" if acfg is not None and acfg.anchor > 0 else ""))
     return {"kind": "palm-eval", "model": str(model), "population": str(population), "split": split,
             "method": meta["method"], "ablation": ablation, "adapt": acfg is not None, "label": label,
             "deterministic": deterministic, "seed": meta.get("seed"), "env_id": meta["env_id"],

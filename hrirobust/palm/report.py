@@ -2,7 +2,7 @@
 the shape of thesis Table 5.1, with the thesis' orderings tested pairwise over seeds.
 
 Orderings (`ordering_rows`): PALM against every other method and ablation, and PALM + adaptation
-against PALM, on the OOD normalised reward. Each pair of models shares a seed (so the same
+(Alg. 4, and with the anchor of `hrirobust.palm.evaluate.AdaptConfig`) against PALM, on the OOD normalised reward. Each pair of models shares a seed (so the same
 population, the same evaluation seed and episodes); the difference of their means over the
 held-out humans is taken per seed, and reported with the two-sided paired t-test and the
 two-sided exact sign-flip test (`hrirobust.core.stats`). An ordering "holds" when the mean
@@ -20,7 +20,7 @@ from hrirobust.core.artifacts import atomic_file, to_csv
 from hrirobust.core.errors import UsageError
 from hrirobust.core.stats import paired_t_test, sign_flip_test
 
-ORDER = ("palm+adapt", "palm", "palm/no-pred", "palm/no-kl", "palm/frozen", "rma-param", "rma-onehot",
+ORDER = ("palm+adapt", "palm+adapt+anchor", "palm", "palm/no-pred", "palm/no-kl", "palm/frozen", "rma-param", "rma-onehot",
          "mlp", "rnn", "lili", "rili")
 ALPHA = 0.05
 """The two-sided level an ordering is read at."""
@@ -115,7 +115,8 @@ def ordering_rows(docs: list[dict]) -> list[dict]:
     """The thesis' orderings tested over seeds (see the module docstring): one row per
     (better, worse) pair present in `docs`, with the per-seed differences."""
     ood = _ood_by_seed(docs)
-    pairs = [("palm", k) for k in ORDER if k not in ("palm", "palm+adapt")] + [("palm+adapt", "palm")]
+    adapted = ("palm+adapt", "palm+adapt+anchor")
+    pairs = [("palm", k) for k in ORDER if k != "palm" and k not in adapted] + [(k, "palm") for k in adapted]
     rows = []
     for a, b in pairs:
         if a not in ood or b not in ood:
