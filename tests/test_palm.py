@@ -183,6 +183,27 @@ def test_adaptation_changes_only_encoder_and_decoder(population, model):
     assert isinstance(wrap(AssistiveReacherVecEnv(1)), HistoryVecEnv)
 
 
+def test_palm_eval_says_which_humans_experts_are_below_the_gate(population, model, tmp_path, cli):
+    """Issue 33's expert-quality gate: a member whose co-optimised expert succeeds in fewer than
+    95% of its episodes is marked in palm-eval's rows and summary, and palm-eval says so."""
+    from hrirobust.humans.population import load_population
+
+    members, _ = load_population(population)
+    test = [m for m in members if m["split"] == "test"]
+    assert all(m["metrics"]["eval_success"] < 0.95 for m in test)  # a tiny co-optimisation
+    code, out, err = cli("palm-eval", "--model", str(model), "--population", str(population), "--split", "test",
+                         "--episodes", "2", "--out", str(tmp_path / "e.json"))
+    assert code == 0, err
+    doc = json.loads((tmp_path / "e.json").read_text())
+    assert doc["summary"]["experts_below_gate"] == len(test)
+    r = doc["members"][0]
+    assert r["expert_gate"] is False and r["expert_gate_from"] == "population"
+    assert r["expert_gate_success"] == test[0]["metrics"]["eval_success"]
+    assert f"{len(test)} of {len(test)} members' experts succeed in fewer than 95%" in " ".join(err.split())
+    assert cli("palm-table", "--eval", str(tmp_path / "e.json"), "--out", str(tmp_path / "t.md"))[0] == 0
+    assert "humans' experts succeed in fewer than 95%" in (tmp_path / "t.md").read_text()
+
+
 def test_an_adaptation_anchor_keeps_the_encoding_near_the_unadapted_one(population, model):
     from hrirobust.humans.population import load_member
     from hrirobust.palm import load_model

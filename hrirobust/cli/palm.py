@@ -10,7 +10,7 @@ from typing import Annotated, Optional
 import typer
 
 from hrirobust.cli.options import ConfigFile, Format, Out, OutFile, Seed, Sets
-from hrirobust.cli.output import check_format, emit, emit_rows, install_progress
+from hrirobust.cli.output import check_format, console, emit, emit_rows, install_progress
 
 ORDER = 45
 
@@ -130,6 +130,15 @@ def register(app: typer.Typer) -> None:
                 if adapt else None)
         doc = evaluate_model(model, population, split, episodes, seed or 0, acfg, deterministic)
         write_eval(out, doc)
+        weak = doc["summary"]["experts_below_gate"]
+        if weak:
+            from hrirobust.palm.evaluate import EXPERT_GATE
+
+            console(stderr=True).print(
+                f"palm-eval: {weak} of {doc['summary']['members']} members' experts succeed in fewer than "
+                f"{EXPERT_GATE:.0%} of their episodes (rows with expert_gate false): their normalised reward "
+                "measures against a weak expert; co-optimise them longer (human-cooptimize --min-success 0.95)",
+                markup=False, highlight=False)
         emit({"out": str(out), "label": doc["label"], "split": split, **doc["summary"]}, fmt, title="palm-eval")
 
     @app.command("palm-table", rich_help_panel="PALM", short_help="Tabulate palm-eval results as thesis Table 5.1.")
@@ -161,9 +170,12 @@ def register(app: typer.Typer) -> None:
         docs = read_evals(evals)
         suffix = _suffix(out, (".md", ".json"))
         rows, orderings = table_rows(docs), ordering_rows(docs)
+        weak = {(d["split"], m["member"]) for d in docs for m in d["members"] if m.get("expert_gate") is False}
+        note = (f"\n{len(weak)} humans' experts succeed in fewer than 95% of their episodes (palm-eval's expert_gate): "
+                "their normalised reward measures against a weak expert.\n" if weak else "")
         with atomic_file(out) as f:
             if suffix == ".md":
-                f.write(table_markdown(rows, title) + ("\n" + orderings_markdown(orderings) if orderings else ""))
+                f.write(table_markdown(rows, title) + ("\n" + orderings_markdown(orderings) if orderings else "") + note)
             else:
                 f.write(json.dumps({"rows": rows, "orderings": orderings}, indent=1) + "\n")
         emit_rows(rows, fmt, title="palm-table")

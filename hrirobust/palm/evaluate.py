@@ -241,6 +241,20 @@ def _baseline_returns(meta: dict, pop_env_kwargs: dict, member: dict, episodes: 
     return out
 
 
+EXPERT_GATE = 0.95
+"""Success an expert must reach with its human for "1" of the normalised reward to mean a good
+robot (issue 33): below it a member's row says so (`expert_gate`)."""
+
+
+def expert_success(member: dict, evaluated: float) -> tuple[float, str]:
+    """(the member's expert success, where it was measured): the population's own evaluation
+    (`metrics.eval_success`, its co-optimisation's episodes) when recorded, else these episodes'."""
+    met = member.get("metrics") or {}
+    if isinstance(met.get("eval_success"), (int, float)):
+        return float(met["eval_success"]), "population"
+    return float(evaluated), "evaluation"
+
+
 def normalised(r: float, r_expert: float, r_random: float) -> float:
     """(R - R_random) / (R_expert - R_random); nan when the expert is no better than random."""
     span = r_expert - r_random
@@ -278,6 +292,8 @@ def evaluate_members(policy: PalmPolicy, meta: dict, members: list[dict], pop_en
                "return_expert": float(r_exp.mean()), "success_expert": float(s_exp.mean()),
                "return_random": float(r_rand.mean()), "success_random": float(s_rand.mean()),
                "normalised": normalised(float(ret.mean()), float(r_exp.mean()), float(r_rand.mean()))}
+        gate_s, where = expert_success(m, float(s_exp.mean()))
+        row.update(expert_gate=bool(gate_s >= EXPERT_GATE), expert_gate_success=gate_s, expert_gate_from=where)
         if rep is not None:
             row["adapt"] = rep
         if z is not None:
@@ -297,4 +313,6 @@ def summarise(rows: list[dict]) -> dict:
             "return": float(np.mean([r["return"] for r in rows])),
             # how much better than random the experts are: the normalised reward's denominator;
             # near 0 (or below) the normalised reward says nothing
-            "expert_margin": float(np.mean([r["return_expert"] - r["return_random"] for r in rows]))}
+            "expert_margin": float(np.mean([r["return_expert"] - r["return_random"] for r in rows])),
+            # members whose expert succeeds in fewer than EXPERT_GATE of its episodes: their "1" is a weak robot
+            "experts_below_gate": int(sum(not r.get("expert_gate", True) for r in rows))}
