@@ -183,6 +183,26 @@ def test_adaptation_changes_only_encoder_and_decoder(population, model):
     assert isinstance(wrap(AssistiveReacherVecEnv(1)), HistoryVecEnv)
 
 
+def test_the_thesis_config_builds_a_six_layer_encoder_that_trains_and_reloads(population, tmp_path):
+    from pathlib import Path
+
+    from hrirobust.cli.main import run
+    from hrirobust.palm import load_model
+
+    cfg = Path(__file__).parents[1] / "docs" / "configs" / "palm-thesis.yaml"
+    out = tmp_path / "thesis"
+    assert run(["palm-train", "--population", str(population), "--config", str(cfg), "--steps", "160",
+                "--num-envs", "4", "--set", "ppo.n_steps=40", "--set", "ppo.minibatch_size=80", "--set", "ppo.epochs=1",
+                "--out", str(out)]) == 0
+    policy, _, meta = load_model(out)
+    assert policy.gru.num_layers == 6 and policy.enc_layers == 6 and policy.latent_dim == 4
+    obs = np.zeros((2, policy.layout.dim))
+    assert policy.act(obs).shape == (2, 2)
+    with torch.no_grad():  # acting's path (`_features`) agrees with the module's for a deep GRU
+        x = policy.norm_obs(obs)
+        np.testing.assert_allclose(policy._features(x).numpy(), policy.encode(x)[0].numpy(), atol=1e-6)
+
+
 def test_palm_eval_says_which_humans_experts_are_below_the_gate(population, model, tmp_path, cli):
     """Issue 33's expert-quality gate: a member whose co-optimised expert succeeds in fewer than
     95% of its episodes is marked in palm-eval's rows and summary, and palm-eval says so."""

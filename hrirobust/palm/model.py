@@ -95,11 +95,13 @@ class PalmPolicy(Policy):
         enc_hidden: the GRU's hidden size.
         feat_dim: the MLP / RNN baselines' feature size.
         decoder_hidden: width of the 3-layer decoder.
+        enc_layers: layers of the recurrent encoder (thesis: six in ch. 5, four in §6.5).
     """
 
     def __init__(self, method: str, layout: WindowLayout, ident_dim: int, act_space_spec: Mapping,
                  hidden=(100, 100), activation: str = "tanh", log_std_init: float = 0.0, latent_dim: int = 4,
-                 enc_hidden: int = 32, feat_dim: int = 16, decoder_hidden: int = 12, obs_clip: float = 10.0):
+                 enc_hidden: int = 32, feat_dim: int = 16, decoder_hidden: int = 12, obs_clip: float = 10.0,
+                 enc_layers: int = 1):
         if method not in METHODS:
             raise ValueError(f"method {method!r} is not one of {', '.join(METHODS)}")
         feat = latent_dim if method in LATENT_METHODS else feat_dim
@@ -109,6 +111,7 @@ class PalmPolicy(Policy):
         self.method, self.layout = method, layout
         self.tail = TailLayout(layout.robot_act_dim, layout.human_act_dim, int(ident_dim))
         self.latent_dim, self.enc_hidden, self.feat_dim, self.decoder_hidden = latent_dim, enc_hidden, feat_dim, decoder_hidden
+        self.enc_layers = int(enc_layers)
         self.net_in = d + feat
         full = layout.dim + self.tail.dim
         self.obs_dim = full
@@ -119,7 +122,7 @@ class PalmPolicy(Policy):
         if method == "mlp":
             self.enc = _mlp([layout.dim, 64, feat], last_act=True)
         else:
-            self.gru = nn.GRU(e, enc_hidden, batch_first=True)
+            self.gru = nn.GRU(e, enc_hidden, num_layers=self.enc_layers, batch_first=True)
             self.head = nn.Linear(enc_hidden, feat)
         if method == "palm":
             self.logstd_head = nn.Linear(enc_hidden, feat)
@@ -148,7 +151,7 @@ class PalmPolicy(Policy):
         out = super().spec()
         out["palm"] = {"method": self.method, "layout": dataclasses.asdict(self.layout), "ident_dim": self.tail.ident_dim,
                        "latent_dim": self.latent_dim, "enc_hidden": self.enc_hidden, "feat_dim": self.feat_dim,
-                       "decoder_hidden": self.decoder_hidden, "log_std_init": 0.0}
+                       "decoder_hidden": self.decoder_hidden, "enc_layers": self.enc_layers, "log_std_init": 0.0}
         return out
 
     # -- parameter groups --
@@ -258,7 +261,7 @@ class PalmPolicy(Policy):
         """`encode(x)[0]` without the parts acting does not need (PALM's log sigma, the module
         call's checks): what rollouts and deployments read, for PALM and RNN."""
         m = self.method
-        if m not in ("palm", "rnn") or _GRU is None:
+        if m not in ("palm", "rnn") or _GRU is None or self.gru.num_layers != 1:
             return self.encode(x)[0]
         g = self.gru
         win = self.window(x)
@@ -282,7 +285,8 @@ def palm_policy_from_spec(spec: Mapping[str, Any], state: Mapping[str, torch.Ten
     pm = spec["palm"]
     p = PalmPolicy(pm["method"], WindowLayout(**pm["layout"]), pm["ident_dim"], spec["action_space"],
                    spec["hidden"], spec["activation"], latent_dim=pm["latent_dim"], enc_hidden=pm["enc_hidden"],
-                   feat_dim=pm["feat_dim"], decoder_hidden=pm["decoder_hidden"], obs_clip=spec.get("obs_clip", 10.0))
+                   feat_dim=pm["feat_dim"], decoder_hidden=pm["decoder_hidden"], obs_clip=spec.get("obs_clip", 10.0),
+                   enc_layers=pm.get("enc_layers", 1))
     p.normalize_obs = bool(spec.get("normalize_obs", True))
     if state is not None:
         load_state(p, state, where)

@@ -63,6 +63,9 @@ class PalmConfig:
     """Latent size (PALM, RMA, LILI, RILI)."""
     enc_hidden: int = 32
     """GRU hidden size of the encoders."""
+    enc_layers: int = 1
+    """GRU layers of the encoders (thesis: six in ch. 5, four with hidden 24 in §6.5; docs/palm.md,
+    "The thesis' PALM"). One layer takes PALM's fast PPO step; more take autograd's."""
     lambda_pred: float = 0.1
     """Weight of L_pred."""
     lambda_ppo: float = 0.1
@@ -82,7 +85,7 @@ class PalmConfig:
     """Seeds the networks, the member draws and PPO."""
 
     def __post_init__(self):
-        check_positive(self, "window", "latent_dim", "enc_hidden")
+        check_positive(self, "window", "latent_dim", "enc_hidden", "enc_layers")
         check_positive(self, "phase2_steps", "pretrain_steps", allow_zero=True)
         check_positive(self, "lambda_pred", "lambda_bc", "c_kl", allow_zero=True)
         check_positive(self, "lambda_ppo")
@@ -170,7 +173,8 @@ def make_palm_policy(cfg: PalmConfig, env: PalmTrainVecEnv) -> PalmPolicy:
 
     with torch_seed(cfg.seed):
         p = PalmPolicy(cfg.method, env.layout, env.tail.ident_dim, space_spec(env.single_action_space),
-                       cfg.ppo.hidden, cfg.ppo.activation, cfg.ppo.log_std_init, cfg.latent_dim, cfg.enc_hidden)
+                       cfg.ppo.hidden, cfg.ppo.activation, cfg.ppo.log_std_init, cfg.latent_dim, cfg.enc_hidden,
+                       enc_layers=cfg.enc_layers)
     p.normalize_obs = cfg.ppo.norm_obs
     return p
 
