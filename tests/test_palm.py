@@ -191,11 +191,12 @@ def test_the_thesis_config_builds_a_six_layer_encoder_that_trains_and_reloads(po
 
     cfg = Path(__file__).parents[1] / "docs" / "configs" / "palm-thesis.yaml"
     out = tmp_path / "thesis"
-    assert run(["palm-train", "--population", str(population), "--config", str(cfg), "--steps", "160",
+    assert run(["palm-train", "--population", str(population), "--config", str(cfg), "--steps", "160", "--split", "train,test",
                 "--num-envs", "4", "--set", "ppo.n_steps=40", "--set", "ppo.minibatch_size=80", "--set", "ppo.epochs=1",
                 "--out", str(out)]) == 0
     policy, _, meta = load_model(out)
     assert policy.gru.num_layers == 6 and policy.enc_layers == 6 and policy.latent_dim == 4
+    assert len(meta["train_members"]) == 3  # --split train,test: every human (Fig. 5.6's didactic run)
     obs = np.zeros((2, policy.layout.dim))
     assert policy.act(obs).shape == (2, 2)
     with torch.no_grad():  # acting's path (`_features`) agrees with the module's for a deep GRU

@@ -36,7 +36,7 @@ def register(app: typer.Typer) -> None:
         ablation: Annotated[Optional[str], Opt("--ablation", help="PALM ablation: none, no-pred, no-kl or frozen.")] = None,
         steps: Annotated[Optional[int], Opt("--steps", help="PPO environment steps (default 300000).")] = None,
         num_envs: Annotated[Optional[int], Opt("--num-envs", help="Envs in the one vector env of all training humans (default 32).")] = None,
-        split: Annotated[Optional[str], Opt("--split", help="Population split of the training humans (default train).")] = None,
+        split: Annotated[Optional[str], Opt("--split", help="Population split(s) of the training humans, comma-separated (default train).")] = None,
         seed: Seed = None,
         config: ConfigFile = None,
         sets: Sets = None,

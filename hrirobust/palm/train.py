@@ -53,7 +53,8 @@ class PalmConfig:
     ablation: Literal["none", "no-pred", "no-kl", "frozen"] = "none"
     """PALM ablation: no L_pred, c_KL = 0, or an encoder pretrained on expert data and frozen."""
     split: str = "train"
-    """Population split the training humans come from."""
+    """Population split(s) the training humans come from: a name, or names joined by commas
+    ("train,test": every human, Fig. 5.6's didactic run over alpha_H in [-pi, pi])."""
     window: int = 4
     """History window w."""
     human_signal: Literal["pose", "action"] = "pose"
@@ -188,8 +189,9 @@ def train_palm(cfg: PalmConfig, out: str | Path | None = None) -> dict:
     from hrirobust.rl.ppo import train_ppo
 
     members, meta = load_population(cfg.population)
-    train = [m for m in members if m["split"] == cfg.split]
-    if not train:
+    wanted = {x.strip() for x in cfg.split.split(",")}
+    train = [m for m in members if m["split"] in wanted]
+    if not train or not wanted <= {m["split"] for m in members}:
         raise UsageError(f"--population {cfg.population} has no members in split {cfg.split!r}; "
                          f"splits: {', '.join(sorted({m['split'] for m in members}))}")
     env_id = meta["env_id"]
