@@ -48,10 +48,6 @@ vars:
     lili: --method lili --ablation none, rili: --method rili --ablation none}
   others: [palm-no-pred, palm-no-kl, palm-frozen, rma-param, rma-onehot, mlp, rnn, lili, rili]  # all but PALM (eval-palm adapts)
   seeds: {s0: 0, s1: 1, s2: 2}
-  evals: >-  # the table's inputs in the order of Table 5.1, one line per seed
-    --eval {out!q}/eval/palm-s0-id.json --eval {out!q}/eval/palm-s0-ood.json --eval {out!q}/eval/palm+adapt-s0-ood.json --eval {out!q}/eval/palm-no-pred-s0-id.json --eval {out!q}/eval/palm-no-pred-s0-ood.json --eval {out!q}/eval/palm-no-kl-s0-id.json --eval {out!q}/eval/palm-no-kl-s0-ood.json --eval {out!q}/eval/palm-frozen-s0-id.json --eval {out!q}/eval/palm-frozen-s0-ood.json --eval {out!q}/eval/rma-param-s0-id.json --eval {out!q}/eval/rma-param-s0-ood.json --eval {out!q}/eval/rma-onehot-s0-id.json --eval {out!q}/eval/rma-onehot-s0-ood.json --eval {out!q}/eval/mlp-s0-id.json --eval {out!q}/eval/mlp-s0-ood.json --eval {out!q}/eval/rnn-s0-id.json --eval {out!q}/eval/rnn-s0-ood.json --eval {out!q}/eval/lili-s0-id.json --eval {out!q}/eval/lili-s0-ood.json --eval {out!q}/eval/rili-s0-id.json --eval {out!q}/eval/rili-s0-ood.json
-    --eval {out!q}/eval/palm-s1-id.json --eval {out!q}/eval/palm-s1-ood.json --eval {out!q}/eval/palm+adapt-s1-ood.json --eval {out!q}/eval/palm-no-pred-s1-id.json --eval {out!q}/eval/palm-no-pred-s1-ood.json --eval {out!q}/eval/palm-no-kl-s1-id.json --eval {out!q}/eval/palm-no-kl-s1-ood.json --eval {out!q}/eval/palm-frozen-s1-id.json --eval {out!q}/eval/palm-frozen-s1-ood.json --eval {out!q}/eval/rma-param-s1-id.json --eval {out!q}/eval/rma-param-s1-ood.json --eval {out!q}/eval/rma-onehot-s1-id.json --eval {out!q}/eval/rma-onehot-s1-ood.json --eval {out!q}/eval/mlp-s1-id.json --eval {out!q}/eval/mlp-s1-ood.json --eval {out!q}/eval/rnn-s1-id.json --eval {out!q}/eval/rnn-s1-ood.json --eval {out!q}/eval/lili-s1-id.json --eval {out!q}/eval/lili-s1-ood.json --eval {out!q}/eval/rili-s1-id.json --eval {out!q}/eval/rili-s1-ood.json
-    --eval {out!q}/eval/palm-s2-id.json --eval {out!q}/eval/palm-s2-ood.json --eval {out!q}/eval/palm+adapt-s2-ood.json --eval {out!q}/eval/palm-no-pred-s2-id.json --eval {out!q}/eval/palm-no-pred-s2-ood.json --eval {out!q}/eval/palm-no-kl-s2-id.json --eval {out!q}/eval/palm-no-kl-s2-ood.json --eval {out!q}/eval/palm-frozen-s2-id.json --eval {out!q}/eval/palm-frozen-s2-ood.json --eval {out!q}/eval/rma-param-s2-id.json --eval {out!q}/eval/rma-param-s2-ood.json --eval {out!q}/eval/rma-onehot-s2-id.json --eval {out!q}/eval/rma-onehot-s2-ood.json --eval {out!q}/eval/mlp-s2-id.json --eval {out!q}/eval/mlp-s2-ood.json --eval {out!q}/eval/rnn-s2-id.json --eval {out!q}/eval/rnn-s2-ood.json --eval {out!q}/eval/lili-s2-id.json --eval {out!q}/eval/lili-s2-ood.json --eval {out!q}/eval/rili-s2-id.json --eval {out!q}/eval/rili-s2-ood.json
 steps:
   - name: population
     run: >-
@@ -95,8 +91,8 @@ steps:
     outs: ["{out}/eval/{key}-id.json", "{out}/eval/{key}-ood.json"]
   - name: table
     run: >-
-      hrirobust palm-table {evals} --title {title!q} --out {out!q}/table.md &&
-      hrirobust palm-table {evals} --title {title!q} --format json --out {out!q}/table.json
+      hrirobust palm-table --eval {out!q}/eval --title {title!q} --out {out!q}/table.md &&
+      hrirobust palm-table --eval {out!q}/eval --title {title!q} --format json --out {out!q}/table.json
     deps: [eval-palm, eval]
     outs: ["{out}/table.md", "{out}/table.json"]
   - name: latent

@@ -9,7 +9,9 @@ description: >
   3 seeds -> in-distribution (train humans) and out-of-distribution (test humans) normalised
   reward (R - R_random) / (R_expert - R_random), PALM also after test-time adaptation (Alg. 4:
   {adapt_episodes} episodes, {adapt_steps} steps, lr {adapt_lr}) -> table.md in the shape of Table
-  5.1 and latent-*.png (Fig. 5.7). Every (method, seed) is its own step (a matrix: train@palm-s0,
+  5.1 (from every palm-eval JSON in {out}/eval), with the thesis' orderings tested over seeds, and
+  latent-*.png (Fig. 5.7). Five seeds as docs/palm.md's 2026-12-24 run: --set 'seeds={{s0: 0, s1: 1,
+  s2: 2, s3: 3, s4: 4}}'. Every (method, seed) is its own step (a matrix: train@palm-s0,
   eval@mlp-s2, ...), so --jobs N / --executor ray fan them out. Smaller run (docs/palm.md): --set
   n_train=12 --set n_test=4 --set pop_base_steps=500000 --set pop_steps=200000 --set steps=100000
   --set episodes=10.
@@ -37,10 +39,6 @@ vars:
     lili: --method lili --ablation none, rili: --method rili --ablation none}
   others: [palm-no-pred, palm-no-kl, palm-frozen, rma-param, rma-onehot, mlp, rnn, lili, rili]  # all but PALM (eval-palm adapts)
   seeds: {s0: 0, s1: 1, s2: 2}
-  evals: >-  # the table's inputs in the order of Table 5.1, one line per seed
-    --eval {out!q}/eval/palm-s0-id.json --eval {out!q}/eval/palm-s0-ood.json --eval {out!q}/eval/palm+adapt-s0-ood.json --eval {out!q}/eval/palm-no-pred-s0-id.json --eval {out!q}/eval/palm-no-pred-s0-ood.json --eval {out!q}/eval/palm-no-kl-s0-id.json --eval {out!q}/eval/palm-no-kl-s0-ood.json --eval {out!q}/eval/palm-frozen-s0-id.json --eval {out!q}/eval/palm-frozen-s0-ood.json --eval {out!q}/eval/rma-param-s0-id.json --eval {out!q}/eval/rma-param-s0-ood.json --eval {out!q}/eval/rma-onehot-s0-id.json --eval {out!q}/eval/rma-onehot-s0-ood.json --eval {out!q}/eval/mlp-s0-id.json --eval {out!q}/eval/mlp-s0-ood.json --eval {out!q}/eval/rnn-s0-id.json --eval {out!q}/eval/rnn-s0-ood.json --eval {out!q}/eval/lili-s0-id.json --eval {out!q}/eval/lili-s0-ood.json --eval {out!q}/eval/rili-s0-id.json --eval {out!q}/eval/rili-s0-ood.json
-    --eval {out!q}/eval/palm-s1-id.json --eval {out!q}/eval/palm-s1-ood.json --eval {out!q}/eval/palm+adapt-s1-ood.json --eval {out!q}/eval/palm-no-pred-s1-id.json --eval {out!q}/eval/palm-no-pred-s1-ood.json --eval {out!q}/eval/palm-no-kl-s1-id.json --eval {out!q}/eval/palm-no-kl-s1-ood.json --eval {out!q}/eval/palm-frozen-s1-id.json --eval {out!q}/eval/palm-frozen-s1-ood.json --eval {out!q}/eval/rma-param-s1-id.json --eval {out!q}/eval/rma-param-s1-ood.json --eval {out!q}/eval/rma-onehot-s1-id.json --eval {out!q}/eval/rma-onehot-s1-ood.json --eval {out!q}/eval/mlp-s1-id.json --eval {out!q}/eval/mlp-s1-ood.json --eval {out!q}/eval/rnn-s1-id.json --eval {out!q}/eval/rnn-s1-ood.json --eval {out!q}/eval/lili-s1-id.json --eval {out!q}/eval/lili-s1-ood.json --eval {out!q}/eval/rili-s1-id.json --eval {out!q}/eval/rili-s1-ood.json
-    --eval {out!q}/eval/palm-s2-id.json --eval {out!q}/eval/palm-s2-ood.json --eval {out!q}/eval/palm+adapt-s2-ood.json --eval {out!q}/eval/palm-no-pred-s2-id.json --eval {out!q}/eval/palm-no-pred-s2-ood.json --eval {out!q}/eval/palm-no-kl-s2-id.json --eval {out!q}/eval/palm-no-kl-s2-ood.json --eval {out!q}/eval/palm-frozen-s2-id.json --eval {out!q}/eval/palm-frozen-s2-ood.json --eval {out!q}/eval/rma-param-s2-id.json --eval {out!q}/eval/rma-param-s2-ood.json --eval {out!q}/eval/rma-onehot-s2-id.json --eval {out!q}/eval/rma-onehot-s2-ood.json --eval {out!q}/eval/mlp-s2-id.json --eval {out!q}/eval/mlp-s2-ood.json --eval {out!q}/eval/rnn-s2-id.json --eval {out!q}/eval/rnn-s2-ood.json --eval {out!q}/eval/lili-s2-id.json --eval {out!q}/eval/lili-s2-ood.json --eval {out!q}/eval/rili-s2-id.json --eval {out!q}/eval/rili-s2-ood.json
 steps:
   - name: population
     run: >-
@@ -78,8 +76,8 @@ steps:
     outs: ["{out}/eval/{key}-id.json", "{out}/eval/{key}-ood.json"]
   - name: table
     run: >-
-      hrirobust palm-table {evals} --title {title!q} --out {out!q}/table.md &&
-      hrirobust palm-table {evals} --title {title!q} --format json --out {out!q}/table.json
+      hrirobust palm-table --eval {out!q}/eval --title {title!q} --out {out!q}/table.md &&
+      hrirobust palm-table --eval {out!q}/eval --title {title!q} --format json --out {out!q}/table.json
     deps: [eval-palm, eval]
     outs: ["{out}/table.md", "{out}/table.json"]
   - name: latent
