@@ -55,7 +55,7 @@ def bench_config(quick: bool):
     from hrirobust.rl.ppo import PPOConfig
     from hrirobust.rl.train import ENV_PRESETS
 
-    preset = {**ENV_PRESETS[ENV_ID], "total_steps": 16_384 if quick else 262_144}
+    preset = {**ENV_PRESETS["ppo"][ENV_ID], "total_steps": 16_384 if quick else 262_144}
     return PPOConfig(**preset, checkpoint_every=0)
 
 
@@ -181,8 +181,9 @@ def _child_main() -> None:
     out.write_text(json.dumps(_side(spec)))
 
 
-def _run_child(spec: dict) -> dict:
-    """`_side(spec)` in a fresh interpreter that imports this checkout's hrirobust, under `CHILD_ENV`."""
+def _run_child(spec: dict, module: str = __name__) -> dict:
+    """`_side(spec)` of bench module `module` (this one by default; `bench sac` runs its own) in a
+    fresh interpreter that imports this checkout's hrirobust, under `CHILD_ENV`."""
     import hrirobust
 
     env = dict(os.environ)
@@ -193,12 +194,12 @@ def _run_child(spec: dict) -> dict:
     with tempfile.TemporaryDirectory(prefix="hrirobust-bench-ppo-") as tmp:
         env["TMPDIR"] = tmp  # SB3's learn() leaves a log folder in the temporary directory: this one
         out = Path(tmp) / "result.json"
-        proc = subprocess.run([sys.executable, "-c", "from hrirobust.bench.ppo import _child_main; _child_main()",
+        proc = subprocess.run([sys.executable, "-c", f"from {module} import _child_main; _child_main()",
                                json.dumps(spec), str(out)], env=env, stdin=subprocess.DEVNULL,
                               capture_output=True, text=True)
         if proc.returncode != 0 or not out.exists():
             tail = "\n".join((proc.stderr or "").strip().splitlines()[-5:])
-            raise RuntimeError(f"bench ppo: the {spec['side']} training ({spec['condition']}) exited "
+            raise RuntimeError(f"bench {module.rsplit('.', 1)[-1]}: the {spec['side']} training ({spec['condition']}) exited "
                                f"{proc.returncode}: {tail}")
         return json.loads(out.read_text())
 

@@ -1,4 +1,4 @@
-"""`hrirobust policy-train | policy-eval | policy-rollout`: PPO policies on the benchmark envs."""
+"""`hrirobust policy-train | policy-eval | policy-rollout`: PPO and SAC policies on the benchmark envs."""
 
 from __future__ import annotations
 
@@ -43,10 +43,11 @@ def _load_reward(reward: str | None, env_id: str):
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("policy-train", rich_help_panel="RL engine", short_help="Train a policy with PPO on a true or learned reward.")
+    @app.command("policy-train", rich_help_panel="RL engine", short_help="Train a PPO or SAC policy on a true or learned reward.")
     def policy_train(
         out: Out,
         env: Annotated[Optional[str], typer.Option("--env", help="Env id, e.g. hrirobust/Reacher-v0.")] = None,
+        algo: Annotated[Optional[str], typer.Option("--algo", help="Learner: ppo (default) or sac (Box actions, one agent).")] = None,
         reward: RewardOpt = None,
         steps: Annotated[Optional[int], typer.Option("--steps", help="Environment steps to train for.")] = None,
         num_envs: Annotated[Optional[int], typer.Option("--num-envs", help="Parallel envs.")] = None,
@@ -57,21 +58,26 @@ def register(app: typer.Typer) -> None:
         sets: Sets = None,
         fmt: Format = "human",
     ) -> None:
-        """Train a policy with batched PPO on the env's true reward or a learned reward artifact.
+        """Train a policy with batched PPO or SAC (--algo) on the env's true reward or a learned
+        reward artifact.
 
-        Hyperparameters start from the env's preset (see docs/rl.md) and can be changed with
-        --config / --set (keys of PolicyTrainConfig: env, reward, seed, eval_episodes, init, and
-        the ppo section: ppo.lr, ppo.gamma, ppo.n_steps, ppo.epochs, ppo.hidden, ...; the flat
-        PPO keys of earlier releases still work, with a warning).
+        Hyperparameters start from the env's preset for the algorithm (see docs/rl.md) and can be
+        changed with --config / --set (keys of PolicyTrainConfig: env, algo, reward, seed,
+        eval_episodes, init, the ppo section: ppo.lr, ppo.gamma, ppo.n_steps, ppo.epochs,
+        ppo.hidden, ..., and the sac section: sac.lr, sac.tau, sac.gradient_steps, sac.batch_size,
+        ...; the flat PPO keys of earlier releases still work, with a warning). --steps and
+        --num-envs set the chosen algorithm's section.
         A checkpoint OUT.ckpt is written every checkpoint_every iterations; rerunning the same
         command after a kill resumes from it.
 
         Example: hrirobust policy-train --env hrirobust/Reacher-v0 --reward true --steps 1000000 --num-envs 64 --out runs/reacher-gt
+
+        Example: hrirobust policy-train --env hrirobust/Reacher-v0 --algo sac --steps 200000 --out runs/reacher-sac
         """
         from hrirobust.rl.train import resolve_train_config, train_policy
 
         fmt = check_format(fmt)
-        cfg = resolve_train_config(config, sets or [], env=env, reward=reward, total_steps=steps,
+        cfg = resolve_train_config(config, sets or [], env=env, algo=algo, reward=reward, total_steps=steps,
                                    num_envs=num_envs, seed=seed, init=init)
         reward_fn = _load_reward(cfg.reward, cfg.env)
         install_progress(fmt)

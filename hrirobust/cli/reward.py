@@ -151,7 +151,8 @@ def register(app: typer.Typer) -> None:
         rounds: Annotated[Optional[int], Opt("--rounds", help="Rounds (thesis: 50).")] = None,
         new: Annotated[Optional[int], Opt("--new", help="Trajectories sampled from the latest policy per round (thesis: 10).")] = None,
         reward_epochs: Annotated[Optional[int], Opt("--reward-epochs", help="Reward fine-tuning epochs per round (thesis: 10).")] = None,
-        policy_iterations: Annotated[Optional[int], Opt("--policy-iterations", help="PPO iterations per round (thesis: 100).")] = None,
+        policy_iterations: Annotated[Optional[int], Opt("--policy-iterations", help="Learner iterations per round (thesis: 100).")] = None,
+        algo: Annotated[Optional[str], Opt("--algo", help="The policy's learner, ppo or sac (default: that of --policy, which it must match).")] = None,
         acquisition: Annotated[Optional[str], Opt("--acquisition", help="all (every new pair, thesis) or disagreement (ensemble).")] = None,
         schedule: Annotated[Optional[str], Opt("--schedule", help="Reward fine-tuning schedule: batched (default) or thesis.")] = None,
         seed: Seed = None,
@@ -172,7 +173,7 @@ def register(app: typer.Typer) -> None:
         fmt = check_format(fmt)
         install_progress(fmt)
         given = {"rounds": rounds, "new": new, "reward_epochs": reward_epochs,
-                 "policy_iterations": policy_iterations, "acquisition": acquisition, "seed": seed}
+                 "policy_iterations": policy_iterations, "algo": algo, "acquisition": acquisition, "seed": seed}
         cfg = IterateConfig(**{k: v for k, v in given.items() if v is not None})
         records = run_iterate(prefs, reward, policy, cfg, out, schedule)
         emit({"out": str(out), **{f"round {r['round']}": f"test err {r['test_error']:.3f}, true {r['true_return']:.2f}, "

@@ -4,9 +4,11 @@ Start from an offline preference set, a reward fitted to it and a policy optimis
 reward. Every round: sample `new` trajectories from the latest policy, label every pair between
 them and the training trajectories (offline and earlier rounds') and among themselves, append
 those pairs to the training split, fine-tune the reward for `reward_epochs` epochs (warm start,
-best validation epoch kept) and the policy for `policy_iterations` PPO iterations (warm start),
-then record the test error on the fixed test split and the policy's true return and success.
-The thesis: 10 trajectories, 10 epochs, 100 iterations, 50 rounds.
+best validation epoch kept) and the policy for `policy_iterations` iterations of its learner (warm
+start: PPO's batch or SAC's `iteration_steps` per iteration; SAC's replay buffer starts empty every
+round and fills from the warm-started policy's own actions), then record the test error on the
+fixed test split and the policy's true return and success. The thesis: 10 trajectories, 10
+epochs, 100 iterations, 50 rounds, PPO for the assistive tasks and SAC for Reacher.
 
 Acquisition `all` labels all those pairs (the thesis). `disagreement` labels only the `queries`
 new pairs on which an ensemble of `ensemble` reward nets (fitted on the current training pairs
@@ -49,7 +51,10 @@ class IterateConfig:
     reward_epochs: int = 10
     """Reward fine-tuning epochs per round (thesis: 10)."""
     policy_iterations: int = 100
-    """PPO iterations of policy fine-tuning per round (thesis: 100)."""
+    """Learner iterations of policy fine-tuning per round (thesis: 100)."""
+    algo: str | None = None
+    """The policy's learner, ppo or sac (None: that of the starting policy; each round warm-starts
+    from the last round's policy, so a given one must match it)."""
     acquisition: str = "all"
     """all: label every new pair (thesis); disagreement: the `queries` pairs an ensemble disagrees on most."""
     queries: int = 200
@@ -64,6 +69,8 @@ class IterateConfig:
     def __post_init__(self):
         check_positive(self, "rounds", "new", "reward_epochs", "policy_iterations", "queries", "ensemble",
                        "eval_episodes")
+        if self.algo is not None and self.algo not in ("ppo", "sac"):
+            raise UsageError(f"--algo {self.algo!r}: use ppo or sac")
         if self.acquisition not in ACQUISITIONS:
             raise UsageError(f"--acquisition {self.acquisition!r}: use one of {', '.join(ACQUISITIONS)}")
 
@@ -137,6 +144,10 @@ def iterate(ds: PreferenceDataset, reward_dir: str | os.PathLike, policy_dir: st
     pol = load_policy(pol_path)
     if pol.env_id != ds.env_id:
         raise UsageError(f"--policy {policy_dir} acts in {pol.env_id}, not the preferences' {ds.env_id}")
+    algo = pol.spec().get("algo", "ppo")
+    if cfg.algo is not None and cfg.algo != algo:
+        raise UsageError(f"--algo {cfg.algo}: --policy {policy_dir} is a {algo} policy, and every round warm-starts "
+                         f"from the last; give a {cfg.algo} policy (policy-train --algo {cfg.algo}) or --algo {algo}")
     rng = np.random.default_rng(cfg.seed)
     fit_cfg = dataclasses.replace(fit_cfg, max_epochs=cfg.reward_epochs, patience=cfg.reward_epochs)
     x, mask = prepare(ds, cols)
@@ -160,11 +171,12 @@ def iterate(ds: PreferenceDataset, reward_dir: str | os.PathLike, policy_dir: st
             rdir = out / f"round-{k}" / "reward"
             save_reward(rdir, net, cols, fit_cfg.hidden, ds.trajectories, config=fit_cfg, inputs=[reward_dir],
                         metrics=res.metrics, history=res.history, meta=res.meta)
-            # the warm start fixes the net's shape; the env preset gives the PPO batch
+            # the warm start fixes the net's shape; the env preset gives the learner's iteration
             shape = {"hidden": tuple(pol.hidden), "activation": pol.activation}
-            probe = resolve_train_config(None, list(policy_sets), env=ds.env_id, **shape)
-            pcfg = resolve_train_config(None, list(policy_sets), env=ds.env_id, reward=str(rdir), init=pol_path,
-                                        total_steps=cfg.policy_iterations * probe.ppo.batch_size,
+            probe = resolve_train_config(None, list(policy_sets), env=ds.env_id, algo=algo, **shape)
+            per_iter = probe.sac.batch_steps if algo == "sac" else probe.ppo.batch_size
+            pcfg = resolve_train_config(None, list(policy_sets), env=ds.env_id, algo=algo, reward=str(rdir),
+                                        init=pol_path, total_steps=cfg.policy_iterations * per_iter,
                                         seed=cfg.seed + k, eval_episodes=cfg.eval_episodes, **shape)
             pdir = out / f"round-{k}" / "policy"
             train_policy(pcfg, pdir, fresh=True, reward_fn=LoadedReward(rdir).reward_fn())

@@ -314,9 +314,18 @@ def make_policies(env, cfg, seed: int) -> dict[str, Policy]:
 
 def policy_from_spec(spec: Mapping[str, Any], state: Mapping[str, torch.Tensor] | None = None,
                      where: str | os.PathLike = "policy weights") -> Policy:
-    """A policy built from its manifest spec, with `state` (checked to fit, see `load_state`)."""
-    p = Policy(spec["observation_space"], spec["action_space"], spec["hidden"], spec["activation"],
-               obs_clip=spec.get("obs_clip", 10.0))
+    """A policy built from its manifest spec, with `state` (checked to fit, see `load_state`); a spec
+    with `algo: "sac"` builds a `hrirobust.rl.sac_policy.SACPolicy`."""
+    if spec.get("algo", "ppo") == "sac":
+        from hrirobust.rl.sac_policy import SACPolicy
+
+        p = SACPolicy(spec["observation_space"], spec["action_space"], spec["hidden"], spec["activation"],
+                      obs_clip=spec.get("obs_clip", 10.0))
+    elif spec.get("algo", "ppo") != "ppo":
+        raise UsageError(f"policy spec names algo {spec.get('algo')!r}; this hrirobust knows ppo and sac")
+    else:
+        p = Policy(spec["observation_space"], spec["action_space"], spec["hidden"], spec["activation"],
+                   obs_clip=spec.get("obs_clip", 10.0))
     p.normalize_obs = bool(spec.get("normalize_obs", True))
     if state is not None:
         load_state(p, state, where)
@@ -328,7 +337,7 @@ def save_policy(out: str | os.PathLike, policies: Mapping[str, Policy] | Policy,
                 config: Any = None, metrics: Mapping[str, Any] | None = None, inputs=(),
                 meta: Mapping[str, Any] | None = None, history: list[Mapping] | None = None) -> None:
     """Write a "policy" artifact (one or several agents) at `out`; `history` goes to train.csv."""
-    if isinstance(policies, Policy):
+    if isinstance(policies, nn.Module):  # a Policy or a SACPolicy
         policies = {"agent": policies}
     with write_artifact(out, KIND, SCHEMA, config=config, inputs=inputs) as w:
         specs = {}
