@@ -44,3 +44,26 @@ def test_bench_ppo_threads_come_from_the_free_cores(monkeypatch):
     monkeypatch.setenv("HRIROBUST_BENCH_THREADS", "0")
     with pytest.raises(UsageError, match="HRIROBUST_BENCH_THREADS"):
         ppo.bench_threads(4)
+
+
+@pytest.mark.slow
+def test_bench_sac_quick_json(cli):
+    code, out, err = cli("bench", "sac", "--quick", "--json")
+    assert code == 0, err
+    row = json.loads(out.strip().splitlines()[-1])
+    assert row["ours_env_steps"] == row["sb3_env_steps"] == row["sb3_same_updates_env_steps"] == row["steps"]
+    assert row["ours_gradient_steps"] == row["sb3_same_updates_gradient_steps"] < row["sb3_gradient_steps"]
+    for key in ("speedup", "speedup_cpu", "speedup_same_updates", "speedup_same_updates_cpu"):
+        assert row[key] > 0, key
+    for key in ("ours_return", "sb3_return", "sb3_return_std", "sb3_same_updates_return"):
+        assert math.isfinite(row[key]), key
+
+
+def test_bench_sac_takes_whole_iterations_of_the_preset():
+    from hrirobust.bench import sac
+
+    for quick in (True, False):
+        cfg = sac.bench_config(quick)
+        # both sides must take exactly total_steps: ours in whole iterations, SB3 in whole vector steps
+        assert cfg.total_steps % cfg.batch_steps == 0 and cfg.total_steps % cfg.num_envs == 0
+        assert cfg.checkpoint_every == 0 and cfg.updates_per_env_step < 1  # SB3's default is 1

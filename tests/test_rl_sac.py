@@ -206,7 +206,9 @@ def test_policy_train_and_eval_a_sac_policy_through_the_cli(tmp_path, cli):
     assert code == 0, err
     art = load_artifact(out, "policy")
     assert art.meta["algo"] == "sac" and art.config["algo"] == "sac"
-    assert art.metrics["env_steps"] == 400 and art.metrics["gradient_steps"] == (400 - 100) // 4
+    # the preset: 4 envs, 3 updates every 2 vector steps once more than 100 env steps are stored
+    assert art.metrics["env_steps"] == 400
+    assert art.metrics["gradient_steps"] == 3 * len([k for k in range(1, 101) if k % 2 == 0 and 4 * k > 100])
     assert not (tmp_path / "sac.ckpt").exists()
     code, text, err = cli("policy-eval", "--policy", out, "--episodes", "2", "--format", "json")
     assert code == 0, err
@@ -240,5 +242,5 @@ def test_reward_iterate_fine_tunes_a_sac_policy(tmp_path, cli):
             tmp_path / "it", policy_sets=["sac.learning_starts=0", "sac.batch_size=32"])
     art = load_artifact(tmp_path / "it" / "round-1" / "policy", "policy")
     assert art.config["algo"] == "sac" and art.config["init"] == str(tmp_path / "pol")
-    assert art.metrics["env_steps"] == 2 * 100 and art.metrics["gradient_steps"] == 2 * 100 // 4
+    assert art.metrics["env_steps"] == 2 * 100 and art.metrics["gradient_steps"] == 3 * (2 * 100 // 4 // 2)
     assert isinstance(load_policy(tmp_path / "it" / "round-1" / "policy"), SACPolicy)

@@ -9,11 +9,12 @@ times itself, wall and CPU (all its threads), after imports and setup, as `bench
 fastest here, see `bench ppo`), the physics of our batched Reacher on one thread too. Two
 conditions:
 
-* default (`speedup`, `speedup_cpu`, the return check): ours at its preset, 4 envs and 1
-  gradient step per vector step (0.25 updates per env step), against SB3 as SB3 runs by default,
-  one env and one gradient step per env step (4x the updates): what a user of either gets;
+* default (`speedup`, `speedup_cpu`, the return check): ours at its preset, 4 envs and 3
+  gradient steps every 2 vector steps (0.375 updates per env step), against SB3 as SB3 runs by
+  default, one env and one gradient step per env step (2.7x the updates): what a user of either
+  gets;
 * same_updates (`speedup_same_updates*`): SB3 with our loop's settings exactly (4 envs in a
-  `DummyVecEnv`, train_freq 1, gradient_steps 1): the same env steps and the same number of
+  `DummyVecEnv`, train_freq 2, gradient_steps 3): the same env steps and the same number of
   gradient updates of the same batch size, the implementations' cost alone.
 
 Gradient updates are reported per side (`*_gradient_steps`). stable-baselines3 is a dev/bench

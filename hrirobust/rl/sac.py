@@ -8,7 +8,8 @@ of a minibatch of `batch_size`: the update-to-data ratio is gradient_steps / (tr
 num_envs); SB3's default, one env and one update per step, is 1. An update, in SB3's order:
 
 1. temperature: `log_alpha` descends -log_alpha * (log pi(a|s) + target_entropy) (target entropy
-   -act_dim by default), so alpha grows while the policy's entropy is below the target;
+   -act_dim by default), so alpha grows while the policy's entropy is below the target; steps 2
+   and 3 use alpha as it was before this step;
 2. critics: both Q networks regress on r + gamma * (1 - terminated) * (min of the target critics'
    Q(s', a') - alpha * log pi(a'|s')), a' ~ pi(s') (time-limit truncations bootstrap);
 3. actor: descends alpha * log pi(a|s) - min Q(s, a), a reparameterised ~ pi(s), through the
@@ -179,6 +180,7 @@ def sac_update(pol: SACPolicy, st: SACState, batch: dict[str, torch.Tensor], cfg
     Python floats."""
     x, xn = norm_obs_t(pol, batch["obs"]), norm_obs_t(pol, batch["next_obs"])
     a_pi, logp_pi = pol.sample(x, gen)
+    alpha = st.log_alpha.detach().exp()  # this update's, from before the temperature's step (SB3, CleanRL)
     if cfg.autotune:
         alpha_loss = -(st.log_alpha * (logp_pi.detach() + st.target_entropy)).mean()
         st.opts["alpha"].zero_grad()
@@ -186,7 +188,6 @@ def sac_update(pol: SACPolicy, st: SACState, batch: dict[str, torch.Tensor], cfg
         st.opts["alpha"].step()
     else:
         alpha_loss = torch.zeros(())
-    alpha = st.log_alpha.detach().exp()
     with torch.no_grad():
         a_next, logp_next = pol.sample(xn, gen)
         q_next = pol.q_values(xn, a_next, st.target).min(0).values - alpha * logp_next

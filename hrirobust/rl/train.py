@@ -73,11 +73,12 @@ PPO_PRESETS: dict[str, dict[str, Any]] = {
 # RLlib's SAC and lists only what it changed, a table our copy of the text lost; so RLlib's SAC
 # defaults of the time: twin Q, (256, 256) ReLU actor and critics, Adam 3e-4 for actor, critics and
 # temperature, initial temperature 1 learned towards entropy -act_dim, tau 5e-3, gamma 0.99, batch
-# 256, a 1M buffer, 1500 random steps, 100 steps per iteration. One deviation: 4 envs with 1 update
-# per vector step (0.25 updates per env step, RLlib's default is 1), as 1M steps at ratio 1 would
-# take hours on this machine's 2 cores (docs/rl.md, docs/BENCHMARKS.md `bench sac`).
+# 256, a 1M buffer, 1500 random steps, 100 steps per iteration. One deviation: 4 envs with 3 updates
+# every 2 vector steps, 0.375 updates per env step where RLlib takes 1, as 1M steps at ratio 1 take
+# ~3.6 h on this machine's 2 cores; 0.375 was the lowest ratio tried whose 30k-step return stayed
+# within SB3's (ratio 1) minus one std (0.25 did not; docs/BENCHMARKS.md `bench sac`).
 SAC_PRESETS: dict[str, dict[str, Any]] = {
-    "hrirobust/Reacher-v0": dict(total_steps=1_000_000, num_envs=4, train_freq=1, gradient_steps=1, batch_size=256,
+    "hrirobust/Reacher-v0": dict(total_steps=1_000_000, num_envs=4, train_freq=2, gradient_steps=3, batch_size=256,
                                  buffer_size=1_000_000, learning_starts=1500, gamma=0.99, tau=0.005, lr=3e-4,
                                  alpha_init=1.0, hidden=(256, 256), activation="relu", iteration_steps=100,
                                  checkpoint_every=500),
