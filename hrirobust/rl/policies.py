@@ -30,23 +30,11 @@ from hrirobust.core.artifacts import load_artifact, load_state, write_artifact
 from hrirobust.core.errors import UsageError
 from hrirobust.core.nets import mlp
 from hrirobust.rl.running_stats import RunningMeanStd
+from hrirobust.rl.spaces import ACTIVATIONS, space_spec  # noqa: F401  (space_spec: re-exported, its old home)
 
 KIND = "policy"
 SCHEMA = 1
-ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "leaky_relu": nn.LeakyReLU}
 LOG_2PI = math.log(2 * math.pi)
-
-
-def space_spec(space) -> dict[str, Any]:
-    """A JSON description of a gymnasium `Box` or `Discrete` space."""
-    import gymnasium as gym
-
-    if isinstance(space, gym.spaces.Discrete):
-        return {"type": "discrete", "n": int(space.n)}
-    if isinstance(space, gym.spaces.Box):
-        return {"type": "box", "shape": list(space.shape), "low": space.low.tolist(),
-                "high": space.high.tolist()}
-    raise UsageError(f"space {space} is not supported; policies need Box or Discrete spaces")
 
 
 def linears(net: nn.Sequential) -> list[nn.Linear]:

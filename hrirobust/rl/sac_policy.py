@@ -7,7 +7,8 @@ observation statistics. `act()` is the numpy entry point every consumer uses, as
 deterministic actions are tanh(mean), scaled to the action bounds, so `policy-eval`,
 `policy-rollout` and `prefs-generate` take a SAC policy as they take a PPO one.
 
-The artifact is the "policy" kind of `hrirobust.rl.policies` with `algo: "sac"` in the spec;
+The artifact is the "policy" kind of `hrirobust.rl.policies` (which this module does not import:
+that one builds this class) with `algo: "sac"` in the spec;
 `policies.policy_from_spec` builds this class from it. The critics travel in the artifact, so a
 warm start (`--init`) continues them; the target critics and the temperature live in the
 checkpoint only.
@@ -25,8 +26,8 @@ from torch import nn
 
 from hrirobust.core.errors import UsageError
 from hrirobust.core.nets import mlp
-from hrirobust.rl.policies import ACTIVATIONS
 from hrirobust.rl.running_stats import RunningMeanStd
+from hrirobust.rl.spaces import ACTIVATIONS, space_spec
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
 """SB3's clamp of the actor's log std."""
@@ -159,7 +160,6 @@ def make_sac_policy(obs_space, act_space, cfg, seed: int) -> SACPolicy:
     """A fresh `SACPolicy` for single-env spaces with the network of `cfg` (a `SACConfig`),
     its initialisation seeded by `seed`."""
     from hrirobust.core.rng import torch_seed
-    from hrirobust.rl.policies import space_spec
 
     with torch_seed(seed):
         p = SACPolicy(space_spec(obs_space), space_spec(act_space), cfg.hidden, cfg.activation)
