@@ -280,6 +280,31 @@ def _same_resume(seen, written):
     assert len(seen) == 1, "the resumed run trains only the iteration after the checkpoint"
 
 
+def _sac_cfg():
+    from hrirobust.rl.sac import SACConfig
+
+    return SACConfig(total_steps=2 * 8, num_envs=2, learning_starts=4, batch_size=4, hidden=(8,),
+                     iteration_steps=8, checkpoint_every=1)
+
+
+def _sac_checkpoint(d: Path, get):
+    from hrirobust.rl.sac import train_sac
+    from hrirobust.rl.toy import PointGoalVec
+
+    # two iterations, a checkpoint after the first (the last one is never checkpointed)
+    train_sac(PointGoalVec(2, horizon=4), _sac_cfg(), 0, checkpoint=d / "art")
+    return None
+
+
+def _resume_sac(p):
+    from hrirobust.rl.sac import train_sac
+    from hrirobust.rl.toy import PointGoalVec
+
+    seen = []
+    train_sac(PointGoalVec(2, horizon=4), _sac_cfg(), 0, checkpoint=p, callback=lambda it, row: seen.append(it))
+    return seen
+
+
 def _population(d: Path, get):
     (d / "pop.yaml").write_text("env: hrirobust/AssistiveReacher-v0\nreacher: {train: 1}\n")
     _run("human-cooptimize", "--population", d / "pop.yaml",
@@ -415,6 +440,7 @@ KNOWN: dict[str, Kind] = {
     "preferences": Kind(_preferences, _load_preferences, _same_preferences),
     "reward": Kind(_reward, _load_reward, _same_reward),
     "ppo-checkpoint": Kind(_ppo_checkpoint, _resume_ppo, _same_resume),
+    "sac-checkpoint": Kind(_sac_checkpoint, _resume_sac, _same_resume),
     "human-population": Kind(_population, _load_population, _same_population),
     "reward-eval": Kind(_reward_eval, _load_reward_evals),
     "reward-iterate": Kind(_reward_iterate, _loader_of("reward-iterate")),

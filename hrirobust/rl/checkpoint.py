@@ -181,7 +181,9 @@ def _load_optimizer(art, name: str, o: torch.optim.Optimizer) -> None:
     with art.reading(f"optim-{name}-steps.json"):
         state = {int(i): {"step": torch.tensor(float(s)), "exp_avg": t[f"{i}.exp_avg"],
                           "exp_avg_sq": t[f"{i}.exp_avg_sq"]} for i, s in steps.items()}
-    if not _fits(state, params):
+    fits = all(0 <= i < len(params) and tuple(st[k].shape) == tuple(params[i].shape)
+               for i, st in state.items() for k in ("exp_avg", "exp_avg_sq"))
+    if not fits:
         raise UsageError(f"{art.path / f'optim-{name}.safetensors'}: the moments do not fit the parameters; "
                          "the checkpoint is damaged: remove it (or --fresh)")
     sd = o.state_dict()
