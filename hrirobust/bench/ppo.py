@@ -167,10 +167,16 @@ def _side(spec: dict) -> dict:
         row.update(free_cores=free, physics_threads=physics, update_threads=update,
                    fast_update=ppo_fast.applies(pol, dataclasses.replace(cfg, update_threads=update)))
     row.update(wall_s=wall, cpu_s=cpu, env_steps=steps)
-    if spec["eval_episodes"]:
+    return with_evaluation(row, pol, ENV_ID, spec["eval_episodes"])
+
+
+def with_evaluation(row: dict, pol, env_id: str, episodes: int) -> dict:
+    """`row` with the returns and successes of `episodes` evaluation episodes of `pol` (seeded
+    alike for every side of a bench)."""
+    if episodes:
         from hrirobust.rl.rollout import rollout
 
-        trajs = rollout(pol, ENV_ID, spec["eval_episodes"], np.random.default_rng(12345))
+        trajs = rollout(pol, env_id, episodes, np.random.default_rng(12345))
         row.update(returns=[float(x) for x in trajs.returns], success=[float(x) for x in trajs.success])
     return row
 

@@ -109,12 +109,9 @@ def _side(spec: dict) -> dict:
     else:
         pol, wall, cpu, steps, updates = _train_ours(cfg, 0)
     row: dict = {"wall_s": wall, "cpu_s": cpu, "env_steps": steps, "gradient_steps": updates}
-    if spec["eval_episodes"]:
-        from hrirobust.rl.rollout import rollout
+    from hrirobust.bench.ppo import with_evaluation
 
-        trajs = rollout(pol, ENV_ID, spec["eval_episodes"], np.random.default_rng(12345))
-        row.update(returns=[float(x) for x in trajs.returns], success=[float(x) for x in trajs.success])
-    return row
+    return with_evaluation(row, pol, ENV_ID, spec["eval_episodes"])
 
 
 def _child_main() -> None:

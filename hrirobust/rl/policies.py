@@ -29,7 +29,7 @@ from torch.distributions import Categorical, Normal
 from hrirobust.core.artifacts import load_artifact, load_state, write_artifact
 from hrirobust.core.errors import UsageError
 from hrirobust.core.nets import mlp
-from hrirobust.rl.running_stats import RunningMeanStd
+from hrirobust.rl.running_stats import ObservationStats
 from hrirobust.rl.spaces import ACTIVATIONS, space_spec  # noqa: F401  (space_spec: re-exported, its old home)
 
 KIND = "policy"
@@ -59,7 +59,7 @@ def _init_actor_critic(actor: nn.Sequential, critic: nn.Sequential) -> None:
         c.bias.zero_()
 
 
-class Policy(nn.Module):
+class Policy(ObservationStats, nn.Module):
     """Actor-critic MLP for one agent.
 
     Args:
@@ -114,23 +114,6 @@ class Policy(nn.Module):
     def spec(self) -> dict[str, Any]:
         return {"observation_space": self.obs_spec, "action_space": self.act_spec, "hidden": list(self.hidden),
                 "activation": self.activation, "obs_clip": self.obs_clip, "normalize_obs": self.normalize_obs}
-
-    # -- observation statistics --
-    @property
-    def obs_rms(self) -> RunningMeanStd:
-        """The running observation statistics, on this policy's float64 buffers (updates write through)."""
-        return RunningMeanStd(mean=self.obs_mean.numpy(), var=self.obs_var.numpy(), count=self.obs_count.numpy())
-
-    def update_obs_stats(self, obs: np.ndarray) -> None:
-        """Merge a batch of raw observations (batch, obs_dim) into the running statistics."""
-        self.obs_rms.update(obs)
-
-    def norm_obs(self, obs: np.ndarray | torch.Tensor) -> torch.Tensor:
-        """Raw observations (batch, obs_dim) -> normalised float32 tensor."""
-        x = (obs.detach().cpu().numpy() if torch.is_tensor(obs) else np.asarray(obs)).reshape(-1, self.obs_dim)
-        if self.normalize_obs:
-            x = self.obs_rms.normalize(x, self.obs_clip)
-        return torch.from_numpy(x.astype(np.float32, copy=False))
 
     # -- torch entry points (inputs already normalised) --
     def net_input(self, x: torch.Tensor) -> torch.Tensor:

@@ -110,3 +110,27 @@ class EpisodeStats:
 def _f64(a) -> np.ndarray:
     a = np.asarray(a)
     return a if a.dtype == np.float64 and a.flags.writeable else np.array(a, dtype=np.float64)
+
+
+class ObservationStats:
+    """The running observation statistics of a policy (`Policy`, `SACPolicy`), a mixin over its
+    float64 buffers `obs_mean`, `obs_var`, `obs_count` and its `obs_dim`, `normalize_obs`,
+    `obs_clip`."""
+
+    @property
+    def obs_rms(self) -> RunningMeanStd:
+        """The running observation statistics, on the policy's buffers (updates write through)."""
+        return RunningMeanStd(mean=self.obs_mean.numpy(), var=self.obs_var.numpy(), count=self.obs_count.numpy())
+
+    def update_obs_stats(self, obs: np.ndarray) -> None:
+        """Merge a batch of raw observations (batch, obs_dim) into the running statistics."""
+        self.obs_rms.update(obs)
+
+    def norm_obs(self, obs):
+        """Raw observations (batch, obs_dim) -> (normalised, where `normalize_obs`) float32 tensor."""
+        import torch
+
+        x = (obs.detach().cpu().numpy() if torch.is_tensor(obs) else np.asarray(obs)).reshape(-1, self.obs_dim)
+        if self.normalize_obs:
+            x = self.obs_rms.normalize(x, self.obs_clip)
+        return torch.from_numpy(x.astype(np.float32, copy=False))

@@ -26,7 +26,7 @@ from torch import nn
 
 from hrirobust.core.errors import UsageError
 from hrirobust.core.nets import mlp
-from hrirobust.rl.running_stats import RunningMeanStd
+from hrirobust.rl.running_stats import ObservationStats
 from hrirobust.rl.spaces import ACTIVATIONS, space_spec
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
@@ -34,7 +34,7 @@ LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
 LOG_2PI = math.log(2 * math.pi)
 
 
-class SACPolicy(nn.Module):
+class SACPolicy(ObservationStats, nn.Module):
     """Squashed Gaussian actor and twin Q critics for one agent with a Box action space.
 
     Args:
@@ -86,21 +86,6 @@ class SACPolicy(nn.Module):
         return {"algo": "sac", "observation_space": self.obs_spec, "action_space": self.act_spec,
                 "hidden": list(self.hidden), "activation": self.activation, "obs_clip": self.obs_clip,
                 "normalize_obs": self.normalize_obs}
-
-    # -- observation statistics (as `Policy`'s) --
-    @property
-    def obs_rms(self) -> RunningMeanStd:
-        return RunningMeanStd(mean=self.obs_mean.numpy(), var=self.obs_var.numpy(), count=self.obs_count.numpy())
-
-    def update_obs_stats(self, obs: np.ndarray) -> None:
-        self.obs_rms.update(obs)
-
-    def norm_obs(self, obs: np.ndarray | torch.Tensor) -> torch.Tensor:
-        """Raw observations (batch, obs_dim) -> (normalised, where `normalize_obs`) float32 tensor."""
-        x = (obs.detach().cpu().numpy() if torch.is_tensor(obs) else np.asarray(obs)).reshape(-1, self.obs_dim)
-        if self.normalize_obs:
-            x = self.obs_rms.normalize(x, self.obs_clip)
-        return torch.from_numpy(x.astype(np.float32, copy=False))
 
     # -- torch entry points (inputs already normalised; actions in [-1, 1]) --
     def actor_out(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
