@@ -118,7 +118,7 @@ def test_two_reacher_humans_that_differ_only_in_how_they_move_get_separate_laten
         opt.zero_grad()
         loss.backward()
         opt.step()
-    assert float(loss) < 0.5 * first
+    assert float(loss.detach()) < 0.5 * first
     with torch.no_grad():
         mu = p.encode(x[torch.from_numpy(held)])[0].numpy()
     g = who[held]
