@@ -21,7 +21,8 @@ import numpy as np
 
 NAME = "ird-serve"
 DESCRIPTION = "ird-serve page latency via its HTTP API: slider move -> plan, accept -> next proposal (500 x 64)"
-PHASES = {"updating the belief": "belief", "choosing the next environment": "propose", "saving": "artifacts"}
+PHASES = {"updating the belief": "belief", "choosing the next environment": "propose", "saving": "artifacts",
+          "finding where each weight changes the plan (the sliders' ranges)": "slider_ranges"}
 ENV = {"car0": [0.0, 0.75], "car1": [-0.13, 1.0], "cone0": [0.13, 0.5], "cone1": [-0.13, 1.5]}
 
 
