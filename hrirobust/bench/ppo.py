@@ -170,6 +170,18 @@ def _side(spec: dict) -> dict:
     return with_evaluation(row, pol, ENV_ID, spec["eval_episodes"])
 
 
+def speedups(results: dict, conditions) -> dict:
+    """{key: ours' steps per wall second over SB3's, key_cpu: SB3's CPU seconds over ours} for each
+    (condition, key) of `conditions`, from `results[side, condition]` rows. CPU seconds are less
+    sensitive than wall seconds to other jobs on a shared machine."""
+    out = {}
+    for cond, key in conditions:
+        ours, sb3 = results["ours", cond], results["sb3", cond]
+        out[key] = round((ours["env_steps"] / ours["wall_s"]) / (sb3["env_steps"] / sb3["wall_s"]), 2)
+        out[f"{key}_cpu"] = round(sb3["cpu_s"] / ours["cpu_s"], 2)
+    return out
+
+
 def with_evaluation(row: dict, pol, env_id: str, episodes: int) -> dict:
     """`row` with the returns and successes of `episodes` evaluation episodes of `pol` (seeded
     alike for every side of a bench)."""
@@ -276,12 +288,8 @@ def run(quick: bool = False) -> dict:
     out["ours_contended_free_cores"] = results["ours", "contended"]["free_cores"]
     out["ours_contended_physics_threads"] = results["ours", "contended"]["physics_threads"]
     out["ours_contended_update_threads"] = results["ours", "contended"]["update_threads"]
-    for cond, key in (("default", "speedup"), ("1thread", "speedup_1thread"), ("contended", "speedup_contended")):
-        ours, sb3 = results["ours", cond], results["sb3", cond]
-        # steps per wall second; both sides take the same number of steps
-        out[key] = round((ours["env_steps"] / ours["wall_s"]) / (sb3["env_steps"] / sb3["wall_s"]), 2)
-        # CPU seconds are less sensitive than wall seconds to other jobs on a shared machine
-        out[f"{key}_cpu"] = round(sb3["cpu_s"] / ours["cpu_s"], 2)
+    out.update(speedups(results, (("default", "speedup"), ("1thread", "speedup_1thread"),
+                                  ("contended", "speedup_contended"))))
     out["return_ok"] = bool(out["ours_return"] >= out["sb3_return"] - out["sb3_return_std"])
     out["config"] = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("checkpoint_every",)}
     return out

@@ -153,10 +153,9 @@ def run(quick: bool = False) -> dict:
         out[f"{key}_return"] = round(float(ret.mean()), 3)
         out[f"{key}_return_std"] = round(float(ret.std()), 3)
         out[f"{key}_success"] = round(float(succ.mean()), 3)
-    for cond, key in (("default", "speedup"), ("same_updates", "speedup_same_updates")):
-        ours, sb3 = results["ours", cond], results["sb3", cond]
-        out[key] = round((ours["env_steps"] / ours["wall_s"]) / (sb3["env_steps"] / sb3["wall_s"]), 2)
-        out[f"{key}_cpu"] = round(sb3["cpu_s"] / ours["cpu_s"], 2)
+    from hrirobust.bench.ppo import speedups
+
+    out.update(speedups(results, (("default", "speedup"), ("same_updates", "speedup_same_updates"))))
     out["return_ok"] = bool(out["ours_return"] >= out["sb3_return"] - out["sb3_return_std"])
     out["config"] = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("checkpoint_every",)}
     return out

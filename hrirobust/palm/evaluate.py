@@ -138,10 +138,11 @@ def adapt(policy: PalmPolicy, meta: dict, member: dict, cfg: AdaptConfig) -> tup
         with torch.no_grad():
             mu_before = policy.encode(x_fit)[0] if cfg.anchor > 0 else None
 
-        def objective(x, r, gen):
-            loss = pred_loss(new, x, r, c_kl, gen)
-            if mu_before is not None and x is x_fit:
-                loss = loss + cfg.anchor * (new.encode(x)[0] - mu_before).square().sum(-1).mean()
+        def fit_loss(gen):
+            """L_pred on the adaptation windows, plus the anchor where one is set."""
+            loss = pred_loss(new, x_fit, r_fit, c_kl, gen)
+            if mu_before is not None:
+                loss = loss + cfg.anchor * (new.encode(x_fit)[0] - mu_before).square().sum(-1).mean()
             return loss
 
         def held_out() -> float:
@@ -152,7 +153,7 @@ def adapt(policy: PalmPolicy, meta: dict, member: dict, cfg: AdaptConfig) -> tup
         best, best_state = None, None
         gen = torch.Generator().manual_seed(cfg.seed + 1)
         for _ in range(cfg.steps):
-            loss = objective(x_fit, r_fit, gen)
+            loss = fit_loss(gen)
             opt.zero_grad()
             loss.backward()
             opt.step()
