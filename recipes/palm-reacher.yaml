@@ -3,7 +3,9 @@ description: >
   (36 train with alpha_H in [-pi, pi/2], 12 held-out with alpha_H in [pi/2, pi], k_H in [0.5,
   1.5]), scripted as in thesis §5.4 (dynamics hold, human_step 0: the human does not walk, it
   pushes once held, so c_p {c_p} and the human policy have no effect), each with its own expert
-  robot (human-cooptimize: a shared base pair, then a fine-tune per member) -> PALM, its ablations
+  robot (human-cooptimize --expert {expert}: scripted, the privileged controller that knows the
+  member's alpha_H and k_H; cooptimized, a shared base pair then a fine-tune per member; best, the
+  better of the two) -> PALM, its ablations
   (no L_pred, c_KL = 0, frozen encoder) and the baselines of thesis §5.4 (RMA-Param, RMA-Onehot,
   MLP, RNN, LILI, RILI), {steps} PPO steps each (gamma {gamma}; thesis: 200 iterations x 19,200),
   3 seeds -> in-distribution (train humans) and out-of-distribution (test humans) normalised
@@ -31,6 +33,10 @@ vars:
   adapt_steps: 5
   adapt_lr: 1e-4
   title: reacher
+  # each member's expert (human-cooptimize --expert): scripted (the privileged controller, success
+  # 1.00; trains nothing), cooptimized (the co-optimised robot, docs/palm.md's runs before
+  # 2026-12-25) or best
+  expert: scripted
   # palm-train's options for each model: PALM, its ablations (thesis §5.4) and the baselines
   models: {palm: --method palm --ablation none, palm-no-pred: --method palm --ablation no-pred,
     palm-no-kl: --method palm --ablation no-kl, palm-frozen: --method palm --ablation frozen,
@@ -46,7 +52,7 @@ steps:
       printf '%s\n' 'env: hrirobust/AssistiveReacher-v0' 'env_kwargs: {{dynamics: hold, human_step: 0.0}}' 'penalties: [{c_p}]' 'seeds: [0]' 'reacher:'
       '  train: {n_train}' '  test: {n_test}' > {out!q}/pop.yaml &&
       hrirobust human-cooptimize --population {out!q}/pop.yaml --base-steps {pop_base_steps} --steps {pop_steps}
-      --num-envs 16 --set ppo.n_steps=80 --set ppo.minibatch_size=320 --set ppo.gamma={gamma} --eval-episodes 50 --jobs {pop_jobs} --format json --out {out!q}/pop
+      --num-envs 16 --set ppo.n_steps=80 --set ppo.minibatch_size=320 --set ppo.gamma={gamma} --eval-episodes 50 --expert {expert} --jobs {pop_jobs} --format json --out {out!q}/pop
     outs: ["{out}/pop.yaml", "{out}/pop"]
   - name: train
     matrix:

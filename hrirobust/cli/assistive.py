@@ -9,7 +9,7 @@ from typing import Annotated, Optional
 import typer
 
 from hrirobust.cli.options import ConfigFile, Format, Out, OutFile, Seed, Sets
-from hrirobust.cli.output import check_format, emit, install_progress
+from hrirobust.cli.output import check_format, console, emit, install_progress
 
 ORDER = 40
 
@@ -39,6 +39,7 @@ def register(app: typer.Typer) -> None:
         base_steps: Annotated[Optional[int], Opt("--base-steps", help="Train a shared base pair for this many steps first and warm-start every member from it (--steps is then each member's fine-tuning budget).")] = None,
         min_success: Annotated[Optional[float], Opt("--min-success", help="Retrain members whose success (mean actions) is below this; fail if they stay below.")] = None,
         retries: Annotated[Optional[int], Opt("--retries", help="Retraining attempts per member below --min-success (default 2).")] = None,
+        expert: Annotated[Optional[str], Opt("--expert", help="Each member's expert robot: cooptimized (default), scripted (the task's privileged controller; trains nothing), or best (the better of the two per member).")] = None,
         seed: Seed = None,
         config: ConfigFile = None,
         sets: Sets = None,
@@ -60,7 +61,10 @@ def register(app: typer.Typer) -> None:
                              population=None if population is None else str(population),
                              eval_episodes=eval_episodes, **{"ppo.total_steps": steps, "ppo.num_envs": num_envs}, executor=executor, jobs=jobs,
                              address=address, seed=seed, min_success=min_success, retries=retries, base_steps=base_steps,
-                             batch_members=batch_members)
+                             batch_members=batch_members, expert=expert)
+        if cfg.expert == "scripted" and cfg.base_steps:
+            console(stderr=True).print("human-cooptimize: --expert scripted trains nothing (the task's human is "
+                                       "scripted), so --base-steps and --steps go unused", markup=False)
         emit(cooptimize(cfg, out), fmt, title="human-cooptimize")
 
     @app.command("render", rich_help_panel="Simulated humans", short_help="Render one episode offscreen to a .gif or .mp4.")

@@ -81,6 +81,15 @@ class CooptimizeConfig:
     on_fail: Literal["error", "mark"] = "error"
     """A member still below `min_success` after its retries: `error` fails the verb (nothing is
     written), `mark` writes the population with that member's `passed` false."""
+    expert: Literal["cooptimized", "scripted", "best"] = "cooptimized"
+    """Each member's expert robot (PALM's behaviour-cloning target, the normalised reward's "1"):
+    the co-optimised robot; the task's scripted privileged controller, which knows the member's
+    hidden parameters (`hrirobust.rl.scripted`; only a task whose human is scripted has one: the
+    assistive reacher with `dynamics: hold`, `human_step: 0`); or the better of the two on the
+    member's evaluation episodes (success with mean actions, then return), recorded per member
+    (`expert`, and both candidates' `eval_*_cooptimized` / `eval_*_scripted`). `scripted` trains
+    nothing: the human's policy cannot act on such a task, so each member's human is a fresh
+    policy whose mean action is zero, and `base_steps` / `ppo.total_steps` go unused."""
 
     def __post_init__(self):
         check_positive(self, "jobs", "batch_members")
@@ -92,6 +101,8 @@ class CooptimizeConfig:
                 raise UsageError("--min-success needs evaluation episodes; give --eval-episodes >= 1")
         if self.init_population and self.base_steps:
             raise UsageError("--base-steps and init_population both say where members start; give one of them")
+        if self.expert != "cooptimized" and self.eval_episodes == 0:
+            raise UsageError(f"--set expert={self.expert} needs evaluation episodes; give --eval-episodes >= 1")
 
 
 def train_member(job: dict) -> dict:
@@ -167,9 +178,77 @@ def _member_result(cfg: CooptimizeConfig, job: dict, result, env_kwargs: dict, s
             sampled = evaluate_pair(job["env"], env_kwargs, *pair, cfg.eval_episodes, seed=10_000 + seed,
                                     deterministic=False)
         metrics.update({f"{k}_stochastic": v for k, v in sampled.items() if k != "eval_episodes"})
-    return {"name": job["name"], "metrics": metrics,
-            "specs": {a: p.spec() for a, p in result.policies.items()},
-            "states": {a: {k: v.detach().clone() for k, v in p.state_dict().items()} for a, p in result.policies.items()},
+    policies, expert = dict(result.policies), "cooptimized"
+    if cfg.expert == "best":
+        scripted = scripted_robot(job["env"], env_kwargs, job)
+        got = _evaluate_both(job["env"], env_kwargs, scripted, policies["human"], cfg, seed)
+        metrics.update({f"{k}_cooptimized": metrics[k] for k in got})
+        metrics.update({f"{k}_scripted": v for k, v in got.items()})
+        if (got["eval_success"], got["eval_return"]) > (metrics["eval_success"], metrics["eval_return"]):
+            policies["robot"], expert = scripted, "scripted"
+            metrics.update(got)
+    return {"name": job["name"], "metrics": metrics, "expert": expert,
+            "specs": {a: p.spec() for a, p in policies.items()},
+            "states": {a: {k: v.detach().clone() for k, v in p.state_dict().items()} for a, p in policies.items()},
+            "torch_threads": torch.get_num_threads()}
+
+
+def scripted_robot(env_id: str, env_kwargs: dict, member: dict):
+    """The task's scripted expert robot for `member` (its hidden parameters), or a UsageError."""
+    from hrirobust.rl.scripted import CONTROLLERS, ScriptedPolicy
+
+    name = _scripted_name(env_id, env_kwargs)
+    params = {k: member["params"][k] for k in CONTROLLERS[name]["params"] if k in member["params"]}
+    params = {**{k: env_kwargs[k] for k in CONTROLLERS[name]["params"] if k in env_kwargs}, **params}
+    return ScriptedPolicy(name, params)
+
+
+def _scripted_name(env_id: str, env_kwargs: dict) -> str:
+    from hrirobust.rl.scripted import scripted_expert
+
+    name = scripted_expert(env_id, env_kwargs)
+    if name is None:
+        raise UsageError(f"{env_id} with env_kwargs {env_kwargs} has no scripted expert (only the assistive "
+                         "reacher with dynamics: hold and human_step: 0 has one); use --expert cooptimized")
+    return name
+
+
+def _evaluate_both(env_id: str, env_kwargs: dict, robot, human, cfg: CooptimizeConfig, seed: int) -> dict:
+    """A robot's `eval_*` metrics with mean and sampled actions, on the member's evaluation episodes."""
+    out = evaluate_pair(env_id, env_kwargs, robot, human, cfg.eval_episodes, seed=10_000 + seed)
+    sampled = evaluate_pair(env_id, env_kwargs, robot, human, cfg.eval_episodes, seed=10_000 + seed,
+                            deterministic=False)
+    out.update({f"{k}_stochastic": v for k, v in sampled.items() if k != "eval_episodes"})
+    out.pop("eval_episodes")
+    return out
+
+
+def scripted_member(job: dict) -> dict:
+    """A member of `expert=scripted`: the task's scripted robot and a human policy whose mean action
+    is zero (the task's human is scripted: its policy cannot move it), evaluated; nothing trains."""
+    import torch
+
+    from hrirobust.envs.assistive import make_vec
+    from hrirobust.rl.policies import make_policies
+
+    cfg = config_from_dict(CooptimizeConfig, job["config"])
+    t0 = time.perf_counter()
+    env_kwargs = member_env_kwargs(job["env_kwargs"], job)
+    seed = cfg.seed + job["seed"]
+    env = make_vec(job["env"], 1, **env_kwargs)
+    human = make_policies(env, cfg.ppo, seed)["human"]
+    env.close()
+    with torch.no_grad():
+        human.actor_net[-1].weight.zero_()
+        human.actor_net[-1].bias.zero_()
+    robot = scripted_robot(job["env"], env_kwargs, job)
+    metrics = {"train_steps": 0, **_evaluate_both(job["env"], env_kwargs, robot, human, cfg, seed),
+               "eval_episodes": cfg.eval_episodes}
+    metrics["train_wall_s"] = round(time.perf_counter() - t0, 1)
+    pols = {"robot": robot, "human": human}
+    return {"name": job["name"], "metrics": metrics, "expert": "scripted",
+            "specs": {a: p.spec() for a, p in pols.items()},
+            "states": {a: {k: v.detach().clone() for k, v in p.state_dict().items()} for a, p in pols.items()},
             "torch_threads": torch.get_num_threads()}
 
 
@@ -231,7 +310,6 @@ def cooptimize(cfg: CooptimizeConfig, out: str | Path) -> dict:
     every member row records its `attempts` and whether it `passed`.
     """
     from hrirobust.core import progress
-    from hrirobust.core.artifacts import write_artifact
     from hrirobust.core.device import free_cores
     from hrirobust.core.executors import make_executor
 
@@ -240,6 +318,10 @@ def cooptimize(cfg: CooptimizeConfig, out: str | Path) -> dict:
     cfg = dataclasses.replace(cfg, env=spec["env"])
     conf = dataclasses.asdict(cfg)
     jobs = [{"config": conf, "env": spec["env"], "env_kwargs": spec["env_kwargs"], **m} for m in spec["members"]]
+    if cfg.expert != "cooptimized":
+        _scripted_name(spec["env"], spec["env_kwargs"])  # the task has one, or a UsageError
+    if cfg.expert == "scripted":
+        return _write(cfg, spec, out, [scripted_member(j) for j in jobs], [1] * len(jobs), None, time.perf_counter())
     if cfg.init_population:
         inits = init_members(cfg.init_population, spec)
         jobs = [{**j, "init": inits[j["name"]]} for j in jobs]
@@ -290,6 +372,14 @@ def cooptimize(cfg: CooptimizeConfig, out: str | Path) -> dict:
                 for g in range(0, len(again), batch):
                     submit(again[g:g + batch])
     task.close()
+    return _write(cfg, spec, out, results, attempts, base, t0)
+
+
+def _write(cfg: CooptimizeConfig, spec: dict, out: str | Path, results: list[dict], attempts: list[int],
+           base: dict | None, t0: float) -> dict:
+    """Check `min_success` and write the population artifact of the members' `results`."""
+    from hrirobust.core.artifacts import write_artifact
+
     wall = time.perf_counter() - t0
     failed = [m["name"] for m, r in zip(spec["members"], results) if _passed(r["metrics"], cfg.min_success) is False]
     if failed and cfg.on_fail == "error":
@@ -303,7 +393,7 @@ def cooptimize(cfg: CooptimizeConfig, out: str | Path) -> dict:
             for agent in ("human", "robot"):
                 w.save_tensors(r["states"][agent], f"{m['name']}-{agent}.safetensors")
             rows.append({**m, "metrics": r["metrics"], "specs": r["specs"], "attempts": k,
-                         "passed": _passed(r["metrics"], cfg.min_success)})
+                         "passed": _passed(r["metrics"], cfg.min_success), "expert": r.get("expert", "cooptimized")})
         w.save_jsonl(rows, "members.jsonl")
         w.meta.update({"env_id": spec["env"], "env_kwargs": spec["env_kwargs"], "splits": spec["splits"]})
         if base is not None:
@@ -311,6 +401,7 @@ def cooptimize(cfg: CooptimizeConfig, out: str | Path) -> dict:
                 w.save_tensors(base["states"][agent], f"base-{agent}.safetensors")
             w.meta["base"] = {"env_kwargs": spec["base_env_kwargs"], "metrics": base["metrics"]}
         summary = _summary(rows, spec["splits"])
+        summary["experts_scripted"] = sum(r["expert"] == "scripted" for r in rows)
         if cfg.min_success is not None:
             summary["members_below_min_success"] = len(failed)
         w.metrics.update({**summary, "wall_s": round(wall, 1), "members": len(rows)})

@@ -33,6 +33,7 @@ import torch
 from hrirobust.envs.assistive.core import TwoAgentVecEnv
 from hrirobust.envs.assistive.wrappers import _other, adopt_learner_view
 from hrirobust.rl.policies import Policy
+from hrirobust.rl.scripted import ScriptedPolicy, StackedScripted
 
 
 def base_env(env) -> TwoAgentVecEnv:
@@ -109,6 +110,7 @@ class GroupedPartners:
 
     def __init__(self, partners: Sequence, act_dim: int):
         self.partners, self.act_dim = list(partners), int(act_dim)
+        self.obs_dim = next((p.obs_dim for p in self.partners if hasattr(p, "obs_dim")), None)
 
     def act(self, obs, index, deterministic=True, rng=None) -> np.ndarray:
         out = np.zeros((len(index), self.act_dim), np.float32)
@@ -121,13 +123,16 @@ class GroupedPartners:
 
 
 def batched_partners(partners: Sequence, act_dim: int):
-    """`StackedPolicies` when every partner is a plain `Policy` of one architecture, else
+    """`StackedPolicies` when every partner is a plain `Policy` of one architecture,
+    `StackedScripted` when every one is a `ScriptedPolicy` of one controller, else
     `GroupedPartners`."""
-    if partners and all(type(p) is Policy for p in partners):
-        try:
+    try:
+        if partners and all(type(p) is Policy for p in partners):
             return StackedPolicies(partners)
-        except ValueError:
-            pass
+        if partners and all(isinstance(p, ScriptedPolicy) for p in partners):
+            return StackedScripted(partners)
+    except ValueError:
+        pass
     return GroupedPartners(partners, act_dim)
 
 

@@ -16,7 +16,7 @@ import gymnasium as gym
 import numpy as np
 
 from hrirobust.core.errors import UsageError
-from hrirobust.humans.mixture import MixtureVecEnv, StackedPolicies, base_env, population_members
+from hrirobust.humans.mixture import MixtureVecEnv, base_env, batched_partners, population_members
 from hrirobust.palm.history import HistoryVecEnv, window_actions
 from hrirobust.palm.model import TailLayout
 
@@ -86,12 +86,13 @@ def ident_table(method: str, task: str, members: list[dict]) -> np.ndarray:
 
 class PalmTrainVecEnv(gym.vector.VectorEnv):
     """A `MixtureVecEnv` over a `HistoryVecEnv`, whose robot observation is the window plus the
-    training tail (see the module docstring). `experts` None leaves the expert actions zero
-    (adaptation and evaluation need none)."""
+    training tail (see the module docstring). `experts` (the members' expert robots acting per
+    row, `humans.mixture.batched_partners`) None leaves the expert actions zero (adaptation and
+    evaluation need none)."""
 
     metadata = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP, "render_modes": ["rgb_array"]}
 
-    def __init__(self, mixture: MixtureVecEnv, task: str, experts: StackedPolicies | None, ident: np.ndarray):
+    def __init__(self, mixture: MixtureVecEnv, task: str, experts, ident: np.ndarray):
         self.mixture = mixture
         self.hist = mixture.env
         self.base = base_env(mixture)
@@ -172,6 +173,7 @@ def build_train_env(env_id: str, env_kwargs: dict, members: list[dict], num_envs
     hist = HistoryVecEnv(make_task(env_id, num_envs, env_kwargs), window, human_signal)
     mix = MixtureVecEnv(hist, population_members(members), rng=np.random.default_rng([seed, 3]),
                         deterministic=deterministic_partners, assign=assign)
-    ex = StackedPolicies([m["robot"] for m in members]) if experts else None
+    # the members' experts acting per row: co-optimised policies stacked, or scripted controllers
+    ex = batched_partners([m["robot"] for m in members], members[0]["robot"].act_dim) if experts else None
     ident = ident_table(method, task, members) if ident_dim is None else np.zeros((len(members), int(ident_dim)))
     return PalmTrainVecEnv(mix, task, ex, ident)

@@ -286,14 +286,21 @@ def make_policies(env, cfg, seed: int) -> dict[str, Policy]:
 def policy_from_spec(spec: Mapping[str, Any], state: Mapping[str, torch.Tensor] | None = None,
                      where: str | os.PathLike = "policy weights") -> Policy:
     """A policy built from its manifest spec, with `state` (checked to fit, see `load_state`); a spec
-    with `algo: "sac"` builds a `hrirobust.rl.sac_policy.SACPolicy`."""
+    with `algo: "sac"` builds a `hrirobust.rl.sac_policy.SACPolicy`, one with `algo: "scripted"` a
+    `hrirobust.rl.scripted.ScriptedPolicy` (no weights: `state` must be empty)."""
+    if spec.get("algo", "ppo") == "scripted":
+        from hrirobust.rl.scripted import scripted_from_spec
+
+        if state:
+            raise UsageError(f"{where}: a scripted policy has no weights, the file holds {len(state)} tensors")
+        return scripted_from_spec(spec).eval()
     if spec.get("algo", "ppo") == "sac":
         from hrirobust.rl.sac_policy import SACPolicy
 
         p = SACPolicy(spec["observation_space"], spec["action_space"], spec["hidden"], spec["activation"],
                       obs_clip=spec.get("obs_clip", 10.0))
     elif spec.get("algo", "ppo") != "ppo":
-        raise UsageError(f"policy spec names algo {spec.get('algo')!r}; this hrirobust knows ppo and sac")
+        raise UsageError(f"policy spec names algo {spec.get('algo')!r}; this hrirobust knows ppo, sac and scripted")
     else:
         p = Policy(spec["observation_space"], spec["action_space"], spec["hidden"], spec["activation"],
                    obs_clip=spec.get("obs_clip", 10.0))

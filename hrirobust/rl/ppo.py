@@ -181,6 +181,10 @@ def train_ppo(env, cfg: PPOConfig, seed: int = 0, *, reward_fn: RewardFn | Mappi
     names = list(agent_spaces(env))
     pols = dict(policies) if policies is not None else make_policies(env, cfg, seed)
     trained = [n for n in names if n not in frozen]
+    scripted = [n for n in trained if pols[n].spec().get("algo") == "scripted"]
+    if scripted:
+        raise UsageError(f"{', '.join(scripted)}: a scripted controller has no weights to train; "
+                         "start from a trained policy or a fresh one")
     aux = _per_agent(aux_loss, names, "aux_loss")
     fast = {n: ppo_fast.applies(pols[n], cfg, aux[n]) for n in trained}
     opts = {n: make_optimizer(pols[n], cfg) for n in trained}

@@ -97,6 +97,33 @@ def push_direction(alpha: np.ndarray) -> np.ndarray:
     return np.stack([np.cos(alpha + np.pi / 2), np.sin(alpha + np.pi / 2)], 1)
 
 
+SCRIPTED_GAIN = 0.25
+"""Largest commanded fingertip step (m) of `scripted_robot_action`: 1.00 success over 2,000
+random episodes at 0.2-0.3 (0.9995 at 0.12, 0.9935 at 0.08)."""
+
+
+def scripted_robot_action(robot_obs: np.ndarray, alpha_h: np.ndarray, k_h: np.ndarray,
+                          gain: float = SCRIPTED_GAIN) -> np.ndarray:
+    """A privileged expert for `dynamics="hold"` with `human_step=0` (thesis §5.4's reacher): it
+    knows the human's hidden alpha_H and k_H. From the robot's observation (N, 11): reach the
+    human, then carry them straight to the target (at most `gain` m of fingertip motion a step)
+    while cancelling the push it knows (k_H times `push_direction(alpha_H)` while held), by
+    inverse kinematics with the elbow kept. Returns robot actions (N, 2) in [-1, 1]."""
+    obs = np.asarray(robot_obs, dtype=np.float64).reshape(-1, 11)
+    n = len(obs)
+    alpha = np.broadcast_to(np.asarray(alpha_h, dtype=np.float64), (n,))
+    k = np.broadcast_to(np.asarray(k_h, dtype=np.float64), (n,))
+    q = np.arctan2(obs[:, 2:4], obs[:, 0:2])
+    tip, h, held = obs[:, 4:6], obs[:, 6:8], obs[:, 10:11] > 0.5
+    target = TARGET_DIST * np.stack([np.cos(alpha), np.sin(alpha)], 1)
+    dx = np.where(held, target + (tip - h), h) - tip  # the tip's goal: the human, then the target's offset
+    dx *= np.minimum(1.0, gain / np.maximum(np.linalg.norm(dx, axis=1, keepdims=True), 1e-9))
+    dx -= held * PUSH * k[:, None] * push_direction(alpha)
+    dq = inverse_kinematics(tip + dx, q[:, 1]) - q
+    dq[:, 0] = (dq[:, 0] + np.pi) % (2 * np.pi) - np.pi
+    return np.clip(dq / ROBOT_STEP["hold"], -1.0, 1.0)
+
+
 class AssistiveReacherVecEnv(TwoAgentVecEnv):
     """Batched assistive reacher (see the module docstring)."""
 
