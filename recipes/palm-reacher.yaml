@@ -34,8 +34,7 @@ vars:
   adapt_lr: 1e-4
   title: reacher
   # each member's expert (human-cooptimize --expert): scripted (the privileged controller, success
-  # 1.00; trains nothing), cooptimized (the co-optimised robot, docs/palm.md's runs before
-  # 2026-12-25) or best
+  # 1.00; trains nothing), cooptimized (the co-optimised robot of docs/palm.md's earlier runs) or best
   expert: scripted
   # palm-train's options for each model: PALM, its ablations (thesis §5.4) and the baselines
   models: {palm: --method palm --ablation none, palm-no-pred: --method palm --ablation no-pred,

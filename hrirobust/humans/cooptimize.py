@@ -321,7 +321,8 @@ def cooptimize(cfg: CooptimizeConfig, out: str | Path) -> dict:
     if cfg.expert != "cooptimized":
         _scripted_name(spec["env"], spec["env_kwargs"])  # the task has one, or a UsageError
     if cfg.expert == "scripted":
-        return _write(cfg, spec, out, [scripted_member(j) for j in jobs], [1] * len(jobs), None, time.perf_counter())
+        t0 = time.perf_counter()
+        return _write(cfg, spec, out, [scripted_member(j) for j in jobs], [1] * len(jobs), None, t0)
     if cfg.init_population:
         inits = init_members(cfg.init_population, spec)
         jobs = [{**j, "init": inits[j["name"]]} for j in jobs]

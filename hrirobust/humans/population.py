@@ -5,7 +5,8 @@ spec (`hrirobust.humans.spec`): each member a synthetic human (its human policy)
 co-optimised expert robot (thesis §5.4, eq. 5.3).
 
 Artifact (kind "human-population", schema 1): `members.jsonl` (name, split, region, params, c_p,
-seed, metrics, policy specs), `<name>-human.safetensors`, `<name>-robot.safetensors`; meta holds
+seed, metrics, policy specs, `expert`: cooptimized or scripted; rows written before it have none
+and read as cooptimized), `<name>-human.safetensors`, `<name>-robot.safetensors`; meta holds
 `env_id`, `env_kwargs` and `splits` {split: [member names]}.
 """
 
@@ -71,7 +72,7 @@ def load_member_policy(path: str | Path, member: str, agent: str):
 
 
 def member_table(path: str | Path) -> list[dict]:
-    """One row per member for display: name, split, region, parameters, c_p, success, passed."""
+    """One row per member for display: name, split, region, parameters, c_p, success, expert, passed."""
     members, _ = load_population(path)
     rows = []
     for m in members:
@@ -82,6 +83,6 @@ def member_table(path: str | Path) -> list[dict]:
                      "c_p": m["c_p"], "seed": m["seed"],
                      "success": met.get("eval_success", "-"),
                      "success_sampled": met.get("eval_success_stochastic", "-"),
-                     "attempts": m.get("attempts", 1),
+                     "attempts": m.get("attempts", 1), "expert": m.get("expert", "cooptimized"),
                      "passed": "-" if m.get("passed") is None else m["passed"]})
     return rows
