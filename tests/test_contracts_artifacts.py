@@ -352,6 +352,23 @@ def _reward_iterate(d: Path, get):
     shutil.copytree(d / "it" / "summary", d / "art")  # the verb's artifact is OUT/summary
 
 
+def _reward_iterate_round(d: Path, get):
+    # round 1's resumable state, from the reward-iterate run the "reward-iterate" builder made
+    shutil.copytree(get("reward-iterate").parent / "it" / "round-1" / "state", d / "art")
+    return 1
+
+
+def _load_round_state(p):
+    from hrirobust.reward.iterate import load_round_state
+
+    return load_round_state(p)
+
+
+def _same_round_state(loaded, written):
+    assert loaded.round == written and loaded.new is not None and len(loaded.new) == 2
+    assert loaded.pairs is not None and len(loaded.pairs[0]) == len(loaded.pairs[1]) > 0
+
+
 def _load_reward_evals(p):
     from hrirobust.reward.report import find_evals
 
@@ -444,6 +461,7 @@ KNOWN: dict[str, Kind] = {
     "human-population": Kind(_population, _load_population, _same_population),
     "reward-eval": Kind(_reward_eval, _load_reward_evals),
     "reward-iterate": Kind(_reward_iterate, _loader_of("reward-iterate")),
+    "reward-iterate-round": Kind(_reward_iterate_round, _load_round_state, _same_round_state),
     "ird-proposal": Kind(_ird_proposal, _loader_of("ird-proposal")),
     "ird-experiment": Kind(_ird_experiment, _loader_of("ird-experiment")),
     "cos-lambda-posterior": Kind(_cos_posterior, _loader_of("cos-lambda-posterior")),

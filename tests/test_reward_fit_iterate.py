@@ -52,7 +52,7 @@ def test_cli_two_rounds(tmp_path, cli):
     assert load_artifact(tmp_path / "it" / "round-2" / "policy", "policy")
     code, _, err = cli("reward-iterate", "--prefs", tmp_path / "prefs", "--reward", tmp_path / "r",
                        "--policy", tmp_path / "pol", "--out", tmp_path / "it")
-    assert code == 2 and "non-empty" in err
+    assert code == 2 and "other settings" in err  # a run of other flags is never resumed or replaced
 
     # the loop reports every round as it ends (the CLI rewrites its summary there), round 0 first
     from hrirobust.prefs.dataset import load_dataset

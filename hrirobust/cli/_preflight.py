@@ -6,7 +6,8 @@
 - refuses seeds outside [0, 2**32), negative integers, zero for counts and sizes (`POSITIVE`)
   and floats that are NaN or infinite;
 - checks each output (`--out`, `--markdown`, `--video`): a directory output may not be an
-  existing file or a non-empty directory that is not an artifact, a file output may not be a
+  existing file or a non-empty directory that is not an artifact (unless it is a run the verb
+  resumes, `RUN_FOLDERS`), a file output may not be a
   directory, its directory must be writable, and no output may be (or contain) an input or
   another output (`IN_PLACE` lists the documented exceptions);
 - holds the writer lock (`core.locks`) of every output for the verb's whole run, so a second
@@ -60,6 +61,17 @@ OUT_KINDS: dict[str, tuple[str, ...]] = {
     "cos-infer": ("cos-lambda-posterior",), "cos-mcq": ("cos-mcq",),
 }
 """The artifact kind each verb writes at its directory `--out` (checked by the CLI contract)."""
+
+
+def _is_iterate_run(out: Path) -> bool:
+    from hrirobust.reward.iterate import is_run
+
+    return is_run(out)
+
+
+RUN_FOLDERS = {"reward-iterate": _is_iterate_run}
+"""Verbs whose directory `--out` is a folder of artifacts they resume (not an artifact itself):
+a non-empty `--out` is let through when it holds such a run; the verb then checks the run."""
 SIDE_OUTPUTS = {"rigid-compare": lambda out: [out.with_suffix(".png")]}
 """Files a verb writes beside its `--out`, from the out path."""
 FILE_SUFFIXES: dict[str, dict[str, tuple[str, ...]]] = {
@@ -231,13 +243,15 @@ def _accepts_files(directory: Path) -> bool:
     return True
 
 
-def _check_output(flag: str, out: Path, is_dir: bool, kinds: tuple[str, ...] | None = None) -> None:
+def _check_output(flag: str, out: Path, is_dir: bool, kinds: tuple[str, ...] | None = None,
+                  resumes: bool = False) -> None:
     from hrirobust.core.artifacts import check_out, enclosing_artifact
 
     if out.is_symlink() and not out.exists():
         raise UsageError(f"{flag} {out} is a dangling symbolic link; remove it or give another path")
     if is_dir:
-        check_out(out, kinds, flag)
+        if not resumes:
+            check_out(out, kinds, flag)
     elif out.is_dir():
         raise UsageError(f"{flag} {out} is a directory; give a file path")
     holder = enclosing_artifact(out)
@@ -296,7 +310,8 @@ def check_outputs(verb: str, params: dict[str, Any], values: dict[str, Any]) -> 
         is_dir = name in params and _is_dir_output(params[name])
         if not is_dir and name != "side":
             _check_suffix(verb, name, flag, out)
-        _check_output(flag, out, is_dir, OUT_KINDS.get(verb) if name == "out" else None)
+        resumes = name == "out" and is_dir and verb in RUN_FOLDERS and not out.is_symlink() and RUN_FOLDERS[verb](out)
+        _check_output(flag, out, is_dir, OUT_KINDS.get(verb) if name == "out" else None, resumes)
         checked.append((flag, out))
     return checked
 

@@ -164,17 +164,22 @@ def register(app: typer.Typer) -> None:
         test error, true return and success. Writes OUT/round-K/{reward,policy} and the summary
         artifact OUT/summary (rounds.csv, rounds.png), rewritten after every round, so a stopped
         run keeps the rounds it finished (metric rounds_done).
+        OUT/round-K/state holds what the next round needs (the round's new trajectories and
+        labelled pairs, the generator's state): rerunning the same command after a kill resumes
+        from the last finished round and gives the same result as an uninterrupted run; a larger
+        --rounds continues a finished run. Other flags or inputs than the run's are refused.
 
         Example: hrirobust reward-iterate --prefs runs/cc/prefs-oracle --reward runs/cc/reward-full-s0
         --policy runs/cc/pref-full-s0 --rounds 50 --out runs/cc/iterate
         """
-        from hrirobust.reward.iterate import IterateConfig, run_iterate
+        from hrirobust.reward.iterate import IterateConfig, last_round, run_iterate
 
         fmt = check_format(fmt)
         install_progress(fmt)
         given = {"rounds": rounds, "new": new, "reward_epochs": reward_epochs,
                  "policy_iterations": policy_iterations, "algo": algo, "acquisition": acquisition, "seed": seed}
         cfg = IterateConfig(**{k: v for k, v in given.items() if v is not None})
+        resumed = last_round(out)
         records = run_iterate(prefs, reward, policy, cfg, out, schedule)
-        emit({"out": str(out), **{f"round {r['round']}": f"test err {r['test_error']:.3f}, true {r['true_return']:.2f}, "
+        emit({"out": str(out), **({} if resumed is None else {"resumed_from_round": resumed}), **{f"round {r['round']}": f"test err {r['test_error']:.3f}, true {r['true_return']:.2f}, "
                                   f"success {r['success']:.2f}" for r in records}}, fmt)

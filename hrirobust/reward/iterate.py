@@ -14,11 +14,28 @@ Acquisition `all` labels all those pairs (the thesis). `disagreement` labels onl
 new pairs on which an ensemble of `ensemble` reward nets (fitted on the current training pairs
 with different seeds) disagrees most (std of their P(j preferred)), the ensemble-disagreement
 query selection of PEBBLE / B-Pref and imitation's preference comparisons.
+
+Resumable: after every round (round 0: the start) `OUT/round-K/state` (kind
+"reward-iterate-round") is written, after the round's reward and policy: the round's new
+trajectories and the pairs it appended to the training split (pairs, teacher and oracle labels),
+the numpy generator's state after the round, the round's record, and the run's key (the config
+less `rounds`, the fit config, the policy sets and digests of the three inputs). The reward and
+policy after round K are `OUT/round-K/{reward,policy}`; no optimiser state outlives a round
+(each round's fits start a fresh Adam from the warm-started weights) and the torch generators
+are seeded per round from `seed + K`, so the numpy generator is the only randomness carried
+from round to round. `iterate` on an OUT that holds such states replays them (the dataset grows
+by the saved trajectories and pairs exactly as it grew) and goes on from the last one: the
+resumed run equals the uninterrupted one bit for bit. A kill mid-round loses that round only
+(its partial reward or policy is rewritten when the round is redone); a state of another key is
+refused. Rounds may be added (a larger `rounds` continues a finished run); a run with all its
+rounds is not rerun.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -28,7 +45,7 @@ import numpy as np
 import torch
 
 from hrirobust.core import progress
-from hrirobust.core.artifacts import write_artifact
+from hrirobust.core.artifacts import artifact_kind, load_artifact, manifest_sha256, write_artifact
 from hrirobust.core.config import check_positive
 from hrirobust.core.errors import UsageError
 from hrirobust.core.trajectories import Trajectories
@@ -40,6 +57,10 @@ from hrirobust.reward.model import LoadedReward, save_reward
 ACQUISITIONS = ("all", "disagreement")
 KIND = "reward-iterate"
 SCHEMA = 1
+STATE_KIND = "reward-iterate-round"
+STATE_SCHEMA = 1
+NOT_IN_KEY = ("rounds",)
+"""IterateConfig keys a resumed run may change: more rounds continue a run."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -97,8 +118,20 @@ def extend(ds: PreferenceDataset, new: Trajectories, pairs_fn, rng: np.random.Ge
                                                       ("beta", "gamma", "skip_threshold", "equal_threshold", "mistake_eps")
                                                       if isinstance(t.get(k), (int, float))})
     label, oracle, keep = label_pairs(trajs, pairs, teacher, rng, float(ds.teacher.get("mean_return", trajs.returns.mean())))
-    train = PairSet(index=np.concatenate([tr.index, new_index]), pairs=np.concatenate([tr.pairs, pairs[keep]]),
-                    label=np.concatenate([tr.label, label[keep]]), oracle=np.concatenate([tr.oracle, oracle[keep]]))
+    return append_round(ds, new, pairs[keep], label[keep], oracle[keep])
+
+
+def append_round(ds: PreferenceDataset, new: Trajectories, pairs: np.ndarray, label: np.ndarray,
+                 oracle: np.ndarray) -> PreferenceDataset:
+    """`ds` with `new` appended to its trajectories and to the training split's index, and the
+    labelled `pairs` appended to the training split's pairs (what `extend` does after labelling,
+    and what a resumed run replays from a round's state)."""
+    n0 = len(ds.trajectories)
+    trajs = Trajectories.concat([ds.trajectories, new])
+    new_index = np.arange(n0, n0 + len(new), dtype=np.int32)
+    tr = ds.splits["train"]
+    train = PairSet(index=np.concatenate([tr.index, new_index]), pairs=np.concatenate([tr.pairs, pairs]),
+                    label=np.concatenate([tr.label, label]), oracle=np.concatenate([tr.oracle, oracle]))
     return dataclasses.replace(ds, trajectories=trajs, splits={**ds.splits, "train": train})
 
 
@@ -123,12 +156,15 @@ def disagreement_pairs(ds: PreferenceDataset, columns: np.ndarray, fit_cfg: FitC
 def iterate(ds: PreferenceDataset, reward_dir: str | os.PathLike, policy_dir: str | os.PathLike,
             fit_cfg: FitConfig, cfg: IterateConfig, out: str | os.PathLike, policy_sets: list[str] = (),
             on_round: Callable[[list[dict]], None] | None = None) -> list[dict]:
-    """Run the loop; round k's reward and policy artifacts go to OUT/round-k/{reward,policy}.
+    """Run the loop; round k's reward and policy artifacts go to OUT/round-k/{reward,policy}, its
+    resumable state to OUT/round-k/state (module docstring).
 
     Returns one record per round (round 0: the starting reward and policy): pairs, test
     accuracy and error, the policy's learned and true return and success. `on_round` is called
-    with the records so far after round 0 and after every round (the CLI rewrites its summary
-    there, so a stopped run keeps the rounds it finished).
+    with the records so far after round 0 (or the last round a resumed run found) and after every
+    round (the CLI rewrites its summary there, so a stopped run keeps the rounds it finished).
+    An OUT that holds the states of an earlier run of the same key is resumed from its last
+    round; one whose states have another key, or that has all `cfg.rounds` rounds, is a UsageError.
     """
     from hrirobust.rl.policies import load_policy
     from hrirobust.rl.rollout import evaluate, rollout
@@ -150,14 +186,29 @@ def iterate(ds: PreferenceDataset, reward_dir: str | os.PathLike, policy_dir: st
                          f"from the last; give a {cfg.algo} policy (policy-train --algo {cfg.algo}) or --algo {algo}")
     rng = np.random.default_rng(cfg.seed)
     fit_cfg = dataclasses.replace(fit_cfg, max_epochs=cfg.reward_epochs, patience=cfg.reward_epochs)
-    x, mask = prepare(ds, cols)
-    ev = evaluate(pol, ds.env_id, cfg.eval_episodes, np.random.default_rng(cfg.seed + 1), reward_fn=rew.reward_fn())
-    records = [_record(0, ds, net, x, mask, ev)]
+    key = run_key(ds, reward_dir, policy_dir, fit_cfg, cfg, algo, policy_sets)
+    if is_run(out):
+        ds, records = resume_rounds(out, ds, key, rng, cfg.rounds)
+        done = records[-1]["round"]
+        if done:
+            rdir = out / f"round-{done}" / "reward"
+            net = LoadedReward(rdir, what="round state").net
+            pol_path = str(out / f"round-{done}" / "policy")
+            pol = load_policy(pol_path)
+    else:
+        x, mask = prepare(ds, cols)
+        ev = evaluate(pol, ds.env_id, cfg.eval_episodes, np.random.default_rng(cfg.seed + 1),
+                      reward_fn=rew.reward_fn())
+        records = [_record(0, ds, net, x, mask, ev)]
+        save_round_state(out, 0, key, records[-1], rng, None, None)
     if on_round is not None:
         on_round(records)
+    first = records[-1]["round"] + 1
     with progress.task("reward-iterate", total=cfg.rounds) as bar:
-        for k in range(1, cfg.rounds + 1):
+        bar.advance(first - 1)
+        for k in range(first, cfg.rounds + 1):
             new = rollout(pol, ds.env_id, cfg.new, rng, deterministic=False)
+            n_train = len(ds.splits["train"])
             if cfg.acquisition == "all":
                 ds = extend(ds, new, new_pairs, rng)
             else:
@@ -167,10 +218,11 @@ def iterate(ds: PreferenceDataset, reward_dir: str | os.PathLike, policy_dir: st
                 chosen = disagreement_pairs(grown, cols, fit_cfg, cfg, cand, cfg.seed + k)
                 ds = extend(ds, new, lambda a, b, c=chosen: c, rng)
             res = fit_bradley_terry(ds, cols, dataclasses.replace(fit_cfg, seed=cfg.seed + k), init=net)
-            net = res.net
             rdir = out / f"round-{k}" / "reward"
-            save_reward(rdir, net, cols, fit_cfg.hidden, ds.trajectories, config=fit_cfg, inputs=[reward_dir],
+            save_reward(rdir, res.net, cols, fit_cfg.hidden, ds.trajectories, config=fit_cfg, inputs=[reward_dir],
                         metrics=res.metrics, history=res.history, meta=res.meta)
+            # the saved weights go on, so a resumed run (which has only those) continues the same
+            net = LoadedReward(rdir).net
             # the warm start fixes the net's shape; the env preset gives the learner's iteration
             shape = {"hidden": tuple(pol.hidden), "activation": pol.activation}
             probe = resolve_train_config(None, list(policy_sets), env=ds.env_id, algo=algo, **shape)
@@ -186,10 +238,151 @@ def iterate(ds: PreferenceDataset, reward_dir: str | os.PathLike, policy_dir: st
             ev = evaluate(pol, ds.env_id, cfg.eval_episodes, np.random.default_rng(cfg.seed + 1),
                           reward_fn=LoadedReward(rdir).reward_fn())
             records.append(_record(k, ds, net, x, mask, ev))
+            tr = ds.splits["train"]
+            save_round_state(out, k, key, records[-1], rng, new,
+                             (tr.pairs[n_train:], tr.label[n_train:], tr.oracle[n_train:]))
             if on_round is not None:
                 on_round(records)
             bar.advance(1, test_err=records[-1]["test_error"], success=records[-1]["success"])
     return records
+
+
+def round_state_path(out: str | os.PathLike, k: int) -> Path:
+    """Where round `k`'s resumable state lives: OUT/round-k/state."""
+    return Path(out) / f"round-{k}" / "state"
+
+
+def is_run(out: str | os.PathLike) -> bool:
+    """Whether `out` holds a reward-iterate run's states (its round 0 state at least)."""
+    return artifact_kind(round_state_path(out, 0)) == STATE_KIND
+
+
+def last_round(out: str | os.PathLike) -> int | None:
+    """The last round K with a state in `out` (states 0..K, none missing), None when there is none."""
+    k = -1
+    while artifact_kind(round_state_path(out, k + 1)) == STATE_KIND:
+        k += 1
+    return None if k < 0 else k
+
+
+def _dataset_digest(ds: PreferenceDataset) -> str:
+    """sha256 of a preference set's trajectories, splits and teacher: the run's starting data."""
+    h = hashlib.sha256()
+    for name, a in sorted(ds.trajectories.arrays().items()):
+        h.update(name.encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    for split in sorted(ds.splits):
+        ps = ds.splits[split]
+        for a in (ps.index, ps.pairs, ps.label, ps.oracle):
+            h.update(split.encode())
+            h.update(np.ascontiguousarray(a).tobytes())
+    h.update(json.dumps(ds.teacher, sort_keys=True, default=str).encode())
+    return h.hexdigest()
+
+
+def run_key(ds: PreferenceDataset, reward_dir, policy_dir, fit_cfg: FitConfig, cfg: IterateConfig, algo: str,
+            policy_sets=()) -> dict:
+    """What a resumed run must share with the run that wrote OUT's states: the config less
+    `NOT_IN_KEY` (the learner resolved), the fit config, the policy sets and the three inputs."""
+    it = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg) if f.name not in NOT_IN_KEY}
+    it["algo"] = algo
+    key = {"iterate": it, "fit": dataclasses.asdict(fit_cfg), "policy_sets": list(policy_sets),
+           "prefs": _dataset_digest(ds), "reward": manifest_sha256(reward_dir),
+           "policy": manifest_sha256(policy_dir)}
+    return json.loads(json.dumps(key, default=str))
+
+
+def save_round_state(out: str | os.PathLike, k: int, key: dict, record: dict, rng: np.random.Generator,
+                     new: Trajectories | None, pairs: tuple[np.ndarray, np.ndarray, np.ndarray] | None) -> None:
+    """Write round `k`'s state (atomically: a kill mid-write leaves the last round's intact)."""
+    with write_artifact(round_state_path(out, k), STATE_KIND, STATE_SCHEMA, config=key) as w:
+        if new is not None and pairs is not None:
+            w.save_npz(new.arrays(), "trajectories.npz")
+            w.meta["trajectories"] = new.meta()
+            w.save_npz(dict(zip(("pairs", "label", "oracle"), pairs)), "pairs.npz")
+        w.save_json({"round": k, "record": record, "numpy_rng": rng.bit_generator.state}, "state.json")
+        w.meta["round"] = k
+
+
+def _key_diff(saved: dict, now: dict, prefix: str = "") -> list[str]:
+    keys = sorted(set(saved) | set(now))
+    diff = []
+    for k in keys:
+        a, b = saved.get(k), now.get(k)
+        if isinstance(a, dict) and isinstance(b, dict):
+            diff += _key_diff(a, b, f"{prefix}{k}.")
+        elif a != b:
+            diff.append(f"{prefix}{k}")
+    return diff
+
+
+@dataclasses.dataclass(frozen=True)
+class RoundState:
+    """One round's state as `save_round_state` wrote it."""
+
+    round: int
+    key: dict
+    """The run's key (`run_key`)."""
+    record: dict
+    numpy_rng: dict
+    """The numpy generator's `bit_generator.state` after the round."""
+    new: Trajectories | None
+    """The round's new trajectories (None for round 0)."""
+    pairs: tuple[np.ndarray, np.ndarray, np.ndarray] | None
+    """(pairs, label, oracle) the round appended to the training split (None for round 0)."""
+
+
+def load_round_state(path: str | os.PathLike) -> RoundState:
+    """Read a round's state (kind "reward-iterate-round"); anything damaged is a UsageError."""
+    from hrirobust.core.trajectories import trajectories_from_npz
+
+    art = load_artifact(path, STATE_KIND, STATE_SCHEMA, what="round state")
+    state = art.load_json("state.json")
+    with art.reading("state.json"):
+        k = int(state["round"])
+        record = dict(state["record"])
+        rng = np.random.default_rng(0)
+        rng.bit_generator.state = state["numpy_rng"]  # refuses a damaged state here, not later
+        if not isinstance(art.config, dict) or k < 0:
+            raise ValueError("no key or a negative round")
+    new = pairs = None
+    if k:
+        arrays = art.load_npz("pairs.npz", {"pairs": ("M", 2), "label": ("M",), "oracle": ("M",)})
+        pairs = (arrays["pairs"], arrays["label"], arrays["oracle"])
+        with art.reading("meta.trajectories"):
+            new = trajectories_from_npz(art.load_npz("trajectories.npz"), art.meta["trajectories"],
+                                        f"{art.path}/trajectories.npz")
+    return RoundState(k, art.config, record, rng.bit_generator.state, new, pairs)
+
+
+def resume_rounds(out: Path, ds: PreferenceDataset, key: dict, rng: np.random.Generator,
+                  rounds: int) -> tuple[PreferenceDataset, list[dict]]:
+    """Replay OUT's round states onto the starting `ds` and set `rng` to the last one's state;
+    returns the grown dataset and the records of rounds 0..K. Another key, a state in the wrong
+    folder or a run that already has `rounds` rounds is a UsageError saying what to do."""
+    done = last_round(out) or 0
+    records: list[dict] = []
+    for k in range(done + 1):
+        path = round_state_path(out, k)
+        st = load_round_state(path)
+        diff = _key_diff(st.key, key)
+        if diff:
+            raise UsageError(f"--out {out} holds a reward-iterate run started with other settings or inputs "
+                             f"({', '.join(diff)} differ); rerun with the flags and inputs it was started with "
+                             "to resume it, or give a new --out")
+        if st.round != k:
+            raise UsageError(f"{path} holds the state of round {st.round}, not {k}; it was moved or edited: "
+                             "give a new --out")
+        records.append(st.record)
+        if st.new is not None and st.pairs is not None:
+            if st.new.feature_names != ds.trajectories.feature_names:
+                raise UsageError(f"{path}: its trajectories have other features than --prefs; give a new --out")
+            ds = append_round(ds, st.new, *st.pairs)
+        rng.bit_generator.state = st.numpy_rng
+    if done >= rounds:
+        raise UsageError(f"--out {out} holds a finished reward-iterate run ({done} rounds); choose a new folder, "
+                         f"or give --rounds above {done} to continue it")
+    return ds, records
 
 
 def _record(k: int, ds: PreferenceDataset, net, x, mask, ev: dict[str, Any]) -> dict:
@@ -223,13 +416,14 @@ def run_iterate(prefs: str | os.PathLike, reward: str | os.PathLike, policy: str
                 cfg: IterateConfig, out: str | os.PathLike, schedule: str | None = None) -> list[dict]:
     """reward-iterate: the loop from the preference set, reward and policy at these paths, the
     reward fine-tuned as it was fitted (its features, width, lr, weight decay) with `schedule`
-    (default batched); OUT/summary is rewritten after every round. Returns the round records."""
-    from hrirobust.core.artifacts import load_artifact
+    (default batched); OUT/summary is rewritten after every round. An OUT with the round states
+    of the same command (`is_run`) is resumed from its last round. Returns the round records."""
     from hrirobust.prefs.dataset import load_dataset
 
     out = Path(out)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise UsageError(f"--out {out} exists and is not empty; choose a new folder")
+    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not is_run(out))):
+        raise UsageError(f"--out {out} exists and is not empty (and holds no reward-iterate run to resume); "
+                         "choose a new folder")
     ds = load_dataset(prefs)
     start = load_artifact(reward, "reward", what="--reward")
     fc = start.config
