@@ -36,9 +36,10 @@ vars:
   # 0.99-1.00, their action log std held at -1.5), while a PALM learner's std is not held, so
   # sampling scored learners on noise (docs/palm.md); --set eval_actions=--sample samples both
   eval_actions: ""
-  # more palm-train options for every training, e.g. the population's log-std ceiling for the
-  # learner too: --set "train_args=--set ppo.max_log_std_start=-1.5 --set ppo.max_log_std=-1.5"
-  # (docs/palm.md: at 100 k steps it takes PALM's success from 0.00 to 0.43 in distribution)
+  # more palm-train options for every training. The learner's log std is held as the
+  # population's was (-1.5) by default since 2026-12-24 (docs/palm.md: at 100 k steps it takes
+  # PALM's success from 0.00 to 0.43 in distribution); --set "train_args=--set learner_log_std=free"
+  # leaves it to PPO, as the runs before
   train_args: ""
   # palm-train's options for each model: PALM, its ablations (thesis §5.4) and the baselines
   models: {palm: --method palm --ablation none, palm-no-pred: --method palm --ablation no-pred,

@@ -377,3 +377,24 @@ def test_palm_recipes_cover_every_method_ablation_and_seed_and_itch_reuses_a_pop
     assert result.status == "ran", result
     assert json.loads((tmp_path / "it/pop/manifest.json").read_text()) == json.loads(
         (population / "manifest.json").read_text())
+
+
+def test_the_learner_holds_its_log_std_as_the_population_did_unless_told_free(tmp_path):
+    """Issue 33 item 5: a population co-optimised with a log-std ceiling (the itch populations'
+    -1.5) passes it to palm-train's learner by default; `learner_log_std=free` leaves it to PPO."""
+    import torch
+
+    from hrirobust.cli.main import run
+    from hrirobust.palm.artifact import load_model
+
+    held = make_population(tmp_path, POP, *tiny_cooptimize_args(80, 20, "--set", "ppo.max_log_std_start=-1.5",
+                                                                  "--set", "ppo.max_log_std=-1.5"))
+    for how, capped in (("population", True), ("free", False)):
+        out = tmp_path / f"palm-{how}"
+        assert run(["palm-train", "--population", str(held), "--method", "mlp", *TINY,
+                    "--set", f"learner_log_std={how}", "--out", str(out)]) == 0
+        policy, _, _ = load_model(out)
+        cfg = json.loads((out / "manifest.json").read_text())["config"]
+        assert (cfg["ppo"]["max_log_std"] == -1.5) is capped
+        assert bool((policy.log_std <= -1.5 + 1e-6).all()) is capped
+        assert torch.isfinite(policy.log_std).all()

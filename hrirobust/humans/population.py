@@ -45,6 +45,19 @@ def load_population(path: str | Path, what: str = "--population") -> tuple[list[
     return members, dict(art.meta)
 
 
+def held_log_std(path: str | Path) -> dict | None:
+    """The action log-std ceiling the population's co-optimisation held its pairs to
+    ({max_log_std, max_log_std_start, max_log_std_frac} of its config's `ppo`), None when it held
+    none (or was written without a config)."""
+    from hrirobust.core.artifacts import load_artifact
+
+    ppo = (load_artifact(path, KIND, SCHEMA, what="--population").config or {}).get("ppo") or {}
+    if not isinstance(ppo, dict) or ppo.get("max_log_std") is None:
+        return None
+    return {"max_log_std": float(ppo["max_log_std"]), "max_log_std_start": float(ppo.get("max_log_std_start", 0.0)),
+            "max_log_std_frac": float(ppo.get("max_log_std_frac", 1.0))}
+
+
 def _check_row(row: Any, i: int, where: str) -> None:
     """A `members.jsonl` row names its member by the spec's rule before any file is opened by that
     name: a name such as `../evil` (an edited artifact) must not lead to weights outside it."""

@@ -82,6 +82,11 @@ class PalmConfig:
     pretrain_steps: int = 0
     """Frozen ablation: env steps of expert episodes the encoder is fitted on (0: a fifth of
     `ppo.total_steps`)."""
+    learner_log_std: Literal["population", "free"] = "population"
+    """The learner's action log std: `population` holds it as the population's experts' was held
+    in co-optimisation (its `ppo.max_log_std` schedule: the itch populations' -1.5), unless
+    `ppo.max_log_std` is set here; `free` leaves it to PPO (before 2026-12-24 the only choice).
+    A population that held nothing (the reacher's) leaves it free either way."""
     seed: int = 0
     """Seeds the networks, the member draws and PPO."""
 
@@ -180,6 +185,23 @@ def make_palm_policy(cfg: PalmConfig, env: PalmTrainVecEnv) -> PalmPolicy:
     return p
 
 
+LOG_STD_KEYS = ("max_log_std", "max_log_std_start", "max_log_std_frac")
+
+
+def with_population_log_std(cfg: PalmConfig) -> PalmConfig:
+    """`cfg` with the population's log-std ceiling (`LOG_STD_KEYS` of its co-optimisation's `ppo`)
+    in `cfg.ppo`, where `learner_log_std` is "population", `cfg.ppo.max_log_std` is unset and the
+    population held one; else `cfg` as it is."""
+    from hrirobust.humans.population import held_log_std
+
+    if cfg.learner_log_std != "population" or cfg.ppo.max_log_std is not None:
+        return cfg
+    held = held_log_std(cfg.population)
+    if held is None:
+        return cfg
+    return dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, **held))
+
+
 def train_palm(cfg: PalmConfig, out: str | Path | None = None) -> dict:
     """Train a robot with `cfg.method` on the population's `cfg.split` humans (Alg. 3) and, with
     `out`, write the palm-model artifact. Returns a summary (and "policy", the trained policy)."""
@@ -189,6 +211,7 @@ def train_palm(cfg: PalmConfig, out: str | Path | None = None) -> dict:
     from hrirobust.rl.ppo import train_ppo
 
     members, meta = load_population(cfg.population)
+    cfg = with_population_log_std(cfg)
     wanted = {x.strip() for x in cfg.split.split(",")}
     train = [m for m in members if m["split"] in wanted]
     if not train or not wanted <= {m["split"] for m in members}:
