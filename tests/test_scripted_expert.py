@@ -141,3 +141,25 @@ def test_expert_scripted_on_a_task_without_one_is_a_one_line_error(tmp_path, cli
                        "--out", str(tmp_path / "pop"))
     one_line_error(code, err, "no scripted expert", "--expert cooptimized")
     assert not (tmp_path / "pop").exists()
+
+
+def test_bc_towards_a_scripted_expert_targets_its_actions():
+    from hrirobust.rl.bc import bc_aux_loss, bc_loss
+    from hrirobust.rl.policies import Policy
+
+    expert = ScriptedPolicy("assistive-reacher-hold", {"alpha_h": 1.0, "k_h": 0.8})
+    policy = Policy({"type": "box", "shape": [11]}, expert.spec()["action_space"], (8,))
+    raw = AssistiveReacherVecEnv(6, human_step=0.0, dynamics="hold").reset(seed=2)[0]["robot"]
+    batch = {"raw_obs": torch.as_tensor(raw, dtype=torch.float32), "obs": policy.norm_obs(raw)}
+    want = bc_loss(policy, batch["obs"], torch.from_numpy(expert.act(raw)), "mse")
+    assert torch.allclose(bc_aux_loss(expert, 1.0, "mse")(policy, batch), want)
+
+
+def test_robust_gt_refuses_to_continue_a_scripted_robot():
+    from hrirobust.core.errors import UsageError
+    from hrirobust.rigid.robustify import RobotConfig, train_robot
+
+    scripted = ScriptedPolicy("assistive-reacher-hold", {"alpha_h": 1.0, "k_h": 0.8})
+    with pytest.raises(UsageError, match="no weights to continue"):
+        train_robot("hrirobust/AssistiveReacher-v0", {"dynamics": "hold", "human_step": 0.0}, [(None, {})], None,
+                    RobotConfig(), init=scripted)

@@ -78,6 +78,9 @@ def train_robot(env_id: str, env_kwargs: dict, humans: Sequence, weights: Sequen
 
     t0, c0 = time.perf_counter(), time.process_time()
     pcfg = cfg.ppo
+    if init is not None and init.spec().get("algo") == "scripted":
+        raise UsageError("the robot is a scripted controller (a population's scripted expert): it has no "
+                         "weights to continue; give a trained robot (a policy artifact or a palm-model)")
     if init is not None:  # a continuation keeps the robot's own network shape
         pcfg = dataclasses.replace(pcfg, hidden=tuple(init.hidden), activation=init.activation)
     task = make_vec(env_id, pcfg.num_envs, **dict(env_kwargs))

@@ -25,15 +25,21 @@ def bc_loss(policy: Policy, x: torch.Tensor, expert_actions: torch.Tensor, kind:
 
 
 def bc_aux_loss(expert: Policy, weight: float = 1.0, kind: str = "nll") -> Callable[[Policy, dict], torch.Tensor]:
-    """An auxiliary loss for `train_ppo`: `weight` * BC loss towards `expert`'s greedy actions."""
+    """An auxiliary loss for `train_ppo`: `weight` * BC loss towards `expert`'s greedy actions
+    (a `Policy`, or a scripted controller, `hrirobust.rl.scripted`, whose actions are its own)."""
+    from hrirobust.rl.scripted import is_scripted
+
     if kind not in ("nll", "mse"):
         raise ValueError(f"kind {kind!r} is not nll or mse")
 
     def aux(policy: Policy, batch: dict) -> torch.Tensor:
         with torch.no_grad():
-            target = expert.mode(expert.norm_obs(batch["raw_obs"]))
-            if not expert.discrete:
-                target = torch.maximum(torch.minimum(target, expert.act_high), expert.act_low)
+            if is_scripted(expert):
+                target = torch.from_numpy(expert.act(torch.as_tensor(batch["raw_obs"]).numpy()))
+            else:
+                target = expert.mode(expert.norm_obs(batch["raw_obs"]))
+                if not expert.discrete:
+                    target = torch.maximum(torch.minimum(target, expert.act_high), expert.act_low)
         return weight * bc_loss(policy, batch["obs"], target, kind)
 
     return aux
