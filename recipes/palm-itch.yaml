@@ -11,6 +11,9 @@ description: >
 vars:
   out: runs/palm-itch
   itch_mode: line
+  # thesis §5.4: 100-step episodes; 200 is what docs/assistive.md's population was validated at
+  # (members 0.96-1.00); --set episode_steps=100 is the thesis' (no such population built yet)
+  episode_steps: 200
   per_region: 12
   penalties: "3.0"
   pop_seeds: "0"
@@ -52,7 +55,7 @@ vars:
 steps:
   - name: population
     run: >-
-      mkdir -p {out!q} && printf '%s\n' 'env: hrirobust/ItchScratching-v0' 'env_kwargs: {{max_episode_steps: 200}}'
+      mkdir -p {out!q} && printf '%s\n' 'env: hrirobust/ItchScratching-v0' 'env_kwargs:' '  max_episode_steps: {episode_steps}'
       'penalties: [{penalties}]' 'seeds: [{pop_seeds}]' 'itch: {{mode: {itch_mode}, per_region: {per_region}, regions: [q1, q2, q3, q4]}}'
       'splits: {{train: [q1, q2, q3], test: [q4]}}' > {out!q}/pop.yaml &&
       if [ -n {pop_from!q} ]; then
