@@ -174,14 +174,12 @@ def _member_result(cfg: CooptimizeConfig, job: dict, result, env_kwargs: dict, s
         # acting on a few observations at a time: on PPO's rollout threads (torch's default, one per
         # core, only waits on itself at this size, and stalls when the cores are shared)
         with torch_threads(cfg.ppo.threads):
-            metrics.update(evaluate_pair(job["env"], env_kwargs, *pair, cfg.eval_episodes, seed=10_000 + seed))
-            sampled = evaluate_pair(job["env"], env_kwargs, *pair, cfg.eval_episodes, seed=10_000 + seed,
-                                    deterministic=False)
-        metrics.update({f"{k}_stochastic": v for k, v in sampled.items() if k != "eval_episodes"})
+            metrics.update(_evaluate_both(job["env"], env_kwargs, *pair, cfg, seed))
     policies, expert = dict(result.policies), "cooptimized"
     if cfg.expert == "best":
-        scripted = scripted_robot(job["env"], env_kwargs, job)
+        scripted = scripted_robot(job["env"], env_kwargs)
         got = _evaluate_both(job["env"], env_kwargs, scripted, policies["human"], cfg, seed)
+        got.pop("eval_episodes")
         metrics.update({f"{k}_cooptimized": metrics[k] for k in got})
         metrics.update({f"{k}_scripted": v for k, v in got.items()})
         if (got["eval_success"], got["eval_return"]) > (metrics["eval_success"], metrics["eval_return"]):
@@ -193,14 +191,13 @@ def _member_result(cfg: CooptimizeConfig, job: dict, result, env_kwargs: dict, s
             "torch_threads": torch.get_num_threads()}
 
 
-def scripted_robot(env_id: str, env_kwargs: dict, member: dict):
-    """The task's scripted expert robot for `member` (its hidden parameters), or a UsageError."""
+def scripted_robot(env_id: str, env_kwargs: dict):
+    """The task's scripted expert robot for a member's env kwargs (`member_env_kwargs`: its hidden
+    parameters among them), or a UsageError."""
     from hrirobust.rl.scripted import CONTROLLERS, ScriptedPolicy
 
     name = _scripted_name(env_id, env_kwargs)
-    params = {k: member["params"][k] for k in CONTROLLERS[name]["params"] if k in member["params"]}
-    params = {**{k: env_kwargs[k] for k in CONTROLLERS[name]["params"] if k in env_kwargs}, **params}
-    return ScriptedPolicy(name, params)
+    return ScriptedPolicy(name, {k: env_kwargs[k] for k in CONTROLLERS[name]["params"] if k in env_kwargs})
 
 
 def _scripted_name(env_id: str, env_kwargs: dict) -> str:
@@ -214,12 +211,12 @@ def _scripted_name(env_id: str, env_kwargs: dict) -> str:
 
 
 def _evaluate_both(env_id: str, env_kwargs: dict, robot, human, cfg: CooptimizeConfig, seed: int) -> dict:
-    """A robot's `eval_*` metrics with mean and sampled actions, on the member's evaluation episodes."""
+    """A robot's `eval_*` metrics with mean and sampled actions (`*_stochastic`), on the member's
+    evaluation episodes."""
     out = evaluate_pair(env_id, env_kwargs, robot, human, cfg.eval_episodes, seed=10_000 + seed)
     sampled = evaluate_pair(env_id, env_kwargs, robot, human, cfg.eval_episodes, seed=10_000 + seed,
                             deterministic=False)
     out.update({f"{k}_stochastic": v for k, v in sampled.items() if k != "eval_episodes"})
-    out.pop("eval_episodes")
     return out
 
 
@@ -241,9 +238,8 @@ def scripted_member(job: dict) -> dict:
     with torch.no_grad():
         human.actor_net[-1].weight.zero_()
         human.actor_net[-1].bias.zero_()
-    robot = scripted_robot(job["env"], env_kwargs, job)
-    metrics = {"train_steps": 0, **_evaluate_both(job["env"], env_kwargs, robot, human, cfg, seed),
-               "eval_episodes": cfg.eval_episodes}
+    robot = scripted_robot(job["env"], env_kwargs)
+    metrics = {"train_steps": 0, **_evaluate_both(job["env"], env_kwargs, robot, human, cfg, seed)}
     metrics["train_wall_s"] = round(time.perf_counter() - t0, 1)
     pols = {"robot": robot, "human": human}
     return {"name": job["name"], "metrics": metrics, "expert": "scripted",

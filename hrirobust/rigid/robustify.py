@@ -29,6 +29,7 @@ from hrirobust.core.config import check_positive
 from hrirobust.core.errors import UsageError
 from hrirobust.core.rng import torch_seed
 from hrirobust.rl.ppo import PPOConfig
+from hrirobust.rl.scripted import is_scripted
 
 
 def _robot_ppo() -> PPOConfig:
@@ -78,7 +79,7 @@ def train_robot(env_id: str, env_kwargs: dict, humans: Sequence, weights: Sequen
 
     t0, c0 = time.perf_counter(), time.process_time()
     pcfg = cfg.ppo
-    if init is not None and init.spec().get("algo") == "scripted":
+    if is_scripted(init):
         raise UsageError("the robot is a scripted controller (a population's scripted expert): it has no "
                          "weights to continue; give a trained robot (a policy artifact or a palm-model)")
     if init is not None:  # a continuation keeps the robot's own network shape

@@ -37,6 +37,7 @@ from hrirobust.rl import ppo_fast
 from hrirobust.rl.checkpoint import load_checkpoint, save_checkpoint
 from hrirobust.rl.collect import Collector
 from hrirobust.rl.policies import Policy, make_policies
+from hrirobust.rl.scripted import is_scripted
 from hrirobust.rl.vec import agent_spaces
 
 AuxLoss = Callable[[Policy, dict], torch.Tensor]
@@ -181,7 +182,7 @@ def train_ppo(env, cfg: PPOConfig, seed: int = 0, *, reward_fn: RewardFn | Mappi
     names = list(agent_spaces(env))
     pols = dict(policies) if policies is not None else make_policies(env, cfg, seed)
     trained = [n for n in names if n not in frozen]
-    scripted = [n for n in trained if pols[n].spec().get("algo") == "scripted"]
+    scripted = [n for n in trained if is_scripted(pols[n])]
     if scripted:
         raise UsageError(f"{', '.join(scripted)}: a scripted controller has no weights to train; "
                          "start from a trained policy or a fresh one")
