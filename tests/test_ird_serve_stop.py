@@ -128,16 +128,27 @@ def test_a_loop_stuck_outside_python_still_exits_0_and_releases_the_locks(tmp_pa
 
 def test_leaving_at_once_removes_the_round_being_written(tmp_path):
     """A stop that leaves while the design thread still writes a round (`_leave_now`) removes that
-    round's unfinished `.tmp-roundNNN-*` folder, and nothing else of the rounds directory."""
+    round's unfinished `.tmp-roundNNN-*` folder and the unfinished latest proposal beside `--out`
+    (`.tmp-design.proposal-*`, written after the round: a CI run met it), and nothing else."""
     import sys
 
     rounds = tmp_path / "design.proposal.rounds"
+    out = tmp_path / "design.proposal"
     (rounds / "round001").mkdir(parents=True)
     (rounds / ".tmp-round002-ab12cd_3").mkdir()
     (rounds / ".tmp-round002-ab12cd_3" / "manifest.json").write_text("{")
     (rounds / "notes.txt").write_text("a user's file")
+    out.mkdir()
+    (out / "manifest.json").write_text("{}")
+    (tmp_path / ".tmp-design.proposal-ya7vgbwl").mkdir()
+    (tmp_path / ".tmp-design.proposal-ya7vgbwl" / "manifest.json").write_text("{")
+    (tmp_path / ".tmp-other-ya7vgbwl").mkdir()  # not this session's: kept
     code = ("import sys; from pathlib import Path; from hrirobust.cli.ird_serve import _leave_now; "
-            "_leave_now(Path(sys.argv[1]))")
-    proc = subprocess.run([sys.executable, "-c", code, str(rounds)], capture_output=True, text=True, timeout=60)
+            "_leave_now(Path(sys.argv[1]), Path(sys.argv[2]))")
+    proc = subprocess.run([sys.executable, "-c", code, str(rounds), str(out)], capture_output=True, text=True,
+                          timeout=60)
     assert proc.returncode == 0, proc.stderr
     assert sorted(p.name for p in rounds.iterdir()) == ["notes.txt", "round001"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".tmp-other-ya7vgbwl", "design.proposal",
+                                                          "design.proposal.rounds"]
+    assert (out / "manifest.json").read_text() == "{}"

@@ -125,7 +125,7 @@ def register(app: typer.Typer) -> None:
         finally:
             sock.close()
         if not ended:
-            _leave_now(rounds)
+            _leave_now(rounds, out)
 
 
 def _serve(sock: socket.socket, history: Path, out: Path, cfg, method: str, seed: int,
@@ -178,16 +178,17 @@ def _serve(sock: socket.socket, history: Path, out: Path, cfg, method: str, seed
     return ended, (session.rounds_dir if session is not None else None)
 
 
-def _leave_now(rounds: Path | None = None) -> None:
+def _leave_now(rounds: Path | None = None, out: Path | None = None) -> None:
     """Exit 0 without the interpreter's finalisation, when the design loop's thread is still
     computing a proposal after the stop's few seconds (`DesignSession.stop`).
 
     Finalising with that thread alive would kill it as it next takes the GIL, which unwinds
     through torch's C++ frames and aborts the process (exit 134). The thread never writes the
     history, and its rounds are atomic artifacts (one cut short never looks whole), so the
-    writer locks are released, the output flushed, and the process leaves at once. A round the
-    thread was writing in `rounds` (its `.tmp-roundNNN-*` folder, which the process leaving now
-    would orphan) is removed first.
+    writer locks are released, the output flushed, and the process leaves at once. What the
+    thread was writing and the process leaving now would orphan is removed first: a round in
+    `rounds` (its `.tmp-roundNNN-*` folder) and the latest proposal at `out` (`.tmp-NAME-*`; a
+    kill between its two renames puts the previous one back, `clean_stale`).
     """
     from hrirobust.core.atomic import clean_stale
     from hrirobust.core.locks import release_all
@@ -197,6 +198,8 @@ def _leave_now(rounds: Path | None = None) -> None:
             m = re.match(r"^\.tmp-(round\d+)-", p.name)
             if m:  # the unfinished write of round m: ours, and its writer leaves with us
                 clean_stale(Path(rounds) / m.group(1))
+    if out is not None:  # the latest proposal, written after its round (`Rounds.save`)
+        clean_stale(out)
     logging.shutdown()
     release_all()
     sys.stdout.flush()
