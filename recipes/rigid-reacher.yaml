@@ -9,7 +9,12 @@ description: >
   canonical mean return; worst: s0 with a robot that does nothing) -> Robust GT (the vanilla robot
   continued with its frontier's adversaries of naturalness in [0.2, 0.8] and lowest robot return,
   15% of episodes) and its frontier -> the table of Fig. 6.10 (rigid-compare) beside the thesis'
-  itch values. Not the thesis' task (itch, recipes/rigid.yaml); its cheap analogue.
+  itch values. Not the thesis' task (itch, recipes/rigid.yaml); its cheap analogue. Replicates
+  (var replicates, name: seed): the whole chain again with its own seed, each in {out}/NAME
+  (pop@r0, frontier-vanilla@r1, ...); the table reads every replicate folder of {out}, and with
+  more than one its rows are mean ± std over them and its orderings paired tests (docs/rigid.md:
+  one frontier's bootstrap understates the spread between runs), e.g. --set 'replicates={{r0: 0,
+  r1: 1, r2: 2}}'; give a run with fewer replicates its own out.
 vars:
   out: runs/rigid-reacher
   population: docs/populations/rigid-reacher3.yaml
@@ -23,69 +28,81 @@ vars:
   per_round: 6
   seeds: 3
   jobs: 2
-  seed: 0
+  replicates: {r0: 0}
 steps:
   - name: pop
-    run: hrirobust human-cooptimize --population {population!q} --steps {pop_steps} --num-envs 16 --set ppo.n_steps=40 --set ppo.minibatch_size=320 --set ppo.epochs=10 --eval-episodes 100 --jobs {jobs} --seed {seed} --out {out!q}/pop
+    foreach: "{replicates}"
+    run: hrirobust human-cooptimize --population {population!q} --steps {pop_steps} --num-envs 16 --set ppo.n_steps=40 --set ppo.minibatch_size=320 --set ppo.epochs=10 --eval-episodes 100 --jobs {jobs} --seed {item} --out {out!q}/{key}/pop
     deps: ["{population}"]
-    outs: ["{out}/pop"]
+    outs: ["{out}/{key}/pop"]
 
   - name: vanilla
-    run: hrirobust rigid-personalize --human {out!q}/pop#s0 --steps {robot_steps} --seed {seed} --out {out!q}/vanilla
-    deps: [pop]
-    outs: ["{out}/vanilla"]
+    foreach: "{replicates}"
+    run: hrirobust rigid-personalize --human {out!q}/{key}/pop#s0 --steps {robot_steps} --seed {item} --out {out!q}/{key}/vanilla
+    deps: ["pop@{key}"]
+    outs: ["{out}/{key}/vanilla"]
 
   - name: gleave
-    run: hrirobust rigid-personalize --human {out!q}/pop#s0 --human {out!q}/pop#s1 --human {out!q}/pop#s2 --set bc_weight=0 --steps {gleave_steps} --seed {seed} --out {out!q}/gleave
-    deps: [pop]
-    outs: ["{out}/gleave"]
+    foreach: "{replicates}"
+    run: hrirobust rigid-personalize --human {out!q}/{key}/pop#s0 --human {out!q}/{key}/pop#s1 --human {out!q}/{key}/pop#s2 --set bc_weight=0 --steps {gleave_steps} --seed {item} --out {out!q}/{key}/gleave
+    deps: ["pop@{key}"]
+    outs: ["{out}/{key}/gleave"]
 
   - name: palm
-    run: hrirobust palm-train --population {out!q}/pop --method palm --steps {palm_steps} --set enc_hidden=24 --seed {seed} --out {out!q}/palm
-    deps: [pop]
-    outs: ["{out}/palm"]
+    foreach: "{replicates}"
+    run: hrirobust palm-train --population {out!q}/{key}/pop --method palm --steps {palm_steps} --set enc_hidden=24 --seed {item} --out {out!q}/{key}/palm
+    deps: ["pop@{key}"]
+    outs: ["{out}/{key}/palm"]
 
   - name: canonical
-    run: hrirobust pair-rollout --robot {out!q}/vanilla --human {out!q}/pop#s0 --episodes 40 --sample --seed {seed} --out {out!q}/canonical
-    deps: [vanilla]
-    outs: ["{out}/canonical"]
+    foreach: "{replicates}"
+    run: hrirobust pair-rollout --robot {out!q}/{key}/vanilla --human {out!q}/{key}/pop#s0 --episodes 40 --sample --seed {item} --out {out!q}/{key}/canonical
+    deps: ["vanilla@{key}"]
+    outs: ["{out}/{key}/canonical"]
 
   - name: canonical-gleave
-    run: hrirobust pair-rollout --robot {out!q}/gleave --human {out!q}/pop#s0 --episodes 40 --sample --seed {seed} --out {out!q}/canonical-gleave
-    deps: [gleave]
-    outs: ["{out}/canonical-gleave"]
+    foreach: "{replicates}"
+    run: hrirobust pair-rollout --robot {out!q}/{key}/gleave --human {out!q}/{key}/pop#s0 --episodes 40 --sample --seed {item} --out {out!q}/{key}/canonical-gleave
+    deps: ["gleave@{key}"]
+    outs: ["{out}/{key}/canonical-gleave"]
 
   - name: canonical-palm
-    run: hrirobust pair-rollout --robot {out!q}/palm --human {out!q}/pop#s0 --episodes 40 --sample --seed {seed} --out {out!q}/canonical-palm
-    deps: [palm]
-    outs: ["{out}/canonical-palm"]
+    foreach: "{replicates}"
+    run: hrirobust pair-rollout --robot {out!q}/{key}/palm --human {out!q}/{key}/pop#s0 --episodes 40 --sample --seed {item} --out {out!q}/{key}/canonical-palm
+    deps: ["palm@{key}"]
+    outs: ["{out}/{key}/canonical-palm"]
 
   - name: frontier-vanilla
-    run: hrirobust rigid-frontier --robot {out!q}/vanilla --human {out!q}/pop#s0 --canonical {out!q}/canonical --rounds {rounds} --per-round {per_round} --seeds {seeds} --steps {adv_steps} --no-videos --jobs {jobs} --seed {seed} --out {out!q}/frontier-vanilla
-    deps: [vanilla, canonical]
-    outs: ["{out}/frontier-vanilla"]
+    foreach: "{replicates}"
+    run: hrirobust rigid-frontier --robot {out!q}/{key}/vanilla --human {out!q}/{key}/pop#s0 --canonical {out!q}/{key}/canonical --rounds {rounds} --per-round {per_round} --seeds {seeds} --steps {adv_steps} --no-videos --jobs {jobs} --seed {item} --out {out!q}/{key}/frontier-vanilla
+    deps: ["vanilla@{key}", "canonical@{key}"]
+    outs: ["{out}/{key}/frontier-vanilla"]
 
   - name: robust-gt
-    run: hrirobust rigid-robustify --robot {out!q}/vanilla --frontier {out!q}/frontier-vanilla --human {out!q}/pop#s0 --rate 0.15 --steps {robust_steps} --seed {seed} --out {out!q}/robust-gt
-    deps: [frontier-vanilla]
-    outs: ["{out}/robust-gt"]
+    foreach: "{replicates}"
+    run: hrirobust rigid-robustify --robot {out!q}/{key}/vanilla --frontier {out!q}/{key}/frontier-vanilla --human {out!q}/{key}/pop#s0 --rate 0.15 --steps {robust_steps} --seed {item} --out {out!q}/{key}/robust-gt
+    deps: ["frontier-vanilla@{key}"]
+    outs: ["{out}/{key}/robust-gt"]
 
   - name: frontier-robust-gt
-    run: hrirobust rigid-frontier --robot {out!q}/robust-gt --human {out!q}/pop#s0 --canonical {out!q}/canonical --rounds {rounds} --per-round {per_round} --seeds {seeds} --steps {adv_steps} --no-videos --jobs {jobs} --seed {seed} --out {out!q}/frontier-robust-gt
-    deps: [robust-gt, canonical]
-    outs: ["{out}/frontier-robust-gt"]
+    foreach: "{replicates}"
+    run: hrirobust rigid-frontier --robot {out!q}/{key}/robust-gt --human {out!q}/{key}/pop#s0 --canonical {out!q}/{key}/canonical --rounds {rounds} --per-round {per_round} --seeds {seeds} --steps {adv_steps} --no-videos --jobs {jobs} --seed {item} --out {out!q}/{key}/frontier-robust-gt
+    deps: ["robust-gt@{key}", "canonical@{key}"]
+    outs: ["{out}/{key}/frontier-robust-gt"]
 
   - name: frontier-gleave
-    run: hrirobust rigid-frontier --robot {out!q}/gleave --human {out!q}/pop#s0 --canonical {out!q}/canonical-gleave --set adversary.range_from={out!q}/canonical --rounds {rounds} --per-round {per_round} --seeds {seeds} --steps {adv_steps} --no-videos --jobs {jobs} --seed {seed} --out {out!q}/frontier-gleave
-    deps: [gleave, canonical-gleave, canonical]
-    outs: ["{out}/frontier-gleave"]
+    foreach: "{replicates}"
+    run: hrirobust rigid-frontier --robot {out!q}/{key}/gleave --human {out!q}/{key}/pop#s0 --canonical {out!q}/{key}/canonical-gleave --set adversary.range_from={out!q}/{key}/canonical --rounds {rounds} --per-round {per_round} --seeds {seeds} --steps {adv_steps} --no-videos --jobs {jobs} --seed {item} --out {out!q}/{key}/frontier-gleave
+    deps: ["gleave@{key}", "canonical-gleave@{key}", "canonical@{key}"]
+    outs: ["{out}/{key}/frontier-gleave"]
 
   - name: frontier-palm
-    run: hrirobust rigid-frontier --robot {out!q}/palm --human {out!q}/pop#s0 --canonical {out!q}/canonical-palm --set adversary.range_from={out!q}/canonical --rounds {rounds} --per-round {per_round} --seeds {seeds} --steps {adv_steps} --no-videos --jobs {jobs} --seed {seed} --out {out!q}/frontier-palm
-    deps: [palm, canonical-palm, canonical]
-    outs: ["{out}/frontier-palm"]
+    foreach: "{replicates}"
+    run: hrirobust rigid-frontier --robot {out!q}/{key}/palm --human {out!q}/{key}/pop#s0 --canonical {out!q}/{key}/canonical-palm --set adversary.range_from={out!q}/{key}/canonical --rounds {rounds} --per-round {per_round} --seeds {seeds} --steps {adv_steps} --no-videos --jobs {jobs} --seed {item} --out {out!q}/{key}/frontier-palm
+    deps: ["palm@{key}", "canonical-palm@{key}", "canonical@{key}"]
+    outs: ["{out}/{key}/frontier-palm"]
 
   - name: table
-    run: hrirobust rigid-compare --frontier vanilla={out!q}/frontier-vanilla --frontier gleave={out!q}/frontier-gleave --frontier palm={out!q}/frontier-palm --frontier robust-gt={out!q}/frontier-robust-gt --out {out!q}/table.md
+    run: hrirobust rigid-compare --frontier vanilla={out!q}'/*/frontier-vanilla' --frontier gleave={out!q}'/*/frontier-gleave' --frontier palm={out!q}'/*/frontier-palm' --frontier robust-gt={out!q}'/*/frontier-robust-gt' --out {out!q}/table.md
     deps: [frontier-vanilla, frontier-gleave, frontier-palm, frontier-robust-gt]
     outs: ["{out}/table.md", "{out}/table.png"]

@@ -123,10 +123,20 @@ def test_the_recipe_parses_into_the_comparison_chain():
 
     from hrirobust.core.recipes import load_recipe
 
-    recipe = load_recipe(Path(__file__).parents[1] / "recipes" / "rigid.yaml", {"out": "runs/rigid-test"})
-    names = [s.name for s in recipe.steps]
-    assert names[0] == "pop" and names[-1] == "table"
-    assert {"vanilla", "gleave", "canonical", "frontier-vanilla", "robust-gt", "frontier-robust-gt"} <= set(names)
+    for file in ("rigid.yaml", "rigid-reacher.yaml"):
+        recipe = load_recipe(Path(__file__).parents[1] / "recipes" / file, {"out": "runs/rigid-test"})
+        names = [s.name for s in recipe.steps]
+        assert names[0] == "pop@r0" and names[-1] == "table"
+        assert {"vanilla@r0", "gleave@r0", "canonical@r0", "frontier-vanilla@r0", "robust-gt@r0",
+                "frontier-robust-gt@r0", "frontier-palm@r0"} <= set(names)
+        # replicates: the chain once per replicate, each in its own folder, the table after all
+        recipe = load_recipe(Path(__file__).parents[1] / "recipes" / file,
+                             {"out": "runs/rigid-test", "replicates": "{r0: 0, r1: 7}"})
+        by = {s.name: s for s in recipe.steps}
+        assert len(by) == 2 * (len(names) - 1) + 1
+        assert "--seed 7" in by["vanilla@r1"].run and "runs/rigid-test/r1/vanilla" in by["vanilla@r1"].run
+        assert {"frontier-vanilla@r0", "frontier-vanilla@r1", "frontier-palm@r1"} <= set(by["table"].deps)
+        assert "'/*/frontier-vanilla'" in by["table"].run
 
 
 def test_compare_reads_the_success_of_a_population_members_robot(tmp_path):

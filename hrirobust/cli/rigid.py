@@ -236,7 +236,7 @@ def register(app: typer.Typer) -> None:
     @app.command("rigid-compare", rich_help_panel="RIGID", short_help="Tabulate and overlay frontiers (thesis Fig. 6.10).")
     def rigid_compare(
         out: OutFile,
-        frontier: Annotated[list[str], Opt("--frontier", help="NAME=FRONTIER_DIR (repeat): one per method; the robot's success is read from the frontier's robot artifact.", show_default=False)],
+        frontier: Annotated[list[str], Opt("--frontier", help="NAME=FRONTIER_DIR (repeat): one per method; the robot's success is read from the frontier's robot artifact. A NAME given again, or a DIR that is a quoted glob ('vanilla=runs/r*/frontier-vanilla', matches in natural order), adds replicates: independent runs of the chain, replicate i of every method sharing its pair; rows are then mean ± std over replicates and orderings paired tests.", show_default=False)],
         success: Annotated[Optional[list[str]], Opt("--success", help="NAME=VALUE: the success of a method whose robot artifact does not record it (e.g. PALM's).")] = None,
         fmt: Format = "human",
     ) -> None:
@@ -246,17 +246,17 @@ def register(app: typer.Typer) -> None:
         Example: hrirobust rigid-compare --frontier vanilla=runs/rigid/frontier-vanilla
         --frontier robust-gt=runs/rigid/frontier-robust-gt --out runs/rigid/table.md
         """
-        from hrirobust.rigid.compare import compare
+        from hrirobust.rigid.compare import compare, expand_replicates
 
         fmt = check_format(fmt)
         if out.suffix.lower() != ".md":
             raise UsageError(f"--out {out}: give a .md file name (the PNG is written beside it)")
-        pairs = {}
+        pairs: dict[str, list[Path]] = {}
         for item in frontier:
             name, sep, path = item.partition("=")
             if not sep or not name or not path:
                 raise UsageError(f"--frontier {item!r}: give NAME=FRONTIER_DIR")
-            pairs[name] = Path(path)
+            pairs.setdefault(name, []).extend(expand_replicates(path, f"--frontier {item}"))
         given = {}
         for item in success or []:
             name, sep, v = item.partition("=")

@@ -81,3 +81,20 @@ def paired_t_test(diff: np.ndarray) -> float:
     if sd == 0.0:
         return 1.0 if float(d.mean()) == 0.0 else 0.0
     return t_two_sided_p(float(d.mean()) / (sd / math.sqrt(n)), n - 1)
+
+
+ALPHA = 0.05
+"""The significance level every report's "holds" reads at."""
+
+
+def paired_summary(diff: np.ndarray) -> dict:
+    """The reports' paired test of per-seed (or per-replicate) differences `diff`, where a positive
+    difference favours the ordering: n, mean and std (population) of the differences, how many are
+    positive, the paired t-test's two-sided p, the sign-flip test's two-sided p, and whether the
+    ordering holds (mean > 0 and t's p < `ALPHA`)."""
+    diff = np.asarray(diff, dtype=float)
+    p_t = paired_t_test(diff)
+    p_flip = min(1.0, 2 * min(sign_flip_test(diff), sign_flip_test(-diff))) if len(diff) else float("nan")
+    return {"n": len(diff), "diff_mean": round(float(diff.mean()), 4), "diff_std": round(float(diff.std()), 4),
+            "positive": int((diff > 0).sum()), "p_t": round(p_t, 4), "p_sign_flip": round(p_flip, 4),
+            "holds": bool(diff.mean() > 0 and p_t < ALPHA)}

@@ -18,13 +18,10 @@ import numpy as np
 
 from hrirobust.core.artifacts import atomic_file, to_csv
 from hrirobust.core.errors import UsageError
-from hrirobust.core.stats import paired_t_test, sign_flip_test
+from hrirobust.core.stats import paired_summary
 
 ORDER = ("palm+adapt", "palm+adapt+anchor", "palm", "palm/no-pred", "palm/no-kl", "palm/frozen", "rma-param", "rma-onehot",
          "mlp", "rnn", "lili", "rili")
-ALPHA = 0.05
-"""The two-sided level an ordering is read at."""
-
 
 EVAL_KIND = "palm-eval"
 
@@ -125,12 +122,8 @@ def ordering_rows(docs: list[dict]) -> list[dict]:
         if not seeds:
             continue
         diff = np.array([ood[a][s] - ood[b][s] for s in seeds], dtype=float)
-        p_t = paired_t_test(diff)
-        p_flip = min(1.0, 2 * min(sign_flip_test(diff), sign_flip_test(-diff)))
-        rows.append({"better": a, "worse": b, "seeds": len(seeds), "diff_mean": round(float(diff.mean()), 4),
-                     "diff_std": round(float(diff.std()), 4), "positive": int((diff > 0).sum()),
-                     "p_t": round(p_t, 4), "p_sign_flip": round(p_flip, 4),
-                     "holds": bool(diff.mean() > 0 and p_t < ALPHA),
+        test = paired_summary(diff)
+        rows.append({"better": a, "worse": b, "seeds": test.pop("n"), **test,
                      "per_seed": {str(s): round(float(v), 4) for s, v in zip(seeds, diff)}})
     return rows
 
