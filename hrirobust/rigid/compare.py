@@ -162,20 +162,8 @@ def compare(frontiers: Mapping[str, Path | str | Sequence[Path | str]], out: str
     common = commons[0] if commons else 0.0
     best = min(rows, key=lambda r: r["auc"])["method"] if rows else None
     best_common = min(rows, key=lambda r: r["auc_common"])["method"] if rows else None
-    lines = ["| method | AUC (lower is more robust; ± bootstrap std) | success | points | max naturalness | "
-             f"AUC over naturalness [0, {common:.2f}] | thesis AUC | thesis success |",
-             "|---|---|---|---|---|---|---|---|"]
-    def cell(v, fmt):
-        return "-" if v is None else fmt.format(v)
-
-    for r in rows:
-        lines.append(f"| {r['method']} | {r['auc']:.3f} ± {r['auc_std']:.3f} | {cell(r['success'], '{:.2f}')} | {r['points']} | "
-                     f"{r['max_naturalness']:.2f} | {r['auc_common']:.3f} | "
-                     f"{cell(r['thesis_auc'], '{:.3f}')} | {cell(r['thesis_success'], '{:.2f}')} |")
-    if "palm" not in {r["method"].lower() for r in rows}:
-        t = THESIS["palm"]
-        lines.append(f"| PALM | not computed: give --frontier palm=DIR, a rigid-frontier of a palm-model robot "
-                     f"| - | - | - | - | {t[0]:.3f} | {t[1]:.2f} |")
+    lines = _table(["AUC (lower is more robust; ± bootstrap std)"], f"AUC over naturalness [0, {common:.2f}]", rows,
+                   lambda r: [f"{r['auc']:.3f} ± {r['auc_std']:.3f}"])
     lines.append("")
     lines.append(f"Lowest AUC: {best}. Lowest AUC over naturalness [0, {common:.2f}] (the range every frontier "
                  f"reaches): {best_common}.")
@@ -196,6 +184,26 @@ def compare(frontiers: Mapping[str, Path | str | Sequence[Path | str]], out: str
             "common_naturalness": common, **{f"auc_common_{r['method']}": r["auc_common"] for r in rows},
             **{f"auc_{r['method']}": r["auc"] for r in rows}, **{f"auc_std_{r['method']}": r["auc_std"] for r in rows},
             **{f"success_{r['method']}": r["success"] for r in rows}, **{f"p_{k}": v for k, v in orders.items()}}
+
+
+def _table(lead: list[str], common: str, rows: list[dict], cells) -> list[str]:
+    """The Markdown table of Fig. 6.10: method, the `lead` columns (`cells(row)`), success, points,
+    max naturalness, the AUC over the `common` range, the thesis' values; PALM's row says how to
+    compute it where it is missing."""
+    def cell(v, fmt):
+        return "-" if v is None else fmt.format(v)
+
+    header = ["method", *lead, "success", "points", "max naturalness", common, "thesis AUC", "thesis success"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for r in rows:
+        lines.append("| " + " | ".join([r["method"], *cells(r), cell(r["success"], "{:.2f}"), str(r["points"]),
+                                        f"{r['max_naturalness']:.2f}", f"{r['auc_common']:.3f}",
+                                        cell(r["thesis_auc"], "{:.3f}"), cell(r["thesis_success"], "{:.2f}")]) + " |")
+    if "palm" not in {r["method"].lower() for r in rows}:
+        t = THESIS["palm"]
+        lines.append("| " + " | ".join(["PALM", "not computed: give --frontier palm=DIR, a rigid-frontier of a palm-model "
+                                        "robot", *["-"] * (len(header) - 4), f"{t[0]:.3f}", f"{t[1]:.2f}"]) + " |")
+    return lines
 
 
 def _write(out: str | Path, lines: list[str], curves: dict, title: str) -> tuple[Path, Path]:
@@ -234,21 +242,10 @@ def _compare_replicates(reps: dict[str, list[dict]], commons: list[float], out: 
     best = min(rows, key=lambda r: r["auc"])["method"] if rows else None
     best_common = min(rows, key=lambda r: r["auc_common"])["method"] if rows else None
 
-    def cell(v, fmt):
-        return "-" if v is None else fmt.format(v)
-
-    lines = [f"| method | AUC, mean ± std over {n_rep} replicates (lower is more robust) | per replicate | "
-             "within-run bootstrap std | success | points | max naturalness | AUC over each replicate's common "
-             "naturalness range | thesis AUC | thesis success |", "|---|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        lines.append(f"| {r['method']} | {r['auc']:.3f} ± {r['auc_std']:.3f} | {', '.join(f'{a:.3f}' for a in r['auc_runs'])} | "
-                     f"{r['auc_boot_std']:.3f} | {cell(r['success'], '{:.2f}')} | {r['points']} | "
-                     f"{r['max_naturalness']:.2f} | {r['auc_common']:.3f} | "
-                     f"{cell(r['thesis_auc'], '{:.3f}')} | {cell(r['thesis_success'], '{:.2f}')} |")
-    if "palm" not in {r["method"].lower() for r in rows}:
-        t = THESIS["palm"]
-        lines.append(f"| PALM | not computed: give --frontier palm=DIR, a rigid-frontier of a palm-model robot "
-                     f"| - | - | - | - | - | - | {t[0]:.3f} | {t[1]:.2f} |")
+    lines = _table([f"AUC, mean ± std over {n_rep} replicates (lower is more robust)", "per replicate",
+                    "within-run bootstrap std"], "AUC over each replicate's common naturalness range", rows,
+                   lambda r: [f"{r['auc']:.3f} ± {r['auc_std']:.3f}", ", ".join(f"{a:.3f}" for a in r["auc_runs"]),
+                              f"{r['auc_boot_std']:.3f}"])
     lines += ["", f"Lowest mean AUC: {best}. Lowest mean AUC over each replicate's common naturalness range "
                   f"({', '.join(f'[0, {c:.2f}]' for c in commons)}): {best_common}."]
     orders, tests = {}, {}
