@@ -10,8 +10,10 @@ Robot-only envs with a static human (`wrappers.py`): `hrirobust/ItchScratchingSt
 (itches on the side of the arm that faces the robot, `itch_mode="exposed"`: a still person cannot
 offer the rest), `hrirobust/FeedingStaticHuman-v0`. Every id has a batched `vector_entry_point` with same-step
 autoreset, so `hrirobust.rl.vec.make_vec_env` and `gymnasium.make_vec` step N envs in one process.
-Task parameters (itch mode and position, `human_action_penalty`, `reward_weights`, ...) are
-keyword arguments of the task classes; docs/assistive.md describes control, rewards and info.
+Scripted robots (`hrirobust.rl.scripted`'s controllers): `itch_expert.py` (itch scratching from
+the robot's full observation) and `reacher2d.scripted_robot_action`. Task parameters (itch mode
+and position, `human_action_penalty`, `reward_weights`, ...) are keyword arguments of the task
+classes; docs/assistive.md describes control, rewards and info.
 """
 
 from __future__ import annotations
