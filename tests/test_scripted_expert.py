@@ -74,11 +74,12 @@ def test_stacked_scripted_acts_as_each_member_alone():
     assert not isinstance(batched_partners(pols, 2), StackedPolicies)
 
 
-def test_only_the_scripted_human_reacher_has_a_scripted_expert():
+def test_only_the_scripted_human_reacher_and_a_seeing_itch_robot_have_scripted_experts():
     assert scripted_expert("hrirobust/AssistiveReacher-v0", {"dynamics": "hold", "human_step": 0.0})
     assert scripted_expert("hrirobust/AssistiveReacher-v0", {"dynamics": "hold"}) is None  # the human walks
     assert scripted_expert("hrirobust/AssistiveReacher-v0", {"human_step": 0.0}) is None  # carry dynamics
-    assert scripted_expert("hrirobust/ItchScratching-v0", {}) is None
+    assert scripted_expert("hrirobust/ItchScratching-v0", {"robot_observes_target": False}) is None
+    assert scripted_expert("hrirobust/Feeding-v0", {}) is None
 
 
 def test_a_scripted_controller_does_not_train():

@@ -205,8 +205,9 @@ def _scripted_name(env_id: str, env_kwargs: dict) -> str:
 
     name = scripted_expert(env_id, env_kwargs)
     if name is None:
-        raise UsageError(f"{env_id} with env_kwargs {env_kwargs} has no scripted expert (only the assistive "
-                         "reacher with dynamics: hold and human_step: 0 has one); use --expert cooptimized")
+        raise UsageError(f"{env_id} with env_kwargs {env_kwargs} has no scripted expert (the assistive "
+                         "reacher with dynamics: hold and human_step: 0 has one, and itch scratching where the robot "
+                         "observes the itch); use --expert cooptimized")
     return name
 
 

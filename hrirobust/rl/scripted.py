@@ -10,8 +10,11 @@ artifact needs to rebuild it; `policy_from_spec` does.
 
 Controllers (`CONTROLLERS`): `assistive-reacher-hold` (the 2-D assistive reacher with
 `dynamics="hold"` and `human_step=0`, `hrirobust.envs.assistive.reacher2d.scripted_robot_action`;
-parameters alpha_h, k_h). `scripted_expert(env_id, env_kwargs)` names the controller of a task or
-returns None. A scripted policy does not train: it is deterministic (sampled actions are its
+parameters alpha_h, k_h) and `itch-scratch` (itch scratching with the robot's full observation,
+`robot_observes_target=True`, `hrirobust.envs.assistive.itch_expert.scripted_robot_action`; no
+parameters, the observation holds the itch; it strokes a still arm: with a static human, not a
+moving one, it reaches the 25 scratches in nearly every episode, tests/test_itch_scripted.py).
+`scripted_expert(env_id, env_kwargs)` names the controller of a task or returns None. A scripted policy does not train: it is deterministic (sampled actions are its
 actions) and trainers refuse it.
 """
 
@@ -32,14 +35,26 @@ def _reacher_hold(obs: np.ndarray, params: Mapping[str, np.ndarray]) -> np.ndarr
     return scripted_robot_action(obs, params["alpha_h"], params["k_h"])
 
 
+def _itch_scratch(obs: np.ndarray, params: Mapping[str, np.ndarray]) -> np.ndarray:
+    from hrirobust.envs.assistive.itch_expert import scripted_robot_action
+
+    return scripted_robot_action(obs)
+
+
 CONTROLLERS = {"assistive-reacher-hold": {"act": _reacher_hold, "obs_dim": 11, "act_dim": 2,
-                                          "params": ("alpha_h", "k_h")}}
+                                          "params": ("alpha_h", "k_h")},
+               "itch-scratch": {"act": _itch_scratch, "obs_dim": 30, "act_dim": 7, "params": ()}}
 """name -> {act(obs (N, d), {param: (N,) values}) -> (N, act_dim), obs_dim, act_dim, params}."""
+ITCH_IDS = ("hrirobust/ItchScratching-v0", "hrirobust/ItchScratchingStaticHuman-v0")
 
 
 def scripted_expert(env_id: str, env_kwargs: Mapping[str, Any]) -> str | None:
     """The scripted robot controller of a task (env id and kwargs), or None where it has none:
-    the assistive reacher whose human is scripted (`dynamics: hold`, `human_step: 0`)."""
+    the assistive reacher whose human is scripted (`dynamics: hold`, `human_step: 0`), and itch
+    scratching (two-agent or static human) where the robot observes the itch
+    (`robot_observes_target`, the default)."""
+    if env_id in ITCH_IDS:
+        return "itch-scratch" if env_kwargs.get("robot_observes_target", True) else None
     if env_id != "hrirobust/AssistiveReacher-v0":
         return None
     if env_kwargs.get("dynamics", "carry") == "hold" and float(env_kwargs.get("human_step", 0.01)) == 0.0:
@@ -88,9 +103,10 @@ class StackedScripted:
         p0 = policies[0]
         self.controller, self.obs_dim, self.act_dim = p0.controller, p0.obs_dim, p0.act_dim
         self.table = {k: np.array([p.params[k] for p in policies]) for k in p0.params}
+        self.size = len(policies)  # a controller without parameters has an empty table
 
     def __len__(self) -> int:
-        return len(next(iter(self.table.values())))
+        return self.size
 
     def act(self, obs: np.ndarray, index: np.ndarray, deterministic: bool = True,
             rng: np.random.Generator | None = None) -> np.ndarray:
