@@ -12,8 +12,9 @@ Controllers (`CONTROLLERS`): `assistive-reacher-hold` (the 2-D assistive reacher
 `dynamics="hold"` and `human_step=0`, `hrirobust.envs.assistive.reacher2d.scripted_robot_action`;
 parameters alpha_h, k_h) and `itch-scratch` (itch scratching with the robot's full observation,
 `robot_observes_target=True`, `hrirobust.envs.assistive.itch_expert.scripted_robot_action`; no
-parameters, the observation holds the itch; it strokes a still arm: with a static human, not a
-moving one, it reaches the 25 scratches in nearly every episode, tests/test_itch_scripted.py).
+parameters, the observation holds the itch; it is made for a still arm: with a static human it
+succeeds in 0.92 / 1.00 of two_point episodes of 100 / 200 steps, fewer in line and exposed
+modes, and in at most half with a moving human; tests/test_itch_scripted.py has the table).
 `scripted_expert(env_id, env_kwargs)` names the controller of a task or returns None. A scripted policy does not train: it is deterministic (sampled actions are its
 actions) and trainers refuse it.
 """
