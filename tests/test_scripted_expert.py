@@ -144,6 +144,16 @@ def test_expert_scripted_on_a_task_without_one_is_a_one_line_error(tmp_path, cli
     assert not (tmp_path / "pop").exists()
 
 
+def test_expert_scripted_where_the_human_learns_is_a_one_line_error(tmp_path, cli):
+    """Itch has a scripted robot, but its human is a learner: `scripted` (train nothing) is refused,
+    `best` is the way to use that robot."""
+    (tmp_path / "pop.yaml").write_text("env: hrirobust/ItchScratching-v0\npenalties: [0.0]\nseeds: [0]\n")
+    code, _, err = cli("human-cooptimize", "--population", str(tmp_path / "pop.yaml"), "--expert", "scripted",
+                       "--out", str(tmp_path / "pop"))
+    one_line_error(code, err, "human learns", "--expert best")
+    assert not (tmp_path / "pop").exists()
+
+
 def test_bc_towards_a_scripted_expert_targets_its_actions():
     from hrirobust.rl.bc import bc_aux_loss, bc_loss
     from hrirobust.rl.policies import Policy

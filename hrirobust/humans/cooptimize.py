@@ -200,14 +200,17 @@ def scripted_robot(env_id: str, env_kwargs: dict):
     return ScriptedPolicy(name, {k: env_kwargs[k] for k in CONTROLLERS[name]["params"] if k in env_kwargs})
 
 
-def _scripted_name(env_id: str, env_kwargs: dict) -> str:
-    from hrirobust.rl.scripted import scripted_expert
+def _scripted_name(env_id: str, env_kwargs: dict, expert: str = "best") -> str:
+    from hrirobust.rl.scripted import CONTROLLERS, scripted_expert
 
     name = scripted_expert(env_id, env_kwargs)
     if name is None:
         raise UsageError(f"{env_id} with env_kwargs {env_kwargs} has no scripted expert (the assistive "
                          "reacher with dynamics: hold and human_step: 0 has one, and itch scratching where the robot "
                          "observes the itch); use --expert cooptimized")
+    if expert == "scripted" and not CONTROLLERS[name]["scripted_human"]:
+        raise UsageError(f"--expert scripted: {env_id}'s human learns (only a scripted human may go untrained), so "
+                         "its scripted robot is a candidate beside the co-optimised one; use --expert best")
     return name
 
 
@@ -316,7 +319,7 @@ def cooptimize(cfg: CooptimizeConfig, out: str | Path) -> dict:
     conf = dataclasses.asdict(cfg)
     jobs = [{"config": conf, "env": spec["env"], "env_kwargs": spec["env_kwargs"], **m} for m in spec["members"]]
     if cfg.expert != "cooptimized":
-        _scripted_name(spec["env"], spec["env_kwargs"])  # the task has one, or a UsageError
+        _scripted_name(spec["env"], spec["env_kwargs"], cfg.expert)  # the task has one, or a UsageError
     if cfg.expert == "scripted":
         t0 = time.perf_counter()
         return _write(cfg, spec, out, [scripted_member(j) for j in jobs], [1] * len(jobs), None, t0)

@@ -43,9 +43,13 @@ def _itch_scratch(obs: np.ndarray, params: Mapping[str, np.ndarray]) -> np.ndarr
 
 
 CONTROLLERS = {"assistive-reacher-hold": {"act": _reacher_hold, "obs_dim": 11, "act_dim": 2,
-                                          "params": ("alpha_h", "k_h")},
-               "itch-scratch": {"act": _itch_scratch, "obs_dim": 30, "act_dim": 7, "params": ()}}
-"""name -> {act(obs (N, d), {param: (N,) values}) -> (N, act_dim), obs_dim, act_dim, params}."""
+                                          "params": ("alpha_h", "k_h"), "scripted_human": True},
+               "itch-scratch": {"act": _itch_scratch, "obs_dim": 30, "act_dim": 7, "params": (),
+                                "scripted_human": False}}
+"""name -> {act(obs (N, d), {param: (N,) values}) -> (N, act_dim), obs_dim, act_dim, params,
+scripted_human: whether the task's human is scripted (its policy cannot move it), so that a
+population may take this controller as every member's expert without training anything
+(`human-cooptimize --expert scripted`); where the human learns, only `--expert best` uses it}."""
 ITCH_IDS = ("hrirobust/ItchScratching-v0", "hrirobust/ItchScratchingStaticHuman-v0")
 
 
