@@ -196,6 +196,7 @@ def test_the_thesis_config_builds_a_six_layer_encoder_that_trains_and_reloads(po
                 "--out", str(out)]) == 0
     policy, _, meta = load_model(out)
     assert policy.gru.num_layers == 6 and policy.enc_layers == 6 and policy.latent_dim == 4
+    assert meta["label"] == "palm-thesis"  # palm-eval names its rows so, apart from the default PALM
     assert len(meta["train_members"]) == 3  # --split train,test: every human (Fig. 5.6's didactic run)
     obs = np.zeros((2, policy.layout.dim))
     assert policy.act(obs).shape == (2, 2)
@@ -398,3 +399,31 @@ def test_the_learner_holds_its_log_std_as_the_population_did_unless_told_free(tm
         assert (cfg["ppo"]["max_log_std"] == -1.5) is capped
         assert bool((policy.log_std <= -1.5 + 1e-6).all()) is capped
         assert torch.isfinite(policy.log_std).all()
+
+
+def test_labels_name_the_rows_and_an_ordering_can_be_asked_for(population, model, tmp_path, cli):
+    """Two settings of one method tabulate apart (palm-eval --label, or the model's palm-train
+    label), and palm-table --ordering tests an ordering of any two labels over seeds."""
+    for label, name in ((None, "palm.json"), ("palm-x", "x.json")):
+        args = ["--label", label] if label else []
+        code, out, err = cli("palm-eval", "--model", str(model), "--population", str(population), "--split", "test",
+                             "--episodes", "2", *args, "--out", str(tmp_path / name), "--format", "json")
+        assert code == 0, err
+        assert json.loads(out)["label"] == (label or "palm")
+    evals = ["--eval", str(tmp_path / "palm.json"), "--eval", str(tmp_path / "x.json")]
+    code, _, err = cli("palm-table", *evals, "--ordering", "palm-x>palm", "--out", str(tmp_path / "t.json"))
+    assert code == 0, err
+    table = json.loads((tmp_path / "t.json").read_text())
+    assert {r["method"] for r in table["rows"]} == {"palm", "palm-x"}
+    (row,) = table["orderings"]  # palm-x is no thesis method: only the ordering asked for
+    assert (row["better"], row["worse"], row["seeds"]) == ("palm-x", "palm", 1)
+    assert row["diff_mean"] == 0.0 and row["holds"] is False  # one model under two names
+    for bad, needle in ((["--ordering", "palm"], "BETTER>WORSE"), (["--ordering", "nope>palm"], "labelled nope"),
+                        (["--ordering", "a b>palm"], "letters, digits")):
+        code, _, err = cli("palm-table", *evals, *bad, "--out", str(tmp_path / "bad.md"))
+        one_line_error(code, err, needle)
+        assert not (tmp_path / "bad.md").exists()
+    code, _, err = cli("palm-eval", "--model", str(model), "--population", str(population), "--label", "two words",
+                       "--out", str(tmp_path / "bad.json"))
+    one_line_error(code, err, "--label", "letters, digits")
+    assert not (tmp_path / "bad.json").exists()

@@ -18,3 +18,4 @@ ppo:
   minibatch_size: 960
   epochs: 30
   total_steps: 3840000
+label: palm-thesis  # its rows in palm-eval / palm-table, apart from the default PALM's

@@ -106,6 +106,7 @@ def register(app: typer.Typer) -> None:
         adapt_lr: Annotated[float, Opt("--adapt-lr", help="Adaptation learning rate (with --adapt).")] = 1e-4,
         adapt_anchor: Annotated[float, Opt("--adapt-anchor", help="Adaptation anchor weight (with --adapt; palm-adapt --anchor); labels the rows palm+adapt+anchor.")] = 0.0,
         deterministic: Annotated[bool, Opt("--deterministic/--sample", help="Mean actions of robots and humans, or sampled ones (itch's co-optimised pairs scratch with sampled actions).")] = True,
+        label: Annotated[Optional[str], Opt("--label", help="The rows' name in palm-table (default: the model's palm-train label, else method[/ablation]); +adapt is appended when adapted.")] = None,
         seed: Seed = None,
         fmt: Format = "human",
     ) -> None:
@@ -119,16 +120,18 @@ def register(app: typer.Typer) -> None:
         """
         from hrirobust.core.errors import UsageError
         from hrirobust.palm.evaluate import AdaptConfig, evaluate_model
-        from hrirobust.palm.report import write_eval
+        from hrirobust.palm.report import check_label, write_eval
 
         fmt = check_format(fmt)
         install_progress(fmt)
+        if label is not None:
+            check_label(label)
         if episodes < 1:
             raise UsageError(f"--episodes {episodes} must be at least 1")
         _suffix(out, (".json", ".csv"))
         acfg = (AdaptConfig(episodes=adapt_episodes, steps=adapt_steps, lr=adapt_lr, anchor=adapt_anchor, seed=seed or 0)
                 if adapt else None)
-        doc = evaluate_model(model, population, split, episodes, seed or 0, acfg, deterministic)
+        doc = evaluate_model(model, population, split, episodes, seed or 0, acfg, deterministic, label)
         write_eval(out, doc)
         weak = doc["summary"]["experts_below_gate"]
         if weak:
@@ -146,6 +149,7 @@ def register(app: typer.Typer) -> None:
         out: OutFile,
         evals: Annotated[list[Path], Opt("--eval", help="palm-eval JSON files or folders of them (repeat; train and test splits, every seed).", show_default=False)],
         title: Annotated[str, Opt("--title", help="Column title of the table (the task).")] = "normalised reward",
+        ordering: Annotated[Optional[list[str]], Opt("--ordering", help="BETTER>WORSE (repeat, quoted): an ordering of two row labels to test over seeds beside the thesis' (e.g. 'palm-thesis>mlp').")] = None,
         fmt: Format = "human",
     ) -> None:
         """Tabulate palm-eval results in the shape of thesis Table 5.1: per method, the normalised
@@ -161,15 +165,17 @@ def register(app: typer.Typer) -> None:
         from hrirobust.palm.report import (
             ordering_rows,
             orderings_markdown,
+            parse_orderings,
             read_evals,
             table_markdown,
             table_rows,
         )
 
         fmt = check_format(fmt)
+        extra = parse_orderings(ordering)
         docs = read_evals(evals)
         suffix = _suffix(out, (".md", ".json"))
-        rows, orderings = table_rows(docs), ordering_rows(docs)
+        rows, orderings = table_rows(docs), ordering_rows(docs, extra)
         weak = {(d["split"], m["member"]) for d in docs for m in d["members"] if m.get("expert_gate") is False}
         note = (f"\n{len(weak)} humans' experts succeed in fewer than 95% of their episodes (palm-eval's expert_gate): "
                 "their normalised reward measures against a weak expert.\n" if weak else "")

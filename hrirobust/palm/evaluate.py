@@ -198,9 +198,11 @@ def adapt_model(model: str | Path, human: str, cfg: AdaptConfig, out: str | Path
 
 
 def evaluate_model(model: str | Path, population: str | Path, split: str, episodes: int, seed: int,
-                   acfg: AdaptConfig | None = None, deterministic: bool = True) -> dict:
+                   acfg: AdaptConfig | None = None, deterministic: bool = True, label: str | None = None) -> dict:
     """palm-eval: the palm-model at `model` with each member of `population`'s `split` (adapted
-    to each first with `acfg`); returns the palm-eval document (`palm.report.write_eval`)."""
+    to each first with `acfg`); returns the palm-eval document (`palm.report.write_eval`). Its
+    rows' `label` is `label`, else the model's own (`palm-train --set label=...`), else
+    method[/ablation]; +adapt (+anchor) is appended when adapted."""
     from hrirobust.humans.population import load_population
     from hrirobust.palm.artifact import load_model
 
@@ -216,8 +218,8 @@ def evaluate_model(model: str | Path, population: str | Path, split: str, episod
     rows = evaluate_members(policy, meta, chosen, pmeta.get("env_kwargs", {}), episodes, seed, acfg,
                             latents=True, deterministic=deterministic)
     ablation = meta.get("ablation", "none")
-    label = (meta["method"] + ("" if ablation == "none" else f"/{ablation}") + ("+adapt" if acfg is not None else "")
-             + ("+anchor" if acfg is not None and acfg.anchor > 0 else ""))
+    base = label or meta.get("label") or (meta["method"] + ("" if ablation == "none" else f"/{ablation}"))
+    label = base + ("+adapt" if acfg is not None else "") + ("+anchor" if acfg is not None and acfg.anchor > 0 else "")
     return {"kind": "palm-eval", "model": str(model), "population": str(population), "split": split,
             "method": meta["method"], "ablation": ablation, "adapt": acfg is not None, "label": label,
             "deterministic": deterministic, "seed": meta.get("seed"), "env_id": meta["env_id"],

@@ -12,6 +12,7 @@ difference is positive and the t-test's p < 0.05, whatever the outcome it is rep
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -108,12 +109,38 @@ def _ood_by_seed(docs: list[dict]) -> dict[str, dict]:
     return out
 
 
-def ordering_rows(docs: list[dict]) -> list[dict]:
-    """The thesis' orderings tested over seeds (see the module docstring): one row per
-    (better, worse) pair present in `docs`, with the per-seed differences."""
+def check_label(label: str, what: str = "--label") -> str:
+    """A row label: letters, digits and - _ . / + (no spaces), not empty; else a UsageError."""
+    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.+/-]*", label):
+        raise UsageError(f"{what} {label!r}: give a name of letters, digits and - _ . / + (e.g. palm-thesis)")
+    return label
+
+
+def parse_orderings(specs: list[str] | None) -> list[tuple[str, str]]:
+    """`palm-table --ordering BETTER>WORSE` specs as (better, worse) label pairs."""
+    out = []
+    for spec in specs or []:
+        better, sep, worse = spec.partition(">")
+        if not sep or not better.strip() or not worse.strip() or better.strip() == worse.strip():
+            raise UsageError(f"--ordering {spec!r}: give BETTER>WORSE, two row labels (e.g. palm-thesis>mlp)")
+        out.append((check_label(better.strip(), "--ordering"), check_label(worse.strip(), "--ordering")))
+    return out
+
+
+def ordering_rows(docs: list[dict], extra: list[tuple[str, str]] | None = None) -> list[dict]:
+    """The thesis' orderings tested over seeds (see the module docstring), then the `extra`
+    (better, worse) pairs asked for (`palm-table --ordering`; each label must have OOD rows): one
+    row per pair present in `docs`, with the per-seed differences."""
     ood = _ood_by_seed(docs)
     adapted = ("palm+adapt", "palm+adapt+anchor")
     pairs = [("palm", k) for k in ORDER if k != "palm" and k not in adapted] + [(k, "palm") for k in adapted]
+    for a, b in extra or []:
+        missing = [x for x in (a, b) if x not in ood]
+        if missing:
+            raise UsageError(f"--ordering {a}>{b}: no out-of-distribution rows labelled {', '.join(missing)}; "
+                             f"labels: {', '.join(sorted(ood))}")
+        if (a, b) not in pairs:
+            pairs.append((a, b))
     rows = []
     for a, b in pairs:
         if a not in ood or b not in ood:

@@ -35,6 +35,7 @@ from hrirobust.palm.model import (
     palm_aux_loss,
     pred_loss,
 )
+from hrirobust.palm.report import check_label
 from hrirobust.rl.ppo import PPOConfig
 
 
@@ -89,9 +90,14 @@ class PalmConfig:
     A population that held nothing (the reacher's) leaves it free either way."""
     seed: int = 0
     """Seeds the networks, the member draws and PPO."""
+    label: str | None = None
+    """The model's name in palm-eval / palm-table rows (default: method[/ablation]), so that two
+    settings of one method tabulate apart (docs/configs/palm-thesis.yaml: palm-thesis)."""
 
     def __post_init__(self):
         check_positive(self, "window", "latent_dim", "enc_hidden", "enc_layers")
+        if self.label is not None:
+            check_label(self.label, "label")
         check_positive(self, "phase2_steps", "pretrain_steps", allow_zero=True)
         check_positive(self, "lambda_pred", "lambda_bc", "c_kl", allow_zero=True)
         check_positive(self, "lambda_ppo")
