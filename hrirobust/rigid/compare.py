@@ -1,5 +1,7 @@
-"""The comparison of thesis Fig. 6.10: one frontier per robot-training method, their AUC (lower is
-more robust) and the robots' success with the original synthetic human, beside the thesis' values."""
+"""The comparison of thesis Fig. 6.10: one frontier per robot-training method (or several
+replicates of each, independent runs of the chain), their AUC (lower is more robust) and the
+robots' success with the original synthetic human, beside the thesis' values; orderings by the
+bootstrap of one frontier's points, or with replicates by paired tests over them (`compare`)."""
 
 from __future__ import annotations
 
