@@ -254,29 +254,17 @@ def scripted_member(job: dict) -> dict:
 
 def evaluate_pair(env_id: str, env_kwargs: dict, robot, human, episodes: int, seed: int,
                   deterministic: bool = True) -> dict:
-    """Episodes of a robot with a human policy (None: static human): mean return and success.
+    """Episodes of a robot with a human policy (None: static human, `pair_rollout`'s): mean return
+    and success, from the one two-agent rollout (`rl.pair_rollout`: 16 envs at most, episode i in
+    slot i mod 16, the env reset with `seed` and the actions' noise drawn from a generator of it).
 
     `deterministic=False` samples both policies' actions (seeded from `seed`).
     """
-    from hrirobust.envs.assistive import make_vec
+    from hrirobust.rl.pair_rollout import pair_rollout
 
-    n = min(episodes, 16)
-    env = make_vec(env_id, n, **env_kwargs)
-    obs, _ = env.reset(seed=seed)
-    rng = np.random.default_rng(seed)
-    rets, succ, ret = [], [], np.zeros(n)
-    while len(rets) < episodes:
-        act = {"robot": robot.act(obs["robot"], deterministic, rng)}
-        act["human"] = (np.zeros((n, env.act_dims["human"])) if human is None
-                        else human.act(obs["human"], deterministic, rng))
-        obs, rew, term, trunc, info = env.step(act)
-        ret += rew
-        for i in np.flatnonzero(term | trunc):
-            rets.append(ret[i])
-            succ.append(bool(info["success"][i]))
-            ret[i] = 0.0
-    env.close()
-    return {"eval_return": float(np.mean(rets[:episodes])), "eval_success": float(np.mean(succ[:episodes])),
+    traj = pair_rollout(env_id, robot, human, episodes, np.random.default_rng(seed), env_kwargs,
+                        deterministic=deterministic, num_envs=16, reset_seed=seed)
+    return {"eval_return": float(traj.rewards.sum(1).mean()), "eval_success": float(traj.success.mean()),
             "eval_episodes": episodes}
 
 

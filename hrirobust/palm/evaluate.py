@@ -78,7 +78,12 @@ def check_adaptable(method: str) -> None:
 def run_episodes(env, act, steps: int, seed: int, on_obs=None, on_info=None) -> tuple[np.ndarray, np.ndarray]:
     """One episode per row of `env`, the robot acting by `act(obs)`: returns (N,) and the last
     step's success (N,). `on_obs(t, obs)` sees each step's observation before the action,
-    `on_info(t, info)` the info of the step it was taken in."""
+    `on_info(t, info)` the info of the step it was taken in.
+
+    Not `rl.pair_rollout` (the two-agent evaluation of populations and RIGID): `env` is the
+    robot's single-agent view (`PalmTrainVecEnv`: the humans inside its mixture, the window in its
+    observation), and the robot, its expert and a random robot must meet the same humans on the
+    same episodes, one per row in lock-step, for the normalised reward."""
     obs, _ = env.reset(seed=seed)
     ret = np.zeros(env.num_envs)
     success = np.zeros(env.num_envs, bool)

@@ -26,7 +26,7 @@ from hrirobust.core.trajectories import AGENTS, PairTrajectories
 
 def pair_rollout(env_id: str, robot, human, n_episodes: int, rng: np.random.Generator,
                  env_kwargs: dict | None = None, max_steps: int | None = None, deterministic: bool = True,
-                 num_envs: int = 16) -> PairTrajectories:
+                 num_envs: int = 16, reset_seed: int | None = None) -> PairTrajectories:
     """Roll `robot` and `human` out together for `n_episodes` episodes of two-agent `env_id`.
 
     Args:
@@ -38,6 +38,7 @@ def pair_rollout(env_id: str, robot, human, n_episodes: int, rng: np.random.Gene
         max_steps: episode length (default: `env_kwargs`' `max_episode_steps`, else the env's).
         deterministic: the policies' mean actions (True) or samples.
         num_envs: vector env width (at most n_episodes).
+        reset_seed: seeds the env's reset (default: drawn from `rng` first).
     """
     from hrirobust.envs.assistive import TWO_AGENT, make_vec
 
@@ -53,7 +54,7 @@ def pair_rollout(env_id: str, robot, human, n_episodes: int, rng: np.random.Gene
     env = make_vec(env_id, max(1, min(int(num_envs), n_episodes)), **kwargs)
     try:
         with torch_threads(1):
-            return pair_rollout_env(env, robot, human, n_episodes, rng, deterministic, env_id, kwargs)
+            return pair_rollout_env(env, robot, human, n_episodes, rng, deterministic, env_id, kwargs, reset_seed)
     finally:
         env.close()
 
@@ -67,7 +68,8 @@ def _check_policy(policy, agent: str, obs_dim: int, act_dim: int) -> None:
 
 
 def pair_rollout_env(env, robot, human, n_episodes: int, rng: np.random.Generator, deterministic: bool = True,
-                     env_id: str | None = None, env_kwargs: dict | None = None) -> PairTrajectories:
+                     env_id: str | None = None, env_kwargs: dict | None = None,
+                     reset_seed: int | None = None) -> PairTrajectories:
     """`pair_rollout` on a two-agent vector env that already exists (same-step autoreset)."""
     from hrirobust.envs.assistive.wrappers import observe_step, partner_session
 
@@ -84,7 +86,7 @@ def pair_rollout_env(env, robot, human, n_episodes: int, rng: np.random.Generato
     quota = np.array([n_episodes // n_env + (i < n_episodes % n_env) for i in range(n_env)])
     done_count = np.zeros(n_env, dtype=np.int64)
     start = np.zeros(n_env, dtype=np.int64)
-    obs, reset_info = env.reset(seed=int(rng.integers(2**31)))
+    obs, reset_info = env.reset(seed=int(rng.integers(2**31)) if reset_seed is None else int(reset_seed))
     actors = {a: partner_session(p, base) for a, p in policies.items()}
     stateful = [s for a, s in actors.items() if s is not policies[a]]
     param_names = [k for k, v in reset_info.items()
