@@ -122,3 +122,27 @@ def test_section_keeps_parent_defaults():
     assert config_from_dict(WithDefaultSection, dataclasses.asdict(cfg)) == cfg
     with pytest.raises(UsageError, match="unknown config key 'kl.x'"):
         config_from_dict(WithDefaultSection, {"kl": {"x": 1}})
+
+
+def test_presets_have_one_form_and_one_lookup():
+    """Every named preset is a partial override looked up by `core.config.preset`: a deep copy,
+    None for None, an unknown name one line with the choices; reward-weight presets override the
+    task's defaults as the adversary's and the teachers' override theirs."""
+    from hrirobust.core.config import preset
+    from hrirobust.core.errors import UsageError
+    from hrirobust.envs.assistive.core import resolve_weights
+    from hrirobust.envs.assistive.itch import PRESETS, WEIGHTS
+    from hrirobust.rigid.adversary import PRESETS as ADV
+
+    reg = {"a": {"x": [1]}}
+    got = preset(reg, "a", "--preset")
+    got["x"].append(2)
+    assert reg["a"]["x"] == [1] and preset(reg, None, "--preset") is None
+    with pytest.raises(UsageError, match=r"--preset 'b' is not one of a$"):
+        preset(reg, "b", "--preset")
+    assert resolve_weights("rigid", WEIGHTS, PRESETS) == {**WEIGHTS, "distance": 2.0, "contact_nonarm": 0.05}
+    assert resolve_weights("default", WEIGHTS, PRESETS) == WEIGHTS
+    with pytest.raises(UsageError, match="reward_weights 'nope' is not one of default, rigid; or give a mapping"):
+        resolve_weights("nope", WEIGHTS, PRESETS)
+    for registry in (PRESETS, ADV):  # partial overrides, not whole settings
+        assert all(isinstance(v, dict) for v in registry.values()) and {} in registry.values()

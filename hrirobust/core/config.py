@@ -379,6 +379,21 @@ LR_LIMIT = 10.0
 lower bound is each config's own check."""
 
 
+def preset(registry: Mapping[str, Mapping[str, Any]], name: str | None, what: str,
+           hint: str = "") -> dict[str, Any] | None:
+    """The one form of every named preset in hrirobust: a registry maps a name to the settings
+    it overrides (a partial mapping, applied over the defaults: `resolve_config(presets=...)`, a
+    task's reward weights, a teacher's parameters). Returns a deep copy of preset `name` (None
+    for None); an unknown name is a one-line UsageError naming `what` and the choices."""
+    import copy
+
+    if name is None:
+        return None
+    if name not in registry:
+        raise UsageError(f"{what} {name!r} is not one of {', '.join(registry)}{hint}")
+    return copy.deepcopy(dict(registry[name]))
+
+
 def check_bounds(name: str, value: Any, what: str) -> None:
     """A UsageError when a count named `name` exceeds `COUNT_LIMITS` or a learning rate is out
     of [0, LR_LIMIT]; `what` names it in the message (a flag or a config key)."""

@@ -23,6 +23,7 @@ import math
 
 import numpy as np
 
+from hrirobust.core.config import preset as lookup_preset
 from hrirobust.core.errors import UsageError
 
 KINDS = ("oracle", "stochastic", "myopic", "skip", "mistakes", "equal")
@@ -140,7 +141,7 @@ def make_teacher(kind: str, beta: float | None = None, gamma: float | None = Non
     """A teacher of `kind`, with its preset parameters overridden by any given ones."""
     if kind not in KINDS:
         raise UsageError(f"--teacher {kind!r} is not one of {', '.join(KINDS)}")
-    params = dict(PRESETS[kind])
+    params = lookup_preset(PRESETS, kind, "--teacher")
     given = {"beta": beta, "gamma": gamma, "skip_threshold": skip_threshold,
              "equal_threshold": equal_threshold, "mistake_eps": mistake_eps}
     params.update({k: v for k, v in given.items() if v is not None})

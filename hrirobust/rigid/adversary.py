@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from hrirobust.core.config import check_positive
+from hrirobust.core.config import preset as lookup_preset
 from hrirobust.core.errors import UsageError
 from hrirobust.core.rng import torch_seed
 from hrirobust.core.trajectories import PairTrajectories
@@ -71,11 +72,7 @@ above the defaults and below `--config` / `--set`."""
 
 def preset(name: str | None) -> dict[str, Any] | None:
     """The settings of preset `name` (None: none)."""
-    if name is None:
-        return None
-    if name not in PRESETS:
-        raise UsageError(f"--preset {name!r} is not one of {', '.join(PRESETS)}")
-    return copy.deepcopy(PRESETS[name])
+    return lookup_preset(PRESETS, name, "--preset")
 
 
 def _adversary_ppo() -> PPOConfig:

@@ -44,6 +44,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from hrirobust.core.config import preset as lookup_preset
 from hrirobust.core.errors import UsageError
 from hrirobust.envs.physics import BatchStepper, ContactSensors, contact_forces
 
@@ -57,13 +58,12 @@ CONTROL_DT = 0.1
 
 def resolve_weights(given, defaults: dict[str, float], presets: dict[str, dict[str, float]]) -> dict[str, float]:
     """A task's reward weights from its `reward_weights` argument: None (the defaults), a preset
-    name, or {term: weight} overriding the defaults. Unknown names are usage errors."""
+    name (a preset overrides some defaults, `core.config.preset`), or {term: weight} overriding
+    the defaults. Unknown names are usage errors."""
     if given is None:
         return dict(defaults)
     if isinstance(given, str):
-        if given not in presets:
-            raise UsageError(f"reward_weights {given!r}: use a preset ({', '.join(presets)}) or a mapping")
-        return dict(presets[given])
+        return {**defaults, **lookup_preset(presets, given, "reward_weights", "; or give a mapping {term: weight}")}
     if not isinstance(given, dict):
         raise UsageError(f"reward_weights must be a preset name or a mapping, not {given!r}")
     unknown = [k for k in given if k not in defaults]

@@ -81,7 +81,8 @@ SCRATCH_MOVE = 0.01
 FORCE_LIMIT = 10.0
 WEIGHTS = {"distance": 1.0, "action": 0.01, "scratch": 5.0, "velocity": 0.25, "force_nontarget": 0.01,
            "high_force": 0.05, "contact_nonarm": 0.0}
-PRESETS = {"default": WEIGHTS, "rigid": {**WEIGHTS, "distance": 2.0, "contact_nonarm": 0.05}}
+PRESETS = {"default": {}, "rigid": {"distance": 2.0, "contact_nonarm": 0.05}}
+"""Reward-weight presets: the weights each overrides in `WEIGHTS` (`core.config.preset`'s form)."""
 
 TRUNK_GEOMS = ("pelvis", "abdomen", "chest", "thigh_right", "thigh_left", "shin_right", "shin_left")
 """The torso body's collision geoms that are not the left arm."""
