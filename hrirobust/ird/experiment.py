@@ -8,6 +8,9 @@ their violation counts, the percentile of w* in the belief, and the edge-case ra
 of the next proposal. r_min is the true reward of the plan for -w* in each environment. Seeds
 fan out on an executor; statistics pair methods over repetitions (initial environment, seed)
 within a mode.
+
+One concern, over ~450 lines: that experiment (its runs, statistics, report and artifact); the
+loop it measures is `ird.loop`, the designer `ird.designer`.
 """
 
 from __future__ import annotations

@@ -22,6 +22,9 @@ synthetic human with a robot that does nothing (`reference_range`): adversarialn
 human took away all the help the robot gives. The adversary's reward term is the robot's return
 divided by that range's width (`scale_free`), so lambda means the same on every task and reward
 scale. `RETURN_RANGE` keeps the fixed per-env ranges of the earlier form (`scale_free` false).
+
+One concern, over ~450 lines: one adversary run (its settings and presets, return range, GAIL
+loop, rollout and artifact); the measures are `measures`, the key features `features`.
 """
 
 from __future__ import annotations

@@ -20,6 +20,9 @@ earlier runs' naturalness, so a resumed frontier asks for the same runs. The fro
 measure), `points.csv`, the Pareto set and AUC in its metrics, `frontier.png` (thesis Figs.
 6.7/6.10: points numbered, the frontier in orange) and, for the Pareto points, `videos/P<i>.mp4`
 (the adversary with the robot); the PNG names each numbered point's video.
+
+One concern, over ~450 lines: the frontier (its rounds of runs, their resumable artifacts, its
+own artifact and picture); its arithmetic (Pareto set, AUC, LARGEST-JUMP) is `frontier_math`.
 """
 
 from __future__ import annotations
