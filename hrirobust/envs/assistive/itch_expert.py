@@ -27,7 +27,8 @@ joint angles; the action is clip(dq / 0.05, -1, 1) (the env's `ACTION_SCALE`, ta
 measured angles). Cost: one `mj_kinematics` + `mj_comPos` + `mj_jacSite` and a 6x6 solve per row
 and step, a Python loop over rows (about 0.1 ms per row and step).
 
-Measured success and what limits it: tests/test_itch_scripted.py and its docstring.
+Measured success and what limits it: docs/assistive.md (`docs/scripts/itch_scripted.py`) and
+tests/test_itch_scripted.py's docstring.
 """
 
 from __future__ import annotations
