@@ -30,7 +30,7 @@ def save_model(out, policy: PalmPolicy, cfg: Any, env_id: str, env_kwargs: dict,
         w.meta.update({"env_id": env_id, "env_kwargs": env_kwargs, "window": cfg.window,
                        "human_signal": cfg.human_signal, "method": cfg.method,
                        "ablation": cfg.ablation, "c_kl": cfg.weights().c_kl, "spec": policy.spec(), "seed": cfg.seed,
-                       "label": getattr(cfg, "label", None),
+                       "label": cfg.label,
                        "population": str(cfg.population),
                        "train_members": [{"name": m["name"], "params": m["params"], "c_p": m["c_p"]} for m in members]})
         w.metrics.update(metrics)
