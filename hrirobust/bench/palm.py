@@ -15,6 +15,13 @@ machine weighs on both. `cost_ratio_vs_ppo` is PALM's CPU seconds per env step o
 (CPU time is less sensitive to other jobs than wall time; the wall ratio is reported beside it).
 `adapt_seconds` is the wall time of `palm.evaluate.adapt`: 25 episodes with a new human, then 5
 gradient steps on L_pred with held-out selection.
+
+The seeds of one method (`palm-train --seeds`): `SEEDS` PALM robots of seeds 0, 1, 2 trained one
+after another (`train_ppo`, what `palm-train --seed` does in each of its processes) against the
+same three in one population-batched run (`rl.population.train_population`, the stacked step of
+`palm.fast`), both in this process on one thread, the same steps each; the final parameters are
+checked equal (`seeds_batched_identical`); `seeds_batched_cpu_speedup` is the separate runs' CPU
+seconds over the batched run's.
 """
 
 from __future__ import annotations
@@ -29,6 +36,8 @@ DESCRIPTION = "PALM training cost per env step vs plain PPO on the same populati
 ENV_ID = "hrirobust/AssistiveReacher-v0"
 ROUNDS = 2
 """Each training runs its steps in this many parts, alternating with the other's."""
+SEEDS = 3
+"""Robots in the seeds comparison."""
 
 
 def _members(n: int, seed: int) -> list[dict]:
@@ -106,4 +115,43 @@ def run(quick: bool = False) -> dict:
     _, rep = adapt(policy, meta, new_human, AdaptConfig(episodes=25, steps=5))
     out["adapt_seconds"] = round(time.perf_counter() - t0, 3)
     out["adapt_episodes"], out["adapt_steps"] = 25, 5
+    out.update(_seeds(cfg, members))
     return out
+
+
+def _seeds(cfg, members: list[dict]) -> dict:
+    """The `SEEDS` comparison of the module docstring."""
+    import torch
+
+    from hrirobust.palm.envs import build_train_env
+    from hrirobust.palm.model import palm_aux_loss
+    from hrirobust.palm.train import make_palm_policy
+    from hrirobust.rl.population import Member, train_population
+    from hrirobust.rl.ppo import train_ppo
+
+    ppo = cfg.ppo
+
+    def robot(seed: int):
+        c = dataclasses.replace(cfg, seed=seed)
+        env = build_train_env(ENV_ID, {}, members, ppo.num_envs, c.window, "palm", seed)
+        return env, make_palm_policy(c, env), palm_aux_loss(c.weights(), seed=seed)
+
+    c0, t0 = time.process_time(), time.perf_counter()
+    alone = []
+    for s in range(SEEDS):
+        env, p, aux = robot(s)
+        alone.append(train_ppo(env, ppo, seed=s, aux_loss=aux, policies={"agent": p}).policies["agent"])
+        env.close()
+    sep = (time.process_time() - c0, time.perf_counter() - t0)
+    c0, t0 = time.process_time(), time.perf_counter()
+    robots = [robot(s) for s in range(SEEDS)]
+    res = train_population([Member(env, s, policies={"agent": p}, aux_loss=aux)
+                            for s, (env, p, aux) in enumerate(robots)], ppo)
+    bat = (time.process_time() - c0, time.perf_counter() - t0)
+    for env, _, _ in robots:
+        env.close()
+    same = all(torch.equal(a, b) for r, p in zip(res, alone)
+               for a, b in zip(r.policies["agent"].parameters(), p.parameters()))
+    return {"seeds": SEEDS, "seeds_separate_cpu_s": round(sep[0], 2), "seeds_separate_wall_s": round(sep[1], 2),
+            "seeds_batched_cpu_s": round(bat[0], 2), "seeds_batched_wall_s": round(bat[1], 2),
+            "seeds_batched_cpu_speedup": round(sep[0] / bat[0], 3), "seeds_batched_identical": bool(same)}

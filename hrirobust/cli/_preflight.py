@@ -73,6 +73,9 @@ RUN_FOLDERS = {"reward-iterate": _is_iterate_run}
 """Verbs whose directory `--out` is a folder of artifacts they resume (not an artifact itself):
 a non-empty `--out` is let through when it holds such a run; the verb then checks the run."""
 SIDE_OUTPUTS = {"rigid-compare": lambda out: [out.with_suffix(".png")]}
+SEED_TEMPLATES = ("palm-train",)
+"""Verbs with a `--seeds` list whose `--out` holds `{seed}`: one artifact per seed, each output
+checked and locked as a flag of its own (`seed_outputs`)."""
 """Files a verb writes beside its `--out`, from the out path."""
 FILE_SUFFIXES: dict[str, dict[str, tuple[str, ...]]] = {
     "policy-eval": {"out": (".json", ".csv")}, "policy-rollout": {"video": (".mp4", ".gif")},
@@ -229,6 +232,36 @@ def _output_values(params: dict[str, Any], values: dict[str, Any]) -> list[tuple
     return [(name, flag, Path(v)) for name, flag, v in outs]
 
 
+def parse_seeds(text: str | None, flag: str = "--seeds") -> list[int] | None:
+    """A comma-separated list of distinct seeds ("0,1,2"), each checked by `check_seed`; None for None."""
+    if text is None:
+        return None
+    try:
+        seeds = [int(x) for x in str(text).split(",") if x.strip()]
+    except ValueError:
+        raise UsageError(f"{flag} {text!r}: give seeds as integers joined by commas, e.g. 0,1,2") from None
+    if not seeds:
+        raise UsageError(f"{flag} is empty: give seeds as integers joined by commas, e.g. 0,1,2")
+    if len(set(seeds)) != len(seeds):
+        raise UsageError(f"{flag} {text}: a seed is given twice; give each once")
+    for x in seeds:
+        check_seed(x, flag)
+    return seeds
+
+
+def seed_outputs(out: Path, seeds: list[int] | None, flag: str = "--out") -> list[Path]:
+    """The outputs of `out` for `seeds` (`SEED_TEMPLATES`): with `{seed}` in `out` one per seed,
+    else `out` itself for at most one seed."""
+    if "{seed}" not in str(out):
+        if seeds is not None and len(seeds) > 1:
+            raise UsageError(f"{flag} {out}: with {len(seeds)} seeds give a path holding {{seed}} "
+                             f"(e.g. {out}-s{{seed}}), filled in with each seed")
+        return [out]
+    if seeds is None:
+        raise UsageError(f"{flag} {out} holds {{seed}}: give the seeds with --seeds (e.g. --seeds 0,1,2)")
+    return [Path(str(out).replace("{seed}", str(x))) for x in seeds]
+
+
 def _accepts_files(directory: Path) -> bool:
     """Whether a file can really be created in `directory` (a probe, removed at once)."""
     if not _writable(directory):
@@ -289,6 +322,10 @@ def check_outputs(verb: str, params: dict[str, Any], values: dict[str, Any]) -> 
     if verb in VARS_NOT_CONFIG:
         values = {k: v for k, v in values.items() if k not in ("sets", "config")}
     outs = _output_values(params, values)
+    if verb in SEED_TEMPLATES:
+        seeds = parse_seeds(values.get("seeds"))
+        outs = [(name, flag, path) for name, flag, out in outs
+                for path in (seed_outputs(out, seeds, flag) if name == "out" else [out])]
     for _, flag, out in list(outs):
         for side in SIDE_OUTPUTS.get(verb, lambda o: [])(out):
             outs.append(("side", f"{flag} (its {side.suffix} beside it)", side))

@@ -38,6 +38,8 @@ def register(app: typer.Typer) -> None:
         num_envs: Annotated[Optional[int], Opt("--num-envs", help="Envs in the one vector env of all training humans (default 32).")] = None,
         split: Annotated[Optional[str], Opt("--split", help="Population split(s) of the training humans, comma-separated (default train).")] = None,
         seed: Seed = None,
+        seeds: Annotated[Optional[str], Opt("--seeds", help="Train one robot per seed (comma-separated, e.g. 0,1,2) in one process, batched where the method has a stacked step (palm and its ablations, rnn): each the robot --seed trains alone. --out then holds {seed}, e.g. runs/palm/palm-s{seed}.", show_default=False)] = None,
+        batch_members: Annotated[Optional[int], Opt("--batch-members", help="With --seeds: robots trained together at a time (default: all).")] = None,
         config: ConfigFile = None,
         sets: Sets = None,
         fmt: Format = "human",
@@ -45,10 +47,14 @@ def register(app: typer.Typer) -> None:
         """Train a robot on a population's training humans, one drawn per episode and row of one
         vector env (thesis Alg. 3): PPO plus behaviour cloning towards each human's co-optimised
         expert robot plus, for PALM, the prediction loss of the human's next action (eq. 5.2).
-        Writes a "palm-model" artifact (policy with its encoder and decoder, config, curves).
+        Writes a "palm-model" artifact (policy with its encoder and decoder, config, curves);
+        with --seeds one per seed, trained together by population-batched PPO.
 
         Example: hrirobust palm-train --population runs/reacher-pop --method palm --steps 300000
         --seed 0 --out runs/palm/palm-s0
+
+        Example: hrirobust palm-train --population runs/reacher-pop --method palm --seeds 0,1,2
+        --out 'runs/palm/palm-s{seed}'
         """
         from hrirobust.core.config import resolve_config
         from hrirobust.core.errors import UsageError
@@ -61,9 +67,25 @@ def register(app: typer.Typer) -> None:
                              **{"ppo.total_steps": steps, "ppo.num_envs": num_envs})
         if not cfg.population:
             raise UsageError("--population is required: give a population artifact (human-cooptimize --out)")
-        res = train_palm(cfg, out)
-        res.pop("policy", None)
-        emit(res, fmt, title="palm-train")
+        if seeds is None:
+            if batch_members is not None:
+                raise UsageError("--batch-members applies to --seeds; give the seeds, e.g. --seeds 0,1,2")
+            if "{seed}" in str(out):
+                raise UsageError(f"--out {out} holds {{seed}}: give the seeds with --seeds (e.g. --seeds 0,1,2)")
+            res = train_palm(cfg, out)
+            res.pop("policy", None)
+            emit(res, fmt, title="palm-train")
+            return
+        if seed is not None:
+            raise UsageError("give --seed or --seeds, not both")
+        from hrirobust.cli._preflight import parse_seeds, seed_outputs
+        from hrirobust.palm.train import train_palm_seeds
+
+        seed_list = parse_seeds(seeds)
+        rows = train_palm_seeds(cfg, seed_list, seed_outputs(out, seed_list), batch_members)
+        for r in rows:
+            r.pop("policy", None)
+        emit(rows, fmt, title="palm-train")
 
     @app.command("palm-adapt", rich_help_panel="PALM", short_help="Adapt a PALM robot to a new human at test time.")
     def palm_adapt(

@@ -1,47 +1,56 @@
-"""PALM's minibatch step in closed form: L_PPO + `palm_aux_loss` without autograd.
+"""PALM's minibatch step in closed form: L_PPO + `palm_aux_loss` without autograd, for one robot
+or for K robots of one architecture at once (a population-batched run, `hrirobust.rl.population`).
 
 `train_ppo`'s autograd step (`hrirobust.rl.ppo.minibatch_step`) takes PALM's loss,
 L_PPO + (lambda_pred L_pred + lambda_BC L_BC) / lambda_PPO, through one backward pass over the GRU
 encoder, the decoder and the actor-critic; at these sizes (640 windows of 4 steps, a GRU of 32,
 a decoder of 12) the per-op overhead of autograd is most of its cost. This module computes the
 same gradients by hand, as `hrirobust.rl.ppo_fast` does for the plain actor-critic, whose pieces
-it reuses. One minibatch:
+it reuses. Every tensor has a leading member axis K (1 for a robot trained alone): the K
+robots' parameters are stacked into (K, ...) tensors (each robot's parameters and gradients
+become views of its slice, as `ppo_fast.StackedActorCritic` does for the actor-critic), every
+matmul is one batched matmul over the members, so K robots cost the ops of one. One minibatch:
 
 1. encoder forward, once for the policy input and L_pred: the window's input projection for all
-   w steps in one matmul (time-major, with the r and z gates' hidden bias folded in), then per
-   step one matmul per gate group and the gates (PyTorch's GRU equations, gates r, z, n; the n
-   gate's tanh(a) as 2 sigmoid(2a) - 1, equal to within 2e-7 and 3.5x cheaper on this CPU), kept
-   for the backward pass; mu = head(h), log sigma = clamp(logstd_head(h), -6, 2) (RNN:
-   features tanh(head(h)));
-2. actor-critic forward on (current observation, mu) (`ppo_fast.StackedActorCritic`), PPO's output
-   gradients (`ppo_fast.ppo_output_grads`) plus L_BC's on the mean action, backward with the
-   input's gradient: d loss / d mu;
-3. L_pred (PALM): z = mu + sigma eps (eps from torch's global generator, as `pred_loss` draws
-   it), the decoder forward and backward, the KL's gradients, added to d / d mu and d / d log
-   sigma (through the clamp's mask);
-4. heads and GRU backward through time; the gradient norm clipped over every parameter that has
-   a gradient, one fused Adam step on those (`ppo_fast.clip_grads_`, `ppo_fast.adam_stepper`).
+   w steps in one matmul (with the r and z gates' hidden bias folded in), then per step one matmul
+   per gate group and the gates (PyTorch's GRU equations, gates r, z, n; the n gate's tanh(a) as
+   2 sigmoid(2a) - 1, equal to within 2e-7 and 3.5x cheaper on this CPU), kept for the backward
+   pass; mu = head(h), log sigma = clamp(logstd_head(h), -6, 2) (RNN: features tanh(head(h)));
+2. actor-critic forward on (current observation, mu) (`ppo_fast.StackedActorCritic` of the K
+   policies), PPO's output gradients (`ppo_fast.gaussian_output_grads` over the member axis) plus
+   L_BC's on the mean action, backward with the input's gradient: d loss / d mu;
+3. L_pred (PALM): z = mu + sigma eps (eps from the loss's generator, `PalmAuxLoss.generator`, or
+   torch's global one where it has none, as `pred_loss` draws it; per member its own), the decoder
+   forward and backward, the KL's gradients, added to d / d mu and d / d log sigma (through the
+   clamp's mask);
+4. heads and GRU backward through time; the gradient norm clipped per robot over every parameter
+   that has a gradient, one fused Adam step on those (`ppo_fast.clip_grads_` and
+   `ppo_fast.adam_stepper` alone; `rl.population`'s per-member clip and fused Adam for K).
 
-A `_Plan` is built once per update (`minibatch_stepper`): views of the parameters and, per
-minibatch size, the work buffers with their per-step views, so a step slices and allocates
-little. Parameters the autograd step leaves without a gradient keep none here (Adam skips them
-there and here): the decoder and the log sigma head without L_pred (the "no-pred" ablation, RNN),
-the encoder when frozen. `applies` says where this step is taken: methods "palm" and "rnn" with
-the loss of `palm_aux_loss`, a tanh or relu actor-critic and `ppo_fast.available()`. The
-module registers the step with `ppo_fast` (`ppo_fast.register`, keyed by (`PalmPolicy`,
-`PalmAuxLoss`)) when it is imported, which `hrirobust.palm` does: a `PalmPolicy` exists only
-after its package is imported, so the engine finds the step without importing palm, and
-`palm.model` never imports this module. tests/test_palm_fast.py checks gradients, stats and parameters against the autograd step.
+A `_Plan` is built once per update (`minibatch_stepper`, `stacked_stepper`): the stacked
+parameters and, per minibatch size, the work buffers, so a step slices and allocates little.
+Because a batched matmul computes each member's slice as a call of its own would (on CPU), a
+robot trained in a batch of K gets the parameters it gets alone (tests/test_palm_batched.py).
+Parameters the autograd step leaves without a gradient keep none here (Adam skips them there and
+here): the decoder and the log sigma head without L_pred (the "no-pred" ablation, RNN), the
+encoder when frozen. `applies` says where this step is taken: methods "palm" and "rnn" with the
+loss of `palm_aux_loss`, a tanh or relu actor-critic, Gaussian actions and
+`ppo_fast.available()`. The module registers the step with `ppo_fast` (`ppo_fast.register`) and
+the K-member step with `rl.population` (`population.register_stacked`), both keyed by
+(`PalmPolicy`, `PalmAuxLoss`), when it is imported, which `hrirobust.palm` does: a `PalmPolicy`
+exists only after its package is imported, so the engine finds the steps without importing
+palm, and `palm.model` never imports this module. tests/test_palm_fast.py checks gradients,
+stats and parameters against the autograd step.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import torch
 
 from hrirobust.palm.model import PRED_METHODS, PalmAuxLoss, PalmPolicy
-from hrirobust.rl import ppo_fast
+from hrirobust.rl import population, ppo_fast
 
 METHODS = ("palm", "rnn")
 """Methods with a closed-form step (GRU encoders); the others take the autograd step."""
@@ -55,7 +64,7 @@ def available() -> bool:
 def applies(policy, cfg, aux_loss) -> bool:
     """Whether `policy` (a `PalmPolicy`) under `cfg` with `aux_loss` can take this step (see the
     module docstring); `ppo_fast.applies` checks `cfg.fast_update` and value clipping first."""
-    if type(aux_loss) is not PalmAuxLoss or policy.method not in METHODS or not available():
+    if type(aux_loss) is not PalmAuxLoss or policy.method not in METHODS or not available() or policy.discrete:
         return False
     if policy.activation not in ("tanh", "relu") or policy.method == "palm" and not _is_tanh_mlp(policy.decoder):
         return False
@@ -68,6 +77,14 @@ def applies(policy, cfg, aux_loss) -> bool:
     return all(q.requires_grad for q in policy.parameters() if id(q) not in enc)
 
 
+def stacked_applies(policies: Sequence, cfg, aux_losses: Sequence) -> bool:
+    """Whether K robots can take one stacked step: each where `applies`, all of one architecture,
+    method, frozen state and loss weights."""
+    p0, a0 = policies[0], aux_losses[0]
+    return all(applies(p, cfg, a) and p.spec() == p0.spec() and p.frozen_encoder == p0.frozen_encoder
+               and a.weights == a0.weights and a.use_bc == a0.use_bc for p, a in zip(policies, aux_losses))
+
+
 def _is_tanh_mlp(seq) -> bool:
     mods = list(seq)
     return (len(mods) % 2 == 1 and all(isinstance(m, torch.nn.Linear) and m.bias is not None for m in mods[::2])
@@ -78,14 +95,30 @@ def _uses_pred(p, aux_loss) -> bool:
     return bool(aux_loss.weights.pred) and p.method in PRED_METHODS and not p.frozen_encoder
 
 
-class _Plan:
-    """Parameter views, coefficients and (per minibatch size) buffers of one PALM / RNN policy's
-    closed-form step; `grads(mb)` writes the gradients and returns the stats."""
+def _stack(params: list[torch.nn.Parameter], grad: bool) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """K parameters of one shape as one (K, ...) tensor whose slices they become (their `.data`
+    re-pointed; the `nn.Parameter`s and the optimisers' state stay), and with `grad` a gradient
+    buffer of that shape whose slices are their `.grad`."""
+    W = torch.stack([q.detach() for q in params])
+    G = torch.zeros_like(W) if grad else None
+    for k, q in enumerate(params):
+        q.data = W[k]
+        if grad:
+            q.grad = G[k]
+    return W, G
 
-    def __init__(self, p, cfg, aux_loss):
+
+class _Plan:
+    """The stacked parameters, coefficients and (per minibatch size) buffers of the closed-form
+    step of K PALM / RNN policies of one architecture (K = 1: one robot); `grads(mb)` writes
+    their gradients and returns the stats (K, 6, B)."""
+
+    def __init__(self, pols: list, cfg, aux_losses: list, ac: ppo_fast.StackedActorCritic | None = None,
+                 log_std: torch.Tensor | None = None, g_log_std: torch.Tensor | None = None):
+        p, aux_loss = pols[0], aux_losses[0]
         w = aux_loss.weights
-        self.p, self.cfg = p, cfg
-        self.ac = ppo_fast.StackedActorCritic(p)
+        self.pols, self.cfg, self.K = pols, cfg, len(pols)
+        self.gens = [a.generator for a in aux_losses]
         self.use_pred = _uses_pred(p, aux_loss)
         self.use_bc = bool(aux_loss.use_bc and w.bc)
         self.train_enc = not p.frozen_encoder
@@ -97,22 +130,28 @@ class _Plan:
         self.cur = L.current
         self.expert = slice(t0 + T.expert.start, t0 + T.expert.stop)
         self.human = slice(t0 + T.human.start, t0 + T.human.stop)
-        gru = p.gru
-        H = self.H = gru.hidden_size
-        with torch.no_grad():  # views that follow the parameters' in-place updates
-            self.gru_params = (gru.weight_ih_l0, gru.weight_hh_l0, gru.bias_ih_l0, gru.bias_hh_l0)
-            w_ih, w_hh, b_ih, b_hh = self.gru_params
-            self.w_ih, self.w_hh = w_ih, w_hh
-            self.w_ih_s = torch.empty_like(w_ih)
+        H = self.H = p.gru.hidden_size
+        with torch.no_grad():
+            # the actor-critic and the action log stds: a population run's own stacks (its acting
+            # reads them), else stacked here
+            self.ac = ac if ac is not None else ppo_fast.StackedActorCritic(list(pols))
+            self.ls, self.g_ls = (log_std, g_log_std) if log_std is not None else _stack([q.log_std for q in pols], True)
+            te = self.train_enc
+            names = ("weight_ih_l0", "weight_hh_l0", "bias_ih_l0", "bias_hh_l0")
+            (self.w_ih, self.g_ih), (self.w_hh, self.g_hh), (self.b_ih, self.g_bih), (self.b_hh, self.g_bhh) = (
+                _stack([getattr(q.gru, n) for q in pols], te) for n in names)
+            self.head_w, self.g_head_w = _stack([q.head.weight for q in pols], te)
+            self.head_b, self.g_head_b = _stack([q.head.bias for q in pols], te)
+            if self.use_pred:
+                self.ls_w, self.g_ls_w = _stack([q.logstd_head.weight for q in pols], te)
+                self.ls_b, self.g_ls_b = _stack([q.logstd_head.bias for q in pols], te)
+                self.dec = [(*_stack([list(q.decoder)[i].weight for q in pols], True),
+                             *_stack([list(q.decoder)[i].bias for q in pols], True))
+                            for i in range(0, len(p.decoder), 2)]  # (W, gW, b, gb) per layer
+            else:
+                self.dec = []
             self.scale = torch.ones(3 * H, 1)
             self.scale[2 * H:] = 2.0
-            self.w_rz_t, self.w_n_t = w_hh[:2 * H].t(), w_hh[2 * H:].t()
-            self.b_ih_rz, self.b_ih_n, self.b_hh_rz, self.b_n = b_ih[:2 * H], b_ih[2 * H:], b_hh[:2 * H], b_hh[2 * H:]
-            self.head = (p.head.weight, p.head.bias)
-            self.head_w_t = p.head.weight.t()
-            self.ls = (p.logstd_head.weight, p.logstd_head.bias) if self.use_pred else None
-            self.ls_w_t = p.logstd_head.weight.t() if self.use_pred else None
-            self.dec = [(m.weight, m.bias, m.weight.t()) for m in list(p.decoder)[::2]] if self.use_pred else []
         # (lambda_pred L_pred + lambda_BC L_BC) / lambda_PPO from the sums of: the decoder's squared
         # errors, mu^2, sigma^2, log sigma (KL = (mu^2 + sigma^2 - 1 - 2 log sigma) / 2, summed over
         # the latent) and L_BC's squared errors; each term a mean over the minibatch (the 1 / B)
@@ -120,162 +159,172 @@ class _Plan:
         coef += [w.bc] if self.use_bc else []
         self.coef = torch.tensor(coef) / w.ppo
         self.const = -0.5 * w.pred * w.c_kl * p.latent_dim / w.ppo if self.use_pred else 0.0
-        # gradient buffers of the encoder's and decoder's parameters, written in place every step
-        self.own = []
-        if self.train_enc:
-            self.own += [*self.gru_params, *self.head] + (list(self.ls) if self.use_pred else [])
-        self.own += [q for wq, bq, _ in self.dec for q in (wq, bq)]
-        self.g = {id(q): torch.zeros_like(q) for q in self.own}
-        if self.train_enc:
-            self.g_gru = [self.g[id(q)] for q in self.gru_params]
-            self.g_ih_rz, self.g_ih_n = self.g_gru[0][:2 * H], self.g_gru[0][2 * H:]
-            self.g_bih_rz, self.g_bih_n = self.g_gru[2][:2 * H], self.g_gru[2][2 * H:]
         self.B = None
 
+    def params(self, k: int) -> list[torch.nn.Parameter]:
+        """Robot k's parameters that this step gives a gradient, in `parameters()` order."""
+        p = self.pols[k]
+        skip = set()
+        if p.frozen_encoder:
+            skip |= {id(q) for q in p.encoder_parameters()}
+        if not self.use_pred:
+            skip |= {id(q) for q in p.decoder_parameters()}
+            if hasattr(p, "logstd_head"):
+                skip |= {id(q) for q in p.logstd_head.parameters()}
+        return [q for q in p.parameters() if id(q) not in skip]
+
     def _alloc(self, B: int) -> None:
-        T, H, E = self.T, self.H, self.E
+        K, T, H, E = self.K, self.T, self.H, self.E
         self.B = B
         self.coef_b = self.coef / B
-        self.xs = torch.empty(T * B, E)  # time-major inputs
-        self.xs_tbe = self.xs.view(T, B, E)
-        self.bias = torch.empty(3 * H)
-        self.gi = torch.empty(T * B, 3 * H)
-        gi = self.gi.view(T, B, 3 * H)
-        self.gi_rz, self.gi_n = [gi[t, :, :2 * H] for t in range(T)], [gi[t, :, 2 * H:] for t in range(T)]
-        self.hs_all = torch.empty(T, B, H)
-        self.hs = list(self.hs_all)
-        rzs = torch.empty(T, B, 2 * H)
-        self.rz, self.r, self.z = list(rzs), [x[:, :H] for x in rzs], [x[:, H:] for x in rzs]
-        self.n = list(torch.empty(T, B, H))
-        self.ghn = list(torch.empty(T, B, H))
-        self.dg_all = torch.empty(T, B, 3 * H)  # d / d (W_hh h + b_hh)
-        self.dg = list(self.dg_all)
-        self.dg_rz = [x[:, :2 * H] for x in self.dg_all]
-        self.dg_n = [x[:, 2 * H:] for x in self.dg_all]
-        self.d_in_all = torch.empty(T, B, H)  # d / d (W_in x + b_in)
-        self.d_in = list(self.d_in_all)
-        self.drz = torch.empty(B, 2 * H)
-        self.dr, self.dz = self.drz[:, :H], self.drz[:, H:]
-        self.tmp = torch.empty(B, H)
+        self.xs = torch.empty(K, T, B, E)  # member, step, row
+        self.bias = torch.empty(K, 1, 3 * H)
+        self.w_ih_s = torch.empty_like(self.w_ih)
+        self.gi = torch.empty(K, T, B, 3 * H)
+        self.hs = torch.empty(K, T, B, H)
+        rzs = torch.empty(T, K, B, 2 * H)
+        self.rz, self.r, self.z = list(rzs), [x[..., :H] for x in rzs], [x[..., H:] for x in rzs]
+        self.n = list(torch.empty(T, K, B, H))
+        self.ghn = list(torch.empty(T, K, B, H))
+        self.dg = torch.empty(K, T, B, 3 * H)  # d / d (W_hh h + b_hh)
+        self.d_in = torch.empty(K, T, B, H)  # d / d (W_in x + b_in)
+        self.drz = torch.empty(K, B, 2 * H)
+        self.dr, self.dz = self.drz[..., :H], self.drz[..., H:]
+        self.tmp = torch.empty(K, B, H)
 
     # -- GRU --
     def gru_forward(self, win: torch.Tensor) -> torch.Tensor:
-        """The GRU on `win` (B, T, E) from h_0 = 0, keeping the gates. The n gate's tanh(a) is
+        """The GRU on `win` (K, B, T, E) from h_0 = 0, keeping the gates. The n gate's tanh(a) is
         computed as 2 sigmoid(2 a) - 1 (equal to within 2e-7; torch's CPU tanh costs 3.5 sigmoids
         here), the factor 2 folded into the input projection of that gate and the addcmul."""
-        T, H = self.T, self.H
-        self.xs_tbe.copy_(win.transpose(0, 1))
+        K, T, B, H = self.K, self.T, self.B, self.H
+        self.xs.copy_(win.transpose(1, 2))
         torch.mul(self.w_ih, self.scale, out=self.w_ih_s)  # the n gate's rows doubled
-        torch.add(self.b_ih_rz, self.b_hh_rz, out=self.bias[:2 * H])
-        torch.mul(self.b_ih_n, 2.0, out=self.bias[2 * H:])
-        torch.addmm(self.bias, self.xs, self.w_ih_s.t(), out=self.gi)  # (r, z pre-activations, 2 (W_in x + b_in))
-        hs, rz, r, z, n, ghn = self.hs, self.rz, self.r, self.z, self.n, self.ghn
+        torch.add(self.b_ih[:, None, :2 * H], self.b_hh[:, None, :2 * H], out=self.bias[..., :2 * H])
+        torch.mul(self.b_ih[:, None, 2 * H:], 2.0, out=self.bias[..., 2 * H:])
+        # (r, z pre-activations, 2 (W_in x + b_in)) of every step
+        torch.baddbmm(self.bias, self.xs.view(K, T * B, self.E), self.w_ih_s.transpose(1, 2),
+                      out=self.gi.view(K, T * B, 3 * H))
+        gi, hs, rz, r, z, n, ghn = self.gi, self.hs, self.rz, self.r, self.z, self.n, self.ghn
+        b_n = self.b_hh[:, None, 2 * H:]
+        w_rz_t, w_n_t = self.w_hh[:, :2 * H].transpose(1, 2), self.w_hh[:, 2 * H:].transpose(1, 2)
         for t in range(T):
+            gi_rz, gi_n = gi[:, t, :, :2 * H], gi[:, t, :, 2 * H:]
             if t == 0:  # h_0 = 0
-                torch.sigmoid(self.gi_rz[0], out=rz[0])
-                torch.addcmul(self.gi_n[0], r[0], self.b_n, value=2.0, out=n[0]).sigmoid_().mul_(2.0).sub_(1.0)
-                torch.addcmul(n[0], z[0], n[0], value=-1.0, out=hs[0])  # (1 - z) n
+                torch.sigmoid(gi_rz, out=rz[0])
+                torch.addcmul(gi_n, r[0], b_n, value=2.0, out=n[0]).sigmoid_().mul_(2.0).sub_(1.0)
+                torch.addcmul(n[0], z[0], n[0], value=-1.0, out=hs[:, 0])  # (1 - z) n
             else:
-                torch.addmm(self.gi_rz[t], hs[t - 1], self.w_rz_t, out=rz[t]).sigmoid_()
-                torch.addmm(self.b_n, hs[t - 1], self.w_n_t, out=ghn[t])
-                torch.addcmul(self.gi_n[t], r[t], ghn[t], value=2.0, out=n[t]).sigmoid_().mul_(2.0).sub_(1.0)
-                torch.lerp(n[t], hs[t - 1], z[t], out=hs[t])  # (1 - z) n + z h
-        return hs[T - 1]
+                h_prev = hs[:, t - 1]
+                torch.baddbmm(gi_rz, h_prev, w_rz_t, out=rz[t]).sigmoid_()
+                torch.baddbmm(b_n, h_prev, w_n_t, out=ghn[t])
+                torch.addcmul(gi_n, r[t], ghn[t], value=2.0, out=n[t]).sigmoid_().mul_(2.0).sub_(1.0)
+                torch.lerp(n[t], h_prev, z[t], out=hs[:, t])  # (1 - z) n + z h
+        return hs[:, T - 1]
 
     def gru_backward(self, dh: torch.Tensor) -> None:
-        T, B, H = self.T, self.B, self.H
+        K, T, B, H = self.K, self.T, self.B, self.H
         hs, rz, r, z, n, ghn = self.hs, self.rz, self.r, self.z, self.n, self.ghn
-        dg, dg_rz, dg_n, d_in, dr, dz, tmp = self.dg, self.dg_rz, self.dg_n, self.d_in, self.dr, self.dz, self.tmp
+        dg, d_in, dr, dz, tmp = self.dg, self.d_in, self.dr, self.dz, self.tmp
+        b_n = self.b_hh[:, None, 2 * H:]
         sig_bw, tanh_bw = torch.ops.aten.sigmoid_backward.grad_input, torch.ops.aten.tanh_backward.grad_input
         for t in reversed(range(T)):
             torch.addcmul(dh, dh, z[t], value=-1.0, out=tmp)  # dn = dh (1 - z)
-            tanh_bw(tmp, n[t], grad_input=d_in[t])  # through n = tanh(.)
-            torch.mul(d_in[t], ghn[t] if t else self.b_n, out=dr)
+            tanh_bw(tmp, n[t], grad_input=d_in[:, t])  # through n = tanh(.)
+            torch.mul(d_in[:, t], ghn[t] if t else b_n, out=dr)
             if t == 0:
                 torch.mul(dh, n[0], out=dz).neg_()  # dz = dh (h_prev - n), h_prev = 0
             else:
-                torch.sub(hs[t - 1], n[t], out=tmp)
+                torch.sub(hs[:, t - 1], n[t], out=tmp)
                 torch.mul(dh, tmp, out=dz)
-            sig_bw(self.drz, rz[t], grad_input=dg_rz[t])
-            torch.mul(d_in[t], r[t], out=dg_n[t])
+            sig_bw(self.drz, rz[t], grad_input=dg[:, t, :, :2 * H])
+            torch.mul(d_in[:, t], r[t], out=dg[:, t, :, 2 * H:])
             if t:
-                dh = torch.addmm(dh * z[t], dg[t], self.w_hh)
-        g_ih, g_hh, g_bih, g_bhh = self.g_gru
-        dgv, div = self.dg_all.view(T * B, 3 * H), self.d_in_all.view(T * B, H)
-        torch.mm(dgv[:, :2 * H].t(), self.xs, out=self.g_ih_rz)
-        torch.mm(div.t(), self.xs, out=self.g_ih_n)
-        torch.sum(dgv, 0, out=g_bhh)
-        self.g_bih_rz.copy_(g_bhh[:2 * H])
-        torch.sum(div, 0, out=self.g_bih_n)
+                dh = torch.baddbmm(dh * z[t], dg[:, t], self.w_hh)
+        dgv, div, xs = dg.view(K, T * B, 3 * H), d_in.view(K, T * B, H), self.xs.view(K, T * B, self.E)
+        self.g_ih[:, :2 * H] = torch.bmm(dgv[..., :2 * H].transpose(1, 2), xs)
+        self.g_ih[:, 2 * H:] = torch.bmm(div.transpose(1, 2), xs)
+        torch.sum(dgv, 1, out=self.g_bhh)
+        self.g_bih[:, :2 * H] = self.g_bhh[:, :2 * H]
+        self.g_bih[:, 2 * H:] = div.sum(1)
         if T > 1:  # the hidden state each step t >= 1 read
-            torch.mm(dgv[B:].t(), self.hs_all[:T - 1].view((T - 1) * B, H), out=g_hh)
+            torch.bmm(dg[:, 1:].reshape(K, (T - 1) * B, 3 * H).transpose(1, 2),
+                      hs[:, :T - 1].reshape(K, (T - 1) * B, H), out=self.g_hh)
         else:
-            g_hh.zero_()
+            self.g_hh.zero_()
+
+    def _eps(self, shape) -> torch.Tensor:
+        """L_pred's eps (K, B, latent): member k's from its loss's generator (torch's global
+        generator where it has none), as `pred_loss` draws it for one robot."""
+        return torch.stack([torch.randn(shape, generator=g) for g in self.gens])
 
     # -- the step --
     def grads(self, mb: dict) -> torch.Tensor:
-        p, cfg, g = self.p, self.cfg, self.g
+        """The gradients of minibatch `mb` ((K, B, ...) tensors) written into .grad; the stats
+        (K, 6, B)."""
+        cfg, K = self.cfg, self.K
         x, raw = mb["obs"], mb["raw_obs"]
-        for q in self.own:  # the encoder's and decoder's .grad are the plan's buffers (set once)
-            if q.grad is not g[id(q)]:
-                q.grad = g[id(q)]
-        B = x.shape[0]
+        B = x.shape[1]
         if B != self.B:
             self._alloc(B)
-        win = x[:, :self.win_dim].view(B, self.T, self.E)
+        win = x[..., :self.win_dim].reshape(K, B, self.T, self.E)
         h = self.gru_forward(win)
-        w_head, b_head = self.head
-        pre = torch.addmm(b_head, h, self.head_w_t)
+        pre = torch.baddbmm(self.head_b[:, None], h, self.head_w.transpose(1, 2))
         feat = pre.tanh() if self.rnn else pre
-        hs = self.ac.forward(torch.cat([x[:, self.cur], feat], 1))
-        d_out, stats = ppo_fast.ppo_output_grads(p, hs[-1], mb, cfg)
-        sums = []  # the auxiliary loss, sum(sums * self.coef) + self.const, from the terms' sums
+        hs = self.ac.forward(torch.cat([x[..., self.cur], feat], -1))
+        out2 = hs[-1].view(K, 2, B, -1)
+        d_out, stats, g_ls = ppo_fast.gaussian_output_grads(self.ls, out2, mb, cfg)
+        self.g_ls.copy_(g_ls)
+        sums = []  # the auxiliary loss, sums @ self.coef + self.const, from the terms' sums per member
         if self.use_pred:  # eq. 5.2: |D(z) - a_H|^2 + c_KL KL(q || N(0, I)), z = mu + sigma eps
-            w_ls, b_ls = self.ls
-            ls_raw = torch.addmm(b_ls, h, self.ls_w_t)
+            ls_raw = torch.baddbmm(self.ls_b[:, None], h, self.ls_w.transpose(1, 2))
             ls = ls_raw.clamp(-6.0, 2.0)
             sigma = ls.exp()
-            se = sigma * torch.randn(pre.shape)
+            se = sigma * self._eps(pre.shape[1:])
             acts = [torch.add(pre, se)]
-            for i, (_, b, wt) in enumerate(self.dec):
-                y = torch.addmm(b, acts[-1], wt)
+            for i, (W, _, b, _) in enumerate(self.dec):
+                y = torch.baddbmm(b[:, None], acts[-1], W.transpose(1, 2))
                 acts.append(y.tanh_() if i < len(self.dec) - 1 else y)
-            err = acts[-1] - raw[:, self.human]
+            err = acts[-1] - raw[..., self.human]
             sig2 = sigma.square()
-            sums += [err.square().sum(), pre.square().sum(), sig2.sum(), ls.sum()]
+            sums += [err.square().sum((1, 2)), pre.square().sum((1, 2)), sig2.sum((1, 2)), ls.sum((1, 2))]
             c = self.w_pred / self.w_ppo
             d = err * (2.0 * c / B)  # back through the decoder
             for i in reversed(range(len(self.dec))):
-                wq, bq, _ = self.dec[i]
-                torch.mm(d.t(), acts[i], out=g[id(wq)])
-                torch.sum(d, 0, out=g[id(bq)])
-                d = d @ wq
+                W, gW, _, gb = self.dec[i]
+                torch.bmm(d.transpose(1, 2), acts[i], out=gW)
+                torch.sum(d, 1, out=gb)
+                d = torch.bmm(d, W)
                 if i:
                     d = torch.ops.aten.tanh_backward(d, acts[i])
             d_zs = d
         if self.use_bc:
-            diff = hs[-1][0] - raw[:, self.expert]
-            sums.append(diff.square().sum())
-            d_out[0].add_(diff, alpha=2.0 * self.w_bc / self.w_ppo / B)
-        d_in = self.ac.backward(hs, d_out, input_grad=self.train_enc)
+            diff = out2[:, 0] - raw[..., self.expert]
+            sums.append(diff.square().sum((1, 2)))
+            d_out[:, 0].add_(diff, alpha=2.0 * self.w_bc / self.w_ppo / B)
+        d_in = self.ac.backward(hs, d_out.view(2 * K, B, -1), input_grad=self.train_enc)
         if self.train_enc:
-            d_feat = d_in[:, self.obs_dim:]
+            d_feat = d_in[..., self.obs_dim:]
             if self.use_pred:
                 k = c * self.c_kl / B
                 d_feat = torch.add(d_feat, d_zs).add_(pre, alpha=k)
                 d_ls = torch.addcmul((sig2 - 1.0).mul_(k), d_zs, se).mul_(ls == ls_raw)  # the clamp's mask
-                torch.mm(d_ls.t(), h, out=g[id(w_ls)])
-                torch.sum(d_ls, 0, out=g[id(b_ls)])
+                torch.bmm(d_ls.transpose(1, 2), h, out=self.g_ls_w)
+                torch.sum(d_ls, 1, out=self.g_ls_b)
             if self.rnn:
                 d_feat = torch.ops.aten.tanh_backward(d_feat, feat)
-            torch.mm(d_feat.t(), h, out=g[id(w_head)])
-            torch.sum(d_feat, 0, out=g[id(b_head)])
-            dh = d_feat @ w_head
+            torch.bmm(d_feat.transpose(1, 2), h, out=self.g_head_w)
+            torch.sum(d_feat, 1, out=self.g_head_b)
+            dh = torch.bmm(d_feat, self.head_w)
             if self.use_pred:
-                dh = torch.addmm(dh, d_ls, w_ls)
+                dh = torch.baddbmm(dh, d_ls, self.ls_w)
             self.gru_backward(dh)
-        aux = torch.dot(torch.stack(sums), self.coef_b) + self.const if sums else torch.zeros(())
-        return torch.cat([stats, aux.expand(1, B)])
+        aux = (torch.stack(sums, 1) @ self.coef_b + self.const) if sums else torch.zeros(K)
+        return torch.cat([stats, aux[:, None, None].expand(K, 1, B)], 1)
+
+
+def _one(mb: dict) -> dict:
+    return {key: v.unsqueeze(0) for key, v in mb.items()}
 
 
 def closed_form_grads(p, mb: dict, cfg, aux_loss) -> torch.Tensor:
@@ -283,33 +332,57 @@ def closed_form_grads(p, mb: dict, cfg, aux_loss) -> torch.Tensor:
     for `aux_loss` a `PalmAuxLoss` where `applies`. Returns the stats (6, batch):
     `ppo_fast.closed_form_grads`'s per-sample five and the auxiliary loss. Call under
     `torch.no_grad()`."""
-    return _Plan(p, cfg, aux_loss).grads(mb)
+    return _Plan([p], cfg, [aux_loss]).grads(_one(mb))[0]
 
 
 def minibatch_stepper(p, opt: torch.optim.Optimizer, cfg, aux_loss) -> Callable[[dict], torch.Tensor]:
     """`ppo_fast.minibatch_stepper`'s counterpart for a `PalmPolicy` where `applies`."""
-    plan = _Plan(p, cfg, aux_loss)
-    skip = set()
-    if p.frozen_encoder:
-        skip |= {id(q) for q in p.encoder_parameters()}
-    if not plan.use_pred:
-        skip |= {id(q) for q in p.decoder_parameters()}
-        if hasattr(p, "logstd_head"):
-            skip |= {id(q) for q in p.logstd_head.parameters()}
-    params = [q for q in p.parameters() if id(q) not in skip]
+    with torch.no_grad():
+        plan = _Plan([p], cfg, [aux_loss])
+    params = plan.params(0)
+    keep = {id(q) for q in params}
     for q in p.parameters():
-        if id(q) in skip:
+        if id(q) not in keep:
             q.grad = None  # as after the autograd step's zero_grad: Adam skips them
+    grads = [q.grad for q in params]
     adam_step = ppo_fast.adam_stepper(opt, params)
 
     def step(mb: dict) -> torch.Tensor:
         with torch.no_grad():
-            stats = plan.grads(mb)
-            ppo_fast.clip_grads_([q.grad for q in params], cfg.max_grad_norm)
+            stats = plan.grads(_one(mb))[0]
+            ppo_fast.clip_grads_(grads, cfg.max_grad_norm)
         adam_step()
         return stats
 
     return step
 
 
+def stacked_stepper(pols: list, opts: list, cfg, aux_losses: list, net: ppo_fast.StackedActorCritic,
+                    log_std: torch.Tensor, g_log_std: torch.Tensor) -> Callable[[dict], torch.Tensor]:
+    """`population.register_stacked`'s step of K robots where `stacked_applies`, on the run's
+    stacked actor-critic `net` and log stds `log_std` (K, act) with their gradient `g_log_std`: one
+    minibatch ((K, B, ...) tensors) -> stats (K, 6, B), each robot's gradient clipped by its own
+    norm and every robot's Adam stepped in one fused call."""
+    with torch.no_grad():
+        plan = _Plan(list(pols), cfg, list(aux_losses), net, log_std, g_log_std)
+    params = [plan.params(k) for k in range(plan.K)]
+    for p, ps in zip(pols, params):
+        keep = {id(q) for q in ps}
+        for q in p.parameters():
+            if id(q) not in keep:
+                q.grad = None
+    clip = population.per_member_clipper(params, cfg.max_grad_norm)
+    adam = population.fused_adam(opts, params)
+
+    def step(mb: dict) -> torch.Tensor:
+        with torch.no_grad():
+            stats = plan.grads(mb)
+            clip()
+        adam()
+        return stats
+
+    return step
+
+
 ppo_fast.register(PalmPolicy, PalmAuxLoss, applies, minibatch_stepper)
+population.register_stacked(PalmPolicy, PalmAuxLoss, stacked_applies, stacked_stepper)

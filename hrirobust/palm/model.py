@@ -362,25 +362,36 @@ class PalmAuxLoss:
 
     weights: LossWeights
     use_bc: bool = True
+    generator: torch.Generator | None = dataclasses.field(default=None, compare=False)
+    """L_pred's eps come from this generator (None: torch's global one), so that a run's draws
+    are its own wherever it trains (alone, or one of a batch, `hrirobust.rl.population`)."""
 
     def __call__(self, policy: PalmPolicy, mb: dict) -> torch.Tensor:
         weights = self.weights
         x, raw = mb["obs"], mb["raw_obs"]
         total = torch.zeros(())
         if weights.pred and policy.method in PRED_METHODS and not policy.frozen_encoder:
-            total = total + weights.pred * pred_loss(policy, x, raw, weights.c_kl)
+            total = total + weights.pred * pred_loss(policy, x, raw, weights.c_kl, self.generator)
         if self.use_bc and weights.bc:
             total = total + weights.bc * bc_loss(policy, x, raw)
         policy.clear_cache()  # the next forward pass comes after this minibatch's update
         return total / weights.ppo
 
 
-def palm_aux_loss(weights: LossWeights, use_bc: bool = True) -> PalmAuxLoss:
+def palm_aux_loss(weights: LossWeights, use_bc: bool = True, seed: int | None = None) -> PalmAuxLoss:
     """The `train_ppo` auxiliary loss of Alg. 3, (lambda_pred L_pred + lambda_BC L_BC) / lambda_PPO.
 
     The engine's loss is L_PPO + aux; dividing the other terms by lambda_PPO gives
     lambda_PPO L_PPO + lambda_pred L_pred + lambda_BC L_BC up to the overall factor lambda_PPO,
     which Adam's step does not depend on (the gradient-norm clip then applies to the scaled sum).
     For PALM and RNN robots the engine takes the closed-form step of this loss
-    (`hrirobust.palm.fast`, registered with `hrirobust.rl.ppo_fast`), with the same gradients."""
-    return PalmAuxLoss(weights, use_bc)
+    (`hrirobust.palm.fast`, registered with `hrirobust.rl.ppo_fast`), with the same gradients.
+    With `seed`, L_pred's noise comes from a generator of its own seeded by it (`palm-train`:
+    the run's seed), else from torch's global generator."""
+    gen = None if seed is None else torch.Generator().manual_seed(int(seed) + PRED_SEED_OFFSET)
+    return PalmAuxLoss(weights, use_bc, gen)
+
+
+PRED_SEED_OFFSET = 7_919
+"""Added to a run's seed for its L_pred generator: a stream apart from PPO's generator of the
+same run (seeded by the run's seed itself)."""

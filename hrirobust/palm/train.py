@@ -208,13 +208,9 @@ def with_population_log_std(cfg: PalmConfig) -> PalmConfig:
     return dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, **held))
 
 
-def train_palm(cfg: PalmConfig, out: str | Path | None = None) -> dict:
-    """Train a robot with `cfg.method` on the population's `cfg.split` humans (Alg. 3) and, with
-    `out`, write the palm-model artifact. Returns a summary (and "policy", the trained policy)."""
-    from hrirobust.core import progress
-    from hrirobust.core.device import torch_threads
+def _training_humans(cfg: PalmConfig) -> tuple[PalmConfig, list[dict], str, dict]:
+    """(cfg with the population's log-std hold, the training members, env id, learner env kwargs)."""
     from hrirobust.humans.population import load_population
-    from hrirobust.rl.ppo import train_ppo
 
     members, meta = load_population(cfg.population)
     cfg = with_population_log_std(cfg)
@@ -224,8 +220,14 @@ def train_palm(cfg: PalmConfig, out: str | Path | None = None) -> dict:
         raise UsageError(f"--population {cfg.population} has no members in split {cfg.split!r}; "
                          f"splits: {', '.join(sorted({m['split'] for m in members}))}")
     env_id = meta["env_id"]
-    env_kwargs = learner_env_kwargs(env_id, meta.get("env_kwargs", {}))
-    t0 = time.perf_counter()
+    return cfg, train, env_id, learner_env_kwargs(env_id, meta.get("env_kwargs", {}))
+
+
+def _robot(cfg: PalmConfig, train: list[dict], env_id: str, env_kwargs: dict):
+    """(the learner env of `cfg.seed`, a fresh robot, its auxiliary loss, extra metrics): the
+    frozen ablation's encoder pretrained and frozen."""
+    from hrirobust.core.device import torch_threads
+
     env = build_train_env(env_id, env_kwargs, train, cfg.ppo.num_envs, cfg.window, cfg.method, cfg.seed,
                           human_signal=cfg.human_signal)
     policy = make_palm_policy(cfg, env)
@@ -235,25 +237,76 @@ def train_palm(cfg: PalmConfig, out: str | Path | None = None) -> dict:
         if cfg.ablation == "frozen":
             steps = cfg.pretrain_steps or cfg.ppo.total_steps // 5
             extra["pretrain_loss"] = pretrain_encoder(policy, env, steps, weights.c_kl, cfg.seed)[-1]
-    res = train_ppo(env, cfg.ppo, seed=cfg.seed, aux_loss=palm_aux_loss(weights), policies={"agent": policy})
+    return env, policy, palm_aux_loss(weights, seed=cfg.seed), extra
+
+
+def _finish(cfg: PalmConfig, res, env, extra: dict, train: list[dict], env_id: str, env_kwargs: dict,
+            out: str | Path | None, wall: float, batched_with: int = 1) -> dict:
+    """RMA's phase 2, the summary and, with `out`, the palm-model artifact of one trained robot."""
+    from hrirobust.core import progress
+    from hrirobust.core.device import torch_threads
+
     policy = res.policies["agent"]
     if cfg.method.startswith("rma"):
+        t0 = time.perf_counter()
         task = progress.task("rma phase 2", total=1)
         with torch_threads(cfg.ppo.threads):
             extra["phase2_loss"] = rma_phase2(policy, env, cfg.phase2_steps or cfg.ppo.total_steps // 3,
                                               cfg.seed, cfg.ppo.n_steps)[-1]
         task.close()
+        wall += time.perf_counter() - t0
     policy.eval()
     env.close()
-    wall = time.perf_counter() - t0
     last = res.history[-1] if res.history else {}
     metrics = {"train_steps": res.global_step, "train_wall_s": round(wall, 1),
                "ppo_wall_s": round(res.wall_s, 1), "steps_per_s": round(res.global_step / max(res.wall_s, 1e-9), 1),
+               **({"batched_with": batched_with} if batched_with > 1 else {}),
                **{k.replace("rollout/", "train_"): float(v) for k, v in last.items() if k.startswith("rollout/")},
                **{k: float(v) for k, v in extra.items()}}
-    summary = {"method": cfg.method, "ablation": cfg.ablation, "members": len(train), **metrics}
+    summary = {"method": cfg.method, "ablation": cfg.ablation, "seed": cfg.seed, "members": len(train), **metrics}
     if out is not None:
         save_model(out, policy, cfg, env_id, env_kwargs, train, res.history, metrics)
         summary["out"] = str(out)
     summary["policy"] = policy
     return summary
+
+
+def train_palm(cfg: PalmConfig, out: str | Path | None = None) -> dict:
+    """Train a robot with `cfg.method` on the population's `cfg.split` humans (Alg. 3) and, with
+    `out`, write the palm-model artifact. Returns a summary (and "policy", the trained policy)."""
+    from hrirobust.rl.ppo import train_ppo
+
+    cfg, train, env_id, env_kwargs = _training_humans(cfg)
+    t0 = time.perf_counter()
+    env, policy, aux, extra = _robot(cfg, train, env_id, env_kwargs)
+    res = train_ppo(env, cfg.ppo, seed=cfg.seed, aux_loss=aux, policies={"agent": policy})
+    return _finish(cfg, res, env, extra, train, env_id, env_kwargs, out, time.perf_counter() - t0)
+
+
+def train_palm_seeds(cfg: PalmConfig, seeds: list[int], outs: list[str | Path | None] | None = None,
+                     batch_members: int | None = None) -> list[dict]:
+    """`train_palm` of `cfg` at each of `seeds` (writing `outs[i]` where given), the robots trained
+    together by population-batched PPO (`hrirobust.rl.population`, `batch_members` at a time;
+    default all): each robot is the one `train_palm` trains alone at its seed, its env, draws and
+    updates its own, for the methods with a stacked step (PALM and its ablations, RNN:
+    `hrirobust.palm.fast`); the other methods train one seed after another in this process.
+    Returns one summary per seed; `train_wall_s` is its batch's."""
+    from hrirobust.rl.population import Member, train_population, why_not_batched
+
+    if len(set(seeds)) != len(seeds):
+        raise UsageError(f"seeds {seeds}: give each seed once")
+    outs = list(outs) if outs is not None else [None] * len(seeds)
+    cfgs = [dataclasses.replace(cfg, seed=int(s)) for s in seeds]
+    base, train, env_id, env_kwargs = _training_humans(cfgs[0])
+    cfgs = [dataclasses.replace(base, seed=c.seed) for c in cfgs]
+    t0 = time.perf_counter()
+    robots = [_robot(c, train, env_id, env_kwargs) for c in cfgs]
+    members = [Member(env, c.seed, policies={"agent": policy}, aux_loss=aux)
+               for c, (env, policy, aux, _) in zip(cfgs, robots)]
+    k = min(batch_members or len(members), len(members))
+    batched = why_not_batched(members, base.ppo) is None
+    results = train_population(members, base.ppo, batch_members=k, name="palm-train")
+    wall = time.perf_counter() - t0
+    return [_finish(c, res, env, extra, train, env_id, env_kwargs, out, wall if batched else res.wall_s,
+                    k if batched else 1)
+            for c, res, (env, _, _, extra), out in zip(cfgs, results, robots, outs)]

@@ -21,12 +21,16 @@ draws in the same order and, on CPU, the same floating-point results (the stacke
 each member's slice as its own call would; `tests/test_rl_population.py` checks K = 1 and K = 3
 against separate `train_ppo` runs bit for bit, and the returns).
 
-The batched path needs what `ppo_fast`'s closed form needs (plain tanh/relu `Policy`, Gaussian
-actions, no value clipping, a checked torch), no `target_kl` early stop (members would stop at
-different minibatches), no learned reward or auxiliary loss, one policy spec per agent across
-members and no checkpoints; `why_not_batched` says what stops it, and `train_population` then
-trains the members one after another with `train_ppo` (the per-process path is
-`hrirobust.core.executors` fan-out by the callers, kept for Ray).
+The batched path needs a stacked closed-form step for the members' (policy type, auxiliary
+loss type) (`register_stacked`: here the plain tanh/relu `Policy` without auxiliary loss;
+`hrirobust.palm.fast` registers PALM's and the RNN's with `PalmAuxLoss`, so the seeds of one PALM
+method train as one), Gaussian actions, no value clipping, a checked torch, no `target_kl` early
+stop (members would stop at different minibatches), no learned reward, one policy spec per agent
+across members and no checkpoints; `why_not_batched` says what stops it, and `train_population`
+then trains the members one after another with `train_ppo` (the per-process path is
+`hrirobust.core.executors` fan-out by the callers, kept for Ray). A policy that reads features of
+its observation (`Policy.net_input`, PALM's window encoder) acts through its own `net_input`, one
+call per member, and the stacked actor-critic on those.
 """
 
 from __future__ import annotations
@@ -80,6 +84,34 @@ class Member:
     """Seed torch's global generator for this member's callbacks, as `with
     core.rng.torch_seed(s): train_ppo(...)` does for a run alone: each member's callbacks draw
     from a stream of their own, kept between iterations (a RIGID discriminator's updates)."""
+    aux_loss: Any = None
+    """As `train_ppo`'s `aux_loss` (one for every trained agent, or {agent: loss}); batched where a
+    stacked step is registered for it (`register_stacked`). Its random draws come from a
+    generator of its own (PALM's `PalmAuxLoss.generator`), so that they are this member's."""
+
+
+_STACKED: dict[tuple[type, type], tuple[Callable[..., bool], Callable[..., Callable[[dict], torch.Tensor]]]] = {}
+"""The stacked closed-form steps, keyed by (policy type, auxiliary loss type); see `register_stacked`."""
+
+
+def register_stacked(policy_type: type, loss_type: type, applies: Callable[..., bool],
+                     stepper: Callable[..., Callable[[dict], torch.Tensor]]) -> None:
+    """Let members whose policies are exactly `policy_type`, trained with an auxiliary loss of
+    exactly `loss_type` (`type(None)`: none), train batched: `applies(policies, cfg, aux_losses)`
+    (one per member) says where the step holds, `stepper(policies, opts, cfg, aux_losses, net,
+    log_std, g_log_std)` builds it on the run's stacked actor-critic `net`
+    (`ppo_fast.StackedActorCritic` of the K policies, which acting reads too) and the (K, act) log
+    stds with their gradient; the step takes a minibatch of (K, B, ...) tensors, writes the
+    gradients, clips each member's (`per_member_clipper`), steps Adam (`fused_adam`) and returns
+    the stats (K, S, B): `ppo_update`'s five, then the auxiliary loss where there is one. A higher
+    layer registers its own (`hrirobust.palm.fast`), so this module never imports it."""
+    _STACKED[(policy_type, loss_type)] = (applies, stepper)
+
+
+def _aux_of(m: Member, n: str):
+    if isinstance(m.aux_loss, Mapping):
+        return m.aux_loss.get(n)
+    return m.aux_loss
 
 
 def why_not_batched_config(cfg: PPOConfig) -> str | None:
@@ -113,17 +145,28 @@ def why_not_batched(members: Sequence[Member], cfg: PPOConfig) -> str | None:
             return "members' envs have different agents"
         if not all(isinstance(act, gym.spaces.Box) for _, act in spaces.values()):
             return "discrete actions"
-    specs: dict[str, dict] = {}
-    for m in members:
-        for n, p in (m.policies or {}).items():
-            if type(p) is not Policy or p.activation not in ("tanh", "relu"):
-                return f"agent {n}: not a plain tanh/relu Policy"
-            if specs.setdefault(n, p.spec()) != p.spec():
-                return f"agent {n}: members' policies differ in shape"
-    if specs and any(m.policies is None for m in members):
-        fresh = make_policies(members[0].env, cfg, 0)
-        if any(fresh[n].spec() != spec for n, spec in specs.items()):
-            return "warm-started and fresh members differ in shape"
+    fresh = None
+    for n in names:
+        pols = []
+        for m in members:
+            if m.policies is None:
+                fresh = fresh or make_policies(members[0].env, cfg, 0)
+                pols.append(fresh[n])
+            else:
+                pols.append(m.policies[n])
+        auxs = [_aux_of(m, n) for m in members]
+        if any(p.spec() != pols[0].spec() for p in pols):
+            return (f"agent {n}: warm-started and fresh members differ in shape" if fresh is not None
+                    else f"agent {n}: members' policies differ in shape")
+        kinds = {(type(p), type(a)) for p, a in zip(pols, auxs)}
+        if len(kinds) > 1:
+            return f"agent {n}: members' policies or auxiliary losses differ in type"
+        entry = _STACKED.get(kinds.pop())
+        if entry is None:
+            return (f"agent {n}: no stacked step for a {type(pols[0]).__name__}"
+                    + (f" with a {type(auxs[0]).__name__}" if auxs[0] is not None else ""))
+        if not entry[0](pols, cfg, auxs):
+            return f"agent {n}: the stacked step of {type(pols[0]).__name__} does not apply (activation, shape or loss)"
     return None
 
 
@@ -176,7 +219,7 @@ def _train_alone(m: Member, cfg: PPOConfig, frozen: tuple[str, ...]) -> PPOResul
     ctx = torch_seed(m.torch_seed) if m.torch_seed is not None else contextlib.nullcontext()
     with ctx:
         return train_ppo(m.env, cfg, m.seed, policies=m.policies, frozen=frozen, callback=m.callback,
-                         log_std_schedule=m.log_std_schedule)
+                         log_std_schedule=m.log_std_schedule, aux_loss=m.aux_loss)
 
 
 class _PopulationRun:
@@ -189,13 +232,18 @@ class _PopulationRun:
         self.trained = [n for n in self.names if n not in frozen]
         self.pols = [dict(m.policies) if m.policies is not None else make_policies(m.env, cfg, m.seed) for m in members]
         self.opts = [{n: make_optimizer(p[n], cfg) for n in self.trained} for p in self.pols]
+        self.aux = {n: [_aux_of(m, n) for m in members] for n in self.names}
         self.cols = [Collector(m.env, {n: p[n] for n in self.names}, cfg, {n: None for n in self.names},
-                               learn_obs_stats=self.trained) for m, p in zip(members, self.pols)]
+                               learn_obs_stats=self.trained,
+                               keep_raw_obs=[n for n in self.names if _aux_of(m, n) is not None])
+                     for m, p in zip(members, self.pols)]
         self.gens = [torch.Generator().manual_seed(int(m.seed)) for m in members]
         self.rng_states = [_seeded_state(m.torch_seed) if m.torch_seed is not None else None for m in members]
         self.schedules = [[s for s in (m.log_std_schedule, ceiling_schedule(cfg)) if s is not None] for m in members]
         # per agent: the members' networks stacked, their log stds as rows of one (K, act) tensor
-        self.nets, self.log_std, self.g_log_std, self.params, self.critic_heads = {}, {}, {}, {}, {}
+        self.nets, self.log_std, self.g_log_std, self.critic_heads = {}, {}, {}, {}
+        # agents whose policies read features of their observation (`net_input`), not the observation
+        self.features = {n: type(self.pols[0][n]).net_input is not Policy.net_input for n in self.names}
         with torch.no_grad():
             for n in self.names:
                 ps = [p[n] for p in self.pols]
@@ -204,7 +252,6 @@ class _PopulationRun:
                 for k, q in enumerate(ps):
                     q.log_std.data, q.log_std.grad = ls[k], gls[k]
                 self.log_std[n], self.g_log_std[n] = ls, gls
-                self.params[n] = [list(q.parameters()) for q in ps]
                 self.critic_heads[n] = [linears(q.critic_net)[-1] for q in ps]
         self.histories: list[list[dict]] = [[] for _ in members]
 
@@ -290,6 +337,8 @@ class _PopulationRun:
         """`Policy.sample` of every member at once: x (K, N, obs_dim) -> actions (K, N, act),
         log-probabilities (K, N), values (K, N); member k's noise from its own generator."""
         net = self.nets[n]
+        if self.features[n]:  # each member's own feature pass (PALM's encoder), then the stacked layers
+            x = torch.stack([c.pols[n].net_input(x[k]) for k, c in enumerate(self.cols)])
         K, N = x.shape[0], x.shape[1]
         # the stacked layers with torch's activations, as `Policy.sample`'s `nn.Sequential`s compute
         # them (the update's closed form may use other kernels of the same function)
@@ -330,10 +379,11 @@ class _PopulationRun:
         rows = [step(mb) for mb in self._minibatches(batch)]
         for c in cols:
             c.pols[n].eval()
-        names = ["pg_loss", "v_loss", "entropy", "approx_kl", "clipfrac"]
+        S = rows[0].shape[1]
+        names = ["pg_loss", "v_loss", "entropy", "approx_kl", "clipfrac", "aux_loss"][:S]
         out = []
         for k in range(K):
-            means = torch.stack([r[k] for r in rows]).reshape(len(rows), 5, -1).mean((0, 2))
+            means = torch.stack([r[k] for r in rows]).reshape(len(rows), S, -1).mean((0, 2))
             st = {s: float(v) for s, v in zip(names, means)}
             y, yhat = batch["returns"][k], batch["values"][k]
             st["explained_variance"] = float(1 - (y - yhat).var() / (y.var() + 1e-8))
@@ -358,32 +408,12 @@ class _PopulationRun:
                 yield {key: v[:, j * size:(j + 1) * size] for key, v in shuffled.items()}
 
     def _stepper(self, n: str):
-        """One closed-form minibatch step of agent `n` of all members (`ppo_fast._plain_stepper`'s,
-        stacked): stats (K, 5, B)."""
-        cfg, K = self.cfg, self.K
-        net, ls, gls = self.nets[n], self.log_std[n], self.g_log_std[n]
-        params = self.params[n]
-        opts = [o[n] for o in self.opts]
-        flat = [q for ps in params for q in ps]
-        grads = [q.grad for q in flat]
-        P = len(params[0])
-        adam = _fused_adam(opts, params)
-
-        def step(mb: dict) -> torch.Tensor:
-            with torch.no_grad():
-                hs = net.forward(mb["obs"])
-                B = mb["adv"].shape[1]
-                d_out, stats, g_ls = ppo_fast.gaussian_output_grads(ls, hs[-1].view(K, 2, B, -1), mb, cfg)
-                gls.copy_(g_ls)
-                net.backward(hs, d_out.view(2 * K, B, -1))
-                norms = torch._foreach_norm(grads)
-                for k in range(K):  # per member, as `ppo_fast.clip_grads_`
-                    norm = torch.linalg.vector_norm(torch.stack(norms[k * P:(k + 1) * P]))
-                    torch._foreach_mul_(grads[k * P:(k + 1) * P], torch.clamp(cfg.max_grad_norm / (norm + 1e-6), max=1.0))
-            adam()
-            return stats
-
-        return step
+        """One stacked closed-form minibatch step of agent `n` of all members (`register_stacked`'s
+        for their policy and loss types): stats (K, S, B)."""
+        pols = [p[n] for p in self.pols]
+        make = _STACKED[(type(pols[0]), type(self.aux[n][0]))][1]
+        return make(pols, [o[n] for o in self.opts], self.cfg, self.aux[n], self.nets[n], self.log_std[n],
+                    self.g_log_std[n])
 
     def _release(self) -> None:
         """Give every member's parameters storage of their own again (they were views into the
@@ -397,7 +427,49 @@ class _PopulationRun:
                         q.grad = None
 
 
-def _fused_adam(opts: list[torch.optim.Optimizer], params: list[list[torch.nn.Parameter]]) -> Callable[[], None]:
+def _plain_stacked_applies(pols: list[Policy], cfg, aux_losses) -> bool:
+    return all(p.activation in ("tanh", "relu") for p in pols)
+
+
+def _plain_stacked_stepper(pols: list[Policy], opts: list, cfg, aux_losses, net, log_std, g_log_std):
+    """`ppo_fast._plain_stepper`'s step of K plain policies, stacked: stats (K, 5, B)."""
+    K = len(pols)
+    params = [list(q.parameters()) for q in pols]
+    clip = per_member_clipper(params, cfg.max_grad_norm)
+    adam = fused_adam(opts, params)
+
+    def step(mb: dict) -> torch.Tensor:
+        with torch.no_grad():
+            hs = net.forward(mb["obs"])
+            B = mb["adv"].shape[1]
+            d_out, stats, g_ls = ppo_fast.gaussian_output_grads(log_std, hs[-1].view(K, 2, B, -1), mb, cfg)
+            g_log_std.copy_(g_ls)
+            net.backward(hs, d_out.view(2 * K, B, -1))
+            clip()
+        adam()
+        return stats
+
+    return step
+
+
+def per_member_clipper(params: list[list[torch.nn.Parameter]], max_norm: float) -> Callable[[], None]:
+    """A function that clips each member's gradients (of `params[k]`, which must hold `.grad`s
+    when it is built) to global norm `max_norm`, as `ppo_fast.clip_grads_` does for a run alone."""
+    grads = [q.grad for ps in params for q in ps]
+    bounds = [0]
+    for ps in params:
+        bounds.append(bounds[-1] + len(ps))
+
+    def clip() -> None:
+        norms = torch._foreach_norm(grads)
+        for a, b in zip(bounds, bounds[1:]):
+            norm = torch.linalg.vector_norm(torch.stack(norms[a:b]))
+            torch._foreach_mul_(grads[a:b], torch.clamp(max_norm / (norm + 1e-6), max=1.0))
+
+    return clip
+
+
+def fused_adam(opts: list[torch.optim.Optimizer], params: list[list[torch.nn.Parameter]]) -> Callable[[], None]:
     """Every member's `opt.step` (`ppo_fast.adam_stepper`) as one fused Adam call over all their
     parameters, once each optimiser's state exists; until then (the first update) each member's
     own `opt.step`, as a run alone takes it."""
@@ -428,3 +500,6 @@ def _seeded_state(seed: int) -> torch.Tensor:
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(int(seed))
         return torch.random.get_rng_state()
+
+
+register_stacked(Policy, type(None), _plain_stacked_applies, _plain_stacked_stepper)

@@ -189,7 +189,7 @@ class StackedActorCritic:
     def backward(self, hs: list[torch.Tensor], d_out: torch.Tensor, input_grad: bool = False) -> torch.Tensor | None:
         """Backpropagate d loss / d outputs `d_out` (2, B, width) through `forward`'s activations
         `hs` into the parameters' .grad; with `input_grad`, return d loss / d input (B, in), the
-        actor's and the critic's summed."""
+        actor's and the critic's summed ((K, B, in) for K members)."""
         W = self.W
         d = d_out
         for i in reversed(range(len(W))):
@@ -204,9 +204,11 @@ class StackedActorCritic:
                 # fused activation backward: da * (1 - h^2) for tanh, da * (h > 0) for relu
                 d = (torch.ops.aten.tanh_backward(da, hs[i]) if self.tanh
                      else torch.ops.aten.threshold_backward(da, hs[i], 0.0))
-        if input_grad:
-            return torch.addmm(d[0] @ W[0][0], d[1], W[0][1])
-        return None
+        if not input_grad:
+            return None
+        if self.members is not None:  # K members: (K, B, in), each member's actor's and critic's summed
+            return torch.bmm(d, W[0]).view(self.members, 2, *d.shape[1:-1], W[0].shape[2]).sum(1)
+        return torch.addmm(d[0] @ W[0][0], d[1], W[0][1])
 
 
 def tanh_(z: torch.Tensor) -> torch.Tensor:
