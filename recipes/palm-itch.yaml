@@ -11,23 +11,21 @@ description: >
 vars:
   out: runs/palm-itch
   itch_mode: line
-  # thesis §5.4: 100-step episodes; 200 is what docs/assistive.md's population was validated at
-  # (members 0.96-1.00); --set episode_steps=100 is the thesis' (no such population built yet)
-  episode_steps: 200
+  episode_steps: 100  # thesis §5.4 (200 until 2026-12-25, docs/assistive.md's population)
   per_region: 12
   penalties: "3.0"
   pop_seeds: "0"
-  # the population as docs/assistive.md measured it (48 members, one call, 53 min on 2 cores; every
-  # member 0.96-1.00 with mean actions): a shared 2 M-step base pair, 120 k steps per member, both
-  # agents' action log std held at -1.5
+  # docs/assistive.md's population: a 2 M-step base pair, 120 k steps a member, log std held at -1.5
   pop_base_steps: 2000000
   pop_steps: 120000
   pop_log_std: -1.5
   pop_eval_episodes: 100
   pop_jobs: 2
-  # a population built before (a human-cooptimize artifact, e.g. of this recipe's spec): copied to
-  # {out}/pop instead of co-optimising again (the 48-member one takes ~54 min on 2 cores)
-  pop_from: ""
+  # expert: the better of the co-optimised robot and the scripted scratcher; below min_success: marked
+  expert: best
+  min_success: 0.95
+  retries: 2
+  pop_from: ""  # a population built before, copied to {out}/pop instead of co-optimised again
   steps: 300000
   num_envs: 32
   episodes: 10
@@ -65,7 +63,8 @@ steps:
       hrirobust human-cooptimize --population {out!q}/pop.yaml --base-steps {pop_base_steps} --steps {pop_steps}
       --num-envs 16 --set ppo.n_steps=200 --set ppo.minibatch_size=512 --set ppo.hidden=64,64
       --set ppo.max_log_std_start={pop_log_std} --set ppo.max_log_std={pop_log_std}
-      --eval-episodes {pop_eval_episodes} --jobs {pop_jobs} --format json --out {out!q}/pop; fi
+      --eval-episodes {pop_eval_episodes} --expert {expert} --min-success {min_success} --retries {retries}
+      --set on_fail=mark --jobs {pop_jobs} --format json --out {out!q}/pop; fi
     outs: ["{out}/pop.yaml", "{out}/pop"]
   - name: train
     matrix:

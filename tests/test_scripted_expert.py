@@ -121,6 +121,17 @@ def test_human_cooptimize_expert_best_keeps_the_better_and_records_both(tmp_path
     assert any(m["expert"] == "scripted" for m in members)  # 80 steps of PPO against a controller
 
 
+def test_expert_best_with_a_base_pair_and_retries_warm_starts_members_from_the_trained_base(tmp_path):
+    """The base pair is the members' warm start, never a candidate expert: before 2026-12-25 `best`
+    could swap its robot for the scripted one, and every member then refused to train."""
+    pop = make_population(tmp_path, REACHER, *tiny_cooptimize_args(
+        80, 20, "--expert", "best", "--base-steps", "80", "--min-success", "0.95", "--retries", "1",
+        "--set", "on_fail=mark"))
+    members, _ = load_population(pop)
+    assert all(m["metrics"]["train_steps"] > 0 for m in members)  # each member trained from the base
+    assert all(m["expert"] == "scripted" for m in members)  # 80 steps of PPO against a controller
+
+
 def test_palm_behaviour_clones_the_scripted_experts(tmp_path):
     from hrirobust.palm.envs import build_train_env
 

@@ -176,7 +176,7 @@ def _member_result(cfg: CooptimizeConfig, job: dict, result, env_kwargs: dict, s
         with torch_threads(cfg.ppo.threads):
             metrics.update(_evaluate_both(job["env"], env_kwargs, *pair, cfg, seed))
     policies, expert = dict(result.policies), "cooptimized"
-    if cfg.expert == "best":
+    if cfg.expert == "best" and not job.get("base"):  # the base pair stays the members' warm start
         scripted = scripted_robot(job["env"], env_kwargs)
         got = _evaluate_both(job["env"], env_kwargs, scripted, policies["human"], cfg, seed)
         got.pop("eval_episodes")
@@ -325,7 +325,7 @@ def cooptimize(cfg: CooptimizeConfig, out: str | Path) -> dict:
             base_kwargs = {k: v for k, v in spec["base_env_kwargs"].items() if k != "human_action_penalty"}
             base = ex.submit(train_member, {
                 "config": conf, "env": spec["env"], "env_kwargs": {**spec["env_kwargs"], **base_kwargs},
-                "name": "base", "params": {}, "c_p": spec["base_env_kwargs"]["human_action_penalty"],
+                "name": "base", "base": True, "params": {}, "c_p": spec["base_env_kwargs"]["human_action_penalty"],
                 "seed": 0, "total_steps": cfg.base_steps,
                 # the base pair trains alone: its physics on every worker's core that is free
                 "physics_threads": min(cfg.jobs, free_cores())}).result()
