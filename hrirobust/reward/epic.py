@@ -231,10 +231,7 @@ def _itch_true_reward(names: list[str], reward_weights) -> Callable[[np.ndarray]
             f"--reward true: these {ITCH_ROBOT_ONLY} features lack {', '.join(missing)} (made before they "
             "were features); regenerate the data (prefs-generate, or roll the policy out again)"
         )
-    col = {n: i for i, n in enumerate(names)}
-    diff = [col[f"tool_minus_target_{c}"] for c in "xyz"]
-    act = [col[f"action_{i}"] for i in range(7)]
-    tool, prev = [col[f"tool_pos_{c}"] for c in "xyz"], [col[f"prev_tool_pos_{c}"] for c in "xyz"]
+    col, diff, act, tool, prev = _tool_columns(names, "tool")
 
     def itch(x: np.ndarray) -> np.ndarray:
         x = x.astype(np.float64)
@@ -250,6 +247,15 @@ def _itch_true_reward(names: list[str], reward_weights) -> Callable[[np.ndarray]
     return itch
 
 
+def _tool_columns(names: list[str], tool: str) -> tuple[dict[str, int], list[int], list[int], list[int], list[int]]:
+    """Column indices in an assistive task's feature rows: {name: index}, then (x, y, z) of
+    `tool` - target, the robot's 7 actions, `tool`'s position and its previous position."""
+    col = {n: i for i, n in enumerate(names)}
+    xyz = lambda fmt: [col[fmt.format(c)] for c in "xyz"]  # noqa: E731
+    return (col, xyz(tool + "_minus_target_{}"), [col[f"action_{i}"] for i in range(7)],
+            xyz(tool + "_pos_{}"), xyz("prev_" + tool + "_pos_{}"))
+
+
 def _feeding_true_reward(names: list[str]) -> Callable[[np.ndarray], np.ndarray]:
     """Feeding's reward terms (`hrirobust.envs.assistive.feeding`) recomputed from one feature
     row: every term is a function of that row (the row carries the previous spoon position). The
@@ -257,10 +263,7 @@ def _feeding_true_reward(names: list[str]) -> Callable[[np.ndarray], np.ndarray]
     from hrirobust.envs.assistive.core import CONTROL_DT
     from hrirobust.envs.assistive.feeding import FORCE_LIMIT
 
-    col = {n: i for i, n in enumerate(names)}
-    diff = [col[f"spoon_minus_target_{c}"] for c in "xyz"]
-    act = [col[f"action_{i}"] for i in range(7)]
-    spoon, prev = [col[f"spoon_pos_{c}"] for c in "xyz"], [col[f"prev_spoon_pos_{c}"] for c in "xyz"]
+    col, diff, act, spoon, prev = _tool_columns(names, "spoon")
 
     def feeding(x: np.ndarray) -> np.ndarray:
         x = x.astype(np.float64)
