@@ -71,8 +71,9 @@ def test_palm_train_seeds_writes_one_model_per_seed(population, tmp_path, cli):
     tiny = ["--steps", "320", "--num-envs", "4", "--set", "ppo.n_steps=40", "--set", "ppo.minibatch_size=80",
             "--set", "ppo.epochs=1", "--population", str(population)]
     out = tmp_path / "m" / "palm-s{seed}"
-    code, _, err = cli("palm-train", *tiny, "--seeds", "3,5", "--format", "json", "--out", out)
+    code, stdout, err = cli("palm-train", *tiny, "--seeds", "3,5", "--out", out)
     assert code == 0, err
+    assert "palm-s3" in stdout and "palm-s5" in stdout  # one row per seed
     for s in (3, 5):
         policy, _, meta = load_model(tmp_path / "m" / f"palm-s{s}")
         assert meta["seed"] == s

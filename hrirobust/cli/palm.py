@@ -85,7 +85,7 @@ def register(app: typer.Typer) -> None:
         rows = train_palm_seeds(cfg, seed_list, seed_outputs(out, seed_list), batch_members)
         for r in rows:
             r.pop("policy", None)
-        emit(rows, fmt, title="palm-train")
+        emit_rows(rows, fmt, title="palm-train")
 
     @app.command("palm-adapt", rich_help_panel="PALM", short_help="Adapt a PALM robot to a new human at test time.")
     def palm_adapt(
