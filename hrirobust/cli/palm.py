@@ -70,8 +70,6 @@ def register(app: typer.Typer) -> None:
         if seeds is None:
             if batch_members is not None:
                 raise UsageError("--batch-members applies to --seeds; give the seeds, e.g. --seeds 0,1,2")
-            if "{seed}" in str(out):
-                raise UsageError(f"--out {out} holds {{seed}}: give the seeds with --seeds (e.g. --seeds 0,1,2)")
             res = train_palm(cfg, out)
             res.pop("policy", None)
             emit(res, fmt, title="palm-train")

@@ -162,7 +162,8 @@ class _Plan:
         self.B = None
 
     def params(self, k: int) -> list[torch.nn.Parameter]:
-        """Robot k's parameters that this step gives a gradient, in `parameters()` order."""
+        """Robot k's parameters that this step gives a gradient, in `parameters()` order; the
+        others lose theirs (as after the autograd step's zero_grad: Adam skips them)."""
         p = self.pols[k]
         skip = set()
         if p.frozen_encoder:
@@ -171,6 +172,9 @@ class _Plan:
             skip |= {id(q) for q in p.decoder_parameters()}
             if hasattr(p, "logstd_head"):
                 skip |= {id(q) for q in p.logstd_head.parameters()}
+        for q in p.parameters():
+            if id(q) in skip:
+                q.grad = None
         return [q for q in p.parameters() if id(q) not in skip]
 
     def _alloc(self, B: int) -> None:
@@ -340,10 +344,6 @@ def minibatch_stepper(p, opt: torch.optim.Optimizer, cfg, aux_loss) -> Callable[
     with torch.no_grad():
         plan = _Plan([p], cfg, [aux_loss])
     params = plan.params(0)
-    keep = {id(q) for q in params}
-    for q in p.parameters():
-        if id(q) not in keep:
-            q.grad = None  # as after the autograd step's zero_grad: Adam skips them
     grads = [q.grad for q in params]
     adam_step = ppo_fast.adam_stepper(opt, params)
 
@@ -366,11 +366,6 @@ def stacked_stepper(pols: list, opts: list, cfg, aux_losses: list, net: ppo_fast
     with torch.no_grad():
         plan = _Plan(list(pols), cfg, list(aux_losses), net, log_std, g_log_std)
     params = [plan.params(k) for k in range(plan.K)]
-    for p, ps in zip(pols, params):
-        keep = {id(q) for q in ps}
-        for q in p.parameters():
-            if id(q) not in keep:
-                q.grad = None
     clip = population.per_member_clipper(params, cfg.max_grad_norm)
     adam = population.fused_adam(opts, params)
 
