@@ -114,6 +114,24 @@ def test_reward_eval_modes(work, cli):
     assert code == 0, err
     assert "| rew-full | fast (standardised) | full | mistakes (mistake_eps 0.2) | 1 |" in out
 
+    # the preference set's section (thesis Table 3.5): the share of training labels against the oracle
+    pct = 100 * load_artifact(work / "prefs").metrics["train/disagree_oracle"]
+    assert f"| rew-full | mistakes (mistake_eps 0.2) | 12 | 66 | {pct:.3f} |" in table
+    # EPIC between two learned rewards (Table 3.7's off-diagonal) is a table of its own, not a row's
+    code, _, err = cli("reward-eval", "epic", "--reward", work / "rew-full", "--reward", work / "rew-causal",
+                       "--coverage", work / "prefs", "--episodes", "4", "--out", work / "ev" / "epic-pair")
+    assert code == 0, err
+    code, out, err = cli("reward-table", "--eval", work / "ev", "--plot", work / "fig.png", "--format", "json")
+    assert code == 0, err
+    rec = json.loads(out)
+    d = load_artifact(work / "ev" / "epic-pair").metrics["epic/rew-full~rew-causal@prefs"]
+    assert f"| rew-full | rew-causal | 1 | prefs: {d:.3f} |" in rec["table"]
+    assert rec["table"].count("| rew-full | fast (standardised) |") == 2  # its Table 3.1 and EPIC rows, once each
+    assert "| rew-causal |" not in rec["table"].split("EPIC to true")[0]  # no row from the pair evaluation
+    assert (work / "fig.png").read_bytes()[:4] == b"\x89PNG" and rec["plot"] == str(work / "fig.png")
+    code, _, err = cli("reward-table", "--eval", work / "ev", "--plot", work / "fig.pdf")
+    assert code == 2 and "--plot" in err and not (work / "fig.pdf").exists()
+
 
 def test_bad_inputs_exit_2(work, cli, tmp_path):
     from hrirobust.prefs.dataset import load_dataset, save_dataset

@@ -201,6 +201,34 @@ def test_causal_confusion_recipe_runs_both_modes_with_three_seeds():
     assert not any(cap in s.run for s in recipe.steps if s not in trains)
 
 
+def test_noisy_teachers_recipe_labels_one_set_of_trajectories_per_size_five_ways():
+    """recipes/noisy-teachers.yaml (thesis §3.5, Figs. 3.11b/3.12, Tables 3.5-3.7): every teacher
+    labels the same trajectories of a size (one seed for all sets), the thesis loop fits every
+    reward, the stochastic and the oracle reward are compared seed by seed, and the table draws
+    Fig. 3.12."""
+    from pathlib import Path
+
+    from hrirobust.core.recipes import load_recipe, topological_order
+
+    path = Path(__file__).parents[1] / "recipes" / "noisy-teachers.yaml"
+    recipe = load_recipe(path, {"out": "runs/nt-test"})
+    topological_order(recipe)
+    keys = {f"{t}-{z}" for t in ("oracle", "stochastic", "myopic", "skip", "mistakes") for z in ("S", "L")}
+    assert {s.name.split("@")[1] for s in recipe.steps if s.name.startswith("reward@")} == keys
+    prefs = {s.name: s.run for s in recipe.steps if s.name.startswith("prefs@")}
+    assert all("--seed 0 " in run for run in prefs.values())
+    assert "--teacher stochastic --beta 1 " in prefs["prefs@stochastic-L"]
+    assert "--teacher skip --skip-threshold 1.5 " in prefs["prefs@skip-S"]
+    assert "--teacher mistakes --mistake-eps 0.1 " in prefs["prefs@mistakes-S"]
+    assert all("--schedule thesis --inputs raw" in s.run for s in recipe.steps if s.name.startswith("reward@"))
+    pair = recipe.step("epic-pair@L")
+    assert set(pair.deps) >= {"pref@stochastic-L", "pref@oracle-L"} and pair.run.count("--coverage") == 3
+    assert "--plot runs/nt-test/fig312.png" in recipe.step("table").run
+    # the thesis' Table 3.5 sizes, and Feeding's skip threshold
+    recipe = load_recipe(path, {"out": "runs/nt-test", "sizes": "{M: M, L: L}", "skip_threshold": "0.1"})
+    assert "--size M --teacher skip --skip-threshold 0.1 " in recipe.step("prefs@skip-M").run
+
+
 def test_table_keeps_a_kl_run_without_reward(tmp_path):
     """A `reward-eval kl` run without --reward lands in the row of the reward behind its policy's
     rollouts (found through the recorded inputs), or in a row of its own: never dropped."""

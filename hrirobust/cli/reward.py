@@ -125,20 +125,28 @@ def register(app: typer.Typer) -> None:
         out: Annotated[Optional[Path], Opt("--out", "-o", help="Also write the markdown to this file.")] = None,
         per_seed: Annotated[bool, Opt("--per-seed", help="One row per reward (NAME-s0, NAME-s1, ...) instead of "
                                                          "mean ± std over the seeds.")] = False,
+        plot: Annotated[Optional[Path], Opt("--plot", help="Also draw the rows as thesis Fig. 3.12 (test accuracy, "
+                                                           "PREF's true return and success) to this .png.")] = None,
         fmt: Format = "human",
     ) -> None:
         """A Table 3.1-shaped markdown report of reward-eval artifacts: per learned reward, its
         accuracy, feature view and teacher, the learned and true returns and success of PREF and
-        GT, EPIC distances to the true reward and the symmetric KL; thesis Table 3.1 below.
+        GT, EPIC distances to the true reward and the symmetric KL; thesis Table 3.1 below. Then
+        each reward's preference set (training pairs, the share the teacher labelled against the
+        oracle: thesis Table 3.5) and EPIC between learned rewards where reward-eval epic compared
+        two (Table 3.7).
 
         Example: hrirobust reward-table --eval runs/causal-confusion/eval --out runs/causal-confusion/table.md
         """
+        from hrirobust.core.errors import UsageError
         from hrirobust.reward.report import write_table
 
         fmt = check_format(fmt)
-        text = write_table(eval_dirs, out, per_seed)
+        if plot is not None and plot.suffix.lower() != ".png":
+            raise UsageError(f"--plot {plot}: give a .png path")
+        text = write_table(eval_dirs, out, per_seed, plot)
         if fmt == "json":
-            emit({"out": str(out) if out else None, "table": text}, fmt)
+            emit({"out": str(out) if out else None, "plot": str(plot) if plot else None, "table": text}, fmt)
         else:
             typer.echo(text, nl=False)
 

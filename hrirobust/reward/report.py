@@ -4,7 +4,11 @@ Rows are learned rewards. Each row gathers: the reward artifact's train/val/test
 feature view and its teacher (from the preference set it was fitted on); from a `returns`
 evaluation, the learned return, true return and success of PREF (the first data source) and GT
 (the second); from an `epic` evaluation against the true reward, the distance on the first
-coverage set (reward learning, RewL) and the second (RL); from a `kl` evaluation, the symmetric KL.
+coverage set (reward learning, RewL) and the second (RL); from a `kl` evaluation, the symmetric KL;
+from its preference set, the training pairs and the share of them the teacher labelled against
+the oracle (thesis Table 3.5). An `epic` evaluation between two learned rewards is not a row's:
+it goes to a table of its own (the off-diagonal of thesis Table 3.7), and `plot_figure` draws the
+rows in the shape of thesis Fig. 3.12 (test accuracy beside PREF's true return and success).
 """
 
 from __future__ import annotations
@@ -55,19 +59,26 @@ def find_evals(paths: list[str | os.PathLike]) -> list:
     return arts
 
 
-def _teacher(reward_art) -> str:
+def _prefs_of(reward_art):
+    """The preference set a reward was fitted on (its first recorded input of that kind), or None."""
     for inp in reward_art.manifest.get("inputs", {}):
         if is_artifact(inp):
             a = load_artifact(inp)
             if a.kind == PREFS_KIND:
-                t = a.meta.get("teacher", {})
-                if t.get("name"):  # what the teacher was, composed kinds included
-                    return t["name"]
-                kind = t.get("kind", "?")
-                extra = {"stochastic": "beta", "myopic": "gamma", "mistakes": "mistake_eps",
-                         "skip": "skip_threshold", "equal": "equal_threshold"}.get(kind)
-                return f"{kind} ({extra} {t.get(extra)})" if extra else kind
-    return "?"
+                return a
+    return None
+
+
+def _teacher(prefs) -> str:
+    if prefs is None:
+        return "?"
+    t = prefs.meta.get("teacher", {})
+    if t.get("name"):  # what the teacher was, composed kinds included
+        return t["name"]
+    kind = t.get("kind", "?")
+    extra = {"stochastic": "beta", "myopic": "gamma", "mistakes": "mistake_eps",
+             "skip": "skip_threshold", "equal": "equal_threshold"}.get(kind)
+    return f"{kind} ({extra} {t.get(extra)})" if extra else kind
 
 
 def _f(x, nd=3) -> str:
@@ -109,10 +120,15 @@ def _row_key(a) -> str | None:
     return None
 
 
+def _is_pair(a) -> bool:
+    """An `epic` evaluation between two learned rewards (no "true" among its rewards)."""
+    return a.meta.get("mode") == "epic" and "true" not in a.meta.get("rewards", [])
+
+
 def collect_rows(arts: list) -> list[dict]:
     rows: dict[str, dict] = {}
     for a in arts:
-        key = _row_key(a)
+        key = None if _is_pair(a) else _row_key(a)
         if key is None:
             continue
         row = rows.setdefault(key, {"reward": key})
@@ -136,7 +152,13 @@ def collect_rows(arts: list) -> list[dict]:
             r = load_artifact(key, REWARD_KIND, REWARD_SCHEMA, what="reward")
             row.update({f"{s}_acc": r.metrics.get(f"{s}/accuracy") for s in ("train", "val", "test")})
             row["features"] = r.config.get("features", "?")
-            row["teacher"] = _teacher(r)
+            prefs = _prefs_of(r)
+            row["teacher"] = _teacher(prefs)
+            if prefs is not None:
+                row["train_trajectories"] = prefs.metrics.get("train/trajectories")
+                row["train_pairs"] = prefs.metrics.get("train/pairs")
+                d = prefs.metrics.get("train/disagree_oracle")
+                row["mislabelled_pct"] = None if d is None else 100.0 * d
             row["mode"] = _mode(r)
             row["env"] = r.meta.get("env_id", "")
     return list(rows.values())
@@ -151,7 +173,8 @@ def _mode(reward_art) -> str:
 
 
 STATS = ("train_acc", "val_acc", "test_acc", "pref_learned_return", "gt_learned_return", "pref_true_return",
-         "gt_true_return", "pref_success", "gt_success", "epic_rewl", "epic_rl", "kl")
+         "gt_true_return", "pref_success", "gt_success", "epic_rewl", "epic_rl", "kl", "train_trajectories",
+         "train_pairs", "mislabelled_pct")
 
 
 def group_seeds(rows: list[dict], per_seed: bool = False) -> list[dict]:
@@ -184,6 +207,12 @@ def _ms(stat, nd=3) -> str:
     return f"{mean:.{nd}f}" if n < 2 else f"{mean:.{nd}f} ± {std:.{nd}f}"
 
 
+def _one(stat, nd=3) -> str:
+    """A statistic of the preference set, which a reward's seeds share: its value, with a std only
+    where the seeds' sets differ."""
+    return _ms(None if stat is None else stat[:2] + ((1,) if stat[1] == 0 else (stat[2],)), nd)
+
+
 def _prefers(pref) -> str:
     if pref is None:
         return "-"
@@ -198,11 +227,36 @@ def _thesis_row(env: str):
     return None
 
 
+def collect_pairs(arts: list, per_seed: bool = False) -> list[dict]:
+    """EPIC between two learned rewards (thesis Table 3.7's off-diagonal): one row per (reward A,
+    reward B), seeds merged as in `group_seeds` (names and coverage names without their trailing
+    -s<seed>): {"a", "b", "seeds", "coverage": {name: (mean, std, n)}}, coverage in the
+    evaluations' order (the first is the reward-learning set where the recipes give it first)."""
+    strip = (lambda n: n) if per_seed else (lambda n: _SEED.sub("", n))
+    groups: dict[tuple, dict] = {}
+    for a in arts:
+        if not _is_pair(a):
+            continue
+        for k, v in a.metrics.items():
+            if not k.startswith("epic/") or "~" not in k or "@" not in k:
+                continue
+            names, cov = k[len("epic/"):].split("@", 1)
+            na, nb = names.split("~", 1)
+            g = groups.setdefault((strip(na), strip(nb)), {"seeds": set(), "coverage": {}})
+            g["seeds"].add((na, nb))
+            g["coverage"].setdefault(strip(cov), []).append(float(v))
+    return [{"a": a, "b": b, "seeds": len(g["seeds"]),
+             "coverage": {c: (float(np.mean(v)), float(np.std(v)), len(v)) for c, v in g["coverage"].items()}}
+            for (a, b), g in groups.items()]
+
+
 def table_markdown(paths: list[str | os.PathLike], per_seed: bool = False) -> str:
     """Table 3.1 in the thesis' shape: one row per (reward, mode), mean ± std over its seeds
     (rewards named NAME-s0, NAME-s1, ... are seeds of NAME), the thesis' row of the env beside;
-    `per_seed`: one row per reward artifact instead."""
-    rows = group_seeds(collect_rows(find_evals(paths)), per_seed)
+    then EPIC and KL, the preference sets (pairs, mislabelled share: thesis Table 3.5) and, where
+    given, EPIC between learned rewards (Table 3.7); `per_seed`: one row per reward artifact."""
+    arts = find_evals(paths)
+    rows = group_seeds(collect_rows(arts), per_seed)
     lines = [
         "| reward | mode | features | teacher | seeds | Train | Val | Test | Learned (pref / gt) | True (pref / gt) | Success (pref / gt) |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
@@ -227,13 +281,53 @@ def table_markdown(paths: list[str | os.PathLike], per_seed: bool = False) -> st
         pref = r["prefers_pref"]
         lines.append(f"| {r['reward']} | {r['mode']} | {_ms(r['epic_rewl'])} / {_ms(r['epic_rl'])} | "
                      f"{_ms(r['kl'])} | {_prefers(pref)} |")
+    lines += ["", "| reward | teacher | training trajectories | training pairs | labels against the oracle, % |",
+              "|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['reward']} | {r['teacher']} | {_one(r['train_trajectories'], 0)} | "
+                     f"{_one(r['train_pairs'], 0)} | {_one(r['mislabelled_pct'])} |")
+    pairs = collect_pairs(arts, per_seed)
+    if pairs:
+        lines += ["", "| reward A | reward B | seeds | EPIC between them, per coverage |", "|---|---|---|---|"]
+        for p in pairs:
+            cov = "; ".join(f"{c}: {_ms(v)}" for c, v in p["coverage"].items())
+            lines.append(f"| {p['a']} | {p['b']} | {p['seeds']} | {cov} |")
     return "\n".join(lines) + "\n"
 
 
+def plot_figure(paths: list[str | os.PathLike], out: str | os.PathLike, per_seed: bool = False):
+    """Thesis Fig. 3.12's shape: per reward row (mean ± std over its seeds), its test accuracy,
+    PREF's true return and PREF's success, GT's mean beside as a dashed line."""
+    from hrirobust.core.plots import save_figure, subplots
+
+    rows = group_seeds(collect_rows(find_evals(paths)), per_seed)
+    if not rows:
+        raise UsageError(f"--eval {', '.join(map(str, paths))}: no learned reward to plot")
+    names = [r["reward"] for r in rows]
+    x = np.arange(len(rows))
+    fig, axes = subplots(1, 3, figsize=(max(9.0, 1.1 * len(rows) * 3), 3.6))
+    panels = (("test_acc", None, "test accuracy"), ("pref_true_return", "gt_true_return", "true return (PREF)"),
+              ("pref_success", "gt_success", "success (PREF)"))
+    for ax, (key, gt, label) in zip(axes, panels):
+        mean = [r[key][0] if r[key] else np.nan for r in rows]
+        std = [r[key][1] if r[key] else 0.0 for r in rows]
+        ax.bar(x, mean, yerr=std, capsize=3, color="tab:blue")
+        gts = [r[gt][0] for r in rows if gt and r[gt]]
+        if gts:
+            ax.axhline(float(np.mean(gts)), color="k", ls="--", lw=1, label="GT")
+            ax.legend(loc="best", fontsize=8)
+        ax.set_xticks(x, names, rotation=45, ha="right", fontsize=8)
+        ax.set_title(label, fontsize=10)
+    return save_figure(fig, out, dpi=110)
+
+
 def write_table(paths: list[str | os.PathLike], out: str | os.PathLike | None = None,
-                per_seed: bool = False) -> str:
-    """The report of the reward-eval artifacts at `paths`; with `out`, also written to that file."""
+                per_seed: bool = False, plot: str | os.PathLike | None = None) -> str:
+    """The report of the reward-eval artifacts at `paths`; with `out`, also written to that file;
+    with `plot`, the rows drawn as thesis Fig. 3.12 there."""
     text = table_markdown(paths, per_seed)
+    if plot is not None:
+        plot_figure(paths, plot, per_seed)
     if out is not None:
         with atomic_file(out) as f:
             f.write(text)
