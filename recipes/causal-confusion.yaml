@@ -13,7 +13,10 @@ description: >
   for Reacher); 18 PREF policies in all. The thesis' Feeding row: --set env=hrirobust/FeedingStaticHuman-v0
   --set reward_lr=1e-3 --set reward_wd=1e-5; Itch: env=hrirobust/ItchScratchingStaticHuman-v0,
   reward_lr=1e-3, reward_wd=1e-3, expert_steps=3000000 (PPO needs 3M on the static-human itch) and
-  rl_args="--set ppo.max_log_std_start=-1.5 --set ppo.max_log_std=-1.5" (docs/prefs.md).
+  rl_args="--set ppo.max_log_std_start=-1.5 --set ppo.max_log_std=-1.5" (docs/prefs.md). Partial
+  observability (Fig. 3.13, Feeding without its food features): add a dataset, e.g. --set
+  'datasets={{full: {{prefs: prefs-oracle, features: full}}, part: {{prefs: prefs-oracle, features:
+  "full-without:foods_in_mouth,foods_on_floor,foods_hit_human,sum_food_mouth_vel"}}}}'.
 vars:
   out: runs/causal-confusion
   env: hrirobust/Reacher-v0
@@ -28,6 +31,10 @@ vars:
   # e.g. --set "rl_args=--set ppo.max_log_std_start=-1.5 --set ppo.max_log_std=-1.5" to hold the
   # action log std, so the deterministic evaluation scores what training learned (used for Itch)
   rl_args: ""
+  # the preference set's size (S, M, L or a number) and the reward's hidden layers: thesis §3.5's
+  # model capacity (Fig. 3.10, Tables 3.3-3.4) is --set hidden=256,256,256 with --set size=S or L
+  size: L
+  hidden: 128,64
   # the rewards: which labels, which feature view, and how each is fitted (see the description)
   datasets:
     full: {prefs: prefs-oracle, features: full}
@@ -40,12 +47,12 @@ steps:
     outs: ["{out}/expert"]
 
   - name: prefs-oracle
-    run: hrirobust prefs-generate --env {env!q} --policy {out!q}/expert --size L --teacher oracle --seed {seed} --out {out!q}/prefs-oracle
+    run: hrirobust prefs-generate --env {env!q} --policy {out!q}/expert --size {size} --teacher oracle --seed {seed} --out {out!q}/prefs-oracle
     deps: [expert]
     outs: ["{out}/prefs-oracle"]
   # same seed, so the same trajectories: only the labels differ (Fig. 3.12)
   - name: prefs-stochastic
-    run: hrirobust prefs-generate --env {env!q} --policy {out!q}/expert --size L --teacher stochastic --beta 1 --seed {seed} --out {out!q}/prefs-stochastic
+    run: hrirobust prefs-generate --env {env!q} --policy {out!q}/expert --size {size} --teacher stochastic --beta 1 --seed {seed} --out {out!q}/prefs-stochastic
     deps: [expert]
     outs: ["{out}/prefs-stochastic"]
 
@@ -53,7 +60,7 @@ steps:
   - name: reward
     matrix: {data: "{datasets}", mode: "{modes}"}
     run: >-
-      pids=""; for s in 0 1 2; do hrirobust reward-fit --prefs {out!q}/{item.data.prefs} --features {item.data.features} {item.mode} --hidden 128,64 --lr {reward_lr} --weight-decay {reward_wd} --patience 10 --max-epochs 100 --seed $s --out {out!q}/reward-{key}-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
+      pids=""; for s in 0 1 2; do hrirobust reward-fit --prefs {out!q}/{item.data.prefs} --features {item.data.features} {item.mode} --hidden {hidden} --lr {reward_lr} --weight-decay {reward_wd} --patience 10 --max-epochs 100 --seed $s --out {out!q}/reward-{key}-s$s & pids="$pids $!"; done; for p in $pids; do wait $p || exit 1; done
     deps: ["{item.data.prefs}"]
     outs: ["{out}/reward-{key}-s0", "{out}/reward-{key}-s1", "{out}/reward-{key}-s2"]
   - name: pref

@@ -100,6 +100,26 @@ def test_foreach_over_a_mapping_gives_key_and_item_fields(workdir):
     assert [s.run for s in r.steps] == ["echo a=x", "echo b=y"]
 
 
+def test_a_nested_mapping_given_as_text_keeps_its_closing_braces(workdir):
+    """`--set 'data={a: {x: 1}}'` is YAML: its "}}" is two closing braces, not an escaped one."""
+    body = """
+        vars:
+          data: {a: {x: 0}}
+          tag: v
+        steps:
+          - name: s
+            foreach: "{data}"
+            run: echo {key} {item.x} {{literal}} {tag}
+    """
+    r = _parse(body, data="{a: {x: 1}, b: {x: 2}}")
+    assert [s.run for s in r.steps] == ["echo a 1 {literal} v", "echo b 2 {literal} v"]
+    r = _parse(body, data="[{x: 3}]")
+    assert [s.run for s in r.steps] == ["echo 0 3 {literal} v"]
+    # text that refers to a var is still a template
+    r = _parse(body, data='[{x: "{tag}4"}]', tag="k")
+    assert [s.run for s in r.steps] == ["echo 0 k4 {literal} k"]
+
+
 def test_matrix_is_the_cross_product_named_by_its_values(workdir):
     r = _parse(MATRIX)
     train = [s for s in r.steps if s.group == "train"]

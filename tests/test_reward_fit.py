@@ -86,3 +86,17 @@ def test_bad_config():
         FitConfig(lr=0)
     with pytest.raises(UsageError, match="no feature named 'nope'"):
         feature_columns(("a", "b"), ("causal", "causal"), "a,nope")
+
+
+def test_a_view_less_named_features_is_partial_observability():
+    """"full-without:A,B" (thesis §3.5's partial observability): the view less those features, in
+    order; a name that is not there, not in the base view, or leaving nothing, is one line."""
+    names, tags = ("a", "b", "c", "d"), ("causal", "distractor", "causal", "causal")
+    assert feature_columns(names, tags, "full-without:b,d").tolist() == [0, 2]
+    assert feature_columns(names, tags, "causal-without: c").tolist() == [0, 3]
+    for view, msg in (("full-without:nope", "no feature named 'nope'"), ("causal-without:b", "not in the causal"),
+                      ("full-without:", "name the features"), ("full-without:a,b,c,d", "leaves no feature"),
+                      ("some-without:a", "must be one of full, causal")):
+        with pytest.raises(UsageError, match=msg) as e:
+            feature_columns(names, tags, view)
+        assert "\n" not in str(e.value)

@@ -26,11 +26,29 @@ def feature_columns(names: Sequence[str], tags: Sequence[str], view: str | Seque
     Args:
         names: the env's ordered feature names.
         tags: one tag per name.
-        view: "full" (every column), "causal" (columns tagged causal, plus indicators), or a
-            comma-separated string / list of feature names.
+        view: "full" (every column), "causal" (columns tagged causal, plus indicators), a
+            comma-separated string / list of feature names, or "full-without:A,B" /
+            "causal-without:A,B": that view less the named features (the thesis' partial
+            observability, §3.5: Feeding without its food features).
     """
     if len(names) != len(tags):
         raise ValueError("names and tags differ in length")
+    if isinstance(view, str) and "-without:" in view:
+        base, _, dropped = view.partition("-without:")
+        if base not in VIEWS:
+            raise UsageError(f"--features {view}: the view before -without: must be one of {', '.join(VIEWS)}")
+        drop = [d.strip() for d in dropped.split(",") if d.strip()]
+        cols = feature_columns(names, tags, base)
+        if not drop:
+            raise UsageError(f"--features {view}: name the features to leave out after -without:")
+        feature_columns(names, tags, drop)  # every name must exist (one line naming the bad ones)
+        gone = [d for d in drop if names.index(d) not in set(cols.tolist())]
+        if gone:
+            raise UsageError(f"--features {view}: {', '.join(gone)} is not in the {base} view")
+        keep = np.array([c for c in cols if names[c] not in set(drop)])
+        if keep.size == 0:
+            raise UsageError(f"--features {view}: that leaves no feature")
+        return keep
     if isinstance(view, str) and view in VIEWS:
         if view == "full":
             return np.arange(len(names))

@@ -93,7 +93,9 @@ def _resolve_vars(raw: Mapping[str, Any], where: str) -> tuple[dict[str, Any], d
     for _ in range(len(pending) + 1):
         progress = False
         for k, v in list(pending.items()):
-            if isinstance(v, str):
+            if isinstance(v, str) and _is_yaml_collection(v):
+                resolved[k] = v  # YAML, as `--set` gives a list or mapping: its "}}" are not escapes
+            elif isinstance(v, str):
                 refs = {m.group(1) for m in _VAR.finditer(v)}
                 if refs - set(resolved) & set(pending):
                     continue
@@ -109,6 +111,18 @@ def _resolve_vars(raw: Mapping[str, Any], where: str) -> tuple[dict[str, Any], d
         if not progress:
             break
     raise UsageError(f"{where}vars {', '.join(sorted(pending))} refer to each other in a cycle")
+
+
+def _is_yaml_collection(text: str) -> bool:
+    """`text` is a YAML flow list or mapping that refers to no var (`--set 'datasets={a: {b: 1}}'`):
+    it is kept as written, so its closing "}}" stays YAML instead of becoming a literal brace."""
+    t = text.strip()
+    if not t.startswith(("{", "[")) or _VAR.search(t):
+        return False
+    try:
+        return isinstance(yaml.safe_load(t), (list, dict))
+    except yaml.YAMLError:
+        return False
 
 
 def _untoken(data: Any) -> Any:
