@@ -305,7 +305,7 @@ def plot_figure(paths: list[str | os.PathLike], out: str | os.PathLike, per_seed
         raise UsageError(f"--eval {', '.join(map(str, paths))}: no learned reward to plot")
     names = [r["reward"] for r in rows]
     x = np.arange(len(rows))
-    fig, axes = subplots(1, 3, figsize=(max(9.0, 1.1 * len(rows) * 3), 3.6))
+    fig, axes = subplots(1, 3, figsize=(max(9.0, 1.5 * len(rows)), 3.6))
     panels = (("test_acc", None, "test accuracy"), ("pref_true_return", "gt_true_return", "true return (PREF)"),
               ("pref_success", "gt_success", "success (PREF)"))
     for ax, (key, gt, label) in zip(axes, panels):
