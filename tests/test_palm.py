@@ -427,3 +427,37 @@ def test_labels_name_the_rows_and_an_ordering_can_be_asked_for(population, model
                        "--out", str(tmp_path / "bad.json"))
     one_line_error(code, err, "--label", "letters, digits")
     assert not (tmp_path / "bad.json").exists()
+
+
+def test_palm_table_columns_lay_tasks_side_by_side_as_table_5_1(population, model, tmp_path, cli):
+    """palm-table --column NAME=PATH: one column per task (OOD per method), the orderings per task
+    and thesis Table 5.1 below; --column and --eval exclude each other."""
+    code, _, err = cli("palm-eval", "--model", str(model), "--population", str(population), "--split", "test",
+                       "--episodes", "2", "--out", str(tmp_path / "a" / "palm-s0-ood.json"))
+    assert code == 0, err
+    doc = json.loads((tmp_path / "a" / "palm-s0-ood.json").read_text())
+    doc["seed"] = 1  # a second seed of the model (its values shifted)
+    doc["summary"]["normalised_mean"] += 0.1
+    (tmp_path / "a" / "palm-s1-ood.json").write_text(json.dumps(doc))
+    (tmp_path / "b").mkdir()
+    (tmp_path / "b" / "palm-s0-ood.json").write_text((tmp_path / "a" / "palm-s0-ood.json").read_text())
+    code, _, err = cli("palm-table", "--column", f"reach={tmp_path / 'a'}", "--column", f"itch D1={tmp_path / 'b'}",
+                       "--out", str(tmp_path / "t51.json"))
+    assert code == 0, err
+    t = json.loads((tmp_path / "t51.json").read_text())
+    assert t["columns"] == ["reach", "itch D1"]
+    (row,) = t["rows"]
+    one = json.loads((tmp_path / "a" / "palm-s0-ood.json").read_text())["summary"]["normalised_mean"]
+    assert row["method"] == "palm" and row["reach"]["seeds"] == 2 and row["itch D1"]["seeds"] == 1
+    assert row["itch D1"]["mean"] == round(one, 3)
+    code, _, err = cli("palm-table", "--column", f"reach={tmp_path / 'a'}", "--out", str(tmp_path / "t51.md"))
+    assert code == 0, err
+    md = (tmp_path / "t51.md").read_text()
+    assert "| method | reach OOD |" in md and "| thesis Table 5.1 (OOD, 3 seeds) | Reach | Itch D1 | Itch D2 | Itch D3 |" in md
+    assert "| palm/frozen | 0.24 ± 0.04 | 0.21 ± 0.06 | 0.15 ± 0.07 | 0.11 ± 0.05 |" in md
+    for bad, needle in ((["--column", f"reach={tmp_path / 'a'}", "--eval", str(tmp_path / "a")], "not both"),
+                        ([], "or neither"), (["--column", "reach"], "NAME=PATH"),
+                        (["--column", f"r={tmp_path / 'a'}", "--ordering", "palm>mlp"], "--ordering is for one task")):
+        code, _, err = cli("palm-table", *bad, "--out", str(tmp_path / "bad.md"))
+        one_line_error(code, err, needle)
+        assert not (tmp_path / "bad.md").exists()

@@ -167,24 +167,33 @@ def register(app: typer.Typer) -> None:
     @app.command("palm-table", rich_help_panel="PALM", short_help="Tabulate palm-eval results as thesis Table 5.1.")
     def palm_table(
         out: OutFile,
-        evals: Annotated[list[Path], Opt("--eval", help="palm-eval JSON files or folders of them (repeat; train and test splits, every seed).", show_default=False)],
+        evals: Annotated[Optional[list[Path]], Opt("--eval", help="palm-eval JSON files or folders of them (repeat; train and test splits, every seed).", show_default=False)] = None,
         title: Annotated[str, Opt("--title", help="Column title of the table (the task).")] = "normalised reward",
         ordering: Annotated[Optional[list[str]], Opt("--ordering", help="BETTER>WORSE (repeat, quoted): an ordering of two row labels to test over seeds beside the thesis' (e.g. 'palm-thesis>mlp').")] = None,
+        column: Annotated[Optional[list[str]], Opt("--column", help="NAME=PATH (repeat, instead of --eval): one task per column, Table 5.1's layout over tasks (OOD per method and column, the orderings per column, the thesis' table below).", show_default=False)] = None,
         fmt: Format = "human",
     ) -> None:
         """Tabulate palm-eval results in the shape of thesis Table 5.1: per method, the normalised
         reward in and out of distribution as mean +- std over seeds (each seed's value being its
         mean over humans), with success beside it, then the thesis' orderings (PALM above each
         other method, adaptation above PALM) tested over seeds: paired t-test and sign-flip test.
-        Writes FILE.md or FILE.json ({"rows": [...], "orderings": [...]}).
+        Writes FILE.md or FILE.json ({"rows": [...], "orderings": [...]}). With --column NAME=PATH
+        (repeated) instead of --eval: Table 5.1's own layout, one column per task (the OOD value
+        per method, the orderings per task, thesis Table 5.1 below).
 
         Example: hrirobust palm-table --eval runs/palm/palm-s0-id.json
-        --eval runs/palm/palm-s0-ood.json --out runs/palm/table.md
+        --eval runs/palm/palm-s0-ood.json --out runs/palm/table.md;
+        hrirobust palm-table --column reacher=runs/palm-reacher/eval --column 'itch D1=runs/palm-itch/eval'
+        --out table51.md
         """
         from hrirobust.core.artifacts import atomic_file
+        from hrirobust.core.errors import UsageError
         from hrirobust.palm.report import (
+            columns_markdown,
+            columns_table,
             ordering_rows,
             orderings_markdown,
+            parse_columns,
             parse_orderings,
             read_evals,
             table_markdown,
@@ -192,6 +201,21 @@ def register(app: typer.Typer) -> None:
         )
 
         fmt = check_format(fmt)
+        if bool(column) == bool(evals):
+            raise UsageError("palm-table: give --eval (one task) or --column NAME=PATH (one per task), not both "
+                             "or neither")
+        if column:
+            if ordering:
+                raise UsageError("--ordering is for one task (--eval); --column tests the thesis' orderings per task")
+            cols = [(name, read_evals(paths)) for name, paths in parse_columns(column)]
+            suffix = _suffix(out, (".md", ".json"))
+            table = columns_table(cols)
+            with atomic_file(out) as f:
+                f.write(columns_markdown(table) if suffix == ".md" else json.dumps(table, indent=1) + "\n")
+            emit_rows([{"method": r["method"], **{n: "-" if r[n] is None else f"{r[n]['mean']:.2f} ± {r[n]['std']:.2f}"
+                                                   for n in table["columns"]}} for r in table["rows"]],
+                      fmt, title="palm-table")
+            return
         extra = parse_orderings(ordering)
         docs = read_evals(evals)
         suffix = _suffix(out, (".md", ".json"))

@@ -26,6 +26,15 @@ ORDER = ("palm+adapt", "palm+adapt+anchor", "palm", "palm/no-pred", "palm/no-kl"
 
 EVAL_KIND = "palm-eval"
 
+THESIS_TABLE_5_1 = {  # thesis Table 5.1: OOD normalised reward, mean ± std over 3 seeds
+    "columns": ("Reach", "Itch D1", "Itch D2", "Itch D3"),
+    "palm+adapt": ((0.43, 0.13), (0.51, 0.08), (0.50, 0.02), (0.29, 0.02)),
+    "palm": ((0.38, 0.10), (0.48, 0.08), (0.49, 0.02), (0.26, 0.01)),
+    "palm/no-pred": ((0.30, 0.05), (0.50, 0.08), (0.45, 0.02), (0.25, 0.01)),
+    "palm/no-kl": ((0.32, 0.08), (0.47, 0.04), (0.46, 0.01), (0.23, 0.02)),
+    "palm/frozen": ((0.24, 0.04), (0.21, 0.06), (0.15, 0.07), (0.11, 0.05)),
+}
+
 
 def write_eval(out: str | Path, doc: dict) -> None:
     """Write a palm-eval document (`palm.evaluate.evaluate_model`) atomically: the whole document
@@ -172,4 +181,60 @@ def table_markdown(rows: list[dict], title: str = "normalised reward") -> str:
         succ = ["-" if r[f"{w}_success"] is None else f"{r[f'{w}_success']:.2f}" for w in ("id", "ood")]
         lines.append(f"| {r['method']} | {_cell(r['id_mean'], r['id_std'])} | {_cell(r['ood_mean'], r['ood_std'])} | "
                      f"{succ[0]} | {succ[1]} | {max(r['id_seeds'], r['ood_seeds'])} |")
+    return "\n".join(lines) + "\n"
+
+
+def parse_columns(specs: list[str]) -> list[tuple[str, list[Path]]]:
+    """`palm-table --column NAME=PATH` specs as (name, [path]); a name given twice adds paths."""
+    out: dict[str, list[Path]] = {}
+    for spec in specs:
+        name, sep, path = spec.partition("=")
+        if not sep or not name.strip() or not path.strip():
+            raise UsageError(f"--column {spec!r}: give NAME=PATH, a column name and palm-eval JSON files or a "
+                             "folder of them (e.g. 'itch D1=runs/pi100/eval')")
+        out.setdefault(name.strip(), []).append(Path(path.strip()))
+    return list(out.items())
+
+
+def columns_table(columns: list[tuple[str, list[dict]]]) -> dict:
+    """Thesis Table 5.1's layout over several tasks: per method (rows in ORDER) and column, the
+    OOD normalised reward (mean, std, seeds), and per column the orderings of `ordering_rows`."""
+    per = {name: {r["method"]: r for r in table_rows(docs)} for name, docs in columns}
+    labels = sorted({m for rows in per.values() for m in rows},
+                    key=lambda k: (ORDER.index(k) if k in ORDER else len(ORDER), k))
+    rows = []
+    for label in labels:
+        row: dict = {"method": label}
+        for name, _ in columns:
+            r = per[name].get(label)
+            row[name] = None if r is None or r["ood_mean"] is None else {
+                "mean": r["ood_mean"], "std": r["ood_std"], "seeds": r["ood_seeds"]}
+        rows.append(row)
+    return {"columns": [name for name, _ in columns], "rows": rows,
+            "orderings": {name: ordering_rows(docs) for name, docs in columns}}
+
+
+def columns_markdown(table: dict) -> str:
+    """`columns_table` as markdown: the OOD table, the orderings per column and thesis Table 5.1."""
+    names = table["columns"]
+    lines = ["| method | " + " | ".join(f"{n} OOD" for n in names) + " |", "|---|" + "---|" * len(names)]
+    for r in table["rows"]:
+        cells = ["-" if r[n] is None else f"{_cell(r[n]['mean'], r[n]['std'])} ({r[n]['seeds']})" for n in names]
+        lines.append(f"| {r['method']} | " + " | ".join(cells) + " |")
+    pairs = list(dict.fromkeys((o["better"], o["worse"]) for n in names for o in table["orderings"][n]))
+    if pairs:
+        lines += ["", "| ordering (OOD) | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+        for a, b in pairs:
+            cells = []
+            for n in names:
+                o = next((o for o in table["orderings"][n] if (o["better"], o["worse"]) == (a, b)), None)
+                cells.append("-" if o is None else f"{o['diff_mean']:+.3f}, {o['positive']} of {o['seeds']}, "
+                                                   f"p {o['p_t']:.2f}{' (holds)' if o['holds'] else ''}")
+            lines.append(f"| {a} > {b} | " + " | ".join(cells) + " |")
+    th = THESIS_TABLE_5_1
+    lines += ["", "| thesis Table 5.1 (OOD, 3 seeds) | " + " | ".join(th["columns"]) + " |",
+              "|---|" + "---|" * len(th["columns"])]
+    for label, cells in th.items():
+        if label != "columns":
+            lines.append(f"| {label} | " + " | ".join(_cell(m, s) for m, s in cells) + " |")
     return "\n".join(lines) + "\n"
