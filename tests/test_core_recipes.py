@@ -2,6 +2,7 @@ import importlib.util
 import json
 import os
 import textwrap
+from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
@@ -267,3 +268,19 @@ def test_readme_recipe_example_runs(workdir):
     assert _statuses(res) == {"info": "ran", "summary": "ran"}
     assert (workdir / "runs/example/torch.txt").read_text().strip().startswith("2.")
     assert set(_statuses(run_recipe(load_recipe(f))).values()) == {"up to date"}
+
+
+@pytest.mark.skipif(not Path("/proc/self/autogroup").exists(), reason="no sched_autogroup on this kernel")
+def test_a_niced_runner_starts_its_steps_with_its_niceness(tmp_path):
+    """A step leads a session of its own, which Linux schedules as a group at nice 0 unless told:
+    the runner gives the step's session its own niceness, so `nice -n 4 hrirobust recipe run`
+    yields the CPU to other work as it says."""
+    import subprocess
+    import sys
+
+    code = ("import os; os.nice(4); from hrirobust.core.recipes.process import run_command; "
+            "print(run_command('cat /proc/self/autogroup; nice', '.', None, True)[1])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path,
+                         env={**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])}, check=True).stdout
+    autogroup, nice = out.split()[-3:-1], out.split()[-1]
+    assert autogroup == ["nice", "4"] and nice == "4", out

@@ -50,6 +50,7 @@ def run_command(cmd: str, cwd: str, env: Mapping[str, str] | None, capture: bool
             text=True, executable="/bin/bash", start_new_session=True,
         )
         _running.add(proc)
+        inherit_niceness(proc.pid)
         if _stopping:  # the signal came while this step was starting: forward_signal missed it
             with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.killpg(proc.pid, _stopping[0])
@@ -70,6 +71,21 @@ def run_command(cmd: str, cwd: str, env: Mapping[str, str] | None, capture: bool
 
 
 _POLL_S = 0.5
+
+
+def inherit_niceness(pid: int) -> None:
+    """Give the session a step leads this runner's niceness, where Linux groups CPU time by
+    session (`sched_autogroup`). There the scheduler first shares the CPU between sessions, and
+    only then between a session's processes by their nice values. A step started in a session of
+    its own would otherwise compete at nice 0 with every other session, however niced the runner
+    (`nice -n 10 hrirobust recipe run ...`). Best effort: nothing happens without autogroups or
+    when the runner is not niced."""
+    nice = os.getpriority(os.PRIO_PROCESS, 0)
+    if nice <= 0:
+        return
+    with contextlib.suppress(OSError):
+        with open(f"/proc/{pid}/autogroup", "w") as f:
+            f.write(str(nice))
 
 
 def _end(proc: subprocess.Popen) -> None:
