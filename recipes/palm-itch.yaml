@@ -1,7 +1,8 @@
 description: >
   Thesis ch. 5, Table 5.1 (itch scratching columns) and Figs. 5.8-5.9: the 48-member itch
   population of §5.4 (12 humans in each of the four arm portions, q1-q3 train, q4 held out;
-  D1: itch on the lateral line, c_p 3; D2: --set itch_mode=around; D3: --set itch_mode=around
+  D1: itch on the lateral line, c_p 3; D2: --set itch_mode=around (docs/palm.md: its experts miss the gate on the arm's inner side;
+  --set itch_mode=exposed keeps the itch on the side facing the robot); D3: --set itch_mode=around
   --set penalties="3.0, 3.5, 4.0" --set pop_seeds="0, 1" --set per_region=2) -> PALM, ablations and
   baselines as in palm-reacher.yaml, {steps} PPO steps each, 3 seeds -> table.md and latent-*.png.
   The robot does not observe the itch; each member's co-optimised expert did, and is queried with

@@ -163,6 +163,25 @@ def test_population_spec_typos_are_named(tmp_path, spec, match):
         read_spec(p)
 
 
+@pytest.mark.parametrize("mode", ["line", "around", "exposed"])
+def test_itch_population_modes_place_the_itch_where_they_say(tmp_path, mode):
+    """line: every itch on the lateral line; around: anywhere around the limb; exposed: on the side
+    that faces the robot (the env's EXPOSED range), which D²'s experts can reach."""
+    from hrirobust.envs.assistive.itch import EXPOSED, LATERAL
+
+    p = tmp_path / "pop.yaml"
+    p.write_text(f"env: hrirobust/ItchScratching-v0\nitch: {{mode: {mode}, per_region: 40, regions: [q1]}}\n")
+    spec = read_spec(p)
+    theta = np.array([m["params"]["itch_theta"] for m in spec["members"]])
+    assert len(theta) == 40 and spec["base_env_kwargs"]["itch_mode"] == mode
+    if mode == "line":
+        assert np.allclose(theta, round(LATERAL, 4))
+    elif mode == "exposed":
+        assert EXPOSED[0] <= theta.min() and theta.max() <= EXPOSED[1]
+    else:
+        assert theta.min() < EXPOSED[0] or theta.max() > EXPOSED[1]  # 40 draws leave the exposed side
+
+
 def test_reacher_and_feeding_population_specs(tmp_path):
     p = tmp_path / "r.yaml"
     p.write_text("env: hrirobust/AssistiveReacher-v0\nreacher: {train: 36, test: 12}\n")

@@ -199,15 +199,15 @@ def check_member_envs(spec: dict, path) -> None:
 
 def _people(env_id: str, spec: dict, rng: np.random.Generator, path) -> list[dict]:
     if env_id == "hrirobust/ItchScratching-v0":
-        from hrirobust.envs.assistive.itch import LATERAL, REGIONS
+        from hrirobust.envs.assistive.itch import EXPOSED, LATERAL, REGIONS
 
         itch = spec.get("itch") or {}
         if not isinstance(itch, dict):
             raise UsageError(f"--population {path}: itch must be a mapping with mode, per_region, regions")
         _check_keys(itch, ITCH_KEYS, path, "itch.")
         mode = itch.get("mode", "line")
-        if mode not in ("line", "around"):
-            raise UsageError(f"--population {path}: itch.mode {mode!r} is not one of line, around")
+        if mode not in ("line", "around", "exposed"):
+            raise UsageError(f"--population {path}: itch.mode {mode!r} is not one of line, around, exposed")
         regions = list(itch.get("regions", ["q1", "q2", "q3", "q4"]))
         per = itch.get("per_region", 1)
         if isinstance(per, bool) or not isinstance(per, int) or per < 1:
@@ -230,7 +230,10 @@ def _people(env_id: str, spec: dict, rng: np.random.Generator, path) -> list[dic
             for j in range(per):
                 lo, hi = REGIONS[r]
                 s = float(rng.uniform(lo, hi))
-                theta = LATERAL if mode == "line" else float(rng.uniform(-math.pi, math.pi))
+                # line: the lateral line; around: anywhere around the limb; exposed: the side that
+                # faces the robot at the home posture (theta in EXPOSED, as the env's "exposed")
+                theta = (LATERAL if mode == "line" else
+                         float(rng.uniform(*EXPOSED)) if mode == "exposed" else float(rng.uniform(-math.pi, math.pi)))
                 out.append({"name": f"{r}-{j}", "params": {"itch_s": round(s, 4), "itch_theta": round(theta, 4)},
                             "split": split_of.get(r, "train"), "region": r})
         return out
