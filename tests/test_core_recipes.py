@@ -156,6 +156,44 @@ steps:
     assert set(read_lock(load_recipe(workdir / "r.yaml").lock_path)) == {"done"}
 
 
+def test_an_interrupted_step_leaves_no_background_job_behind(workdir):
+    """A step that runs its commands in the background and waits (the causal-confusion and
+    noisy-teacher recipes fit three seeds so): a non-interactive bash starts such commands with
+    SIGINT ignored, and a Python program started so never sees Ctrl-C. The forwarded SIGINT ends
+    the shell only, so the runner ends the rest of the step's group before it removes the outs,
+    and nothing writes them afterwards (2026-12-25: three policy-train runs finished and wrote
+    their artifacts after the recipe had stopped)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    _recipe(workdir / "r.yaml", """
+steps:
+  - name: slow
+    run: >-
+      python -c "import time; time.sleep(3); open('slow.txt', 'w').write('late')" &
+      python -c "import time; time.sleep(3); open('slow2.txt', 'w').write('late')" &
+      echo started > flag.txt; wait
+    outs: [slow.txt, slow2.txt]
+""")
+    code = "from hrirobust.core.recipes import load_recipe, run_recipe; run_recipe(load_recipe('r.yaml'))"
+    proc = subprocess.Popen([sys.executable, "-c", code], start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while not (workdir / "flag.txt").exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert (workdir / "flag.txt").exists(), "the step never started"
+        os.kill(proc.pid, signal.SIGINT)  # the runner forwards it to the step's group
+        assert proc.wait(timeout=60) != 0
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    time.sleep(3.5)  # past the moment the background jobs would have written
+    assert not (workdir / "slow.txt").exists() and not (workdir / "slow2.txt").exists()
+
+
 @pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray not installed")
 def test_ray_executor(workdir):
     f = _recipe(workdir / "r.yaml", THREE)

@@ -67,7 +67,32 @@ def run_command(cmd: str, cwd: str, env: Mapping[str, str] | None, capture: bool
     finally:
         with _running_guard:
             _running.discard(proc)
+        if _stopping:
+            _end_group(proc.pid)
     return proc.returncode, out or ""
+
+
+def _end_group(pgid: int) -> None:
+    """After a stopped step's shell has ended, end what is left of its process group before the
+    runner removes the step's outs. A step that runs commands in the background (`cmd & ... wait`)
+    leaves them behind otherwise: a non-interactive shell starts background commands with SIGINT
+    ignored (a Python program started so never sees it), so a forwarded Ctrl-C ends the shell but
+    not them, and they would go on to write the outs the runner has just removed. SIGTERM first,
+    SIGKILL after `GRACE_S`."""
+    import time
+
+    for sig, wait in ((signal.SIGTERM, GRACE_S), (signal.SIGKILL, 2.0)):
+        try:
+            os.killpg(pgid, sig)
+        except (ProcessLookupError, PermissionError):
+            return
+        deadline = time.monotonic() + wait
+        while time.monotonic() < deadline:
+            try:
+                os.killpg(pgid, 0)  # is any process of the group left?
+            except (ProcessLookupError, PermissionError):
+                return
+            time.sleep(0.05)
 
 
 _POLL_S = 0.5
