@@ -120,12 +120,33 @@ def test_parallel_jobs(workdir):
     assert time.perf_counter() - t0 < 1.9, "independent steps ran concurrently"
 
 
-@pytest.mark.parametrize("jobs", [1, 2])
-def test_interrupted_run_removes_the_partial_outs_of_running_steps(workdir, jobs):
+def _run_and_interrupt(workdir, jobs, started, group):
+    """Run r.yaml in a runner process of its own, wait until `started` exists, send SIGINT (to
+    the runner's whole process group, as a terminal's Ctrl-C, or to the runner alone) and check
+    that the runner fails."""
     import signal
     import subprocess
     import sys
     import time
+
+    code = ("from hrirobust.core.recipes import load_recipe, run_recipe; "
+            f"run_recipe(load_recipe('r.yaml'), jobs={jobs})")
+    proc = subprocess.Popen([sys.executable, "-c", code], start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while not started.exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert started.exists(), "the step never started"
+        (os.killpg if group else os.kill)(proc.pid, signal.SIGINT)
+        assert proc.wait(timeout=60) != 0
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_interrupted_run_removes_the_partial_outs_of_running_steps(workdir, jobs):
 
     _recipe(workdir / "r.yaml", """
 steps:
@@ -137,20 +158,7 @@ steps:
     deps: [done]
     outs: [slow.txt]
 """)
-    code = ("from hrirobust.core.recipes import load_recipe, run_recipe; "
-            f"run_recipe(load_recipe('r.yaml'), jobs={jobs})")
-    proc = subprocess.Popen([sys.executable, "-c", code], start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        deadline = time.monotonic() + 60
-        while not (workdir / "slow.txt").exists() and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert (workdir / "slow.txt").exists(), "the slow step never started"
-        os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C reaches the runner and its step
-        assert proc.wait(timeout=60) != 0
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
+    _run_and_interrupt(workdir, jobs, workdir / "slow.txt", group=True)  # Ctrl-C reaches runner and step
     assert not (workdir / "slow.txt").exists(), "the interrupted step's out is removed"
     assert (workdir / "done.txt").read_text() == "ok\n"
     assert set(read_lock(load_recipe(workdir / "r.yaml").lock_path)) == {"done"}
@@ -163,9 +171,6 @@ def test_an_interrupted_step_leaves_no_background_job_behind(workdir):
     the shell only, so the runner ends the rest of the step's group before it removes the outs,
     and nothing writes them afterwards (2026-12-25: three policy-train runs finished and wrote
     their artifacts after the recipe had stopped)."""
-    import signal
-    import subprocess
-    import sys
     import time
 
     _recipe(workdir / "r.yaml", """
@@ -177,19 +182,7 @@ steps:
       echo started > flag.txt; wait
     outs: [slow.txt, slow2.txt]
 """)
-    code = "from hrirobust.core.recipes import load_recipe, run_recipe; run_recipe(load_recipe('r.yaml'))"
-    proc = subprocess.Popen([sys.executable, "-c", code], start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        deadline = time.monotonic() + 60
-        while not (workdir / "flag.txt").exists() and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert (workdir / "flag.txt").exists(), "the step never started"
-        os.kill(proc.pid, signal.SIGINT)  # the runner forwards it to the step's group
-        assert proc.wait(timeout=60) != 0
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
+    _run_and_interrupt(workdir, 1, workdir / "flag.txt", group=False)  # the runner forwards it
     time.sleep(3.5)  # past the moment the background jobs would have written
     assert not (workdir / "slow.txt").exists() and not (workdir / "slow2.txt").exists()
 
