@@ -1,17 +1,18 @@
 description: >
   Thesis ch. 5, Table 5.1 (itch scratching columns) and Figs. 5.8-5.9: the 48-member itch
   population of §5.4 (12 humans in each of the four arm portions, q1-q3 train, q4 held out;
-  D1: itch on the lateral line, c_p 3; D2: --set itch_mode=around (docs/palm.md: its experts miss the gate on the arm's inner side;
-  --set itch_mode=exposed keeps the itch on the side facing the robot); D3: --set itch_mode=around
-  --set penalties="3.0, 3.5, 4.0" --set pop_seeds="0, 1" --set per_region=2) -> PALM, ablations and
-  baselines as in palm-reacher.yaml, {steps} PPO steps each, 3 seeds -> table.md and latent-*.png.
-  The robot does not observe the itch; each member's co-optimised expert did, and is queried with
-  its observation rebuilt from the itch position (hrirobust.palm.train.expert_obs).
-  Reduced budget: --set steps=100000 --set episodes=5 --set num_envs=16. Reuse a population built
-  before: --set pop_from=DIR (copied, not co-optimised again).
+  D1: itch on the lateral line, c_p 3; D2: --set itch_mode=around --set human_start=present (each
+  human starts in the posture that turns its itch to the robot: from home, the experts miss the
+  gate on the arm's inner side, docs/palm.md); D3: D2's and --set penalties="3.0, 3.5, 4.0" --set
+  pop_seeds="0, 1" --set per_region=2) -> PALM, ablations and baselines as in palm-reacher.yaml,
+  {steps} PPO steps each, 3 seeds -> table.md and latent-*.png. The robot does not observe the
+  itch; each member's co-optimised expert did, and is queried with its observation rebuilt from
+  the itch position (hrirobust.palm.train.expert_obs). Reduced budget: --set steps=100000 --set
+  episodes=5 --set num_envs=16. Reuse a population built before: --set pop_from=DIR.
 vars:
   out: runs/palm-itch
   itch_mode: line
+  human_start: home  # or present: the posture that turns the itch to the robot (envs.assistive.itch_posture)
   episode_steps: 100  # thesis §5.4 (200 until 2026-12-25, docs/assistive.md's population)
   per_region: 12
   penalties: "3.0"
@@ -34,14 +35,11 @@ vars:
   adapt_steps: 5
   adapt_lr: 1e-4
   title: itch
-  # mean actions (as palm-reacher.yaml): the population's experts scratch with them (success
-  # 0.99-1.00, their action log std held at -1.5), while a PALM learner's std is not held, so
+  # mean actions (as palm-reacher.yaml; the experts scratch with them, their log std held at -1.5):
   # sampling scored learners on noise (docs/palm.md); --set eval_actions=--sample samples both
   eval_actions: ""
-  # more palm-train options for every training. The learner's log std is held as the
-  # population's was (-1.5) by default since 2026-12-24 (docs/palm.md: at 100 k steps it takes
-  # PALM's success from 0.00 to 0.43 in distribution); --set "train_args=--set learner_log_std=free"
-  # leaves it to PPO, as the runs before
+  # more palm-train options for every training. The learner's log std is held as the population's
+  # (-1.5) by default (docs/palm.md); --set "train_args=--set learner_log_std=free" leaves it to PPO
   train_args: ""
   # palm-train's options for each model: PALM, its ablations (thesis §5.4) and the baselines
   models: {palm: --method palm --ablation none, palm-no-pred: --method palm --ablation no-pred,
@@ -55,6 +53,7 @@ steps:
   - name: population
     run: >-
       mkdir -p {out!q} && printf '%s\n' 'env: hrirobust/ItchScratching-v0' 'env_kwargs:' '  max_episode_steps: {episode_steps}'
+      '  human_start: {human_start}'
       'penalties: [{penalties}]' 'seeds: [{pop_seeds}]' 'itch: {{mode: {itch_mode}, per_region: {per_region}, regions: [q1, q2, q3, q4]}}'
       'splits: {{train: [q1, q2, q3], test: [q4]}}' > {out!q}/pop.yaml &&
       if [ -n {pop_from!q} ]; then

@@ -555,3 +555,46 @@ def test_mujoco_gl_is_chosen_before_mujoco_is_imported():
             "print(os.environ['MUJOCO_GL'], gl_context._MUJOCO_GL)")
     assert _fresh_python(code).split() == ["egl", "egl"]
     assert _fresh_python(code, MUJOCO_GL="osmesa").split() == ["osmesa", "osmesa"]  # the user's choice wins
+
+
+def test_the_presenting_posture_turns_an_inner_itch_towards_the_robot():
+    """itch_posture: an itch on the inner side (facing the body at home) faces the tool's home
+    position in its presenting posture, within the joints' ranges and without the arm in the body;
+    an itch that already faces the robot keeps the home posture; the same posture every call."""
+    from hrirobust.envs.assistive import itch_posture as ip
+
+    k = ip._scene()
+    home = k["home"][k["qadr"]]
+    for s, theta in ((0.28, 1.39), (0.86, 2.86), (0.61, 1.86)):
+        assert ip.facing(s, theta) < 0  # faces away at home
+        q = ip.presenting_posture(s, theta)
+        assert ip.facing(s, theta, q) > ip.KEEP_FACING
+        assert (q >= k["lo"]).all() and (q <= k["hi"]).all() and not ip._penetrates(k, q)
+        assert np.array_equal(q[~k["moved"]], home[~k["moved"]])  # pecs and wrist stay at home
+        ip._posture_of_cell.cache_clear()
+        assert np.array_equal(ip.presenting_posture(s, theta), q)
+    assert np.array_equal(ip.presenting_posture(0.2, -np.pi / 2), home)  # the lateral line faces it
+
+
+def test_human_start_present_starts_each_row_in_its_itchs_posture():
+    from hrirobust.core.errors import UsageError
+    from hrirobust.envs.assistive.itch_posture import facing, presenting_posture
+
+    with pytest.raises(UsageError, match="human_start"):
+        ItchScratchingVecEnv(1, human_start="turned")
+    a = ItchScratchingVecEnv(8, itch_mode="around", max_episode_steps=5)
+    b = ItchScratchingVecEnv(8, itch_mode="around", max_episode_steps=5, human_start="present")
+    a.reset(seed=3)
+    b.reset(seed=3)
+    # the same draws (itches, noise): only the human's posture differs
+    assert np.array_equal(a.itch_s, b.itch_s) and np.array_equal(a._q_robot, b._q_robot)
+    home = a.model.key_qpos[a.home][a.h_qadr]
+    for i in range(8):
+        q = presenting_posture(b.itch_s[i], b.itch_theta[i])
+        assert np.allclose(b._q_human[i] - q, a._q_human[i] - home, atol=1e-9) or (
+            np.abs(b._q_human[i] - q).max() <= b.human_noise + 1e-9)  # same noise, or clipped at a limit
+        assert facing(b.itch_s[i], b.itch_theta[i], b._q_human[i]) > 0 or facing(b.itch_s[i], b.itch_theta[i]) > 0
+    # the human holds still there: servo targets where its joints are
+    assert np.allclose(b.ctrl[:, b.h_act], b._q_human)
+    a.close()
+    b.close()

@@ -74,6 +74,9 @@ REGIONS = {"q1": (0.0, 0.25), "q2": (0.25, 0.5), "q3": (0.5, 0.75), "q4": (0.75,
 LATERAL = -np.pi / 2
 EXPOSED = (-0.7 * np.pi, 0.3 * np.pi)
 ITCH_MODES = ("around", "line", "exposed", "two_point")
+HUMAN_STARTS = ("home", "present")
+"""Where a human's episode starts: the home posture, or the posture that presents its itch to
+the robot (`itch_posture.presenting_posture`; the home posture where the itch already faces it)."""
 TWO_POINTS = (S_SPLIT / 2, S_SPLIT + (1 - S_SPLIT) / 2)
 """s of the middle of the upper arm and of the forearm (itch_mode "two_point")."""
 SCRATCH_RADIUS = 0.025
@@ -158,7 +161,8 @@ class ItchScratchingVecEnv(MujocoTask):
                  itch_mode: str = "around", itch_s: float | None = None, itch_theta: float | None = None,
                  human_action_penalty: float = 0.0, robot_observes_target: bool = True,
                  success_scratches: int = 25, robot_noise: float = 0.05, human_noise: float = 0.05,
-                 reward_weights: str | dict | None = None, physics_threads: int | None = None):
+                 reward_weights: str | dict | None = None, physics_threads: int | None = None,
+                 human_start: str = "home"):
         regions = [itch_region] if isinstance(itch_region, str) else list(itch_region)
         bad = [r for r in regions if r not in REGIONS]
         if bad or not regions:
@@ -167,6 +171,9 @@ class ItchScratchingVecEnv(MujocoTask):
             raise UsageError(f"itch_mode {itch_mode!r}: use one of {', '.join(ITCH_MODES)}")
         if (itch_s is None) != (itch_theta is None):
             raise UsageError("give both itch_s and itch_theta, or neither")
+        if human_start not in HUMAN_STARTS:
+            raise UsageError(f"human_start {human_start!r}: use one of {', '.join(HUMAN_STARTS)}")
+        self.human_start = human_start
         if itch_s is not None and not 0.0 <= itch_s <= 1.0:
             raise UsageError(f"itch_s {itch_s} must be in [0, 1]")
         self.two_points = [s for s in TWO_POINTS if any(REGIONS[r][0] <= s < REGIONS[r][1] for r in regions)]
@@ -234,6 +241,9 @@ class ItchScratchingVecEnv(MujocoTask):
         s, theta = per_row.get("itch_s", s), per_row.get("itch_theta", theta)
         self.c_p_rows[rows] = per_row.get("human_action_penalty", self.c_p)
         self.itch_s[rows], self.itch_theta[rows] = s, theta
+        if self.human_start == "present":
+            for i, si, ti in zip(rows, np.broadcast_to(s, rows.shape), np.broadcast_to(theta, rows.shape)):
+                self._present(int(i), float(si), float(ti))
         self.itch_limb[rows], self.itch_pt[rows] = itch_local(s, theta)
         self._limb_rows = self._rows_nbody + self.limb_bodies[self.itch_limb]
         self.last_scratch[rows] = np.nan
@@ -246,6 +256,19 @@ class ItchScratchingVecEnv(MujocoTask):
             setattr(self, name, a)
         self._read_state()
         self.prev_tool[rows] = self.tool_pos[rows]
+
+    def _present(self, i: int, s: float, theta: float) -> None:
+        """Env i's human from its reset posture (home plus noise) to the presenting posture of its
+        itch plus the same noise (`itch_posture`; servo targets where the joints are)."""
+        from hrirobust.envs.assistive.itch_posture import presenting_posture
+
+        m, d = self.model, self.datas[i]
+        lo, hi = m.jnt_range[[m.joint(n).id for n in self.human_joints]].T
+        home = m.key_qpos[self.home][self.h_qadr]
+        d.qpos[self.h_qadr] = np.clip(d.qpos[self.h_qadr] + presenting_posture(s, theta) - home, lo, hi)
+        d.ctrl[self.h_act] = d.qpos[self.h_qadr]
+        self.ctrl[i] = d.ctrl
+        mujoco.mj_forward(m, d)
 
     def _read_state(self) -> None:
         """Batched copies of what observations, rewards and features need."""
