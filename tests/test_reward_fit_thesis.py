@@ -229,6 +229,32 @@ def test_noisy_teachers_recipe_labels_one_set_of_trajectories_per_size_five_ways
     assert "--size M --teacher skip --skip-threshold 0.1 " in recipe.step("prefs@skip-M").run
 
 
+def test_model_capacity_recipe_fits_each_width_on_the_same_set_of_a_size():
+    """recipes/model-capacity.yaml (thesis §3.5, Fig. 3.10, Tables 3.3-3.4): per size one oracle
+    set, and every width's three thesis-loop rewards learn from it with their own hidden layers."""
+    from pathlib import Path
+
+    from hrirobust.core.recipes import load_recipe, topological_order
+
+    path = Path(__file__).parents[1] / "recipes" / "model-capacity.yaml"
+    recipe = load_recipe(path, {"out": "runs/cap-test"})
+    topological_order(recipe)
+    keys = {f"{z}-{h}" for z in ("S", "L") for h in ("128x64", "256x256x256")}
+    fits = {s.name.split("@")[1]: s for s in recipe.steps if s.name.startswith("reward@")}
+    assert set(fits) == keys
+    for key, step in fits.items():
+        size, hidden = key.split("-")
+        assert f"--prefs runs/cap-test/prefs-{size} " in step.run and tuple(step.deps) == (f"prefs@{size}",)
+        assert f"--hidden {hidden.replace('x', ',')} " in step.run and "--schedule thesis --inputs raw" in step.run
+        assert len(step.outs) == 3
+    assert "--teacher oracle --seed 0 " in recipe.step("prefs@S").run
+    ev = recipe.step("eval@L-256x256x256")
+    assert set(ev.deps) == {"pref@L-256x256x256", "expert", "prefs@L"} and "--coverage runs/cap-test/prefs-L " in ev.run
+    assert "--plot runs/cap-test/fig310.png" in recipe.step("table").run
+    wider = load_recipe(path, {"out": "runs/cap-test", "hiddens": '{256x256x256x256: "256,256,256,256"}'})
+    assert "--hidden 256,256,256,256 " in wider.step("reward@S-256x256x256x256").run
+
+
 def test_table_keeps_a_kl_run_without_reward(tmp_path):
     """A `reward-eval kl` run without --reward lands in the row of the reward behind its policy's
     rollouts (found through the recorded inputs), or in a row of its own: never dropped."""
