@@ -263,7 +263,7 @@ class ItchScratchingVecEnv(MujocoTask):
         from hrirobust.envs.assistive.itch_posture import presenting_posture
 
         m, d = self.model, self.datas[i]
-        lo, hi = m.jnt_range[[m.joint(n).id for n in self.human_joints]].T
+        lo, hi = m.jnt_range[m.actuator_trnid[self.h_act, 0]].T
         home = m.key_qpos[self.home][self.h_qadr]
         d.qpos[self.h_qadr] = np.clip(d.qpos[self.h_qadr] + presenting_posture(s, theta) - home, lo, hi)
         d.ctrl[self.h_act] = d.qpos[self.h_qadr]
