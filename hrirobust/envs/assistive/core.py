@@ -38,6 +38,7 @@ targets of its reset posture instead, as Assistive Gym's non-controllable humans
 from __future__ import annotations
 
 import dataclasses
+import threading
 from pathlib import Path
 
 import gymnasium as gym
@@ -279,6 +280,24 @@ class TwoAgentEnv(gym.Env):
 
     def close(self):
         self.vec.close()
+
+
+_private = threading.local()
+
+
+def private_scene(scene: str, build):
+    """What `build(model, data)` returns for a private `MjModel` / `MjData` of `ASSETS/scene` at its
+    home keyframe (forward-computed): computed once per process, thread and `build`, for the
+    controllers and searches that run their own kinematics (`itch_expert`, `itch_posture`)."""
+    cache = _private.__dict__.setdefault("scenes", {})
+    key = (scene, build)
+    if key not in cache:
+        m = mujoco.MjSpec.from_file(str(ASSETS / scene)).compile()
+        d = mujoco.MjData(m)
+        mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
+        mujoco.mj_forward(m, d)
+        cache[key] = build(m, d)
+    return cache[key]
 
 
 def reset_vec_of_one(env: gym.Env, seed: int | None, options: dict | None):

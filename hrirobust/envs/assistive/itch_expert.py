@@ -33,12 +33,10 @@ tests/test_itch_scripted.py's docstring.
 
 from __future__ import annotations
 
-import threading
-
 import mujoco
 import numpy as np
 
-from hrirobust.envs.assistive.core import ACTION_SCALE, ASSETS
+from hrirobust.envs.assistive.core import ACTION_SCALE, private_scene
 from hrirobust.envs.assistive.itch import FORE_R, UPPER_R
 
 TIP_R = 0.015
@@ -56,20 +54,15 @@ DAMPING = 1e-4
 OBS_DIM = 30
 ROBOT_JOINTS = tuple(f"robot_j{i}" for i in range(1, 8))
 
-_local = threading.local()
+def _build(m, d):
+    qadr = np.array([m.joint(n).qposadr[0] for n in ROBOT_JOINTS])
+    dadr = np.array([m.joint(n).dofadr[0] for n in ROBOT_JOINTS])
+    return m, d, qadr, dadr, m.site("tool_tip").id, m.body("tool").id
 
 
 def _kin():
-    """(model, data, qpos addresses, dof addresses, tool site id) of this thread's itch scene."""
-    k = getattr(_local, "kin", None)
-    if k is None:
-        m = mujoco.MjSpec.from_file(str(ASSETS / "scene_itch.xml")).compile()
-        d = mujoco.MjData(m)
-        mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
-        qadr = np.array([m.joint(n).qposadr[0] for n in ROBOT_JOINTS])
-        dadr = np.array([m.joint(n).dofadr[0] for n in ROBOT_JOINTS])
-        k = _local.kin = (m, d, qadr, dadr, m.site("tool_tip").id, m.body("tool").id)
-    return k
+    """(model, data, qpos addresses, dof addresses, tool site id, tool body id) of this thread's itch scene."""
+    return private_scene("scene_itch.xml", _build)
 
 
 def _closest_on_segment(p, a, b):

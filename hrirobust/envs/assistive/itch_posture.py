@@ -29,12 +29,11 @@ from __future__ import annotations
 
 import functools
 import math
-import threading
 
 import mujoco
 import numpy as np
 
-from hrirobust.envs.assistive.core import ASSETS
+from hrirobust.envs.assistive.core import private_scene
 
 KEEP_FACING = 0.3
 FACING_CAP = 0.8
@@ -48,28 +47,21 @@ S_STEP = 0.05
 THETA_STEP = math.pi / 12
 MOVED = ("right_shoulder_x", "right_shoulder_y", "right_shoulder_z", "right_elbow", "right_forearm_roll")
 
-_local = threading.local()
+def _build(m, d):
+    from hrirobust.envs.assistive.itch import HUMAN_JOINTS
+
+    ids = [m.joint(n).id for n in HUMAN_JOINTS]
+    lo, hi = m.jnt_range[ids].T.copy()
+    arm_bodies = [m.body(b).id for b in ("right_upper_arm", "right_forearm", "right_hand")]
+    return dict(m=m, d=d, home=d.qpos.copy(), qadr=np.array([m.joint(n).qposadr[0] for n in HUMAN_JOINTS]),
+                lo=lo, hi=hi, moved=np.isin(np.array(HUMAN_JOINTS), MOVED),
+                limbs=np.array([m.body("right_upper_arm").id, m.body("right_forearm").id]),
+                arm=np.isin(m.geom_bodyid, arm_bodies), tool=d.site_xpos[m.site("tool_tip").id].copy())
 
 
 def _scene():
-    k = getattr(_local, "scene", None)
-    if k is None:
-        from hrirobust.envs.assistive.itch import HUMAN_JOINTS
-
-        m = mujoco.MjSpec.from_file(str(ASSETS / "scene_itch.xml")).compile()
-        d = mujoco.MjData(m)
-        mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
-        mujoco.mj_forward(m, d)
-        qadr = np.array([m.joint(n).qposadr[0] for n in HUMAN_JOINTS])
-        ids = [m.joint(n).id for n in HUMAN_JOINTS]
-        lo, hi = m.jnt_range[ids].T.copy()
-        moved = np.isin(np.array(HUMAN_JOINTS), MOVED)
-        limbs = np.array([m.body("right_upper_arm").id, m.body("right_forearm").id])
-        arm_bodies = [m.body(b).id for b in ("right_upper_arm", "right_forearm", "right_hand")]
-        arm = np.isin(m.geom_bodyid, arm_bodies)
-        k = _local.scene = dict(m=m, d=d, home=d.qpos.copy(), qadr=qadr, lo=lo, hi=hi, moved=moved,
-                                limbs=limbs, arm=arm, tool=d.site_xpos[m.site("tool_tip").id].copy())
-    return k
+    """This thread's itch scene and what the search reads of it (see `_build`)."""
+    return private_scene("scene_itch.xml", _build)
 
 
 def _facing(k, q: np.ndarray, limb: int, pt: np.ndarray, theta: float) -> tuple[float, float]:
