@@ -54,6 +54,7 @@ DAMPING = 1e-4
 OBS_DIM = 30
 ROBOT_JOINTS = tuple(f"robot_j{i}" for i in range(1, 8))
 
+
 def _build(m, d):
     qadr = np.array([m.joint(n).qposadr[0] for n in ROBOT_JOINTS])
     dadr = np.array([m.joint(n).dofadr[0] for n in ROBOT_JOINTS])

@@ -22,7 +22,7 @@ over postures where no arm geom penetrates anything else (body, chair, robot) by
 `PENETRATION`: a seeded random search (`CANDIDATES` draws round home, then `REFINE` round the
 best), deterministic per cell. Itches are binned to a grid (`S_STEP` of s, `THETA_STEP` of theta)
 and the posture computed once per cell and process (`functools.lru_cache`); the itch itself
-keeps its exact place. About 30-60 ms per cell on one core.
+keeps its exact place. About 15-60 ms per cell on one core.
 """
 
 from __future__ import annotations
@@ -46,6 +46,7 @@ REFINE = 300
 S_STEP = 0.05
 THETA_STEP = math.pi / 12
 MOVED = ("right_shoulder_x", "right_shoulder_y", "right_shoulder_z", "right_elbow", "right_forearm_roll")
+
 
 def _build(m, d):
     from hrirobust.envs.assistive.itch import HUMAN_JOINTS
