@@ -309,9 +309,11 @@ def test_a_niced_runner_starts_its_steps_with_its_niceness(tmp_path):
     import subprocess
     import sys
 
+    # 4 above the niceness the suite runs at (0 unless the suite itself was niced)
+    want = str(min(os.nice(0) + 4, 19))
     code = ("import os; os.nice(4); from hrirobust.core.recipes.process import run_command; "
             "print(run_command('cat /proc/self/autogroup; nice', '.', None, True)[1])")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path,
                          env={**os.environ, "PYTHONPATH": str(Path(__file__).parents[1])}, check=True).stdout
     autogroup, nice = out.split()[-3:-1], out.split()[-1]
-    assert autogroup == ["nice", "4"] and nice == "4", out
+    assert autogroup == ["nice", want] and nice == want, out

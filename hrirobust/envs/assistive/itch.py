@@ -66,10 +66,16 @@ from hrirobust.envs.assistive.core import (
     norm_rows,
     resolve_weights,
 )
+from hrirobust.envs.assistive.itch_geometry import (  # noqa: F401  (names of this module too)
+    FORE_LEN,
+    FORE_R,
+    HUMAN_JOINTS,
+    S_SPLIT,
+    UPPER_LEN,
+    UPPER_R,
+    itch_local,
+)
 
-UPPER_LEN, UPPER_R = 0.279, 0.043
-FORE_LEN, FORE_R = 0.257, 0.033
-S_SPLIT = UPPER_LEN / (UPPER_LEN + FORE_LEN)
 REGIONS = {"q1": (0.0, 0.25), "q2": (0.25, 0.5), "q3": (0.5, 0.75), "q4": (0.75, 1.0), "all": (0.0, 1.0)}
 LATERAL = -np.pi / 2
 EXPOSED = (-0.7 * np.pi, 0.3 * np.pi)
@@ -89,8 +95,6 @@ PRESETS = {"default": {}, "rigid": {"distance": 2.0, "contact_nonarm": 0.05}}
 
 TRUNK_GEOMS = ("pelvis", "abdomen", "chest", "thigh_right", "thigh_left", "shin_right", "shin_left")
 """The torso body's collision geoms that are not the left arm."""
-HUMAN_JOINTS = ("right_pecs_x", "right_pecs_y", "right_pecs_z", "right_shoulder_x", "right_shoulder_y",
-                "right_shoulder_z", "right_elbow", "right_forearm_roll", "right_wrist_x", "right_wrist_y")
 REWARD_TERMS = ("reward_distance", "reward_action", "reward_scratch", "reward_velocity",
                 "reward_force_nontarget", "reward_high_force", "reward_contact_nonarm", "reward_human_action")
 
@@ -121,18 +125,6 @@ high_force) and `force_nonarm` (robot force on the person off the arms: contact_
 but in the "rigid" preset). Every reward term of the robot (all but human_action) is a function of
 one row: distance of tool_minus_target, action of action_*, scratch of scratched, velocity of
 tool_pos - prev_tool_pos, the force terms of robot_force_on_human and the two forces."""
-
-
-def itch_local(s: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Limb index (0 upper arm, 1 forearm) and the point in that limb's body frame, for (k,) s, theta."""
-    s, theta = np.asarray(s, float), np.asarray(theta, float)
-    fore = s >= S_SPLIT
-    length = np.where(fore, FORE_LEN, UPPER_LEN)
-    radius = np.where(fore, FORE_R, UPPER_R)
-    u = np.where(fore, (s - S_SPLIT) / (1 - S_SPLIT), s / S_SPLIT)
-    # keep off the hemispherical caps, where "along the limb" stops meaning anything
-    z = -np.clip(u, 0.05, 0.95) * length
-    return fore.astype(np.int64), np.stack([radius * np.cos(theta), radius * np.sin(theta), z], -1)
 
 
 class ItchScratchingVecEnv(MujocoTask):

@@ -34,6 +34,7 @@ import mujoco
 import numpy as np
 
 from hrirobust.envs.assistive.core import private_scene
+from hrirobust.envs.assistive.itch_geometry import HUMAN_JOINTS, itch_local
 
 KEEP_FACING = 0.3
 FACING_CAP = 0.8
@@ -49,8 +50,6 @@ MOVED = ("right_shoulder_x", "right_shoulder_y", "right_shoulder_z", "right_elbo
 
 
 def _build(m, d):
-    from hrirobust.envs.assistive.itch import HUMAN_JOINTS
-
     ids = [m.joint(n).id for n in HUMAN_JOINTS]
     lo, hi = m.jnt_range[ids].T.copy()
     arm_bodies = [m.body(b).id for b in ("right_upper_arm", "right_forearm", "right_hand")]
@@ -108,8 +107,6 @@ def cell(s: float, theta: float) -> tuple[int, int]:
 
 @functools.lru_cache(maxsize=1024)
 def _posture_of_cell(si: int, ti: int) -> tuple[float, ...]:
-    from hrirobust.envs.assistive.itch import itch_local
-
     k = _scene()
     s = min(max(si * S_STEP, 0.0), 1.0)
     theta = math.remainder(ti * THETA_STEP, 2 * math.pi)
@@ -144,8 +141,6 @@ def presenting_posture(s: float, theta: float) -> np.ndarray:
 def facing(s: float, theta: float, q: np.ndarray | None = None) -> float:
     """The cosine between the itch's skin normal and the direction to the tool's home position, at
     the human posture q (default home): > 0 where the itch faces the robot."""
-    from hrirobust.envs.assistive.itch import itch_local
-
     k = _scene()
     limb, pt = itch_local(np.array([s]), np.array([theta]))
     q = k["home"][k["qadr"]] if q is None else np.asarray(q, float)
