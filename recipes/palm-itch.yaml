@@ -2,8 +2,8 @@ description: >
   Thesis ch. 5, Table 5.1 (itch scratching columns) and Figs. 5.8-5.9: the 48-member itch
   population of §5.4 (12 humans in each of the four arm portions, q1-q3 train, q4 held out;
   D1: itch on the lateral line, c_p 3; D2: --set itch_mode=around --set human_start=present (each
-  human starts in the posture that turns its itch to the robot: from home, the experts miss the
-  gate on the arm's inner side, docs/palm.md); D3: D2's and --set penalties="3.0, 3.5, 4.0" --set
+  human starts in the posture that turns its itch to the robot; from home or from it, 36-46 of 48
+  experts miss the 0.95 gate, docs/palm.md); D3: D2's and --set penalties="3.0, 3.5, 4.0" --set
   pop_seeds="0, 1" --set per_region=2) -> PALM, ablations and baselines as in palm-reacher.yaml,
   {steps} PPO steps each, 3 seeds -> table.md and latent-*.png. The robot does not observe the
   itch; each member's co-optimised expert did, and is queried with its observation rebuilt from
