@@ -280,3 +280,44 @@ def test_table_keeps_a_kl_run_without_reward(tmp_path):
     rows = {Path(r["reward"]).name: r for r in collect_rows(find_evals([tmp_path / "evals"]))}
     assert rows["reward-s0"]["kl"] == 3.5 and rows["reward-s0"]["test_acc"] == 0.9
     assert rows["kl-orphan"]["kl"] == 7.0
+
+
+def test_joint_speed_of_reacher_trajectories_and_its_table_section(tmp_path):
+    """`reward-eval returns` reports each source's mean |joint angular velocity| where the env's
+    features hold them (Reacher's vel_1, vel_2: Fig. 3.2a's spinning arm), over real steps only;
+    reward-table shows PREF's beside GT's; a table without them has no such section."""
+    import dataclasses
+
+    import numpy as np
+
+    from hrirobust.core.artifacts import write_artifact
+    from hrirobust.core.trajectories import Trajectories
+    from hrirobust.reward.eval import KIND as EVAL_KIND
+    from hrirobust.reward.eval import SCHEMA as EVAL_SCHEMA
+    from hrirobust.reward.model import KIND as REWARD_KIND
+    from hrirobust.reward.model import SCHEMA as REWARD_SCHEMA
+    from hrirobust.reward.report import table_markdown
+    from hrirobust.reward.returns import joint_speed
+
+    feats = np.zeros((2, 3, 3))
+    feats[0, :, 1], feats[0, :, 2] = 2.0, -4.0  # episode 0: |vel| 2 and 4 on all 3 steps
+    feats[1, 0, 1:] = 1.0
+    feats[1, 1:, 1:] = 100.0  # padding after episode 1's one real step: not counted
+    t = Trajectories(obs=np.zeros((2, 3, 1)), actions=np.zeros((2, 3, 1)), next_obs=np.zeros((2, 3, 1)),
+                     features=feats, rewards=np.zeros((2, 3)), lengths=np.array([3, 1]),
+                     feature_names=("diff_x", "vel_1", "vel_2"), feature_tags=("causal",) * 3,
+                     env_id="hrirobust/Reacher-v0")
+    assert joint_speed(t) == (3 * 3.0 + 1.0) / 4
+    assert joint_speed(dataclasses.replace(t, feature_names=("a", "b", "c"))) is None
+
+    with write_artifact(tmp_path / "reward-s0", REWARD_KIND, REWARD_SCHEMA, config={"features": "full"}) as w:
+        w.metrics.update({"test/accuracy": 0.9})
+    for name, speeds in (("ret", (9.5, 1.25)), ("ret-none", None)):
+        with write_artifact(tmp_path / name / "e", EVAL_KIND, EVAL_SCHEMA, config={}) as w:
+            w.meta.update({"mode": "returns", "rewards": [str(tmp_path / "reward-s0")], "data": ["x/pref", "x/expert"]})
+            w.metrics.update({"pref/true_return": -40.0, "expert/true_return": -5.0, "prefers pref over expert": True})
+            if speeds:
+                w.metrics.update({"pref/joint_speed": speeds[0], "expert/joint_speed": speeds[1]})
+    table = table_markdown([tmp_path / "ret"])
+    assert "| mean joint speed, rad/s (pref / gt) |" in table and "| 9.500 / 1.250 |" in table
+    assert "joint speed" not in table_markdown([tmp_path / "ret-none"])

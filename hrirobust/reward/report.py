@@ -136,7 +136,7 @@ def collect_rows(arts: list) -> list[dict]:
         data = [Path(d).name for d in a.meta.get("data", [])]
         if mode == "returns" and len(data) >= 2:
             for who, name in (("pref", data[0]), ("gt", data[1])):
-                for k in ("learned_return", "true_return", "success"):
+                for k in ("learned_return", "true_return", "success", "joint_speed"):
                     row[f"{who}_{k}"] = m.get(f"{name}/{k}")
             row["prefers_pref"] = m.get(f"prefers {data[0]} over {data[1]}")
             row["episodes"] = m.get(f"{data[0]}/episodes")
@@ -174,7 +174,7 @@ def _mode(reward_art) -> str:
 
 STATS = ("train_acc", "val_acc", "test_acc", "pref_learned_return", "gt_learned_return", "pref_true_return",
          "gt_true_return", "pref_success", "gt_success", "epic_rewl", "epic_rl", "kl", "train_trajectories",
-         "train_pairs", "mislabelled_pct")
+         "train_pairs", "mislabelled_pct", "pref_joint_speed", "gt_joint_speed")
 
 
 def group_seeds(rows: list[dict], per_seed: bool = False) -> list[dict]:
@@ -286,6 +286,10 @@ def table_markdown(paths: list[str | os.PathLike], per_seed: bool = False) -> st
     for r in rows:
         lines.append(f"| {r['reward']} | {r['teacher']} | {_one(r['train_trajectories'], 0)} | "
                      f"{_one(r['train_pairs'], 0)} | {_one(r['mislabelled_pct'])} |")
+    if any(r["pref_joint_speed"] or r["gt_joint_speed"] for r in rows):  # Reacher: Fig. 3.2a's spinning arm
+        lines += ["", "| reward | mode | mean joint speed, rad/s (pref / gt) |", "|---|---|---|"]
+        for r in rows:
+            lines.append(f"| {r['reward']} | {r['mode']} | {_ms(r['pref_joint_speed'])} / {_ms(r['gt_joint_speed'])} |")
     pairs = collect_pairs(arts, per_seed)
     if pairs:
         lines += ["", "| reward A | reward B | seeds | EPIC between them, per coverage |", "|---|---|---|---|"]

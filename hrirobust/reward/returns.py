@@ -1,4 +1,6 @@
-"""`reward-eval returns`: learned and true returns of data sources (does the reward prefer PREF?)."""
+"""`reward-eval returns`: learned and true returns of data sources (does the reward prefer PREF?),
+and, where the env's features hold joint angular velocities (Reacher's `vel_1`, `vel_2`), each
+source's mean joint speed: thesis Fig. 3.2a's misidentified Reacher policy spins its arm."""
 
 from __future__ import annotations
 
@@ -9,6 +11,20 @@ import numpy as np
 
 from hrirobust.reward.data import load_data, source_name
 from hrirobust.reward.model import LoadedReward
+
+JOINT_VELOCITY_PREFIX = "vel_"
+"""Features named so are joint angular velocities (rad/s): `hrirobust/Reacher-v0`'s vel_1, vel_2."""
+
+
+def joint_speed(trajs) -> float | None:
+    """Mean over the real steps of the mean |joint angular velocity| (rad/s), or None where the
+    env has no such features."""
+    cols = [i for i, n in enumerate(trajs.feature_names) if n.startswith(JOINT_VELOCITY_PREFIX)]
+    if not cols:
+        return None
+    speed = np.abs(trajs.features[:, :, cols]).mean(axis=2)  # (n, T)
+    mask = trajs.mask
+    return float(speed[mask].mean()) if mask.any() else None
 
 
 def compare_returns(reward: str | os.PathLike, data: Sequence[str | os.PathLike], rng: np.random.Generator,
@@ -25,6 +41,9 @@ def compare_returns(reward: str | os.PathLike, data: Sequence[str | os.PathLike]
         out[f"{n}/true_return"] = float(trajs.returns.mean())
         if trajs.success is not None:
             out[f"{n}/success"] = float(trajs.success.mean())
+        speed = joint_speed(trajs)
+        if speed is not None:
+            out[f"{n}/joint_speed"] = speed
         out[f"{n}/episodes"] = len(trajs)
     if len(data) >= 2:
         a, b = source_name(data[0]), source_name(data[1])
