@@ -126,7 +126,9 @@ def test_reward_eval_modes(work, cli):
     rec = json.loads(out)
     d = load_artifact(work / "ev" / "epic-pair").metrics["epic/rew-full~rew-causal@prefs"]
     assert f"| rew-full | rew-causal | 1 | prefs: {d:.3f} |" in rec["table"]
-    assert rec["table"].count("| rew-full | fast (standardised) |") == 2  # its Table 3.1 and EPIC rows, once each
+    # its Table 3.1, EPIC and (Reacher) joint-speed rows, once each
+    assert rec["table"].count("| rew-full | fast (standardised) |") == 3
+    assert "| reward | mode | mean joint speed, rad/s (pref / gt) |" in rec["table"]
     assert "| rew-causal |" not in rec["table"].split("EPIC to true")[0]  # no row from the pair evaluation
     assert (work / "fig.png").read_bytes()[:4] == b"\x89PNG" and rec["plot"] == str(work / "fig.png")
     code, _, err = cli("reward-table", "--eval", work / "ev", "--plot", work / "fig.pdf")
