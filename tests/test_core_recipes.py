@@ -147,7 +147,6 @@ def _run_and_interrupt(workdir, jobs, started, group):
 
 @pytest.mark.parametrize("jobs", [1, 2])
 def test_interrupted_run_removes_the_partial_outs_of_running_steps(workdir, jobs):
-
     _recipe(workdir / "r.yaml", """
 steps:
   - name: done
